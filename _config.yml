@@ -1,0 +1,33 @@
+# Jupyter Book configuration. Notebooks are executed beforehand by tools/run_notebooks.py
+# (papermill, with a profile), so the book renders them as they are.
+title: "safedoa: safe domains of attraction, learned and verified"
+author: safedoa developers
+copyright: "2026"
+only_build_toc_files: true
+
+execute:
+  execute_notebooks: "off"
+
+sphinx:
+  extra_extensions:
+    - sphinx-mathjax-offline
+  config:
+    html_show_copyright: false
+    mathjax3_config:
+      tex:
+        macros:
+          R: "\\mathbb{R}"
+
+html:
+  use_repository_button: false
+  use_issues_button: false
+  home_page_in_navbar: true
+
+parse:
+  myst_enable_extensions:
+    - dollarmath
+    - amsmath
+
+latex:
+  latex_documents:
+    targetname: safedoa.tex

@@ -1,0 +1,295 @@
+"""Discrete-time systems x+ = f(x) with a safe set and a verification box.
+
+A `System` is defined once, symbolically (sympy), and everything later stages need is
+derived from that definition: the batched torch map, the Jacobian A = Df(0), the Hessians
+of f, the safe-set function g(x) = max_j g_j(x) with S = {x : g(x) < 1} (paper, Remark on
+the transformation), and the box X = [lo, hi] on which training and verification happen.
+
+The definition is checked against the paper's standing assumptions (Section III): f(0) = 0,
+A Schur (local exponential stability), 0 strictly inside S and inside X.
+"""
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import sympy as sp
+import torch
+
+from .symbolic import FLOAT, TORCH, UnsupportedExpression, check_supported, evaluate
+
+ZERO_TOL = 1e-12  # |f(0)| above this is "origin not an equilibrium"
+
+
+class InvalidSystem(ValueError):
+    """A system definition that violates the paper's assumptions or is malformed."""
+
+
+@dataclass(frozen=True, eq=False)
+class System:
+    """x+ = f(x) on R^n, safe set S = {g_j(x) < 1 for all j}, verification box X.
+
+    Args:
+        name: identifier used in files and on the command line.
+        states: the n sympy symbols x_1..x_n.
+        f: n sympy expressions in `states`, the map x+ = f(x).
+        domain: n pairs (lo_i, hi_i), the box X with lo_i < 0 < hi_i.
+        g: sympy expressions g_j; S = {x : max_j g_j(x) < 1}. Empty: S = R^n.
+        dt: the discretisation step, used as the default scale of alpha(x) = dt |x|^2.
+        description: one line for listings.
+    """
+
+    name: str
+    states: Sequence[sp.Symbol]
+    f: Sequence[sp.Expr]
+    domain: Sequence[tuple[float, float]]
+    g: Sequence[sp.Expr] = ()
+    dt: float | None = None
+    description: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "states", tuple(self.states))
+        object.__setattr__(self, "f", tuple(sp.sympify(e) for e in self.f))
+        object.__setattr__(self, "g", tuple(sp.sympify(e) for e in self.g))
+        object.__setattr__(self, "domain", tuple(tuple(map(float, b)) for b in self.domain))
+        self._validate()
+
+    # ---- validation -------------------------------------------------------------------
+    def _fail(self, msg):
+        raise InvalidSystem(f"system {self.name!r}: {msg}")
+
+    def _validate(self):
+        n = len(self.states)
+        if n == 0:
+            self._fail("no states given")
+        if not all(isinstance(s, sp.Symbol) for s in self.states):
+            self._fail("states must be sympy symbols")
+        if len(set(self.states)) != n:
+            self._fail("states must be distinct symbols")
+        if len(self.f) != n:
+            self._fail(f"f has {len(self.f)} components but there are {n} states")
+        if len(self.domain) != n or any(len(b) != 2 for b in self.domain):
+            self._fail(f"domain must be {n} pairs (lo, hi), one per state")
+        known = set(self.states)
+        for label, exprs in (("f", self.f), ("g", self.g)):
+            for j, e in enumerate(exprs):
+                extra = e.free_symbols - known
+                if extra:
+                    self._fail(f"{label}[{j}] uses symbols {sorted(map(str, extra))} that are not states")
+                try:
+                    check_supported(e, f"{label}[{j}]")
+                except UnsupportedExpression as exc:
+                    self._fail(str(exc))
+        lo, hi = self.lo, self.hi
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            self._fail(f"domain bounds must be finite, got {self.domain}")
+        if np.any(lo >= hi):
+            i = int(np.argmax(lo >= hi))
+            self._fail(f"domain is empty along {self.states[i]}: lo = {lo[i]} >= hi = {hi[i]}")
+        if np.any(lo >= 0) or np.any(hi <= 0):
+            i = int(np.argmax((lo >= 0) | (hi <= 0)))
+            self._fail(
+                f"the origin is not inside the box X: {self.states[i]} ranges over [{lo[i]}, {hi[i]}]"
+            )
+        f0 = self.evaluate_point(np.zeros(n))
+        if not np.all(np.isfinite(f0)):
+            self._fail(f"f(0) is not finite: {f0.tolist()}")
+        if np.max(np.abs(f0)) > ZERO_TOL:
+            self._fail(f"the origin is not an equilibrium: f(0) = {f0.tolist()}")
+        if self.g:
+            g0 = [evaluate(e, dict(zip(self.states, [0.0] * n)), FLOAT) for e in self.g]
+            if not np.all(np.isfinite(g0)):
+                self._fail(f"g(0) is not finite: {g0}")
+            if max(g0) >= 1:
+                self._fail(f"the origin is not strictly safe: g(0) = {max(g0)} >= 1")
+        A = self.A
+        if not np.all(np.isfinite(A)):
+            self._fail(f"Df(0) is not finite: {A.tolist()}")
+        if self.spectral_radius >= 1:
+            self._fail(
+                f"the linearisation A = Df(0) is not Schur: spectral radius {self.spectral_radius:.6g} >= 1"
+            )
+
+    # ---- derived data -------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def lo(self) -> np.ndarray:
+        return np.array([b[0] for b in self.domain], dtype=float)
+
+    @property
+    def hi(self) -> np.ndarray:
+        return np.array([b[1] for b in self.domain], dtype=float)
+
+    @property
+    def volume(self) -> float:
+        """Volume (area in 2-D) of the box X."""
+        return float(np.prod(self.hi - self.lo))
+
+    @cached_property
+    def jacobian(self) -> sp.Matrix:
+        return sp.Matrix(self.f).jacobian(self.states)
+
+    @cached_property
+    def hessians(self) -> list[sp.Matrix]:
+        """Hessian of each component f_i, as sympy matrices."""
+        return [sp.hessian(e, self.states) for e in self.f]
+
+    @cached_property
+    def A(self) -> np.ndarray:
+        """A = Df(0)."""
+        zero = dict(zip(self.states, [0.0] * self.n))
+        return np.array(
+            [[evaluate(e, zero, FLOAT) for e in row] for row in self.jacobian.tolist()], dtype=float
+        )
+
+    @cached_property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(self.A))))
+
+    # ---- evaluation -------------------------------------------------------------------
+    def evaluate_point(self, x) -> np.ndarray:
+        """f(x) at one point in plain float64 arithmetic (the reference evaluation)."""
+        env = dict(zip(self.states, map(float, x)))
+        return np.array([_safe_float(evaluate(e, env, FLOAT)) for e in self.f])
+
+    def g_point(self, x) -> float:
+        """g(x) = max_j g_j(x) at one point in float64; -inf when there is no obstacle."""
+        env = dict(zip(self.states, map(float, x)))
+        return max((_safe_float(evaluate(e, env, FLOAT)) for e in self.g), default=-np.inf)
+
+    def f_torch(self, x: torch.Tensor) -> torch.Tensor:
+        """Batched f: x of shape (batch, n) -> (batch, n), same dtype and device as x."""
+        self._check_batch(x)
+        env = {s: x[:, i] for i, s in enumerate(self.states)}
+        return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
+
+    def g_torch(self, x: torch.Tensor) -> torch.Tensor:
+        """Batched g = max_j g_j: (batch, n) -> (batch,); -inf everywhere without obstacles."""
+        self._check_batch(x)
+        if not self.g:
+            return torch.full_like(x[:, 0], -torch.inf)
+        env = {s: x[:, i] for i, s in enumerate(self.states)}
+        gs = [evaluate(e, env, TORCH, like=x[:, 0]) for e in self.g]
+        return torch.stack(gs, dim=1).amax(dim=1)
+
+    def in_box(self, x: torch.Tensor) -> torch.Tensor:
+        lo = torch.as_tensor(self.lo, dtype=x.dtype, device=x.device)
+        hi = torch.as_tensor(self.hi, dtype=x.dtype, device=x.device)
+        return ((x >= lo) & (x <= hi)).all(dim=1)
+
+    def _check_batch(self, x):
+        if not isinstance(x, torch.Tensor) or x.ndim != 2 or x.shape[1] != self.n:
+            shape = tuple(x.shape) if hasattr(x, "shape") else type(x).__name__
+            raise InvalidSystem(
+                f"system {self.name!r}: expected a tensor of shape (batch, {self.n}), got {shape}"
+            )
+
+    def __repr__(self):
+        return f"System({self.name!r}, n={self.n}, obstacles={len(self.g)}, box={list(self.domain)})"
+
+
+def _safe_float(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+# ---- the paper's systems (Section X) ------------------------------------------------------
+
+def van_der_pol(dt: float = 0.1) -> System:
+    """Reversed Van der Pol oscillator, Euler step dt, obstacle of radius 1/4 at (1, 1)."""
+    x1, x2 = sp.symbols("x1 x2")
+    dt_ = sp.Float(dt)
+    return System(
+        name="van_der_pol",
+        states=[x1, x2],
+        f=[x1 - dt_ * x2, x2 + dt_ * (x1 + (x1**2 - 1) * x2)],
+        domain=[(-2.5, 2.5), (-3.5, 3.5)],
+        g=[1 + sp.Rational(1, 4) - ((x1 - 1) ** 2 + (x2 - 1) ** 2) / sp.Rational(1, 4)],
+        dt=dt,
+        description="reversed Van der Pol oscillator (Section X-A), obstacle at (1, 1), radius 1/4",
+    )
+
+
+def two_machine(dt: float = 0.1) -> System:
+    """Two-machine power system, Euler step dt, two obstacles of radius 1/8."""
+    x1, x2 = sp.symbols("x1 x2")
+    dt_ = sp.Float(dt)
+    r2 = sp.Rational(1, 64)
+    return System(
+        name="two_machine",
+        states=[x1, x2],
+        f=[
+            x1 + dt_ * x2,
+            x2 - dt_ * (x2 / 2 + sp.sin(x1 + sp.pi / 3) - sp.sin(sp.pi / 3)),
+        ],
+        domain=[(-1.0, 1.0), (-0.5, 0.5)],
+        g=[
+            1 + r2 - ((x1 - sp.Rational(1, 4)) ** 2 + (x2 - sp.Rational(1, 4)) ** 2),
+            1 + r2 - ((x1 - sp.Rational(1, 4)) ** 2 + (x2 + sp.Rational(1, 4)) ** 2),
+        ],
+        dt=dt,
+        description="two-machine power system (Section X-B), obstacles at (0.25, +-0.25), radius 1/8",
+    )
+
+
+def power_4d(dt: float = 0.05) -> System:
+    """4-D two-generator bus power system (Section X-C), no obstacle."""
+    x1, x2, x3, x4 = sp.symbols("x1 x2 x3 x4")
+    a1 = a2 = sp.Integer(1)
+    b1 = b2 = sp.Rational(1, 2)
+    d1, d2 = sp.Rational(2, 5), sp.Rational(1, 2)
+    dt_ = sp.Float(dt)
+    R2 = -a1 * sp.sin(x1) - b1 * sp.sin(x1 - x3) - d1 * x2
+    R4 = -a2 * sp.sin(x3) - b2 * sp.sin(x3 - x1) - d2 * x4
+    return System(
+        name="power_4d",
+        states=[x1, x2, x3, x4],
+        f=[x1 + dt_ * x2, x2 + dt_ * R2, x3 + dt_ * x4, x4 + dt_ * R4],
+        domain=[(-3.5, 3.5)] * 4,
+        dt=dt,
+        description="4-D two-generator bus power system (Section X-C), no obstacle",
+    )
+
+
+REGISTRY = {"van_der_pol": van_der_pol, "two_machine": two_machine, "power_4d": power_4d}
+
+
+def load_system(spec: str | System) -> System:
+    """A registered name (`van_der_pol`) or a user file `path/to/file.py:NAME`."""
+    if isinstance(spec, System):
+        return spec
+    if spec in REGISTRY:
+        return REGISTRY[spec]()
+    if ":" not in spec:
+        raise InvalidSystem(
+            f"unknown system {spec!r}: use one of {', '.join(REGISTRY)} or path/to/file.py:NAME"
+        )
+    path, name = spec.rsplit(":", 1)
+    file = Path(path)
+    if not file.is_file():
+        raise InvalidSystem(f"system file {path!r} does not exist")
+    module_spec = importlib.util.spec_from_file_location(f"safedoa_user_{file.stem}", file)
+    module = importlib.util.module_from_spec(module_spec)
+    try:
+        module_spec.loader.exec_module(module)
+    except InvalidSystem:
+        raise
+    except Exception as exc:  # a user file that does not run: say which and why
+        raise InvalidSystem(f"system file {path!r} failed to load: {type(exc).__name__}: {exc}") from exc
+    if not hasattr(module, name):
+        raise InvalidSystem(f"system file {path!r} defines no {name!r}")
+    obj = getattr(module, name)
+    if callable(obj) and not isinstance(obj, System):
+        obj = obj()
+    if not isinstance(obj, System):
+        raise InvalidSystem(f"{spec!r} is a {type(obj).__name__}, not a safedoa.System")
+    return obj

@@ -1,0 +1,22 @@
+import sys
+from pathlib import Path
+
+import pytest
+import sympy as sp
+
+ROOT = Path(__file__).resolve().parents[1]
+REFERENCE = ROOT.parent / "shared" / "reference"
+
+
+@pytest.fixture
+def user_system_file(tmp_path):
+    """A user system file defining a damped linear-plus-cubic map with one obstacle."""
+    path = tmp_path / "my_system.py"
+    path.write_text(
+        "import sympy as sp\n"
+        "from safedoa import System\n"
+        "x, y = sp.symbols('x y')\n"
+        "mine = System(name='mine', states=[x, y], f=[0.9 * x + 0.1 * y, -0.1 * x + 0.8 * y + 0.05 * x**3],\n"
+        "              domain=[(-2, 2), (-2, 2)], g=[1 + 0.04 - ((x - 1)**2 + y**2)], dt=0.1)\n"
+    )
+    return path
