@@ -1,0 +1,216 @@
+"""The quadratic certificate of Section IX-A: V_P(x) = x^T P x, c1, c2_max and c2.
+
+- P solves A^T P A - P = -Q (Q = I).
+- c1 = min(a1, a2) is the closed-form local level (Section IX-A): for a box B = [-R, R]
+  inside the safe set and eta_B with |h(x)| <= |x|^2 / 2 eta_B on B (h = f - A x),
+
+      alpha = |P| |eta_B|^2 / (4 lambda_min(P)),  beta = | |P^1/2| eta_B | |P^1/2 A P^-1/2|,
+      a1 = ((-beta + sqrt(beta^2 + 4 alpha d)) / (2 alpha))^2,  d = lambda_min(Q) - eps_c1,
+      a2 = min_i R_i^2 / (P^-1)_ii.
+
+  eta_B,i = |M_i|_2 where M_i bounds |Hessian of f_i| entrywise over B (interval arithmetic on
+  a grid of sub-boxes: |h_i(x)| = |x^T H_i(z) x| / 2 <= |x|^2 |M_i|_2 / 2). B is chosen among
+  boxes R = s sqrt(diag(P^-1)) (for which a2 = s^2) to make c1 largest, subject to B inside
+  the safe set, proved by interval bounds of g over B.
+- c2_max (Remark on c2_max): the largest c with {V_P <= c} inside X.
+- c2: the largest level with  c1 <= V_P(x) <= c2  =>  V_P(f(x)) - V_P(x) <= -eps and
+  g(x) < 1, on X, found by `level_search` (or by `bisection`, the paper's method) and then
+  verified once more at the reported value, recording the leaf boxes.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+import sympy as sp
+import torch
+
+from .bounds import INTERVAL, Interval, SymbolicFunction
+from .symbolic import evaluate
+from .systems import System
+from .values import lyapunov_matrix
+from .verify import VERIFIED, Budget, Condition, Limit, bisection, level_search, verify
+
+
+def quadratic_form(P: np.ndarray, states) -> sp.Expr:
+    x = sp.Matrix(states)
+    return sp.expand((x.T * sp.Matrix(P.tolist()) * x)[0])
+
+
+def c2_max(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """Remark on c2_max: c <= min_i min(-lo_i, hi_i)^2 / (P^-1)_ii."""
+    Pinv = np.linalg.inv(P)
+    return float(np.min(np.minimum(-lo, hi) ** 2 / np.diag(Pinv)))
+
+
+def _sub_boxes(R: np.ndarray, per_axis: int):
+    edges = [np.linspace(-r, r, per_axis + 1) for r in R]
+    lows = np.meshgrid(*[e[:-1] for e in edges], indexing="ij")
+    highs = np.meshgrid(*[e[1:] for e in edges], indexing="ij")
+    lo = torch.from_numpy(np.stack([m.ravel() for m in lows], 1))
+    hi = torch.from_numpy(np.stack([m.ravel() for m in highs], 1))
+    return lo, hi
+
+
+def _interval_max(expr, states, lo, hi) -> float:
+    """Rigorous upper bound of expr over the union of the boxes (natural interval extension)."""
+    env = {s: Interval(lo[:, i], hi[:, i]) for i, s in enumerate(states)}
+    iv = evaluate(sp.sympify(expr), env, INTERVAL, like=Interval(lo[:, 0], hi[:, 0]))
+    return float(iv.hi.max())
+
+
+def _interval_absmax(expr, states, lo, hi) -> float:
+    env = {s: Interval(lo[:, i], hi[:, i]) for i, s in enumerate(states)}
+    iv = evaluate(sp.sympify(expr), env, INTERVAL, like=Interval(lo[:, 0], hi[:, 0]))
+    return float(torch.maximum(iv.lo.abs(), iv.hi.abs()).max())
+
+
+def _per_axis(n: int) -> int:
+    return {1: 256, 2: 48, 3: 14, 4: 7}.get(n, 3)
+
+
+def eta(system: System, R: np.ndarray) -> np.ndarray:
+    """eta_B for B = [-R, R]: eta_i = |M_i|_2, M_i >= |Hessian of f_i| entrywise on B."""
+    lo, hi = _sub_boxes(R, _per_axis(system.n))
+    out = []
+    for H in system.hessians:
+        M = np.array([[_interval_absmax(H[j, k], system.states, lo, hi) if H[j, k] != 0 else 0.0
+                       for k in range(system.n)] for j in range(system.n)])
+        out.append(np.linalg.norm(M, 2))
+    return np.array(out)
+
+
+def box_is_safe(system: System, R: np.ndarray) -> bool:
+    """Is B = [-R, R] inside S = {g_j < 1 for all j}? (rigorous, interval bounds)."""
+    if not system.g:
+        return True
+    lo, hi = _sub_boxes(R, _per_axis(system.n))
+    return all(_interval_max(gj, system.states, lo, hi) < 1 for gj in system.g)
+
+
+def c1_closed_form(P: np.ndarray, A: np.ndarray, eta_B: np.ndarray, R: np.ndarray,
+                   Q: np.ndarray | None = None, eps_c1: float = 1e-3) -> tuple[float, float, float]:
+    """(c1, a1, a2) of Section IX-A."""
+    Q = np.eye(len(A)) if Q is None else Q
+    d = float(np.linalg.eigvalsh(Q)[0]) - eps_c1
+    lam = np.linalg.eigvalsh(P)
+    Ph = scipy.linalg.sqrtm(P).real
+    Phi = np.linalg.inv(Ph)
+    alpha = np.linalg.norm(P, 2) * float(eta_B @ eta_B) / (4 * lam[0])
+    beta = np.linalg.norm(np.abs(Ph) @ eta_B) * np.linalg.norm(Ph @ A @ Phi, 2)
+    if alpha == 0:  # linear system: any box is a local ROA as far as a1 goes
+        a1 = math.inf
+    else:
+        a1 = ((-beta + math.sqrt(beta**2 + 4 * alpha * d)) / (2 * alpha)) ** 2
+    a2 = float(np.min(R**2 / np.diag(np.linalg.inv(P))))
+    return min(a1, a2), a1, a2
+
+
+@dataclass
+class QuadraticCertificate:
+    system: str
+    P: np.ndarray
+    c1: float
+    c2_max: float
+    c2: float
+    eps: float
+    B_radius: list
+    method: str
+    status: str  # of the final verification at c2
+    leaves: int
+    min_margin: float
+    c2_upper: float  # counterexample-backed upper bound of the optimal c2
+    counterexample: list | None
+    times: dict = field(default_factory=dict)
+    boxes: int = 0
+
+    def summary(self) -> dict:
+        return {"system": self.system, "P": self.P.tolist(), "c1": self.c1, "c2_max": self.c2_max,
+                "c2": self.c2, "c2_upper": self.c2_upper, "eps": self.eps, "B_radius": self.B_radius,
+                "method": self.method, "status": self.status, "leaves": self.leaves,
+                "min_margin": self.min_margin, "counterexample": self.counterexample,
+                "boxes": self.boxes, "time_s": self.times.get("total_s"), "times": self.times}
+
+
+def best_c1(system: System, P: np.ndarray, eps_c1: float = 1e-3, samples: int = 40):
+    """Choose B = [-s r, -s r], r = sqrt(diag(P^-1)), inside S, maximising c1. Returns (c1, R)."""
+    r = np.sqrt(np.diag(np.linalg.inv(P)))
+    # the largest safe s, by bisection on a rigorous check (geometric bracket first)
+    s_hi = float(np.max(np.abs(system.domain))) / float(r.min()) * 4
+    s_lo = 0.0
+    if not box_is_safe(system, s_hi * r):
+        for _ in range(40):
+            mid = (s_lo + s_hi) / 2 if s_lo > 0 else s_hi / 2
+            if box_is_safe(system, mid * r):
+                s_lo = mid
+            else:
+                s_hi = mid
+            if s_lo > 0 and s_hi - s_lo < 1e-3 * s_hi:
+                break
+        s_cap = s_lo
+    else:
+        s_cap = s_hi
+    best = (0.0, None)
+    for s in np.geomspace(s_cap * 1e-3, s_cap, samples):
+        R = s * r
+        c1, _, _ = c1_closed_form(P, system.A, eta(system, R), R, eps_c1=eps_c1)
+        if c1 > best[0]:
+            best = (c1, R)
+    return best
+
+
+def quadratic_condition(system: System, P: np.ndarray, c1: float, eps: float) -> Condition:
+    """c1 <= V_P(x) (and a level added by the caller) => dV(x) <= -eps and every g_j(x) < 1."""
+    V = quadratic_form(P, system.states)
+    fx = dict(zip(system.states, system.f))
+    dV = V.xreplace(fx) - V  # no expansion: the tree stays small and so do the enclosures
+    functions = {"V": SymbolicFunction(V, system.states, "V_P"),
+                 "dV": SymbolicFunction(dV, system.states, "V_P(f(x)) - V_P(x)")}
+    conclusion = [Limit("dV", hi=-eps)]
+    for j, gj in enumerate(system.g):
+        functions[f"g{j}"] = SymbolicFunction(gj, system.states, f"g{j}")
+        conclusion.append(Limit(f"g{j}", hi=1.0, strict=True))
+    return Condition(functions, system.lo, system.hi, [Limit("V", lo=c1)], conclusion,
+                     name=f"{system.name}: c1 <= V_P <= c2 => dV_P <= -eps, g < 1")
+
+
+def quadratic_certificate(system: System, method: str = "direct", eps: float = 1e-4,
+                          rel_tol: float = 1e-3, budget: Budget = Budget(), confirm: bool = False,
+                          progress: bool = False) -> QuadraticCertificate:
+    """P, c1, c2_max and a certified c2 for `system` (see the module docstring).
+
+    With method "direct" the leaf boxes of the level search itself prove the condition at
+    c2; `confirm` verifies once more from scratch at c2 (a second, independent run). With
+    "bisection" the last verification at c2 is re-run to record its leaves.
+    """
+    if method not in ("direct", "bisection"):
+        raise ValueError(f"method must be 'direct' or 'bisection', got {method!r}")
+    t0 = time.perf_counter()
+    P = lyapunov_matrix(system.A)
+    c1, R = best_c1(system, P)
+    if R is None or c1 <= 0:
+        raise ValueError(f"{system.name}: no box B around 0 inside the safe set gives c1 > 0")
+    cmax = c2_max(P, system.lo, system.hi)
+    t_c1 = time.perf_counter()
+    cond = quadratic_condition(system, P, c1, eps)
+    if method == "direct":
+        lv = level_search(cond, "V", cap=cmax, rel_tol=rel_tol, budget=budget, progress=progress)
+    else:
+        lv = bisection(cond, "V", c1, cmax, rel_tol=rel_tol, budget=budget, progress=progress)
+    t_search = time.perf_counter()
+    c2 = lv.lower
+    status, leaves, margin, boxes = VERIFIED, lv.leaves, lv.min_margin, lv.stats.boxes
+    if method == "bisection" or confirm:
+        final = verify(cond.with_premise(Limit("V", hi=c2)), budget, progress=progress)
+        status, leaves, margin = final.status, final.leaves, final.min_margin
+        boxes += final.stats.boxes
+    t_end = time.perf_counter()
+    times = {"c1_s": t_c1 - t0, "search_s": t_search - t_c1, "final_verify_s": t_end - t_search,
+             "total_s": t_end - t0}
+    return QuadraticCertificate(
+        system=system.name, P=P, c1=c1, c2_max=cmax, c2=c2, eps=eps, B_radius=R.tolist(),
+        method=method, status=status, leaves=leaves, min_margin=margin,
+        c2_upper=lv.upper, counterexample=lv.counterexample, times=times, boxes=boxes)

@@ -1,0 +1,488 @@
+"""One branch-and-bound engine for every certificate condition (paper Section IX).
+
+A condition reads: for all x in the box [lo, hi],
+
+    premise(x)  =>  conclusion(x),
+
+where premise and conclusion are conjunctions of `Limit`s, "lo <= h(x) <= hi" on a named
+bounded function h (see `safedoa.bounds`). The engine splits the box (input splitting, as
+alpha-beta-CROWN does for low-dimensional inputs), in batches, in float64:
+
+- a box is *closed* when the premise is impossible on it or the conclusion holds on all of it
+  (from rigorous enclosures); every closed box is recorded as a leaf with its reason;
+- the centre and a random point of every open box are tried; a point where the premise holds
+  and the conclusion fails, re-checked by plain float64 evaluation, is a counterexample;
+- otherwise the box is split in two along its widest side (relative to the root box).
+
+`verify` answers `verified`, `falsified` or `unknown` (budget spent). `level_search` finds the
+largest level c of one function h for which "premise and h(x) <= c => conclusion" holds, as
+one best-first branch and bound on c* = inf{h(x) : premise(x), conclusion fails at x}: it
+returns a certified lower bound (every failing point has h >= it), a counterexample-backed
+upper bound and their gap, with no restarts. `bisection` is the paper's method (verify at the
+midpoint, restart), kept for comparison.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+VERIFIED, FALSIFIED, UNKNOWN = "verified", "falsified", "unknown"
+
+
+class VerificationError(ValueError):
+    """A malformed condition (empty box, unknown function, NaN limits...)."""
+
+
+@dataclass(frozen=True)
+class Limit:
+    """lo <= h(x) <= hi for the function named `fn`; `strict` makes both sides strict."""
+
+    fn: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    strict: bool = False
+
+    def holds(self, v):
+        """At points (tensor of values): does the limit hold?"""
+        if self.strict:
+            return (v > self.lo) & (v < self.hi)
+        return (v >= self.lo) & (v <= self.hi)
+
+    def holds_on(self, L, U):
+        """On boxes with enclosure [L, U]: does it hold everywhere? (NaN: no.)"""
+        if self.strict:
+            return (L > self.lo) & (U < self.hi)
+        return (L >= self.lo) & (U <= self.hi)
+
+    def impossible_on(self, L, U):
+        """On boxes: does it fail everywhere?"""
+        if self.strict:
+            return (U <= self.lo) | (L >= self.hi)
+        return (U < self.lo) | (L > self.hi)
+
+    def slack(self, L, U):
+        """How far inside the limit the enclosure lies (>= 0 when it holds on the box)."""
+        return torch.minimum(L - self.lo, self.hi - U)
+
+    def __str__(self):
+        op = "<" if self.strict else "<="
+        parts = []
+        if self.lo > -math.inf:
+            parts.append(f"{self.lo:.10g} {op}")
+        parts.append(self.fn)
+        if self.hi < math.inf:
+            parts.append(f"{op} {self.hi:.10g}")
+        return " ".join(parts)
+
+
+@dataclass(frozen=True)
+class Condition:
+    """For all x in [lo, hi]: all(premise) => all(conclusion)."""
+
+    functions: dict
+    lo: np.ndarray
+    hi: np.ndarray
+    premise: tuple
+    conclusion: tuple
+    name: str = "condition"
+
+    def __post_init__(self):
+        lo, hi = np.asarray(self.lo, float), np.asarray(self.hi, float)
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+        object.__setattr__(self, "premise", tuple(self.premise))
+        object.__setattr__(self, "conclusion", tuple(self.conclusion))
+        if lo.shape != hi.shape or lo.ndim != 1 or lo.size == 0:
+            raise VerificationError(f"{self.name}: box bounds must be two vectors of one length")
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise VerificationError(f"{self.name}: box bounds must be finite, got {lo}, {hi}")
+        if np.any(lo > hi):
+            raise VerificationError(f"{self.name}: the box is empty (lo > hi in coordinate {int(np.argmax(lo > hi))})")
+        if not self.conclusion:
+            raise VerificationError(f"{self.name}: no conclusion to verify")
+        for lim in self.premise + self.conclusion:
+            if lim.fn not in self.functions:
+                raise VerificationError(
+                    f"{self.name}: limit '{lim}' refers to unknown function {lim.fn!r} "
+                    f"(known: {', '.join(self.functions)})")
+            if math.isnan(lim.lo) or math.isnan(lim.hi):
+                raise VerificationError(f"{self.name}: limit on {lim.fn} has a NaN level")
+
+    def with_premise(self, *extra: Limit) -> "Condition":
+        return Condition(self.functions, self.lo, self.hi, self.premise + extra, self.conclusion, self.name)
+
+    # point checks, in plain float64 arithmetic, independent of the batched code
+    def point_values(self, x) -> dict:
+        return {name: self.functions[name].point(x) for name in self._used()}
+
+    def violates(self, x) -> bool:
+        """Premise holds and the conclusion fails at x (plain float64 evaluation)."""
+        v = self.point_values(x)
+        prem = all(bool(lim.holds(torch.tensor(v[lim.fn]))) for lim in self.premise)
+        conc = all(bool(lim.holds(torch.tensor(v[lim.fn]))) for lim in self.conclusion)
+        return prem and not conc and all(math.isfinite(v[k]) for k in v)
+
+    def _used(self):
+        return sorted({lim.fn for lim in self.premise + self.conclusion})
+
+
+@dataclass
+class Stats:
+    """Where the time went and how many boxes were handled."""
+
+    boxes: int = 0
+    batches: int = 0
+    bound_s: float = 0.0
+    search_s: float = 0.0
+    split_s: float = 0.0
+    total_s: float = 0.0
+
+    def as_dict(self):
+        return dict(self.__dict__)
+
+
+@dataclass
+class Result:
+    status: str
+    condition: str
+    leaves: int = 0
+    min_margin: float = math.inf
+    counterexample: list | None = None
+    values: dict | None = None
+    open_boxes: int = 0
+    reason: str = ""
+    stats: Stats = field(default_factory=Stats)
+    leaf_boxes: tuple | None = None  # (lo, hi, kind) arrays; kind 0 premise impossible, 1 conclusion holds
+
+    def summary(self) -> dict:
+        out = {"status": self.status, "condition": self.condition, "leaves": self.leaves,
+               "min_margin": self.min_margin if math.isfinite(self.min_margin) else None,
+               "counterexample": self.counterexample, "values": self.values,
+               "open_boxes": self.open_boxes, "time_s": self.stats.total_s, "stats": self.stats.as_dict()}
+        if self.reason:
+            out["reason"] = self.reason
+        return out
+
+
+@dataclass(frozen=True)
+class Budget:
+    time_s: float = 600.0
+    boxes: int = 50_000_000
+    batch: int = 32768
+
+
+def _bounds(cond: Condition, lo, hi, names=None):
+    """name -> (L, U, widths or None) for every function the condition uses."""
+    out = {}
+    for name in names or cond._used():
+        fn = cond.functions[name]
+        if hasattr(fn, "bounds_and_widths"):
+            out[name] = fn.bounds_and_widths(lo, hi)
+        else:
+            out[name] = (*fn.bounds(lo, hi), None)
+    return out
+
+
+def _classify(cond: Condition, B, lo, hi, scale):
+    """For a batch of boxes: (premise impossible, conclusion holds, margin, split dimension).
+
+    The split dimension is the one that adds most width to the enclosures of the limits
+    still undecided on the box (each normalised by its enclosure's width), with the
+    relative side length as a tie-breaker.
+    """
+    n_boxes = lo.shape[0]
+    impossible = torch.zeros(n_boxes, dtype=torch.bool)
+    score = 1e-3 * (hi - lo) / scale
+    for lim in cond.premise:
+        L, U, w = B[lim.fn]
+        imp = lim.impossible_on(L, U)
+        impossible |= imp
+        if w is not None:
+            undecided = ~imp & ~lim.holds_on(L, U)
+            score += torch.nan_to_num(w / (U - L).clamp(min=1e-300)[:, None]) * undecided[:, None]
+    holds = torch.ones_like(impossible)
+    margin = torch.full((n_boxes,), math.inf, dtype=torch.float64)
+    for lim in cond.conclusion:
+        L, U, w = B[lim.fn]
+        ok = lim.holds_on(L, U)
+        holds &= ok
+        margin = torch.minimum(margin, lim.slack(L, U))
+        if w is not None:
+            score += torch.nan_to_num(w / (U - L).clamp(min=1e-300)[:, None]) * ~ok[:, None]
+    return impossible, holds & ~impossible, margin, torch.argmax(score, dim=1)
+
+
+def _violating(cond: Condition, x):
+    """Mask of points where the premise holds and the conclusion fails (batched)."""
+    v = {name: cond.functions[name](x) for name in cond._used()}
+    prem = torch.ones(x.shape[0], dtype=torch.bool)
+    for lim in cond.premise:
+        prem &= lim.holds(v[lim.fn])
+    conc = torch.ones_like(prem)
+    for lim in cond.conclusion:
+        conc &= lim.holds(v[lim.fn])
+    finite = torch.stack([torch.isfinite(t) for t in v.values()]).all(0)
+    return prem & ~conc & finite, v
+
+
+def _split(lo, hi, d):
+    rows = torch.arange(lo.shape[0])
+    mid = (lo[rows, d] + hi[rows, d]) / 2
+    hi_left, lo_right = hi.clone(), lo.clone()
+    hi_left[rows, d] = mid
+    lo_right[rows, d] = mid
+    return torch.cat([lo, lo_right]), torch.cat([hi_left, hi])
+
+
+def _candidates(lo, hi, gen):
+    centre = (lo + hi) / 2
+    rand = lo + (hi - lo) * torch.rand(lo.shape, generator=gen, dtype=lo.dtype)
+    return torch.cat([centre, rand])
+
+
+def _confirm(cond, pts, mask):
+    """First point of `pts[mask]` that the plain float64 re-check confirms, or None."""
+    for p in pts[mask][:64].tolist():
+        if cond.violates(p):
+            return p
+    return None
+
+
+def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
+           record_leaves: bool = True, seed: int = 0) -> Result:
+    """Branch and bound on one condition: `verified`, `falsified` (with a re-checked
+    counterexample) or `unknown` (budget spent, with the number of boxes left open)."""
+    t0 = time.perf_counter()
+    stats = Stats()
+    gen = torch.Generator().manual_seed(seed)
+    lo = torch.as_tensor(cond.lo, dtype=torch.float64)[None]
+    hi = torch.as_tensor(cond.hi, dtype=torch.float64)[None]
+    scale = (hi - lo).clamp(min=1e-300)
+    queue_lo, queue_hi = [lo], [hi]
+    leaves, leaf_lo, leaf_hi, leaf_kind = 0, [], [], []
+    min_margin = math.inf
+    bar = tqdm(desc=cond.name, unit="box", disable=not progress)
+    try:
+        while queue_lo:
+            lo, hi = torch.cat(queue_lo), torch.cat(queue_hi)
+            queue_lo, queue_hi = [], []
+            if lo.shape[0] > budget.batch:  # process a batch, keep the rest (depth first)
+                queue_lo, queue_hi = [lo[budget.batch:]], [hi[budget.batch:]]
+                lo, hi = lo[:budget.batch], hi[:budget.batch]
+            elapsed = time.perf_counter() - t0
+            if elapsed > budget.time_s or stats.boxes >= budget.boxes:
+                open_n = lo.shape[0] + sum(q.shape[0] for q in queue_lo)
+                reason = "time budget spent" if elapsed > budget.time_s else "box budget spent"
+                stats.total_s = time.perf_counter() - t0
+                return Result(UNKNOWN, cond.name, leaves, min_margin, open_boxes=open_n,
+                              reason=reason, stats=stats)
+            stats.boxes += lo.shape[0]
+            stats.batches += 1
+            t = time.perf_counter()
+            B = _bounds(cond, lo, hi)
+            impossible, holds, margin, dim = _classify(cond, B, lo, hi, scale)
+            stats.bound_s += time.perf_counter() - t
+            closed = impossible | holds
+            if holds.any():
+                min_margin = min(min_margin, float(margin[holds].min()))
+            leaves += int(closed.sum())
+            if record_leaves and closed.any():
+                leaf_lo.append(lo[closed])
+                leaf_hi.append(hi[closed])
+                leaf_kind.append(holds[closed].to(torch.int8))
+            lo, hi, dim = lo[~closed], hi[~closed], dim[~closed]
+            bar.update(int(closed.sum()))
+            if lo.shape[0] == 0:
+                continue
+            t = time.perf_counter()
+            pts = _candidates(lo, hi, gen)
+            bad, _ = _violating(cond, pts)
+            stats.search_s += time.perf_counter() - t
+            if bad.any():
+                p = _confirm(cond, pts, bad)
+                if p is not None:
+                    stats.total_s = time.perf_counter() - t0
+                    return Result(FALSIFIED, cond.name, leaves, min_margin, counterexample=p,
+                                  values=cond.point_values(p), stats=stats)
+            t = time.perf_counter()
+            slo, shi = _split(lo, hi, dim)
+            queue_lo.insert(0, slo)
+            queue_hi.insert(0, shi)
+            stats.split_s += time.perf_counter() - t
+    finally:
+        bar.close()
+    stats.total_s = time.perf_counter() - t0
+    boxes = None
+    if record_leaves and leaf_lo:
+        boxes = (torch.cat(leaf_lo).numpy(), torch.cat(leaf_hi).numpy(), torch.cat(leaf_kind).numpy())
+    return Result(VERIFIED, cond.name, leaves, min_margin, stats=stats, leaf_boxes=boxes)
+
+
+@dataclass
+class LevelResult:
+    """Largest level c with: premise and level_fn <= c => conclusion.
+
+    lower: certified (every point where the premise holds and the conclusion fails has
+    level_fn > lower). upper: level_fn at a re-checked counterexample (or the cap when the
+    condition held on the whole premise up to it). gap = upper - lower. leaf_boxes, when
+    recorded, cover the root box and prove the condition at level `lower`: kind 0 boxes
+    make the premise (with level_fn <= lower) impossible, kind 1 boxes satisfy the conclusion.
+    """
+
+    fn: str
+    lower: float
+    upper: float
+    counterexample: list | None
+    capped: bool
+    stats: Stats
+    iterations: int = 0
+    verifications: int = 0
+    leaves: int = 0
+    min_margin: float = math.inf
+    leaf_boxes: tuple | None = None
+
+    @property
+    def gap(self):
+        return self.upper - self.lower
+
+    def summary(self):
+        return {"fn": self.fn, "lower": self.lower, "upper": self.upper, "gap": self.gap,
+                "counterexample": self.counterexample, "capped": self.capped,
+                "leaves": self.leaves, "time_s": self.stats.total_s, "boxes": self.stats.boxes,
+                "verifications": self.verifications, "stats": self.stats.as_dict()}
+
+
+def _below(v: float) -> float:
+    """A float strictly below v (for a strict certified level)."""
+    return v - (abs(v) * 1e-12 + 1e-300)
+
+
+def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
+                 budget: Budget = Budget(), progress: bool = False, seed: int = 0,
+                 record_leaves: bool = True) -> LevelResult:
+    """Best-first branch and bound for c* = min(cap, inf{fn(x): premise(x), conclusion fails}).
+
+    Boxes are processed in order of their lower bound of `fn`; the smallest lower bound of
+    the open boxes is a certified lower bound of c*, the best counterexample an upper one.
+    Stops when (upper - lower) <= rel_tol * |upper|, when no box is left, or at the budget.
+    """
+    if fn not in cond.functions:
+        raise VerificationError(f"{cond.name}: level function {fn!r} is unknown")
+    t0 = time.perf_counter()
+    stats = Stats()
+    gen = torch.Generator().manual_seed(seed)
+    lo = torch.as_tensor(cond.lo, dtype=torch.float64)[None]
+    hi = torch.as_tensor(cond.hi, dtype=torch.float64)[None]
+    scale = (hi - lo).clamp(min=1e-300)
+    key = torch.full((1,), -math.inf, dtype=torch.float64)  # lower bound of fn on each box
+    upper, best = float(cap), None
+    leaf_lo, leaf_hi, leaf_kind = [], [], []
+    leaves, min_margin, it = 0, math.inf, 0
+    search = cond.with_premise(Limit(fn))  # so that fn is bounded with the rest
+    bar = tqdm(desc=f"level of {fn}", unit="batch", disable=not progress)
+
+    def record(blo, bhi, kind):
+        nonlocal leaves
+        leaves += blo.shape[0]
+        if record_leaves and blo.shape[0]:
+            leaf_lo.append(blo)
+            leaf_hi.append(bhi)
+            leaf_kind.append(torch.full((blo.shape[0],), kind, dtype=torch.int8))
+
+    while lo.shape[0]:
+        lower = min(float(key.min()), upper)
+        if upper - lower <= rel_tol * max(abs(upper), 1e-12):
+            break
+        if time.perf_counter() - t0 > budget.time_s or stats.boxes >= budget.boxes:
+            break
+        it += 1
+        k = min(budget.batch, lo.shape[0])
+        if k < lo.shape[0]:
+            order = torch.topk(key, k, largest=False).indices
+            rest = torch.ones(lo.shape[0], dtype=torch.bool)
+            rest[order] = False
+            blo, bhi = lo[order], hi[order]
+            lo, hi, key = lo[rest], hi[rest], key[rest]
+        else:
+            blo, bhi = lo, hi
+            lo, hi, key = lo[:0], hi[:0], key[:0]
+        stats.boxes += blo.shape[0]
+        t = time.perf_counter()
+        B = _bounds(search, blo, bhi)
+        impossible, holds, margin, dim = _classify(search, B, blo, bhi, scale)
+        bkey = B[fn][0]
+        above = ~impossible & ~holds & (bkey >= upper)
+        if holds.any():
+            min_margin = min(min_margin, float(margin[holds].min()))
+        record(blo[impossible | above], bhi[impossible | above], 0)
+        record(blo[holds], bhi[holds], 1)
+        drop = impossible | holds | above
+        stats.bound_s += time.perf_counter() - t
+        blo, bhi, bkey, dim = blo[~drop], bhi[~drop], bkey[~drop], dim[~drop]
+        if blo.shape[0] == 0:
+            continue
+        t = time.perf_counter()
+        pts = _candidates(blo, bhi, gen)
+        bad, v = _violating(search, pts)
+        if bad.any():
+            cand = pts[bad][torch.argsort(v[fn][bad])]
+            for p in cand[:16].tolist():
+                if cond.violates(p):
+                    val = cond.functions[fn].point(p)
+                    if val < upper:
+                        upper, best = val, p
+                    break
+        stats.search_s += time.perf_counter() - t
+        t = time.perf_counter()
+        keep = bkey < upper
+        record(blo[~keep], bhi[~keep], 0)
+        slo, shi = _split(blo[keep], bhi[keep], dim[keep])
+        lo, hi = torch.cat([lo, slo]), torch.cat([hi, shi])
+        key = torch.cat([key, bkey[keep].repeat(2)])
+        stats.split_s += time.perf_counter() - t
+        bar.update(1)
+        if progress:
+            bar.set_postfix(lower=f"{min(float(key.min()), upper):.6g}", upper=f"{upper:.6g}",
+                            open=lo.shape[0])
+    bar.close()
+    raw = min(float(key.min()) if key.numel() else upper, upper)
+    lower = _below(raw)
+    record(lo, hi, 0)  # every open box has fn >= raw > lower: premise impossible at `lower`
+    stats.total_s = time.perf_counter() - t0
+    boxes = None
+    if record_leaves and leaf_lo:
+        boxes = (torch.cat(leaf_lo).numpy(), torch.cat(leaf_hi).numpy(), torch.cat(leaf_kind).numpy())
+    return LevelResult(fn, lower, upper, best, capped=best is None, stats=stats, iterations=it,
+                       leaves=leaves, min_margin=min_margin, leaf_boxes=boxes)
+
+
+def bisection(cond: Condition, fn: str, lo: float, hi: float, rel_tol: float = 1e-3,
+              budget: Budget = Budget(), progress: bool = False) -> LevelResult:
+    """The paper's method: bisect the level of `fn` in [lo, hi], verifying from scratch at
+    every midpoint (premise + fn <= c). Returns the last verified and first failed levels."""
+    t0 = time.perf_counter()
+    stats = Stats()
+    good, bad, cex, n = lo, hi, None, 0
+    top = verify(cond.with_premise(Limit(fn, hi=hi)), budget, record_leaves=False)
+    n += 1
+    stats.boxes += top.stats.boxes
+    if top.status == VERIFIED:
+        stats.total_s = time.perf_counter() - t0
+        return LevelResult(fn, hi, hi, None, capped=True, stats=stats, verifications=n)
+    cex = top.counterexample
+    while bad - good > rel_tol * max(abs(bad), 1e-12):
+        mid = (good + bad) / 2
+        r = verify(cond.with_premise(Limit(fn, hi=mid)), budget, record_leaves=False)
+        n += 1
+        stats.boxes += r.stats.boxes
+        if r.status == VERIFIED:
+            good = mid
+        else:
+            bad, cex = mid, r.counterexample or cex
+    stats.total_s = time.perf_counter() - t0
+    return LevelResult(fn, good, bad, cex, capped=False, stats=stats, verifications=n)

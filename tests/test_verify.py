@@ -1,0 +1,177 @@
+"""The branch-and-bound engine and the quadratic certificate: known answers, soundness,
+budgets, bad input, and the paper's numbers."""
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+import torch
+
+from safedoa import load_system
+from safedoa.bounds import SymbolicFunction
+from safedoa.quadratic import (c1_closed_form, c2_max, eta, quadratic_certificate,
+                               quadratic_condition)
+from safedoa.values import lyapunov_matrix
+from safedoa.verify import (FALSIFIED, UNKNOWN, VERIFIED, Budget, Condition, Limit,
+                            VerificationError, bisection, level_search, verify)
+
+x, y = sp.symbols("x y")
+S = (x, y)
+
+
+def cond(premise, conclusion, box=((-1, 1), (-1, 1)), **fns):
+    functions = {k: SymbolicFunction(v, S, k) for k, v in fns.items()}
+    lo, hi = np.array(box, float).T
+    return Condition(functions, lo, hi, premise, conclusion)
+
+
+def test_interval_bounds_enclose_values():
+    rng = np.random.default_rng(0)
+    exprs = [x**2 * y - sp.sin(3 * x) * sp.cos(y), sp.exp(x - y) / (2 + x**2), sp.sqrt(1 + x**2) * sp.atan(y),
+             (x - y) ** 3 - sp.tanh(x * y) + sp.Abs(x)]
+    lo = torch.from_numpy(rng.uniform(-3, 1, size=(500, 2)))
+    hi = lo + torch.from_numpy(rng.uniform(0, 2, size=(500, 2)))
+    for e in exprs:
+        f = SymbolicFunction(e, S)
+        L, U = f.bounds(lo, hi)
+        for t in np.linspace(0, 1, 7):
+            for u in np.linspace(0, 1, 7):
+                p = lo + (hi - lo) * torch.tensor([t, u], dtype=torch.float64)
+                v = f(p)
+                assert torch.all((L <= v) & (v <= U)), e
+
+
+def test_true_condition_is_verified():
+    r = verify(cond([], [Limit("r", hi=2.0 + 1e-6)], r=x**2 + y**2))
+    assert r.status == VERIFIED and r.leaves > 0 and r.min_margin >= 0
+    r = verify(cond([Limit("r", 0.5, 0.8)], [Limit("s", hi=1.3, strict=True)], r=x**2 + y**2, s=x + y))
+    assert r.status == VERIFIED  # max of x + y on x^2 + y^2 <= 0.8 is sqrt(1.6) = 1.265
+    lo, hi, kind = r.leaf_boxes
+    assert lo.shape == hi.shape and set(np.unique(kind)) <= {0, 1}
+
+
+def test_false_condition_gives_a_valid_counterexample():
+    c = cond([Limit("r", 0.5, 0.8)], [Limit("s", hi=1.2, strict=True)], r=x**2 + y**2, s=x + y)
+    r = verify(c)
+    assert r.status == FALSIFIED
+    px, py = r.counterexample
+    assert 0.5 <= px**2 + py**2 <= 0.8 and px + py >= 1.2
+    assert c.violates(r.counterexample)
+    r = verify(Condition({"s": SymbolicFunction(sp.sin(x), (x,))}, [-3.0], [3.0], [], [Limit("s", hi=0.99)]))
+    assert r.status == FALSIFIED and math.sin(r.counterexample[0]) > 0.99
+
+
+def test_budget_exhaustion_gives_unknown():
+    # x^2 <= 1 on [-1, 1] holds with zero margin at the ends: outward rounding never closes them
+    c = Condition({"q": SymbolicFunction(x**2, (x,))}, [-1.0], [1.0], [], [Limit("q", hi=1.0)])
+    r = verify(c, Budget(boxes=2000))
+    assert r.status == UNKNOWN and r.open_boxes > 0 and r.reason == "box budget spent"
+    r = verify(c, Budget(time_s=0.0))
+    assert r.status == UNKNOWN and r.reason == "time budget spent"
+
+
+def test_level_search_known_answer():
+    # inf {x^2 + y^2 : x + y >= 1} = 0.5, at (0.5, 0.5)
+    c = cond([], [Limit("s", hi=1.0, strict=True)], box=((-2, 2), (-2, 2)), r=x**2 + y**2, s=x + y)
+    lv = level_search(c, "r", cap=8.0, rel_tol=1e-4)
+    assert lv.lower <= 0.5 <= lv.upper and lv.gap <= 1e-4 * 0.5 + 1e-12
+    assert c.violates(lv.counterexample)
+    at = verify(c.with_premise(Limit("r", hi=lv.lower)))
+    assert at.status == VERIFIED
+    assert verify(c.with_premise(Limit("r", hi=lv.upper * 1.001))).status == FALSIFIED
+    bis = bisection(c, "r", 0.0, 8.0, rel_tol=1e-4)
+    assert bis.lower <= 0.5 <= bis.upper and bis.verifications > 5
+
+
+def test_level_search_leaves_cover_the_box():
+    c = cond([], [Limit("s", hi=1.0, strict=True)], box=((-2, 2), (-2, 2)), r=x**2 + y**2, s=x + y)
+    lv = level_search(c, "r", cap=8.0, rel_tol=1e-3)
+    lo, hi, kind = lv.leaf_boxes
+    assert np.isclose(np.prod(hi - lo, axis=1).sum(), 16.0, rtol=1e-12)  # disjoint cover of X
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(lo=[1.0, 0.0], hi=[0.0, 1.0]), "the box is empty"),
+    (dict(premise=[Limit("nope", hi=1)]), "unknown function 'nope'"),
+    (dict(premise=[Limit("r", hi=float("nan"))]), "NaN level"),
+    (dict(lo=[float("nan"), 0.0]), "must be finite"),
+    (dict(conclusion=[]), "no conclusion"),
+])
+def test_bad_conditions_are_refused(kw, message):
+    args = dict(functions={"r": SymbolicFunction(x**2 + y**2, S)}, lo=[-1.0, -1.0], hi=[1.0, 1.0],
+                premise=[], conclusion=[Limit("r", hi=3)])
+    with pytest.raises(VerificationError, match=message):
+        Condition(**(args | kw))
+
+
+@pytest.fixture(scope="module")
+def vdp_cert():
+    return quadratic_certificate(load_system("van_der_pol"), confirm=True)
+
+
+def test_van_der_pol_quadratic_reproduces_the_paper(vdp_cert):
+    P = vdp_cert.P
+    assert np.allclose([P[0, 0], P[1, 1], 2 * P[0, 1]], [16.3896, 11.4027, -11.1403], atol=1e-4)
+    assert abs(vdp_cert.c2_max - 85.43) < 0.005
+    # the optimum 11.1403 is set by the obstacle: min of V_P over the disc
+    assert 11.1403 * (1 - 0.005) <= vdp_cert.c2 <= 11.1403
+    assert vdp_cert.c2 <= vdp_cert.c2_upper <= 11.1403 * 1.001
+    assert vdp_cert.status == VERIFIED and vdp_cert.c1 >= 1.78  # paper: c1 = 1.78
+
+
+def test_two_machine_quadratic_reproduces_the_paper():
+    cert = quadratic_certificate(load_system("two_machine"))
+    P = cert.P
+    assert np.allclose([P[0, 0], P[1, 1], 2 * P[0, 1]], [21.9377, 33.6321, 21.6816], atol=1e-4)
+    assert 0.8592 * (1 - 0.005) <= cert.c2 <= 0.8592 and cert.c1 >= 0.21
+    assert cert.status == VERIFIED
+
+
+def test_certified_level_is_sound_by_sampling(vdp_cert):
+    """Points with c1 <= V_P <= c2 satisfy the conclusion, by plain evaluation."""
+    system = load_system("van_der_pol")
+    c = quadratic_condition(system, vdp_cert.P, vdp_cert.c1, vdp_cert.eps)
+    rng = np.random.default_rng(1)
+    # sample the annulus in polar coordinates of the ellipse
+    L = np.linalg.cholesky(np.linalg.inv(vdp_cert.P))
+    theta = rng.uniform(0, 2 * np.pi, 20000)
+    rad = np.sqrt(rng.uniform(vdp_cert.c1, vdp_cert.c2, 20000))
+    pts = (L @ np.stack([np.cos(theta), np.sin(theta)]) * rad).T
+    xt = torch.from_numpy(pts)
+    assert torch.all(c.functions["dV"](xt) <= -vdp_cert.eps)
+    assert torch.all(system.g_torch(xt) < 1)
+
+
+def test_above_the_optimum_is_falsified_with_a_point_in_the_obstacle(vdp_cert):
+    system = load_system("van_der_pol")
+    c = quadratic_condition(system, vdp_cert.P, vdp_cert.c1, vdp_cert.eps)
+    r = verify(c.with_premise(Limit("V", hi=11.2)))
+    assert r.status == FALSIFIED and system.g_point(r.counterexample) >= 1
+    p = np.array(r.counterexample)
+    assert vdp_cert.c1 <= p @ vdp_cert.P @ p <= 11.2
+
+
+def test_c1_closed_form_holds_by_sampling(vdp_cert):
+    """V_P < c1 implies x in B and V_P(f(x)) - V_P(x) <= -eps |x|^2 (Section IX-A)."""
+    system = load_system("van_der_pol")
+    P, R = vdp_cert.P, np.array(vdp_cert.B_radius)
+    c1, a1, a2 = c1_closed_form(P, system.A, eta(system, R), R)
+    assert np.isclose(c1, vdp_cert.c1)
+    rng = np.random.default_rng(2)
+    L = np.linalg.cholesky(np.linalg.inv(P))
+    theta = rng.uniform(0, 2 * np.pi, 20000)
+    rad = np.sqrt(rng.uniform(0, c1, 20000))
+    pts = (L @ np.stack([np.cos(theta), np.sin(theta)]) * rad).T
+    assert np.all(np.abs(pts) <= R)
+    fx = system.f_torch(torch.from_numpy(pts)).numpy()
+    dV = np.einsum("bi,ij,bj->b", fx, P, fx) - np.einsum("bi,ij,bj->b", pts, P, pts)
+    assert np.all(dV <= -1e-3 * (pts**2).sum(1))
+    assert system.g_torch(torch.from_numpy(R[None])).item() < 1  # a corner of B is safe
+
+
+def test_c2_max_remark():
+    P = lyapunov_matrix(load_system("van_der_pol").A)
+    c = c2_max(P, np.array([-2.5, -3.5]), np.array([2.5, 3.5]))
+    # the ellipse {V_P <= c} touches the box: its extent along x_i is sqrt(c (P^-1)_ii)
+    ext = np.sqrt(c * np.diag(np.linalg.inv(P)))
+    assert np.isclose(min(2.5 - ext[0], 3.5 - ext[1]), 0, atol=1e-12)
