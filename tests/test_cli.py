@@ -31,3 +31,20 @@ def test_doa_errors_are_clear():
     assert out.returncode == 2 and "unknown system 'nonexistent'" in out.stderr
     out = run("doa", "power_4d", "--grid", "1000")
     assert out.returncode == 2 and "more than" in out.stderr
+
+
+def test_quadratic_json_and_user_system(user_system_file):
+    out = run("quadratic", "van_der_pol", "--json")
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert {"P", "c1", "c2_max", "c2", "eps", "time_s"} <= set(r)
+    assert r["status"] == "verified" and 11.0846 <= r["c2"] <= 11.1403
+    out = run("quadratic", f"{user_system_file}:mine", "--json", "--method", "bisection")
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert r["status"] == "verified" and r["c1"] < r["c2"] <= r["c2_max"]
+
+
+def test_quadratic_bad_method():
+    out = run("quadratic", "van_der_pol", "--method", "newton")
+    assert out.returncode == 2 and "invalid choice: 'newton'" in out.stderr
