@@ -1,5 +1,9 @@
 """Rigorous bounds of scalar functions over batches of boxes.
 
+Rounding: +, - and * are rounded outward by one ulp (two for a product with a constant,
+whose float differs from the exact constant by half an ulp); powers, constants and the
+elementary functions by a relative 1e-15 plus 1e-300.
+
 A *bounded function* is what the verifier needs of every quantity it reasons about
 (V_P(x), V_P(f(x)) - V_P(x), g_j(x), f_i(x), ...): three evaluations on a batch.
 
@@ -8,9 +12,7 @@ A *bounded function* is what the verifier needs of every quantity it reasons abo
     fn.point(x)      plain float64 value at one point (the re-check of counterexamples)
 
 `SymbolicFunction` implements them for a sympy expression, with interval arithmetic
-(`IntervalOps`, rounded outward by a relative 1e-15 plus 1e-300 after every operation, which
-covers float64 rounding of +, -, *, / and the few-ulp error of the elementary functions)
-intersected with the mean-value form F(X) in F(c) + sum_i dF/dx_i(X) [x_i - c_i], whose
+(`IntervalOps`, rounded outward after every operation) intersected with the mean-value form F(X) in F(c) + sum_i dF/dx_i(X) [x_i - c_i], whose
 overestimation shrinks quadratically with the box width.
 """
 from __future__ import annotations
@@ -27,15 +29,30 @@ REL = 1e-15  # outward rounding, relative
 ABS = 1e-300  # outward rounding, absolute
 
 
-def _out(lo, hi):
-    """Round an enclosure outward."""
-    return lo - (lo.abs() * REL + ABS), hi + (hi.abs() * REL + ABS)
+def _out(lo, hi, rel=REL):
+    """Round an enclosure outward by a relative `rel` (elementary functions, powers)."""
+    return lo - (lo.abs() * rel + ABS), hi + (hi.abs() * rel + ABS)
+
+
+_NEG, _POS = torch.tensor(-math.inf, dtype=torch.float64), torch.tensor(math.inf, dtype=torch.float64)
+
+
+def _ulp(lo, hi, k: int = 1):
+    """Round outward by k units in the last place: covers k correctly rounded operations
+    (IEEE +, -, * round to nearest, an error of at most half an ulp each)."""
+    for _ in range(k):
+        lo, hi = torch.nextafter(lo, _NEG.to(lo.dtype)), torch.nextafter(hi, _POS.to(hi.dtype))
+    return lo, hi
 
 
 @dataclass(frozen=True)
 class Interval:
+    """A batch of intervals [lo, hi]; `value` is set for a constant (the float it stands for,
+    itself within a relative REL of the exact constant)."""
+
     lo: torch.Tensor
     hi: torch.Tensor
+    value: float | None = None
 
 
 class IntervalOps:
@@ -43,15 +60,23 @@ class IntervalOps:
 
     def const(self, value, like):
         v = torch.full_like(like.lo, value)
-        return Interval(*_out(v, v))
+        return Interval(*_out(v, v), value=float(value))
 
     def add(self, a, b):
-        return Interval(*_out(a.lo + b.lo, a.hi + b.hi))
+        return Interval(*_ulp(a.lo + b.lo, a.hi + b.hi))
 
     def mul(self, a, b):
+        if b.value is not None:
+            a, b = b, a
+        if a.value is not None:  # constant times interval: two products, not four
+            c = a.value
+            if c == 0:
+                return a
+            lo, hi = (c * b.lo, c * b.hi) if c >= 0 else (c * b.hi, c * b.lo)
+            return Interval(*_ulp(lo, hi, 2))  # the rounding of c and of the product
         p = torch.stack([a.lo * b.lo, a.lo * b.hi, a.hi * b.lo, a.hi * b.hi])
         p = torch.nan_to_num(p, nan=0.0)  # 0 * inf
-        return Interval(*_out(p.amin(0), p.amax(0)))
+        return Interval(*_ulp(p.amin(0), p.amax(0)))
 
     def pow_int(self, a, k):
         if k == 0:
@@ -172,19 +197,19 @@ class SymbolicFunction:
     def bounds_and_widths(self, lo, hi):
         """(L, U, widths): the enclosure and, per coordinate, the width that coordinate adds
         to the mean-value form (batch, n), which tells the verifier where to split."""
-        L, U = self.natural(lo, hi)
-        widths = torch.zeros_like(lo)
-        if not self.grad:
-            return L, U, widths
-        c = (lo + hi) / 2
-        mL, mU = self.natural(c, c)
         env = {s: Interval(lo[:, i], hi[:, i]) for i, s in enumerate(self.states)}
         like = Interval(lo[:, 0], hi[:, 0])
-        for i, gexpr in enumerate(self.grad):
-            if gexpr == 0:
+        widths = torch.zeros_like(lo)
+        if not self.grad:
+            iv = evaluate(self.expr, env, INTERVAL, like=like)
+            return iv.lo, iv.hi, widths
+        F, *G = evaluate([self.expr, *self.grad], env, INTERVAL, like=like)  # one shared walk
+        c = (lo + hi) / 2
+        mL, mU = self.natural(c, c)
+        for i, d in enumerate(G):
+            if self.grad[i] == 0:
                 continue
-            d = evaluate(gexpr, env, INTERVAL, like=like)
             term = INTERVAL.mul(d, Interval(lo[:, i] - c[:, i], hi[:, i] - c[:, i]))
             mL, mU = _out(mL + term.lo, mU + term.hi)
             widths[:, i] = term.hi - term.lo
-        return torch.maximum(L, mL), torch.minimum(U, mU), widths
+        return torch.maximum(F.lo, mL), torch.minimum(F.hi, mU), widths

@@ -57,11 +57,12 @@ def check_supported(expr: sp.Expr, where: str) -> None:
         )
 
 
-def evaluate(expr: sp.Expr, env: dict, ops, like=None):
+def evaluate(expr, env: dict, ops, like=None):
     """Evaluate `expr` with the symbols bound by `env`, using the arithmetic of `ops`.
 
+    `expr` is one sympy expression or a list of them (evaluated together: sub-expressions
+    shared between them, as between a function and its gradient, are evaluated once).
     `like` is a value used to shape constants (for tensors: a batch of the right size).
-    Shared sub-expressions are evaluated once.
     """
     cache: dict = {}
 
@@ -95,6 +96,8 @@ def evaluate(expr: sp.Expr, env: dict, ops, like=None):
         cache[node] = out
         return out
 
+    if isinstance(expr, (list, tuple)):
+        return [ev(e) for e in expr]
     return ev(expr)
 
 
