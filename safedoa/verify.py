@@ -245,6 +245,33 @@ def _candidates(lo, hi, gen):
     return torch.cat([centre, rand])
 
 
+def _root(cond: Condition):
+    """The root box as a batch of one, and the side lengths used to compare widths."""
+    lo = torch.as_tensor(cond.lo, dtype=torch.float64)[None]
+    hi = torch.as_tensor(cond.hi, dtype=torch.float64)[None]
+    return lo, hi, (hi - lo).clamp(min=1e-300)
+
+
+class _Leaves:
+    """Closed boxes: kind 0 (premise impossible) or 1 (conclusion holds)."""
+
+    def __init__(self, keep: bool):
+        self.keep, self.count, self.lo, self.hi, self.kind = keep, 0, [], [], []
+
+    def add(self, lo, hi, kind):
+        self.count += lo.shape[0]
+        if self.keep and lo.shape[0]:
+            self.lo.append(lo)
+            self.hi.append(hi)
+            self.kind.append(kind.to(torch.int8) if torch.is_tensor(kind)
+                             else torch.full((lo.shape[0],), kind, dtype=torch.int8))
+
+    def arrays(self):
+        if not (self.keep and self.lo):
+            return None
+        return torch.cat(self.lo).numpy(), torch.cat(self.hi).numpy(), torch.cat(self.kind).numpy()
+
+
 def _confirm(cond, pts, mask):
     """First point of `pts[mask]` that the plain float64 re-check confirms, or None."""
     for p in pts[mask][:64].tolist():
@@ -260,11 +287,9 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
     t0 = time.perf_counter()
     stats = Stats()
     gen = torch.Generator().manual_seed(seed)
-    lo = torch.as_tensor(cond.lo, dtype=torch.float64)[None]
-    hi = torch.as_tensor(cond.hi, dtype=torch.float64)[None]
-    scale = (hi - lo).clamp(min=1e-300)
+    lo, hi, scale = _root(cond)
     queue_lo, queue_hi = [lo], [hi]
-    leaves, leaf_lo, leaf_hi, leaf_kind = 0, [], [], []
+    leaves = _Leaves(record_leaves)
     min_margin = math.inf
     bar = tqdm(desc=cond.name, unit="box", disable=not progress)
     try:
@@ -279,7 +304,7 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
                 open_n = lo.shape[0] + sum(q.shape[0] for q in queue_lo)
                 reason = "time budget spent" if elapsed > budget.time_s else "box budget spent"
                 stats.total_s = time.perf_counter() - t0
-                return Result(UNKNOWN, cond.name, leaves, min_margin, open_boxes=open_n,
+                return Result(UNKNOWN, cond.name, leaves.count, min_margin, open_boxes=open_n,
                               reason=reason, stats=stats)
             stats.boxes += lo.shape[0]
             stats.batches += 1
@@ -290,11 +315,7 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
             closed = impossible | holds
             if holds.any():
                 min_margin = min(min_margin, float(margin[holds].min()))
-            leaves += int(closed.sum())
-            if record_leaves and closed.any():
-                leaf_lo.append(lo[closed])
-                leaf_hi.append(hi[closed])
-                leaf_kind.append(holds[closed].to(torch.int8))
+            leaves.add(lo[closed], hi[closed], holds[closed])
             lo, hi, dim = lo[~closed], hi[~closed], dim[~closed]
             bar.update(int(closed.sum()))
             if lo.shape[0] == 0:
@@ -307,7 +328,7 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
                 p = _confirm(cond, pts, bad)
                 if p is not None:
                     stats.total_s = time.perf_counter() - t0
-                    return Result(FALSIFIED, cond.name, leaves, min_margin, counterexample=p,
+                    return Result(FALSIFIED, cond.name, leaves.count, min_margin, counterexample=p,
                                   values=cond.point_values(p), stats=stats)
             t = time.perf_counter()
             slo, shi = _split(lo, hi, dim)
@@ -317,10 +338,7 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
     finally:
         bar.close()
     stats.total_s = time.perf_counter() - t0
-    boxes = None
-    if record_leaves and leaf_lo:
-        boxes = (torch.cat(leaf_lo).numpy(), torch.cat(leaf_hi).numpy(), torch.cat(leaf_kind).numpy())
-    return Result(VERIFIED, cond.name, leaves, min_margin, stats=stats, leaf_boxes=boxes)
+    return Result(VERIFIED, cond.name, leaves.count, min_margin, stats=stats, leaf_boxes=leaves.arrays())
 
 
 @dataclass
@@ -376,23 +394,14 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     t0 = time.perf_counter()
     stats = Stats()
     gen = torch.Generator().manual_seed(seed)
-    lo = torch.as_tensor(cond.lo, dtype=torch.float64)[None]
-    hi = torch.as_tensor(cond.hi, dtype=torch.float64)[None]
-    scale = (hi - lo).clamp(min=1e-300)
+    lo, hi, scale = _root(cond)
     key = torch.full((1,), -math.inf, dtype=torch.float64)  # lower bound of fn on each box
     upper, best = float(cap), None
-    leaf_lo, leaf_hi, leaf_kind = [], [], []
-    leaves, min_margin, it = 0, math.inf, 0
+    leaves = _Leaves(record_leaves)
+    record = leaves.add
+    min_margin, it = math.inf, 0
     search = cond.with_premise(Limit(fn))  # so that fn is bounded with the rest
     bar = tqdm(desc=f"level of {fn}", unit="batch", disable=not progress)
-
-    def record(blo, bhi, kind):
-        nonlocal leaves
-        leaves += blo.shape[0]
-        if record_leaves and blo.shape[0]:
-            leaf_lo.append(blo)
-            leaf_hi.append(bhi)
-            leaf_kind.append(torch.full((blo.shape[0],), kind, dtype=torch.int8))
 
     while lo.shape[0]:
         lower = min(float(key.min()), upper)
@@ -454,11 +463,8 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     lower = _below(raw)
     record(lo, hi, 0)  # every open box has fn >= raw > lower: premise impossible at `lower`
     stats.total_s = time.perf_counter() - t0
-    boxes = None
-    if record_leaves and leaf_lo:
-        boxes = (torch.cat(leaf_lo).numpy(), torch.cat(leaf_hi).numpy(), torch.cat(leaf_kind).numpy())
     return LevelResult(fn, lower, upper, best, capped=best is None, stats=stats, iterations=it,
-                       leaves=leaves, min_margin=min_margin, leaf_boxes=boxes)
+                       leaves=leaves.count, min_margin=min_margin, leaf_boxes=leaves.arrays())
 
 
 def bisection(cond: Condition, fn: str, lo: float, hi: float, rel_tol: float = 1e-3,
