@@ -151,6 +151,12 @@ class IntervalOps:
 INTERVAL = IntervalOps()
 
 
+def interval_extension(expr, states, lo: torch.Tensor, hi: torch.Tensor) -> Interval:
+    """Natural interval extension of a sympy expression on each of the boxes [lo, hi]."""
+    env = {s: Interval(lo[:, i], hi[:, i]) for i, s in enumerate(states)}
+    return evaluate(expr, env, INTERVAL, like=Interval(lo[:, 0], hi[:, 0]))
+
+
 @dataclass(frozen=True, eq=False)
 class SymbolicFunction:
     """A scalar sympy expression in `states`, evaluated, bounded and re-checked.
@@ -186,8 +192,7 @@ class SymbolicFunction:
         return float(evaluate(self.expr, env, FLOAT))
 
     def natural(self, lo: torch.Tensor, hi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        env = {s: Interval(lo[:, i], hi[:, i]) for i, s in enumerate(self.states)}
-        iv = evaluate(self.expr, env, INTERVAL, like=Interval(lo[:, 0], hi[:, 0]))
+        iv = interval_extension(self.expr, self.states, lo, hi)
         return iv.lo, iv.hi
 
     def bounds(self, lo: torch.Tensor, hi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -197,13 +202,10 @@ class SymbolicFunction:
     def bounds_and_widths(self, lo, hi):
         """(L, U, widths): the enclosure and, per coordinate, the width that coordinate adds
         to the mean-value form (batch, n), which tells the verifier where to split."""
-        env = {s: Interval(lo[:, i], hi[:, i]) for i, s in enumerate(self.states)}
-        like = Interval(lo[:, 0], hi[:, 0])
         widths = torch.zeros_like(lo)
         if not self.grad:
-            iv = evaluate(self.expr, env, INTERVAL, like=like)
-            return iv.lo, iv.hi, widths
-        F, *G = evaluate([self.expr, *self.grad], env, INTERVAL, like=like)  # one shared walk
+            return *self.natural(lo, hi), widths
+        F, *G = interval_extension([self.expr, *self.grad], self.states, lo, hi)  # one shared walk
         c = (lo + hi) / 2
         mL, mU = self.natural(c, c)
         for i, d in enumerate(G):

@@ -28,8 +28,7 @@ import scipy.linalg
 import sympy as sp
 import torch
 
-from .bounds import INTERVAL, Interval, SymbolicFunction
-from .symbolic import evaluate
+from .bounds import Interval, SymbolicFunction, interval_extension
 from .systems import System
 from .values import lyapunov_matrix
 from .verify import VERIFIED, Budget, Condition, Limit, bisection, level_search, verify
@@ -55,21 +54,12 @@ def _sub_boxes(R: np.ndarray, per_axis: int):
     return lo, hi
 
 
-def _interval_max(expr, states, lo, hi) -> float:
-    """Rigorous upper bound of expr over the union of the boxes (natural interval extension)."""
-    env = {s: Interval(lo[:, i], hi[:, i]) for i, s in enumerate(states)}
-    iv = evaluate(sp.sympify(expr), env, INTERVAL, like=Interval(lo[:, 0], hi[:, 0]))
-    return float(iv.hi.max())
-
-
-def _interval_absmax(expr, states, lo, hi) -> float:
-    env = {s: Interval(lo[:, i], hi[:, i]) for i, s in enumerate(states)}
-    iv = evaluate(sp.sympify(expr), env, INTERVAL, like=Interval(lo[:, 0], hi[:, 0]))
-    return float(torch.maximum(iv.lo.abs(), iv.hi.abs()).max())
-
-
 def _per_axis(n: int) -> int:
     return {1: 256, 2: 48, 3: 14, 4: 7}.get(n, 3)
+
+
+def _abs_max(iv: Interval) -> float:
+    return float(torch.maximum(iv.lo.abs(), iv.hi.abs()).max())
 
 
 def eta(system: System, R: np.ndarray) -> np.ndarray:
@@ -77,7 +67,7 @@ def eta(system: System, R: np.ndarray) -> np.ndarray:
     lo, hi = _sub_boxes(R, _per_axis(system.n))
     out = []
     for H in system.hessians:
-        M = np.array([[_interval_absmax(H[j, k], system.states, lo, hi) if H[j, k] != 0 else 0.0
+        M = np.array([[_abs_max(interval_extension(H[j, k], system.states, lo, hi)) if H[j, k] != 0 else 0.0
                        for k in range(system.n)] for j in range(system.n)])
         out.append(np.linalg.norm(M, 2))
     return np.array(out)
@@ -88,7 +78,7 @@ def box_is_safe(system: System, R: np.ndarray) -> bool:
     if not system.g:
         return True
     lo, hi = _sub_boxes(R, _per_axis(system.n))
-    return all(_interval_max(gj, system.states, lo, hi) < 1 for gj in system.g)
+    return all(float(interval_extension(gj, system.states, lo, hi).hi.max()) < 1 for gj in system.g)
 
 
 def c1_closed_form(P: np.ndarray, A: np.ndarray, eta_B: np.ndarray, R: np.ndarray,

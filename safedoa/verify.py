@@ -272,9 +272,9 @@ class _Leaves:
         return torch.cat(self.lo).numpy(), torch.cat(self.hi).numpy(), torch.cat(self.kind).numpy()
 
 
-def _confirm(cond, pts, mask):
-    """First point of `pts[mask]` that the plain float64 re-check confirms, or None."""
-    for p in pts[mask][:64].tolist():
+def _confirm(cond, pts, limit: int = 64):
+    """First of the first `limit` points that the plain float64 re-check confirms, or None."""
+    for p in pts[:limit].tolist():
         if cond.violates(p):
             return p
     return None
@@ -325,7 +325,7 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
             bad, _ = _violating(cond, pts)
             stats.search_s += time.perf_counter() - t
             if bad.any():
-                p = _confirm(cond, pts, bad)
+                p = _confirm(cond, pts[bad])
                 if p is not None:
                     stats.total_s = time.perf_counter() - t0
                     return Result(FALSIFIED, cond.name, leaves.count, min_margin, counterexample=p,
@@ -421,6 +421,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
             blo, bhi = lo, hi
             lo, hi, key = lo[:0], hi[:0], key[:0]
         stats.boxes += blo.shape[0]
+        stats.batches += 1
         t = time.perf_counter()
         B = _bounds(search, blo, bhi)
         impossible, holds, margin, dim = _classify(search, B, blo, bhi, scale)
@@ -439,13 +440,9 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         pts = _candidates(blo, bhi, gen)
         bad, v = _violating(search, pts)
         if bad.any():
-            cand = pts[bad][torch.argsort(v[fn][bad])]
-            for p in cand[:16].tolist():
-                if cond.violates(p):
-                    val = cond.functions[fn].point(p)
-                    if val < upper:
-                        upper, best = val, p
-                    break
+            p = _confirm(cond, pts[bad][torch.argsort(v[fn][bad])], limit=16)  # lowest fn first
+            if p is not None and cond.functions[fn].point(p) < upper:
+                upper, best = cond.functions[fn].point(p), p
         stats.search_s += time.perf_counter() - t
         t = time.perf_counter()
         keep = bkey < upper
