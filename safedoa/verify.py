@@ -188,6 +188,26 @@ def _bounds(cond: Condition, lo, hi, names=None):
     return out
 
 
+def _assess(cond: Condition, lo, hi, scale):
+    """Bounds and classification of a batch of boxes, in two stages: cheap bounds for all,
+    then, on the boxes they leave undecided, the tight bounds of the functions that have
+    them (`has_tight`, e.g. CROWN for networks), intersected with the cheap ones."""
+    B = _bounds(cond, lo, hi)
+    verdict = _classify(cond, B, lo, hi, scale)
+    tight = [n for n in B if getattr(cond.functions[n], "has_tight", False)]
+    undecided = ~(verdict[0] | verdict[1])
+    if tight and undecided.any():
+        idx = undecided.nonzero()[:, 0]
+        for n in tight:
+            L, U, w = B[n]
+            tL, tU, tw = cond.functions[n].bounds_and_widths(lo[idx], hi[idx], tight=True)
+            L, U, w = L.clone(), U.clone(), w.clone()
+            L[idx], U[idx], w[idx] = torch.maximum(L[idx], tL), torch.minimum(U[idx], tU), tw
+            B[n] = (L, U, w)
+        verdict = _classify(cond, B, lo, hi, scale)
+    return B, *verdict
+
+
 def _classify(cond: Condition, B, lo, hi, scale):
     """For a batch of boxes: (premise impossible, conclusion holds, margin, split dimension).
 
@@ -309,8 +329,7 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
             stats.boxes += lo.shape[0]
             stats.batches += 1
             t = time.perf_counter()
-            B = _bounds(cond, lo, hi)
-            impossible, holds, margin, dim = _classify(cond, B, lo, hi, scale)
+            _, impossible, holds, margin, dim = _assess(cond, lo, hi, scale)
             stats.bound_s += time.perf_counter() - t
             closed = impossible | holds
             if holds.any():
@@ -423,8 +442,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         stats.boxes += blo.shape[0]
         stats.batches += 1
         t = time.perf_counter()
-        B = _bounds(search, blo, bhi)
-        impossible, holds, margin, dim = _classify(search, B, blo, bhi, scale)
+        B, impossible, holds, margin, dim = _assess(search, blo, bhi, scale)
         bkey = B[fn][0]
         above = ~impossible & ~holds & (bkey >= upper)
         if holds.any():

@@ -1,0 +1,261 @@
+"""Rigorous bounds of W_N(x), W_N(f(x)) and W_N(f(x)) - W_N(x) over batches of boxes.
+
+These are bounded functions for the verifier (same interface as `bounds.SymbolicFunction`:
+`fn(x)`, `fn.point(x)`, `fn.bounds(lo, hi)`, `fn.bounds_and_widths(lo, hi)`). Each enclosure
+is the intersection of
+
+- the natural interval extension: the network evaluated on a box in centre-radius interval
+  arithmetic (for W_N(f(x)), on a rigorous enclosure of f over the box);
+- the mean-value form F(c) + G . [x - c] with G an interval enclosure of the gradient,
+  obtained by back-propagating interval bounds of tanh' = 1 - tanh^2 through the layers and,
+  for the composition, multiplied by the interval Jacobian of f. For the difference
+  W_N(f(x)) - W_N(x) the gradient is taken of the difference, so the two terms cancel;
+- optionally (`crown=True`), CROWN linear bounds of the network on its input box from the
+  `bound-propagation` package (for W_N(x), and for W_N over the enclosure of f(x)).
+
+Rounding. Interval arithmetic here is rounded outward: an affine layer y = W x + b of fan-in
+k adds (k + 3) u (|W| |x| + |b| + radius) to the radius (u = 2^-53, Higham's bound for inner
+products, with room for the rounding of the bound itself), tanh and tanh' are widened by
+1e-15 relative and 4e-15 absolute. CROWN runs in float64 without directed rounding, so its
+bounds are widened by CROWN_MARGIN = 1e-9 (1 + |bound|), many orders above the float64
+error of these networks (about 1e-13 for 2 x 50 tanh layers with weights of order 10).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import sympy as sp
+import torch
+
+from .bounds import REL, SymbolicFunction, interval_extension
+from .network import MLP
+from .symbolic import FLOAT, TORCH, evaluate
+
+U = 2.0**-53
+CROWN_MARGIN = 1e-9
+
+
+def _up(r):
+    return torch.nextafter(r, torch.full_like(r, math.inf))
+
+
+def _cr(lo, hi):
+    """Centre-radius form of [lo, hi] with [lo, hi] inside [c - r, c + r]."""
+    c = (lo + hi) / 2
+    return c, _up(torch.maximum(hi - c, c - lo))
+
+
+def _lohi(c, r):
+    return torch.nextafter(c - r, torch.full_like(c, -math.inf)), torch.nextafter(c + r, torch.full_like(c, math.inf))
+
+
+def _matmul(c, r, W, b=None):
+    """Interval [c - r, c + r] (batch, k) times W^T (k, m), plus b; rounded outward."""
+    Wa = W.abs()
+    zc = c @ W.T
+    zr = r @ Wa.T
+    mag = c.abs() @ Wa.T + zr
+    if b is not None:
+        zc = zc + b
+        mag = mag + b.abs()
+    k = W.shape[1] + 3
+    return zc, _up(zr + k * U * mag * (1 + 8 * U) + 1e-300)
+
+
+def _tanh(lo, hi):
+    tl, th = torch.tanh(lo), torch.tanh(hi)
+    return tl - (tl.abs() * REL + 4e-15), th + (th.abs() * REL + 4e-15)
+
+
+def _dtanh(lo, hi):
+    """Enclosure of tanh'(z) = 1 - tanh(z)^2 for z in [lo, hi]."""
+    far = torch.maximum(lo.abs(), hi.abs())
+    near = torch.where((lo < 0) & (hi > 0), torch.zeros_like(lo), torch.minimum(lo.abs(), hi.abs()))
+    dlo = 1 - torch.tanh(far) ** 2 - 4e-15
+    dhi = 1 - torch.tanh(near) ** 2 + 4e-15
+    return dlo.clamp(min=0), dhi.clamp(max=1)
+
+
+def _imul(al, ah, bl, bh):
+    """Elementwise interval product, rounded outward."""
+    p = torch.stack([al * bl, al * bh, ah * bl, ah * bh])
+    lo, hi = p.amin(0), p.amax(0)
+    return torch.nextafter(lo, torch.full_like(lo, -math.inf)), torch.nextafter(hi, torch.full_like(hi, math.inf))
+
+
+@dataclass(frozen=True, eq=False)
+class _Tensors:
+    """The network's weights as float64 tensors (made once)."""
+
+    W: tuple
+    b: tuple
+
+    @classmethod
+    def of(cls, mlp: MLP):
+        return cls(tuple(torch.from_numpy(W) for W in mlp.weights), tuple(torch.from_numpy(b) for b in mlp.biases))
+
+
+def network_interval(T: _Tensors, lo, hi, gradient: bool = True):
+    """Enclosures of W_N over boxes (lo, hi each (B, n)) and, if asked, of its gradient.
+
+    Returns (L, U, G_lo, G_hi) with G of shape (B, n) (None without `gradient`)."""
+    c, r = _cr(lo, hi)
+    slopes = []
+    for l in range(len(T.W)):
+        zc, zr = _matmul(c, r, T.W[l], T.b[l])
+        if l == len(T.W) - 1:
+            break
+        zl, zh = _lohi(zc, zr)
+        if gradient:
+            slopes.append(_dtanh(zl, zh))
+        c, r = _cr(*_tanh(zl, zh))
+    L, Up = _lohi(zc[:, 0], zr[:, 0])
+    if not gradient:
+        return L, Up, None, None
+    gc = T.W[-1][0].expand(lo.shape[0], -1)
+    gr = torch.zeros_like(gc)
+    for l in range(len(T.W) - 2, -1, -1):
+        gl, gh = _imul(*_lohi(gc, gr), *slopes[l])
+        gc, gr = _matmul(*_cr(gl, gh), T.W[l].T)
+    return L, Up, *_lohi(gc, gr)
+
+
+def crown_bounds(module, lo, hi):
+    """CROWN bounds of a torch network over boxes, from `bound-propagation`, widened by
+    CROWN_MARGIN (1 + |bound|) for float64 rounding."""
+    from bound_propagation import HyperRectangle
+
+    with torch.no_grad():
+        b = module.crown(HyperRectangle(lo, hi)).concretize()
+    L, Up = b.lower[:, 0], b.upper[:, 0]
+    return L - CROWN_MARGIN * (1 + L.abs()), Up + CROWN_MARGIN * (1 + Up.abs())
+
+
+@dataclass(frozen=True, eq=False)
+class NetworkFunction:
+    """One of the scalar functions of the neural certificate (Section IX-B):
+
+    kind "W":  W_N(x);   kind "Wf": W_N(f(x));   kind "dW": W_N(f(x)) - W_N(x).
+
+    `f` (a list of sympy expressions in `states`) is needed for "Wf" and "dW".
+    """
+
+    mlp: MLP
+    kind: str = "W"
+    states: tuple = ()
+    f: tuple = ()
+    crown: bool = True
+    name: str = ""
+    _T: _Tensors = field(init=False, repr=False)
+    _f: tuple = field(init=False, repr=False)
+    _Df: tuple = field(init=False, repr=False)
+    _bound_module: object = field(init=False, repr=False)
+
+    def __post_init__(self):
+        if self.kind not in ("W", "Wf", "dW"):
+            raise ValueError(f"kind must be 'W', 'Wf' or 'dW', got {self.kind!r}")
+        object.__setattr__(self, "states", tuple(self.states))
+        object.__setattr__(self, "f", tuple(sp.sympify(e) for e in self.f))
+        if self.kind != "W" and len(self.f) != self.mlp.n:
+            raise ValueError(f"{self.kind} needs f with {self.mlp.n} components, got {len(self.f)}")
+        object.__setattr__(self, "_T", _Tensors.of(self.mlp))
+        object.__setattr__(self, "_f", tuple(SymbolicFunction(e, self.states, f"f{i}") for i, e in enumerate(self.f)))
+        object.__setattr__(self, "_Df", tuple(tuple(sp.diff(e, s) for s in self.states) for e in self.f))
+        bm = None
+        if self.crown:
+            from bound_propagation import BoundModelFactory
+
+            bm = BoundModelFactory().build(self.mlp.module())
+        object.__setattr__(self, "_bound_module", bm)
+
+    # plain evaluations -------------------------------------------------------------------
+    def _fx(self, x):
+        env = {s: x[:, i] for i, s in enumerate(self.states)}
+        return torch.stack(evaluate(list(self.f), env, TORCH, like=x[:, 0]), 1)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if self.kind == "W":
+            return self.mlp(x)
+        wf = self.mlp(self._fx(x))
+        return wf if self.kind == "Wf" else wf - self.mlp(x)
+
+    def point(self, x) -> float:
+        x = [float(v) for v in x]
+        if self.kind == "W":
+            return self.mlp.point(x)
+        env = dict(zip(self.states, x))
+        fx = [float(evaluate(e, env, FLOAT)) for e in self.f]
+        wf = self.mlp.point(fx)
+        return wf if self.kind == "Wf" else wf - self.mlp.point(x)
+
+    # enclosures --------------------------------------------------------------------------
+    def bounds(self, lo, hi, tight: bool = False):
+        L, U, _ = self.bounds_and_widths(lo, hi, tight)
+        return L, U
+
+    def _net(self, lo, hi, tight, gradient=True):
+        """Network enclosure on boxes, CROWN intersected in when `tight` (and enabled)."""
+        L, Up, gl, gh = network_interval(self._T, lo, hi, gradient)
+        if tight and self._bound_module is not None:
+            cl, cu = crown_bounds(self._bound_module, lo, hi)
+            L, Up = torch.maximum(L, cl), torch.minimum(Up, cu)
+        return L, Up, gl, gh
+
+    def _f_box(self, lo, hi):
+        enc = [fi.bounds(lo, hi) for fi in self._f]
+        return torch.stack([e[0] for e in enc], 1), torch.stack([e[1] for e in enc], 1)
+
+    @property
+    def has_tight(self) -> bool:
+        """Whether `tight=True` adds anything (the verifier asks for it on undecided boxes)."""
+        return self._bound_module is not None
+
+    def bounds_and_widths(self, lo, hi, tight: bool = False):
+        """(L, U, widths); `tight` adds the CROWN bounds (about ten times the cost)."""
+        c = (lo + hi) / 2
+        _, r = _cr(lo, hi)
+        if self.kind == "W":
+            L, Up, gl, gh = self._net(lo, hi, tight)
+            cL, cU, _, _ = network_interval(self._T, c, c, gradient=False)
+        else:
+            yl, yh = self._f_box(lo, hi)
+            fL, fU, wgl, wgh = self._net(yl, yh, tight)
+            # chain rule: grad W_N(f(x)) = grad W_N(f(x)) Df(x), all as intervals
+            Df = interval_extension([d for row in self._Df for d in row], self.states, lo, hi)
+            n = self.mlp.n
+            gl = torch.zeros_like(lo)
+            gh = torch.zeros_like(lo)
+            for i in range(n):  # d/dx_i = sum_j dW/dy_j * df_j/dx_i
+                for j in range(n):
+                    e = Df[j * n + i]
+                    pl, ph = _imul(wgl[:, j], wgh[:, j], e.lo, e.hi)
+                    gl, gh = _add_col(gl, gh, i, pl, ph)
+            fcl, fch = self._f_box(c, c)
+            cL, cU, _, _ = network_interval(self._T, fcl, fch, gradient=False)
+            L, Up = fL, fU
+            if self.kind == "dW":
+                wL, wU, xgl, xgh = self._net(lo, hi, tight)
+                L, Up = _sub(fL, fU, wL, wU)
+                gl, gh = _sub(gl, gh, xgl, xgh)
+                pL, pU, _, _ = network_interval(self._T, c, c, gradient=False)
+                cL, cU = _sub(cL, cU, pL, pU)
+        # mean-value form: F(c) + sum_i G_i [-r_i, r_i]
+        spread = torch.maximum(gl.abs(), gh.abs()) * r
+        widths = 2 * spread
+        s = _up(spread.sum(1) * (1 + 4 * lo.shape[1] * U))
+        mL, mU = torch.nextafter(cL - s, torch.full_like(cL, -math.inf)), torch.nextafter(cU + s, torch.full_like(cU, math.inf))
+        return torch.maximum(L, mL), torch.minimum(Up, mU), widths
+
+
+def _add_col(gl, gh, i, pl, ph):
+    gl, gh = gl.clone(), gh.clone()
+    gl[:, i] = torch.nextafter(gl[:, i] + pl, torch.full_like(pl, -math.inf))
+    gh[:, i] = torch.nextafter(gh[:, i] + ph, torch.full_like(ph, math.inf))
+    return gl, gh
+
+
+def _sub(al, ah, bl, bh):
+    """[al, ah] - [bl, bh], rounded outward."""
+    return (torch.nextafter(al - bh, torch.full_like(al, -math.inf)),
+            torch.nextafter(ah - bl, torch.full_like(ah, math.inf)))
