@@ -35,39 +35,12 @@ from .verify import (VERIFIED, Budget, Condition, LevelResult, Limit, Result, le
                      verify, bisection)
 
 
-@dataclass(frozen=True, eq=False)
-class Negated:
-    """-h for a bounded function h (for maxima found as minima)."""
-
-    fn: object
-    name: str = ""
-
-    def __call__(self, x):
-        return -self.fn(x)
-
-    def point(self, x):
-        return -self.fn.point(x)
-
-    @property
-    def has_tight(self):
-        return getattr(self.fn, "has_tight", False)
-
-    def bounds_and_widths(self, lo, hi, tight: bool = False):
-        L, U, w = self.fn.bounds_and_widths(lo, hi, tight) if tight else self.fn.bounds_and_widths(lo, hi)
-        return -U, -L, w
-
-    def bounds(self, lo, hi):
-        L, U, _ = self.bounds_and_widths(lo, hi)
-        return L, U
-
-
 def functions(system: System, mlp: MLP, P: np.ndarray, crown: bool = True) -> dict:
     """Every scalar function the three conditions refer to, by name."""
     s = system.states
     out = {"W": NetworkFunction(mlp, "W", s, crown=crown, name="W_N(x)"),
            "dW": NetworkFunction(mlp, "dW", s, system.f, crown=crown, name="W_N(f(x)) - W_N(x)"),
            "V": SymbolicFunction(quadratic_form(P, s), s, "V_P(x)")}
-    out["negW"] = Negated(out["W"], "-W_N(x)")
     for j, gj in enumerate(system.g):
         out[f"g{j}"] = SymbolicFunction(gj, s, f"g{j}(x)")
     for i, fi in enumerate(system.f):
@@ -108,68 +81,170 @@ def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float, 
 
 @dataclass
 class NeuralLevels:
-    """Certified levels (all three conditions hold at c2, w1, w2) and how they were found."""
+    """Levels found for (a), (b), (c) and how (`valid`: all three hold at c2, w1, w2)."""
 
     c2: float
     w1: float
     w2: float
     eps: float
-    w2_b: float  # certified upper bound of max{W_N : V_P <= c2}; (b) holds for w2 >= w2_b
-    searches: dict = field(default_factory=dict)  # name -> LevelResult
-    c2_steps: list = field(default_factory=list)
+    c2_b: float  # certified: every x in X with W_N(x) > w2 has V_P(x) > c2_b; (b) holds if c2 <= c2_b
+    c1: float = 0.0
+    searches: dict = field(default_factory=dict)  # name -> LevelResult of the last round
+    rounds: list = field(default_factory=list)
     time_s: float = 0.0
 
     @property
     def valid(self) -> bool:
-        return 0 < self.w1 < self.w2 and self.w2_b <= self.w2
+        return 0 < self.w1 < self.w2 and self.c2 <= self.c2_b and self.c2 > self.c1
 
     def summary(self) -> dict:
-        return {"c2": self.c2, "w1": self.w1, "w2": self.w2, "eps": self.eps, "w2_b": self.w2_b,
-                "valid": self.valid, "c2_steps": self.c2_steps, "time_s": self.time_s,
+        return {"c2": self.c2, "w1": self.w1, "w2": self.w2, "eps": self.eps, "c2_b": self.c2_b,
+                "valid": self.valid, "rounds": self.rounds, "time_s": self.time_s,
                 "searches": {k: v.summary() for k, v in self.searches.items()}}
 
 
-def _max_W(system, fns, c2, rel_tol, budget) -> LevelResult:
-    """Certified upper bound of max{W_N(x) : x in X, V_P(x) <= c2}: -(lower bound of min -W_N)."""
-    never = Condition(fns, system.lo, system.hi, [Limit("V", hi=c2)], [Limit("negW", lo=math.inf)],
-                      name="max W_N on V_P <= c2")
-    cap = -fns["W"].point(np.zeros(system.n))  # 0 is in the premise: min(-W_N) <= -W_N(0)
-    return level_search(never, "negW", cap=cap, rel_tol=rel_tol, budget=budget)
-
-
 def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 0.0,
-                eps: float = 1e-6, rel_tol: float = 1e-3, method: str = "direct",
+                eps: float = 1e-6, tol: float = 1e-3, method: str = "direct",
                 budget: Budget = Budget(), progress: bool = False, crown: bool = True,
-                max_c2_steps: int = 8) -> NeuralLevels:
-    """The largest certified w2 (and w1, c2) for the network (module docstring).
+                max_rounds: int = 6) -> NeuralLevels:
+    """The largest certified levels, by a fixed-point iteration of three level searches:
 
-    `method` "direct" uses level searches; "bisection" finds w1 and w2 by the paper's
-    bisection with restarts (for comparison)."""
+        w1   = sup{w : (a) holds at c2, w}     = inf{W_N(x) : V_P(x) > c2}
+        w2   = sup{w : (c) holds at w1, w}     = inf{W_N(x) : W_N >= w1, (c) fails at x}
+        c2_b = sup{c : (b) holds at c, w2}     = inf{V_P(x) : W_N(x) > w2}
+
+    If c2 <= c2_b all three hold; otherwise c2 <- c2_b and repeat (c2, w1 and w2 only
+    decrease, so this ends, usually in two rounds). Levels of W_N are found to `tol`
+    (absolute; W_N runs from 0 to about 1), c2_b to the relative `tol`.
+
+    `method` "bisection" finds each level by the paper's bisection with restarts instead."""
     if method not in ("direct", "bisection"):
         raise ValueError(f"method must be 'direct' or 'bisection', got {method!r}")
     t0 = time.perf_counter()
     fns = functions(system, mlp, P, crown)
-    steps, searches = [], {}
     top = 1.0 + abs(mlp.point(np.zeros(system.n)))  # W_N is near 1 at the edge of the DOA
-    for _ in range(max_c2_steps):
-        a = condition_a(system, fns, c2)
+    corners = np.array(np.meshgrid(*system.domain, indexing="ij")).reshape(system.n, -1).T
+    cap_V = float(np.max(np.einsum("bi,ij,bj->b", corners, P, corners)))  # max of V_P on X (convex)
+
+    def search(cond, fn, lo, hi, rel, ab):
         if method == "direct":
-            la = level_search(a, "W", cap=top, rel_tol=rel_tol, budget=budget, progress=progress)
-        else:
-            la = bisection(a, "W", 0.0, top, rel_tol=rel_tol, budget=budget, progress=progress)
+            return level_search(cond, fn, cap=hi, rel_tol=rel, abs_tol=ab, budget=budget, progress=progress)
+        return bisection(cond, fn, lo, hi, rel_tol=rel, abs_tol=ab, budget=budget, progress=progress)
+
+    rounds, searches = [], {}
+    for _ in range(max_rounds):
+        la = search(condition_a(system, fns, c2), "W", 0.0, top, 0.0, tol)
         w1 = la.lower
-        mb = _max_W(system, fns, c2, rel_tol, budget)
-        w2_b = -mb.lower
-        c = condition_c(system, fns, w1, eps=eps)
-        if method == "direct":
-            lc = level_search(c, "W", cap=top, rel_tol=rel_tol, budget=budget, progress=progress)
-        else:
-            lc = bisection(c, "W", w1, top, rel_tol=rel_tol, budget=budget, progress=progress)
+        lc = search(condition_c(system, fns, w1, eps=eps), "W", w1, top, 0.0, tol)
         w2 = lc.lower
-        searches = {"a": la, "b": mb, "c": lc}
-        steps.append({"c2": c2, "w1": w1, "w2": w2, "w2_b": w2_b})
-        if w2_b <= w2 and w1 > 0:
+        b = Condition(fns, system.lo, system.hi, [], [Limit("W", hi=w2)], name="(b) as a level of V_P")
+        lb = search(b, "V", 0.0, cap_V, tol, 0.0)
+        searches = {"a": la, "c": lc, "b": lb}
+        rounds.append({"c2": c2, "w1": w1, "w2": w2, "c2_b": lb.lower})
+        if c2 <= lb.lower or w2 <= w1 or lb.lower <= c1:
             break
-        # (b) fails: shrink c2 towards c1 (geometrically)
-        c2 = max(c1, c2 * 0.8) if c2 * 0.8 > c1 else (c1 + c2) / 2
-    return NeuralLevels(c2, w1, w2, eps, w2_b, searches, steps, time.perf_counter() - t0)
+        c2 = lb.lower
+    return NeuralLevels(c2, w1, w2, eps, lb.lower, c1, searches, rounds, time.perf_counter() - t0)
+
+
+# ---- the whole pipeline ----------------------------------------------------------------
+
+def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, grid: int, doa=None) -> dict:
+    """Areas (volumes) on a grid over X of the neural ROA {W_N <= w2}, the quadratic ROA
+    {V_P <= c2} and the true safe DOA, and the share of the DOA each covers. A certified
+    ROA lies inside the DOA; `outside_doa` counts grid points where it does not (0 unless
+    the grid's simulation misclassifies a point)."""
+    from .values import ValueFunctions, grid_axes, grid_points, safe_doa_grid
+
+    if doa is None:
+        doa = safe_doa_grid(ValueFunctions(system), grid)
+    x = grid_points(grid_axes(system, grid))
+    with torch.no_grad():
+        W = mlp(torch.from_numpy(x)).numpy()
+    V = np.einsum("bi,ij,bj->b", x, P, x)
+    inside = doa.inside.ravel()
+    cell = doa.cell_volume
+    neural, quad = W <= w2, V <= c2
+    area = lambda m: float(m.sum()) * cell  # noqa: E731
+    return {"grid": grid, "true_doa": doa.area, "neural_roa": area(neural), "quadratic_roa": area(quad),
+            "neural_coverage": area(neural & inside) / doa.area, "quadratic_coverage": area(quad & inside) / doa.area,
+            "neural_outside_doa": int((neural & ~inside).sum()), "quadratic_outside_doa": int((quad & ~inside).sum())}
+
+
+def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float = 1e-6,
+            quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
+            progress: bool = False) -> tuple[dict, dict]:
+    """Quadratic certificate, neural levels, a final verification of (a), (b), (c) at the
+    levels found (whose leaf boxes are returned for `check`) and the areas on a grid.
+
+    Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...})."""
+    from .quadratic import quadratic_certificate
+
+    t0 = time.perf_counter()
+    q = quadratic_certificate(system, eps=quad_eps, budget=budget, progress=progress)
+    t_q = time.perf_counter()
+    lv = find_levels(system, mlp, q.P, q.c2, q.c1, eps=eps, budget=budget, progress=progress)
+    t_l = time.perf_counter()
+    cert = {"format": "safedoa-certificate/1", "system": system.name,
+            "box": [list(b) for b in system.domain], "model_file": model_file,
+            "network": {"hidden": list(mlp.hidden), "n": mlp.n},
+            "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
+            "c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "c2_b": lv.c2_b, "eps": eps, "levels": lv.summary()}
+    leaves = {}
+    if lv.valid:
+        res = check_levels(system, mlp, q.P, lv.c2, lv.w1, lv.w2, eps=eps, budget=budget, progress=progress)
+        cert["conditions"] = {k: r.summary() for k, r in res.items()}
+        leaves = {k: r.leaf_boxes for k, r in res.items() if r.leaf_boxes is not None}
+        cert["verified"] = all(r.status == VERIFIED for r in res.values())
+    else:
+        cert["conditions"] = {}
+        cert["verified"] = False
+        cert["reason"] = ("no levels satisfy (a), (b), (c) together: condition (c) fails just above w1 "
+                          f"(counterexample {lv.searches['c'].counterexample}); only the quadratic ROA is certified")
+    t_v = time.perf_counter()
+    grid = grid or (401 if system.n <= 2 else 15)
+    cert["areas"] = roa_areas(system, mlp, q.P, lv.c2 if lv.valid else q.c2, lv.w2 if lv.valid else -np.inf, grid)
+    cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
+                     "areas_s": time.perf_counter() - t_v, "total_s": time.perf_counter() - t0}
+    return cert, leaves
+
+
+def _atomic_write(path: Path, write):
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_certificate(cert: dict, leaves: dict, out) -> Path:
+    """CERT.json plus its leaf boxes in CERT.leaves.npz (hash recorded in the JSON); both
+    written to temporary files and renamed, the leaves first."""
+    import hashlib
+    import io
+    import json
+
+    out = Path(out)
+    cert = dict(cert)
+    if leaves:
+        leaves_path = out.with_name(out.stem + ".leaves.npz")
+        arrays = {}
+        for k, (lo, hi, kind) in leaves.items():
+            arrays |= {f"{k}_lo": lo, f"{k}_hi": hi, f"{k}_kind": kind}
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        _atomic_write(leaves_path, lambda fh: fh.write(buf.getvalue()))
+        cert["leaves_file"] = leaves_path.name
+        cert["leaves_sha256"] = hashlib.sha256(buf.getvalue()).hexdigest()
+    if cert.get("model_file"):
+        cert["model_sha256"] = hashlib.sha256(Path(cert["model_file"]).read_bytes()).hexdigest()
+    text = json.dumps(cert, indent=1, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v))
+    _atomic_write(out, lambda fh: fh.write(text.encode()))
+    return out

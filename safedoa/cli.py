@@ -11,6 +11,7 @@ import sys
 import time
 
 from .systems import REGISTRY, InvalidSystem, load_system
+from .network import ModelFileError
 from .verify import VerificationError
 from .values import ValueFunctions, safe_doa_grid
 
@@ -62,6 +63,167 @@ def _cmd_quadratic(args) -> int:
     return 0 if cert.status == "verified" else 1
 
 
+def _box(system, spec):
+    """--box lo1,hi1,lo2,hi2,...: the system with another verification box X."""
+    if not spec:
+        return system
+    import dataclasses
+
+    try:
+        v = [float(t) for t in spec.split(",")]
+    except ValueError:
+        raise ValueError(f"--box expects numbers lo1,hi1,lo2,hi2,..., got {spec!r}") from None
+    if len(v) != 2 * system.n:
+        raise ValueError(f"--box needs {2 * system.n} numbers for {system.n} states, got {len(v)}")
+    return dataclasses.replace(system, domain=[(v[2 * i], v[2 * i + 1]) for i in range(system.n)])
+
+
+def _network_and_P(system, path):
+    """The network of a model file and P: the file's own P (the authors' files hold one)
+    or the solution of the discrete Lyapunov equation."""
+    import numpy as np
+
+    from .network import load_model
+    from .values import lyapunov_matrix
+
+    mlp = load_model(path, system.n)
+    with np.load(path, allow_pickle=False) as data:
+        P = np.array(data["P"], dtype=float) if "P" in data.files else lyapunov_matrix(system.A)
+    return mlp, P
+
+
+def _cmd_train(args) -> int:
+    from .train import settings_for, train
+
+    system = load_system(args.system)
+    settings = settings_for(system, args.profile).parse(args.set)
+    if args.device:
+        settings = settings.replace(device=args.device)
+    mlp = train(system, settings, seed=args.seed, out=args.out, resume=args.resume, progress=True)
+    h = mlp.metadata["history"][-1]
+    print(f"{system.name}: wrote {args.out} ({'x'.join(map(str, mlp.hidden))} tanh, "
+          f"{settings.epochs} epochs, {mlp.metadata['wall_time_s']:.1f} s; last epoch loss {h['loss']:.3e}, "
+          f"residual {h['residual']:.3e}, data {h['data']:.3e})")
+    return 0
+
+
+def _cmd_evaluate(args) -> int:
+    from .network import load_model
+    from .train import evaluate
+
+    system = _box(load_system(args.system), args.box)
+    result = evaluate(system, load_model(args.model, system.n), grid=args.grid, progress=not args.json)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"{system.name}: Zubov residual mean {result['residual_mean']:.3e}, max {result['residual_max']:.3e}; "
+              f"data RMSE {result['data_rmse']:.3e}; best IoU {result['best_iou']:.4f} at level {result['best_level']:.3f}")
+        for lv, v in result["iou"].items():
+            print(f"  IoU({{W_N < {lv}}}, true safe DOA) = {v:.4f}")
+    return 0
+
+
+def _cmd_verify(args) -> int:
+    from .certificate import check_levels
+    from .verify import Budget
+
+    system = _box(load_system(args.system), args.box)
+    mlp, P = _network_and_P(system, args.weights)
+    start = time.perf_counter()
+    res = check_levels(system, mlp, P, args.c2, args.w1, args.w2, eps=args.eps,
+                       budget=Budget(time_s=args.time_budget), progress=not args.json)
+    out = {"system": system.name, "box": [list(b) for b in system.domain], "c2": args.c2, "w1": args.w1,
+           "w2": args.w2, "eps": args.eps,
+           "conditions": {k: r.summary() for k, r in res.items()}, "time_s": time.perf_counter() - start}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, r in res.items():
+            extra = f" counterexample {r.counterexample} {r.values}" if r.counterexample else ""
+            print(f"({k}) {r.status}: {r.leaves} leaves, {r.stats.total_s:.2f} s{extra}")
+    return 0 if all(r.status == "verified" for r in res.values()) else 1
+
+
+def _cmd_levels(args) -> int:
+    from .certificate import find_levels
+    from .quadratic import quadratic_certificate
+    from .verify import Budget
+
+    system = _box(load_system(args.system), args.box)
+    mlp, P = _network_and_P(system, args.weights)
+    budget = Budget(time_s=args.time_budget)
+    start = time.perf_counter()
+    c2, c1 = args.c2, 0.0
+    if c2 is None:
+        q = quadratic_certificate(system, budget=budget)
+        c2, c1, P = q.c2, q.c1, q.P
+    lv = find_levels(system, mlp, P, c2, c1, eps=args.eps, method=args.method, budget=budget,
+                     progress=not args.json)
+    out = lv.summary() | {"system": system.name, "c1": c1, "time_s": time.perf_counter() - start}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        state = "certified" if lv.valid else "NOT certified"
+        print(f"{system.name}: c2 = {lv.c2:.6g}, w1 = {lv.w1:.6g}, w2 = {lv.w2:.6g} ({state}; "
+              f"(b) holds up to c2 = {lv.c2_b:.6g}), {out['time_s']:.1f} s")
+    return 0 if lv.valid else 1
+
+
+def _cmd_certify(args) -> int:
+    from pathlib import Path
+
+    from .certificate import certify, write_certificate
+    from .network import load_model
+    from .train import settings_for, train
+    from .verify import Budget
+
+    system = _box(load_system(args.system), args.box)
+    out = Path(args.out)
+    if args.model:
+        model = Path(args.model)
+        mlp = load_model(model, system.n)
+    else:
+        model = out.with_name(out.stem + ".model.npz")
+        mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model)
+    cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps,
+                           budget=Budget(time_s=args.time_budget), progress=not args.json)
+    cert["system_spec"] = args.system
+    write_certificate(cert, leaves, out)
+    a = cert["areas"]
+    if args.json:
+        print(json.dumps({k: cert[k] for k in ("system", "c1", "c2", "w1", "w2", "verified", "areas", "times")}))
+    else:
+        print(f"{system.name}: {'VERIFIED' if cert['verified'] else 'not verified'}; c1 = {cert['c1']:.4g}, "
+              f"c2 = {cert['c2']:.6g}, w1 = {cert['w1']:.6g}, w2 = {cert['w2']:.6g}")
+        print(f"  neural ROA {a['neural_roa']:.4g} ({100 * a['neural_coverage']:.1f}% of the safe DOA {a['true_doa']:.4g}), "
+              f"quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}%); "
+              f"{cert['times']['total_s']:.1f} s; wrote {out}")
+    return 0 if cert["verified"] else 1
+
+
+def _cmd_check(args) -> int:
+    from .check import check_certificate
+
+    report = check_certificate(args.certificate, depth=args.depth)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"{args.certificate}: {'VALID' if report['valid'] else 'INVALID'}"
+              + (f" ({report['reason']})" if "reason" in report else ""))
+        for k, r in report["conditions"].items():
+            print(f"  ({k}) {'ok' if r['ok'] else 'FAILS'}: {r['leaves']} leaves" + (f"; {r['reason']}" if "reason" in r else ""))
+    return 0 if report["valid"] else 1
+
+
+def _cmd_plot(args) -> int:
+    from .plots import certificate_figure
+
+    fig = certificate_figure(args.certificate, grid=args.grid)
+    fig.savefig(args.out, dpi=150, bbox_inches="tight")
+    print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -89,6 +251,67 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--confirm", action="store_true", help="verify again from scratch at the found c2")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     sp.set_defaults(run=_cmd_quadratic)
+
+    sp = sub.add_parser("train", help="train W_N on Zubov's equation (Section VIII)")
+    sp.add_argument("system", help="registered name or path/to/file.py:NAME")
+    sp.add_argument("--profile", choices=["quick", "paper"], default="quick")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--out", required=True, help="model file to write (.npz)")
+    sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a setting by name (repeatable), e.g. --set epochs=5 --set hidden=20,20")
+    sp.add_argument("--device", choices=["cpu", "cuda"], help="default: the profile's (cpu)")
+    sp.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
+    sp.set_defaults(run=_cmd_train)
+
+    sp = sub.add_parser("evaluate", help="residual, data error and IoU with the true safe DOA")
+    sp.add_argument("system", help="registered name or path/to/file.py:NAME")
+    sp.add_argument("--model", required=True)
+    sp.add_argument("--grid", type=int, default=201)
+    sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(run=_cmd_evaluate)
+
+    for name, fn, text in (("verify", _cmd_verify, "check conditions (a), (b), (c) at given levels"),
+                           ("levels", _cmd_levels, "the largest certified levels c2, w1, w2")):
+        sp = sub.add_parser(name, help=text)
+        sp.add_argument("system", help="registered name or path/to/file.py:NAME")
+        sp.add_argument("--weights", required=True, help="model file (.npz; its P is used if it has one)")
+        if name == "verify":
+            sp.add_argument("--c2", type=float, required=True)
+            sp.add_argument("--w1", type=float, required=True)
+            sp.add_argument("--w2", type=float, required=True)
+        else:
+            sp.add_argument("--c2", type=float, help="default: the certified quadratic c2")
+            sp.add_argument("--method", choices=["direct", "bisection"], default="direct")
+        sp.add_argument("--eps", type=float, default=1e-6, help="(c): W_N(f(x)) - W_N(x) <= -eps (default 1e-6)")
+        sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+        sp.add_argument("--time-budget", type=float, default=600.0, help="seconds per search (default 600)")
+        sp.add_argument("--json", action="store_true")
+        sp.set_defaults(run=fn)
+
+    sp = sub.add_parser("certify", help="the whole pipeline: train (or load), quadratic, neural levels, JSON")
+    sp.add_argument("system", help="registered name or path/to/file.py:NAME")
+    sp.add_argument("--model", help="model file (.npz); without it a network is trained")
+    sp.add_argument("--profile", choices=["quick", "paper"], default="quick", help="training profile")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--out", required=True, help="certificate to write (CERT.json; leaves in CERT.leaves.npz)")
+    sp.add_argument("--eps", type=float, default=1e-6)
+    sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+    sp.add_argument("--time-budget", type=float, default=600.0)
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(run=_cmd_certify)
+
+    sp = sub.add_parser("check", help="re-validate a certificate independently of the branch and bound")
+    sp.add_argument("certificate")
+    sp.add_argument("--depth", type=int, default=6, help="bisections allowed per leaf (default 6)")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(run=_cmd_check)
+
+    sp = sub.add_parser("plot", help="the paper-style figure of a certificate")
+    sp.add_argument("certificate")
+    sp.add_argument("--out", required=True, help="FIG.png or FIG.pdf")
+    sp.add_argument("--grid", type=int, default=301, help="points per axis of the figure's grid")
+    sp.set_defaults(run=_cmd_plot)
     return p
 
 
@@ -96,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (InvalidSystem, VerificationError, ValueError, FileNotFoundError) as exc:
+    except (InvalidSystem, VerificationError, ModelFileError, ValueError, FileNotFoundError) as exc:
         print(f"safedoa {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

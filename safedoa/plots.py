@@ -59,3 +59,79 @@ def draw_field(ax, axes, Z: np.ndarray, levels=20, cmap="viridis", label=None):
     cf = ax.contourf(axes[0], axes[1], Z.T, levels=levels, cmap=cmap)
     ax.figure.colorbar(cf, ax=ax, label=label)
     return ax
+
+
+def slice_doa(system: System, dims=(0, 1), res: int = 201):
+    """The true safe DOA on the plane of `dims` through the origin, by simulation:
+    (axes, mask of shape (res, res))."""
+    from .values import ValueFunctions
+
+    A, B, pts = _mesh(system, dims, res)
+    sim = ValueFunctions(system).simulate(torch.from_numpy(pts))
+    return [A[:, 0], B[0]], sim.in_doa.numpy().reshape(A.shape)
+
+
+def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int = 201, doa=None):
+    """Phase-plane panel of a certificate: obstacles, true safe DOA (black), quadratic ROA
+    {V_P <= c2} (dashed red), neural ROA {W_N <= w2} (blue) and {W_N <= w1} (thin blue)."""
+    A, B, pts = _mesh(system, dims, res)
+    axes = [A[:, 0], B[0]]
+    with torch.no_grad():
+        Wv = W(torch.from_numpy(pts)).numpy().reshape(A.shape)
+    V = np.einsum("bi,ij,bj->b", pts, P, pts).reshape(A.shape)
+    draw_obstacles(ax, system, dims, res)
+    axes_doa, inside = doa if doa is not None else slice_doa(system, dims, res)
+    draw_region(ax, axes_doa, inside, label="true safe DOA", **TRUE_DOA)
+    draw_region(ax, axes, V <= c2, label=f"quadratic ROA ($V_P \\leq {c2:.4g}$)", colors="r", linestyles="--")
+    if w2 is not None and np.isfinite(w2):
+        draw_region(ax, axes, Wv <= w2, label=f"neural ROA ($W_N \\leq {w2:.4g}$)", colors="b", linewidths=1.8)
+        draw_region(ax, axes, Wv <= w1, colors="b", linewidths=0.6, linestyles=":")
+    label_axes(ax, system, dims)
+    if system.n > 2:
+        ax.set_title("slice through the origin", fontsize=9)
+    ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
+    return ax
+
+
+def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 81, level=None):
+    """W_N over the plane of `dims` (a 3-D Axes), with the level `level` drawn at its height."""
+    A, B, pts = _mesh(system, dims, res)
+    with torch.no_grad():
+        Z = W(torch.from_numpy(pts)).numpy().reshape(A.shape)
+    ax.plot_surface(A, B, Z, cmap="viridis", linewidth=0, antialiased=True, alpha=0.9)
+    if level is not None:
+        ax.contour(A, B, Z, levels=[level], colors="b", offset=level)
+    ax.set_xlabel(f"${system.states[dims[0]]}$".replace("x", "x_"))
+    ax.set_ylabel(f"${system.states[dims[1]]}$".replace("x", "x_"))
+    ax.set_zlabel("$W_N$")
+    return ax
+
+
+def certificate_figure(cert, grid: int = 201):
+    """The paper-style figure of a certificate (CERT.json path or dict): W_N surface, and the
+    phase plane(s) with obstacles, true safe DOA, quadratic and neural ROAs."""
+    import dataclasses
+    import json
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    from .network import load_model
+    from .systems import load_system
+
+    if not isinstance(cert, dict):
+        cert = json.loads(Path(cert).read_text())
+    system = load_system(cert.get("system_spec", cert["system"]))
+    system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
+    mlp = load_model(cert["model_file"], system.n)
+    P = np.array(cert["P"])
+    w2 = cert["w2"] if cert.get("verified") else None
+    planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
+    fig = plt.figure(figsize=(5.2 * (len(planes) + 1), 4.6))
+    ax = fig.add_subplot(1, len(planes) + 1, 1, projection="3d")
+    draw_surface(ax, system, mlp, planes[0], level=w2)
+    ax.set_title(f"$W_N$ ({system.name})", fontsize=10)
+    for i, dims in enumerate(planes):
+        draw_certificate(fig.add_subplot(1, len(planes) + 1, i + 2), system, mlp, P, cert["c2"], cert["w1"], w2, dims, grid)
+    fig.tight_layout()
+    return fig

@@ -401,12 +401,13 @@ def _below(v: float) -> float:
 
 def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
                  budget: Budget = Budget(), progress: bool = False, seed: int = 0,
-                 record_leaves: bool = True) -> LevelResult:
+                 record_leaves: bool = True, abs_tol: float = 0.0) -> LevelResult:
     """Best-first branch and bound for c* = min(cap, inf{fn(x): premise(x), conclusion fails}).
 
     Boxes are processed in order of their lower bound of `fn`; the smallest lower bound of
     the open boxes is a certified lower bound of c*, the best counterexample an upper one.
-    Stops when (upper - lower) <= rel_tol * |upper|, when no box is left, or at the budget.
+    Stops when (upper - lower) <= max(rel_tol * |upper|, abs_tol), when no box is left, or
+    at the budget.
     """
     if fn not in cond.functions:
         raise VerificationError(f"{cond.name}: level function {fn!r} is unknown")
@@ -424,7 +425,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
 
     while lo.shape[0]:
         lower = min(float(key.min()), upper)
-        if upper - lower <= rel_tol * max(abs(upper), 1e-12):
+        if upper - lower <= max(rel_tol * abs(upper), abs_tol, 1e-12):
             break
         if time.perf_counter() - t0 > budget.time_s or stats.boxes >= budget.boxes:
             break
@@ -483,7 +484,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
 
 
 def bisection(cond: Condition, fn: str, lo: float, hi: float, rel_tol: float = 1e-3,
-              budget: Budget = Budget(), progress: bool = False) -> LevelResult:
+              budget: Budget = Budget(), progress: bool = False, abs_tol: float = 0.0) -> LevelResult:
     """The paper's method: bisect the level of `fn` in [lo, hi], verifying from scratch at
     every midpoint (premise + fn <= c). Returns the last verified and first failed levels."""
     t0 = time.perf_counter()
@@ -496,7 +497,7 @@ def bisection(cond: Condition, fn: str, lo: float, hi: float, rel_tol: float = 1
         stats.total_s = time.perf_counter() - t0
         return LevelResult(fn, hi, hi, None, capped=True, stats=stats, verifications=n)
     cex = top.counterexample
-    while bad - good > rel_tol * max(abs(bad), 1e-12):
+    while bad - good > max(rel_tol * abs(bad), abs_tol, 1e-12):
         mid = (good + bad) / 2
         r = verify(cond.with_premise(Limit(fn, hi=mid)), budget, record_leaves=False)
         n += 1

@@ -1,0 +1,356 @@
+"""An independent re-validation of a neural certificate (`safedoa check CERT.json`).
+
+Nothing here uses `safedoa.bounds`, `safedoa.netbounds`, `safedoa.symbolic` or
+`safedoa.verify`: the conditions (a), (b), (c) of Section IX-B are rebuilt from the recorded
+levels, and every leaf box recorded by the branch and bound is re-proved with a separately
+written numpy interval arithmetic (lower/upper arrays, every operation rounded outward by
+`np.nextafter`, elementary functions by 4 ulps), by the natural extension intersected with a
+mean-value form (interval gradients by the chain rule). A leaf the bounds cannot decide is
+bisected in every coordinate, up to `depth` times. Before that, the leaves are checked to
+partition X exactly: descending from X, every node is either a recorded leaf or is split in
+two along a coordinate that separates all the leaves inside it.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import sympy as sp
+
+_INF = np.inf
+
+
+def _dn(a, k=1):
+    for _ in range(k):
+        a = np.nextafter(a, -_INF)
+    return a
+
+
+def _up(a, k=1):
+    for _ in range(k):
+        a = np.nextafter(a, _INF)
+    return a
+
+
+@dataclass
+class I:
+    """A batch of intervals [lo, hi] (numpy arrays)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @staticmethod
+    def const(c, shape):
+        lo, hi = _dn(np.full(shape, float(c))), _up(np.full(shape, float(c)))
+        return I(lo, hi)
+
+    def __add__(self, o):
+        return I(_dn(self.lo + o.lo), _up(self.hi + o.hi))
+
+    def __neg__(self):
+        return I(-self.hi, -self.lo)
+
+    def __sub__(self, o):
+        return self + (-o)
+
+    def __mul__(self, o):
+        p = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
+        p = np.nan_to_num(p, nan=0.0)
+        return I(_dn(p.min(0)), _up(p.max(0)))
+
+    def power(self, k: int):
+        if k < 0:
+            return self.power(-k).recip()
+        out = I(np.ones_like(self.lo), np.ones_like(self.hi))
+        if k % 2 == 0 and k:
+            a = self.abs()
+            for _ in range(k):
+                out = out * a
+            return I(np.maximum(out.lo, 0), out.hi)
+        for _ in range(k):
+            out = out * self
+        return out
+
+    def recip(self):
+        zero = (self.lo <= 0) & (self.hi >= 0)
+        with np.errstate(divide="ignore"):
+            lo = np.where(zero, -_INF, _dn(1 / self.hi))
+            hi = np.where(zero, _INF, _up(1 / self.lo))
+        return I(lo, hi)
+
+    def abs(self):
+        s = (self.lo < 0) & (self.hi > 0)
+        a, b = np.abs(self.lo), np.abs(self.hi)
+        return I(np.where(s, 0.0, np.minimum(a, b)), np.maximum(a, b))
+
+    def mono(self, fn):
+        with np.errstate(invalid="ignore"):
+            return I(_dn(fn(self.lo), 4), _up(fn(self.hi), 4))
+
+    def sincos(self, shift):
+        # sin(x + shift); extrema at pi/2 + 2 k pi (max) and -pi/2 + 2 k pi (min)
+        lo, hi = self.lo + shift, self.hi + shift
+        lo, hi = _dn(lo, 2), _up(hi, 2)
+        a, b = np.sin(lo), np.sin(hi)
+        mn, mx = np.minimum(a, b), np.maximum(a, b)
+        kmax = np.ceil((lo - np.pi / 2) / (2 * np.pi))
+        kmin = np.ceil((lo + np.pi / 2) / (2 * np.pi))
+        wide = hi - lo >= 2 * np.pi
+        mx = np.where(wide | (np.pi / 2 + 2 * np.pi * kmax <= hi), 1.0, _up(mx, 4))
+        mn = np.where(wide | (-np.pi / 2 + 2 * np.pi * kmin <= hi), -1.0, _dn(mn, 4))
+        return I(np.maximum(mn, -1), np.minimum(mx, 1))
+
+
+def _eval(expr, env, shape):
+    """Interval value of a sympy expression (own tree walk)."""
+    if expr.is_Symbol:
+        return env[expr]
+    if expr.is_Number or expr in (sp.pi, sp.E):
+        return I.const(float(expr), shape)
+    args = [_eval(a, env, shape) for a in expr.args] if not isinstance(expr, sp.Pow) else None
+    if isinstance(expr, sp.Add):
+        out = args[0]
+        for a in args[1:]:
+            out = out + a
+        return out
+    if isinstance(expr, sp.Mul):
+        out = args[0]
+        for a in args[1:]:
+            out = out * a
+        return out
+    if isinstance(expr, sp.Pow):
+        base, k = _eval(expr.base, env, shape), expr.exp
+        if k.is_Integer:
+            return base.power(int(k))
+        if k == sp.Rational(1, 2):
+            return base.mono(np.sqrt)
+        if k == -sp.Rational(1, 2):
+            return base.mono(np.sqrt).recip()
+    name = expr.func.__name__
+    if name in ("exp", "log", "tanh", "atan", "sqrt"):
+        return args[0].mono(getattr(np, {"atan": "arctan"}.get(name, name)))
+    if name == "sin":
+        return args[0].sincos(0.0)
+    if name == "cos":
+        return args[0].sincos(np.pi / 2)
+    if name == "Abs":
+        return args[0].abs()
+    raise ValueError(f"check: no interval extension for {name} in {expr}")
+
+
+def _affine(x: I, W, b=None):
+    """W x + b for intervals x (batch, k): centre-radius with an explicit rounding bound."""
+    c, r = (x.lo + x.hi) / 2, _up(np.maximum(x.hi - (x.lo + x.hi) / 2, (x.lo + x.hi) / 2 - x.lo))
+    Wa = np.abs(W)
+    yc, yr = c @ W.T, r @ Wa.T
+    mag = np.abs(c) @ Wa.T + yr
+    if b is not None:
+        yc, mag = yc + b, mag + np.abs(b)
+    err = _up(yr + (W.shape[1] + 4) * 2.0**-52 * mag)
+    return I(_dn(yc - err), _up(yc + err))
+
+
+def net_bounds(weights, biases, x: I):
+    """(value interval (batch,), gradient interval (batch, n)) of the tanh network on boxes."""
+    h, slopes = x, []
+    for l, (W, b) in enumerate(zip(weights, biases)):
+        z = _affine(h, W, b)
+        if l == len(weights) - 1:
+            break
+        t = z.mono(np.tanh)
+        far = np.maximum(np.abs(z.lo), np.abs(z.hi))
+        near = np.where((z.lo < 0) & (z.hi > 0), 0.0, np.minimum(np.abs(z.lo), np.abs(z.hi)))
+        slopes.append(I(np.maximum(_dn(1 - _up(np.tanh(far), 4) ** 2, 4), 0), np.minimum(_up(1 - _dn(np.tanh(near), 4) ** 2, 4), 1)))
+        h = t
+    value = I(z.lo[:, 0], z.hi[:, 0])
+    g = I(np.broadcast_to(weights[-1][0], slopes[-1].lo.shape).copy(), np.broadcast_to(weights[-1][0], slopes[-1].lo.shape).copy())
+    for l in range(len(weights) - 2, -1, -1):
+        g = _affine(g * slopes[l], weights[l].T)
+    return value, g
+
+
+class Checker:
+    """The scalar functions of the conditions, with natural + mean-value interval bounds."""
+
+    def __init__(self, states, f, g, P, weights, biases):
+        self.states, self.f, self.g = states, list(f), list(g)
+        self.W, self.b = weights, biases
+        V = sp.expand((sp.Matrix(states).T * sp.Matrix(P.tolist()) * sp.Matrix(states))[0])
+        self.sym = {"V": V, **{f"g{j}": gj for j, gj in enumerate(g)}, **{f"f{i}": fi for i, fi in enumerate(f)}}
+        self.grad = {k: [sp.diff(e, s) for s in states] for k, e in self.sym.items()}
+        self.Df = [[sp.diff(fi, s) for s in states] for fi in f]
+
+    def _env(self, lo, hi):
+        return {s: I(lo[:, i], hi[:, i]) for i, s in enumerate(self.states)}
+
+    def _mv(self, nat: I, centre: I, grad: list, lo, hi):
+        c = (lo + hi) / 2
+        r = _up(np.maximum(hi - c, c - lo))
+        spread = np.zeros(lo.shape[0])
+        for i, gi in enumerate(grad):
+            spread = _up(spread + _up(np.maximum(np.abs(gi.lo), np.abs(gi.hi)) * r[:, i]))
+        return I(np.maximum(nat.lo, _dn(centre.lo - spread)), np.minimum(nat.hi, _up(centre.hi + spread)))
+
+    def bounds(self, name, lo, hi) -> I:
+        shape = (lo.shape[0],)
+        c = (lo + hi) / 2
+        env, cenv = self._env(lo, hi), self._env(c, c)
+        if name in self.sym:
+            nat = _eval(self.sym[name], env, shape)
+            grad = [_eval(d, env, shape) for d in self.grad[name]]
+            return self._mv(nat, _eval(self.sym[name], cenv, shape), grad, lo, hi)
+        Wx, gx = net_bounds(self.W, self.b, I(lo, hi))
+        Wc, _ = net_bounds(self.W, self.b, I(c, c))
+        if name == "W":
+            return self._mv(Wx, Wc, [I(gx.lo[:, i], gx.hi[:, i]) for i in range(lo.shape[1])], lo, hi)
+        # dW = W(f(x)) - W(x): gradient (grad W)(f(x)) Df(x) - (grad W)(x)
+        fx = [_eval(fi, env, shape) for fi in self.f]
+        fc = [_eval(fi, cenv, shape) for fi in self.f]
+        Wf, gf = net_bounds(self.W, self.b, I(np.stack([v.lo for v in fx], 1), np.stack([v.hi for v in fx], 1)))
+        Wfc, _ = net_bounds(self.W, self.b, I(np.stack([v.lo for v in fc], 1), np.stack([v.hi for v in fc], 1)))
+        grad = []
+        for i in range(lo.shape[1]):
+            gi = -I(gx.lo[:, i], gx.hi[:, i])
+            for j in range(len(self.f)):
+                gi = gi + I(gf.lo[:, j], gf.hi[:, j]) * _eval(self.Df[j][i], env, shape)
+            grad.append(gi)
+        return self._mv(Wf - Wx, Wfc - Wc, grad, lo, hi)
+
+
+def conditions(cert: dict, n_g: int, n: int) -> dict:
+    """(premise, conclusion) per condition: lists of (name, lo, hi, strict), from the
+    recorded levels alone (Section IX-B)."""
+    c2, w1, w2, eps = cert["c2"], cert["w1"], cert["w2"], cert["eps"]
+    box = cert["box"]
+    c = [("dW", -_INF, -eps, False)] + [(f"g{j}", -_INF, 1.0, True) for j in range(n_g)] \
+        + [(f"f{i}", box[i][0], box[i][1], False) for i in range(n)]
+    return {"a": ([("W", -_INF, w1, False)], [("V", -_INF, c2, False)]),
+            "b": ([("V", -_INF, c2, False)], [("W", -_INF, w2, False)]),
+            "c": ([("W", w1, w2, False)], c)}
+
+
+def _holds(iv, lo, hi, strict):
+    return ((iv.lo > lo) & (iv.hi < hi)) if strict else ((iv.lo >= lo) & (iv.hi <= hi))
+
+
+def _impossible(iv, lo, hi, strict):
+    return ((iv.hi <= lo) | (iv.lo >= hi)) if strict else ((iv.hi < lo) | (iv.lo > hi))
+
+
+def partition_error(lo, hi, root_lo, root_hi, max_depth: int = 200) -> str | None:
+    """None if the boxes (lo, hi) partition [root_lo, root_hi] exactly, else what is wrong."""
+    if np.any(lo < root_lo) or np.any(hi > root_hi) or np.any(lo >= hi):
+        return "a leaf box lies outside X or is empty"
+    nodes = [(root_lo.copy(), root_hi.copy(), np.arange(len(lo)))]
+    for _ in range(max_depth * len(root_lo)):
+        if not nodes:
+            return None
+        nxt = []
+        for nlo, nhi, idx in nodes:
+            if len(idx) == 0:
+                return f"no leaf covers the box {nlo.tolist()} .. {nhi.tolist()}"
+            exact = np.all(lo[idx] == nlo, 1) & np.all(hi[idx] == nhi, 1)
+            if exact.any():
+                if len(idx) > 1:
+                    return f"leaves overlap in the box {nlo.tolist()} .. {nhi.tolist()}"
+                continue
+            for d in range(len(nlo)):
+                mid = (nlo[d] + nhi[d]) / 2
+                left, right = hi[idx, d] <= mid, lo[idx, d] >= mid
+                if np.all(left | right):
+                    h1, l2 = nhi.copy(), nlo.copy()
+                    h1[d], l2[d] = mid, mid
+                    nxt += [(nlo, h1, idx[left]), (l2, nhi, idx[right])]
+                    break
+            else:
+                return f"leaves inside {nlo.tolist()} .. {nhi.tolist()} are not a bisection of it"
+        nodes = nxt
+    return "partition deeper than the check allows"
+
+
+def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 6, chunk: int = 4096):
+    """Re-prove "premise impossible or conclusion holds" on every box; returns the index
+    of the first leaf that could not be re-proved, or None."""
+    n = lo.shape[1]
+    for s in range(0, len(lo), chunk):
+        blo, bhi, owner = lo[s:s + chunk], hi[s:s + chunk], np.arange(s, min(s + chunk, len(lo)))
+        for level in range(depth + 1):
+            cache = {}
+            get = lambda name: cache.setdefault(name, checker.bounds(name, blo, bhi))  # noqa: E731
+            imp = np.zeros(len(blo), bool)
+            for name, a, b, strict in premise:
+                imp |= _impossible(get(name), a, b, strict)
+            ok = imp.copy()
+            rest = ~imp
+            if rest.any():
+                hold = np.ones(len(blo), bool)
+                for name, a, b, strict in conclusion:
+                    hold &= _holds(get(name), a, b, strict)
+                ok |= hold
+            if ok.all():
+                break
+            if level == depth:
+                return int(owner[~ok][0])
+            blo, bhi, owner = blo[~ok], bhi[~ok], owner[~ok]
+            for d in range(n):  # bisect every coordinate
+                mid = (blo[:, d] + bhi[:, d]) / 2
+                l2, h1 = blo.copy(), bhi.copy()
+                l2[:, d], h1[:, d] = mid, mid
+                blo, bhi, owner = np.concatenate([blo, l2]), np.concatenate([h1, bhi]), np.concatenate([owner, owner])
+    return None
+
+
+def sha256(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def check_certificate(cert_path, depth: int = 6) -> dict:
+    """Re-validate CERT.json: hashes of the model and leaf files, the partition of X by the
+    leaves of each condition, and each leaf. Returns {"valid": bool, "conditions": {...}}."""
+    from .network import load_model
+    from .systems import load_system
+
+    cert_path = Path(cert_path)
+    cert = json.loads(cert_path.read_text())
+    out = {"certificate": str(cert_path), "conditions": {}, "valid": False}
+    if not cert.get("verified"):
+        out["reason"] = "the certificate does not claim verified levels"
+        return out
+    model = Path(cert["model_file"])
+    leaves_file = cert_path.with_name(cert["leaves_file"])
+    for path, key in ((model, "model_sha256"), (leaves_file, "leaves_sha256")):
+        if not path.is_file():
+            out["reason"] = f"{path} is missing"
+            return out
+        if sha256(path) != cert[key]:
+            out["reason"] = f"{path} does not match the certificate's hash"
+            return out
+    import dataclasses
+
+    system = load_system(cert.get("system_spec", cert["system"]))
+    system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
+    mlp = load_model(model, system.n)
+    if not (0 < cert["w1"] < cert["w2"]):
+        out["reason"] = "levels do not satisfy 0 < w1 < w2"
+        return out
+    checker = Checker(system.states, system.f, system.g, np.array(cert["P"]), mlp.weights, mlp.biases)
+    root_lo, root_hi = system.lo, system.hi
+    data = np.load(leaves_file)
+    valid = True
+    for k, (premise, conclusion) in conditions(cert, len(system.g), system.n).items():
+        lo, hi = data[f"{k}_lo"], data[f"{k}_hi"]
+        err = partition_error(lo, hi, root_lo, root_hi)
+        bad = None if err else check_condition(checker, premise, conclusion, lo, hi, depth)
+        ok = err is None and bad is None
+        out["conditions"][k] = {"ok": ok, "leaves": int(len(lo))}
+        if err:
+            out["conditions"][k]["reason"] = err
+        if bad is not None:
+            out["conditions"][k]["reason"] = f"leaf {bad} {lo[bad].tolist()} .. {hi[bad].tolist()} is not re-proved"
+        valid &= ok
+    out["valid"] = bool(valid)
+    return out

@@ -1,0 +1,320 @@
+"""The physics-informed neural solution of Zubov's equation (Section VIII).
+
+W_N minimises, over collocation points x_i in X and data points z_i,
+
+    Loss = mean_i (W_N(x_i) - W_N(f(x_i)) - xi(x_i) (1 - W_N(f(x_i))))^2     Zubov residual (1)
+         + lambda_d mean_i (W_N(z_i) - W_hat(z_i))^2                          data loss
+         + W_N(0)^2
+         + decrease_weight mean_i ReLU(W_N(f(x_i)) - W_N(x_i) + decrease_margin xi(x_i))^2
+
+(the last term, off in the paper's settings, asks directly for the decrease that condition
+(c) of Section IX-B verifies; see the notebook on the neural solution), with alpha(x) = mu * alpha_scale * |x|^2, mu = 40 / C_max, and the data targets
+W_hat = 1 - exp(-mu V(z)) from simulated trajectories, W_hat = 1 when the trajectory leaves S,
+diverges (|x|_inf > C_X) or has V > C_max (the two cases of Section VIII).
+
+`Settings` holds every knob, by name; `PROFILES` gives the paper's settings ("paper") and
+small ones for tests and CI ("quick"), both run by the same `train`. Training is
+deterministic for a seed on one machine (CPU), shows a progress bar per epoch, writes a
+checkpoint after every epoch (atomically) and can resume from it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .network import MLP
+from .systems import System
+from .values import CONVERGED, ValueFunctions
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Training settings (Section VIII). `alpha_scale` 1.0 with mu = 40 / c_max is what the
+    paper authors' training code uses (alpha = mu |x|^2); the paper's text writes dt |x|^2."""
+
+    hidden: tuple = (30, 30)
+    collocation: int = 300_000
+    data: int = 3000
+    epochs: int = 20
+    lr: float = 1e-3
+    batch: int = 32
+    lambda_d: float = 1.0
+    c_max: float = 2000.0
+    alpha_scale: float = 1.0
+    data_max_steps: int = 5000
+    decrease_weight: float = 0.0
+    decrease_margin: float = 0.0
+    device: str = "cpu"
+    dtype: str = "float32"
+
+    def __post_init__(self):
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        checks = {"collocation": self.collocation > 0, "data": self.data >= 0, "epochs": self.epochs > 0,
+                  "lr": self.lr > 0, "batch": self.batch > 0, "lambda_d": self.lambda_d >= 0, "decrease_weight": self.decrease_weight >= 0,
+                  "c_max": self.c_max > 0, "alpha_scale": self.alpha_scale > 0,
+                  "data_max_steps": self.data_max_steps > 0,
+                  "hidden": len(self.hidden) > 0 and all(h > 0 for h in self.hidden),
+                  "dtype": self.dtype in ("float32", "float64")}
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"invalid training setting(s): {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}")
+
+    @property
+    def mu(self) -> float:
+        return 40.0 / self.c_max
+
+    @classmethod
+    def of(cls, recorded: dict | None) -> "Settings | None":
+        """The settings recorded in a model's metadata (None if there are none)."""
+        return cls().replace(**recorded) if recorded else None
+
+    def replace(self, **changes) -> "Settings":
+        """A copy with settings changed by name; an unknown name is an error."""
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ValueError(f"unknown training setting(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
+        return dataclasses.replace(self, **changes)
+
+    def parse(self, assignments: list[str]) -> "Settings":
+        """Apply `key=value` strings (from `--set`), values read as JSON where they parse."""
+        changes = {}
+        for item in assignments or []:
+            if "=" not in item:
+                raise ValueError(f"--set expects key=value, got {item!r}")
+            k, v = item.split("=", 1)
+            try:
+                value = json.loads(v)
+            except json.JSONDecodeError:
+                value = v
+            if k == "hidden" and isinstance(value, (int, str)):
+                value = tuple(int(h) for h in str(value).replace("x", ",").split(","))
+            changes[k.strip()] = value
+        return self.replace(**changes)
+
+
+# the paper's settings (Section X) and a quick profile for tests and CI
+PROFILES = {
+    "paper": {2: Settings(), 4: Settings(hidden=(50, 50), collocation=1_000_000, data=20_000, c_max=20_000.0)},
+    "quick": {2: Settings(collocation=30_000, data=1500, epochs=20, batch=64),
+              4: Settings(hidden=(50, 50), collocation=60_000, data=3000, epochs=15, batch=128,
+                          c_max=20_000.0)},
+}
+
+
+def settings_for(system: System, profile: str = "quick") -> Settings:
+    if profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
+    table = PROFILES[profile]
+    return table[2] if system.n <= 2 else table[4]
+
+
+def value_functions(system: System, s: Settings) -> ValueFunctions:
+    """The scaled value functions the network learns (alpha = mu * alpha_scale |x|^2)."""
+    return ValueFunctions(system, alpha_scale=s.alpha_scale, mu=s.mu, max_steps=s.data_max_steps)
+
+
+def data_targets(system: System, s: Settings, z: torch.Tensor) -> torch.Tensor:
+    """W_hat at the data points (Section VIII): 1 - exp(-mu V), or 1 when the trajectory
+    leaves S, diverges, is undecided, or has V > C_max (mu V > 40)."""
+    sim = value_functions(system, s).simulate(z.double())
+    V = sim.V
+    ok = (sim.outcome == CONVERGED) & (V <= s.mu * s.c_max)
+    return torch.where(ok, -torch.expm1(-V), torch.ones_like(V))
+
+
+def zubov_residual(net, x, fx, xi):
+    """W_N(x) - W_N(f(x)) - xi(x) (1 - W_N(f(x))) at each point (equation (1))."""
+    w, wf = net(x)[:, 0], net(fx)[:, 0]
+    return w - wf - xi * (1 - wf)
+
+
+def loss_terms(net, x, fx, xi, z, w_hat, s: Settings):
+    """(total, residual, data, origin, decrease) losses of a batch."""
+    w, wf = net(x)[:, 0], net(fx)[:, 0]
+    res = (w - wf - xi * (1 - wf)).pow(2).mean()
+    dec = torch.relu(wf - w + s.decrease_margin * xi).pow(2).mean()
+    dat = (net(z)[:, 0] - w_hat).pow(2).mean() if z.shape[0] else torch.zeros((), dtype=x.dtype)
+    zero = net(torch.zeros(1, x.shape[1], dtype=x.dtype, device=x.device))[0, 0] ** 2
+    return res + s.lambda_d * dat + zero + s.decrease_weight * dec, res, dat, zero, dec
+
+
+def make_network(n: int, hidden: tuple, dtype, gen: torch.Generator) -> torch.nn.Sequential:
+    """A tanh MLP n -> hidden... -> 1, initialised from `gen` (Glorot uniform, zero bias)."""
+    sizes = (n, *hidden, 1)
+    layers = []
+    for i in range(len(sizes) - 1):
+        lin = torch.nn.Linear(sizes[i], sizes[i + 1], dtype=dtype)
+        bound = float(np.sqrt(6.0 / (sizes[i] + sizes[i + 1])))
+        with torch.no_grad():
+            lin.weight.copy_(torch.rand(lin.weight.shape, generator=gen, dtype=dtype) * 2 * bound - bound)
+            lin.bias.zero_()
+        layers.append(lin)
+        if i < len(sizes) - 2:
+            layers.append(torch.nn.Tanh())
+    return torch.nn.Sequential(*layers)
+
+
+@dataclass
+class Dataset:
+    x: torch.Tensor  # collocation points
+    fx: torch.Tensor
+    xi: torch.Tensor
+    z: torch.Tensor  # data points
+    w_hat: torch.Tensor
+    time_s: float
+
+
+def make_dataset(system: System, s: Settings, gen: torch.Generator) -> Dataset:
+    """Uniform collocation and data points in X; f, xi and the targets computed once."""
+    t0 = time.perf_counter()
+    lo, hi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
+    x = lo + (hi - lo) * torch.rand(s.collocation, system.n, generator=gen, dtype=torch.float64)
+    z = lo + (hi - lo) * torch.rand(s.data, system.n, generator=gen, dtype=torch.float64)
+    vf = value_functions(system, s)
+    fx = system.f_torch(x)
+    xi = vf.xi(x)
+    w_hat = data_targets(system, s, z)
+    dt = getattr(torch, s.dtype)
+    return Dataset(x.to(dt), fx.to(dt), xi.to(dt), z.to(dt), w_hat.to(dt), time.perf_counter() - t0)
+
+
+def _atomic_torch_save(obj, path: Path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def checkpoint_path(out: Path) -> Path:
+    return out.with_name(out.name + ".ckpt")
+
+
+def train(system: System, settings: Settings, seed: int = 0, out: str | Path | None = None,
+          resume: bool = False, progress: bool = True) -> MLP:
+    """Train W_N; return it as an `MLP` whose metadata records the run.
+
+    With `out`, a checkpoint `out.ckpt` is written after every epoch and the model is saved
+    to `out` at the end (both atomically; the checkpoint is then removed). `resume` continues
+    from the checkpoint's last completed epoch (same settings and seed required)."""
+    s = settings
+    device = torch.device(s.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' was asked for but CUDA is not available")
+    dt = getattr(torch, s.dtype)
+    gen = torch.Generator().manual_seed(seed)
+    data = make_dataset(system, s, gen)
+    net = make_network(system.n, s.hidden, dt, gen).to(device)
+    opt = torch.optim.Adam(net.parameters(), lr=s.lr)
+    history, start, times = [], 0, {"data_s": data.time_s, "epochs_s": []}
+    out = Path(out) if out is not None else None
+    ckpt = checkpoint_path(out) if out is not None else None
+    if resume:
+        if ckpt is None or not ckpt.is_file():
+            raise FileNotFoundError(f"no checkpoint to resume from ({ckpt})")
+        state = torch.load(ckpt, weights_only=False)
+        if state["settings"] != dataclasses.asdict(s) or state["seed"] != seed or state["system"] != system.name:
+            raise ValueError(f"checkpoint {ckpt} was written for other settings, seed or system")
+        net.load_state_dict(state["net"])
+        opt.load_state_dict(state["opt"])
+        gen.set_state(state["gen"])
+        history, start, times = state["history"], state["epoch"], state["times"]
+    x, fx, xi, z, w_hat = (t.to(device) for t in (data.x, data.fx, data.xi, data.z, data.w_hat))
+    n_batches = (s.collocation + s.batch - 1) // s.batch
+    bar = tqdm(range(start, s.epochs), desc=f"train {system.name}", unit="epoch", disable=not progress,
+               initial=start, total=s.epochs)
+    for epoch in bar:
+        te = time.perf_counter()
+        perm = torch.randperm(s.collocation, generator=gen)
+        zperm = torch.randint(0, max(s.data, 1), (n_batches, min(s.batch, s.data)), generator=gen)
+        sums = np.zeros(5)
+        for b in range(n_batches):
+            idx = perm[b * s.batch:(b + 1) * s.batch].to(device)
+            zi = zperm[b].to(device) if s.data else zperm[b][:0].to(device)
+            terms = loss_terms(net, x[idx], fx[idx], xi[idx], z[zi], w_hat[zi], s)
+            total = terms[0]
+            opt.zero_grad()
+            total.backward()
+            opt.step()
+            sums += [float(t.detach()) for t in terms]
+        mean = sums / n_batches
+        history.append({"epoch": epoch + 1, "loss": mean[0], "residual": mean[1], "data": mean[2], "origin": mean[3],
+                        "decrease": mean[4]})
+        times["epochs_s"].append(time.perf_counter() - te)
+        bar.set_postfix(loss=f"{mean[0]:.2e}", res=f"{mean[1]:.2e}", data=f"{mean[2]:.2e}")
+        if ckpt is not None:
+            _atomic_torch_save({"net": net.state_dict(), "opt": opt.state_dict(), "gen": gen.get_state(),
+                                "epoch": epoch + 1, "history": history, "times": times, "seed": seed,
+                                "settings": dataclasses.asdict(s), "system": system.name}, ckpt)
+    bar.close()
+    times["total_s"] = data.time_s + sum(times["epochs_s"])  # epochs of a resumed run included
+    meta = {"system": system.name, "settings": dataclasses.asdict(s), "seed": seed, "history": history,
+            "wall_time_s": times["total_s"], "times": times, "mu": s.mu,
+            "versions": {"safedoa": _version(), "torch": torch.__version__, "numpy": np.__version__,
+                         "python": platform.python_version()},
+            "machine": f"{platform.machine()} {os.cpu_count()} cpus, torch threads {torch.get_num_threads()}"}
+    mlp = MLP.from_module(net, meta)
+    if out is not None:
+        mlp.save(out)
+        ckpt.unlink(missing_ok=True)
+    return mlp
+
+
+def _version():
+    from . import __version__
+
+    return __version__
+
+
+# ---- how good is a trained W_N -----------------------------------------------------------
+
+LEVELS = (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else 1.0
+
+
+def evaluate(system: System, mlp: MLP, settings: Settings | None = None, grid: int = 201,
+             doa=None, progress: bool = False) -> dict:
+    """Zubov residual (mean |r|, max |r|) on a grid over X, the error against the simulated
+    targets W_hat there, and the IoU of {W_N < level} with the true safe DOA for `LEVELS`
+    and for the best level. `doa` (a `values.GridDOA` on the same grid) saves simulating."""
+    from .values import grid_axes, grid_points, safe_doa_grid
+
+    s = settings or Settings.of(mlp.metadata.get("settings")) or settings_for(system)
+    t0 = time.perf_counter()
+    x = torch.from_numpy(grid_points(grid_axes(system, grid)))
+    vf = value_functions(system, s)
+    net = mlp.module()
+    with torch.no_grad():
+        r = zubov_residual(net, x, system.f_torch(x), vf.xi(x)).abs().numpy()
+        w = net(x)[:, 0].numpy()
+    if doa is None:
+        doa = safe_doa_grid(ValueFunctions(system), grid, progress=progress)
+    inside = doa.inside.ravel()
+    w_hat = data_targets(system, s, x).numpy()
+    ious = {str(lv): iou(w < lv, inside) for lv in LEVELS}
+    sweep = np.linspace(0.01, 0.999, 400)
+    scores = [iou(w < lv, inside) for lv in sweep]
+    k = int(np.argmax(scores))
+    return {"system": system.name, "grid": grid, "residual_mean": float(r.mean()), "residual_max": float(r.max()),
+            "data_rmse": float(np.sqrt(np.mean((w - w_hat) ** 2))), "data_max": float(np.max(np.abs(w - w_hat))),
+            "iou": ious, "best_level": float(sweep[k]), "best_iou": float(scores[k]),
+            "true_doa_area": doa.area, "time_s": time.perf_counter() - t0}
