@@ -22,11 +22,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from .bounds import SymbolicFunction
+from .fileio import atomic_write
 from .netbounds import NetworkFunction
 from .network import MLP
 from .quadratic import quadratic_form
@@ -209,21 +211,6 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     return cert, leaves
 
 
-def _atomic_write(path: Path, write):
-    import os
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_certificate(cert: dict, leaves: dict, out) -> Path:
     """CERT.json plus its leaf boxes in CERT.leaves.npz (hash recorded in the JSON); both
     written to temporary files and renamed, the leaves first."""
@@ -240,11 +227,11 @@ def write_certificate(cert: dict, leaves: dict, out) -> Path:
             arrays |= {f"{k}_lo": lo, f"{k}_hi": hi, f"{k}_kind": kind}
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
-        _atomic_write(leaves_path, lambda fh: fh.write(buf.getvalue()))
+        atomic_write(leaves_path, lambda fh: fh.write(buf.getvalue()))
         cert["leaves_file"] = leaves_path.name
         cert["leaves_sha256"] = hashlib.sha256(buf.getvalue()).hexdigest()
     if cert.get("model_file"):
         cert["model_sha256"] = hashlib.sha256(Path(cert["model_file"]).read_bytes()).hexdigest()
     text = json.dumps(cert, indent=1, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v))
-    _atomic_write(out, lambda fh: fh.write(text.encode()))
+    atomic_write(out, lambda fh: fh.write(text.encode()))
     return out

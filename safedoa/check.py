@@ -315,7 +315,12 @@ def check_certificate(cert_path, depth: int = 6) -> dict:
     from .systems import load_system
 
     cert_path = Path(cert_path)
-    cert = json.loads(cert_path.read_text())
+    if not cert_path.is_file():
+        raise FileNotFoundError(f"certificate {cert_path} does not exist")
+    try:
+        cert = json.loads(cert_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"certificate {cert_path} is not valid JSON ({exc})") from None
     out = {"certificate": str(cert_path), "conditions": {}, "valid": False}
     if not cert.get("verified"):
         out["reason"] = "the certificate does not claim verified levels"

@@ -12,9 +12,7 @@ half-written model.
 from __future__ import annotations
 
 import json
-import os
 import re
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+
+from .fileio import atomic_write
 
 
 class ModelFileError(ValueError):
@@ -105,16 +105,7 @@ class MLP:
         path = Path(path)
         arrays = {f"W{l}": W for l, W in enumerate(self.weights)} | {f"b{l}": b for l, b in enumerate(self.biases)}
         arrays["metadata"] = np.array(json.dumps(self.metadata, default=_jsonable))
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
 
 def _jsonable(v):

@@ -12,7 +12,7 @@ import torch
 from .systems import System
 
 OBSTACLE = dict(colors="0.35")
-TRUE_DOA = dict(colors="k", linewidths=1.6)
+TRUE_DOA = dict(colors="k", linewidths=1.2)
 
 
 def _mesh(system: System, dims=(0, 1), res: int = 400):
@@ -45,8 +45,11 @@ def draw_obstacles(ax, system: System, dims=(0, 1), res: int = 400):
     return ax
 
 
-def draw_region(ax, axes, inside: np.ndarray, label=None, **style):
-    """The boundary of a region given on a 2-D grid (axes, boolean mask)."""
+def draw_region(ax, axes, inside: np.ndarray, label=None, fill=None, **style):
+    """The boundary of a region given on a 2-D grid (axes, boolean mask), filled with the
+    colour `fill` if given."""
+    if fill is not None:
+        ax.contourf(axes[0], axes[1], inside.T.astype(float), levels=[0.5, 1.5], colors=[fill], alpha=0.6)
     ax.contour(axes[0], axes[1], inside.T.astype(float), levels=[0.5], **style)
     if label:  # contour sets carry no legend entry of their own
         ax.plot([], [], color=style.get("colors", "k"), linestyle=style.get("linestyles", "-"),
@@ -81,7 +84,7 @@ def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int
     V = np.einsum("bi,ij,bj->b", pts, P, pts).reshape(A.shape)
     draw_obstacles(ax, system, dims, res)
     axes_doa, inside = doa if doa is not None else slice_doa(system, dims, res)
-    draw_region(ax, axes_doa, inside, label="true safe DOA", **TRUE_DOA)
+    draw_region(ax, axes_doa, inside, label="true safe DOA", fill="0.85", **TRUE_DOA)
     draw_region(ax, axes, V <= c2, label=f"quadratic ROA ($V_P \\leq {c2:.4g}$)", colors="r", linestyles="--")
     if w2 is not None and np.isfinite(w2):
         draw_region(ax, axes, Wv <= w2, label=f"neural ROA ($W_N \\leq {w2:.4g}$)", colors="b", linewidths=1.8)
@@ -93,7 +96,7 @@ def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int
     return ax
 
 
-def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 81, level=None):
+def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 60, level=None):
     """W_N over the plane of `dims` (a 3-D Axes), with the level `level` drawn at its height."""
     A, B, pts = _mesh(system, dims, res)
     with torch.no_grad():

@@ -5,10 +5,11 @@ W_N minimises, over collocation points x_i in X and data points z_i,
     Loss = mean_i (W_N(x_i) - W_N(f(x_i)) - xi(x_i) (1 - W_N(f(x_i))))^2     Zubov residual (1)
          + lambda_d mean_i (W_N(z_i) - W_hat(z_i))^2                          data loss
          + W_N(0)^2
-         + decrease_weight mean_i ReLU(W_N(f(x_i)) - W_N(x_i) + decrease_margin xi(x_i))^2
+         + decrease_weight mean_i ReLU(W_N(f(x_i)) - W_N(x_i) + m xi(x_i) (1 - W_N(f(x_i))))^2
 
-(the last term, off in the paper's settings, asks directly for the decrease that condition
-(c) of Section IX-B verifies; see the notebook on the neural solution), with alpha(x) = mu * alpha_scale * |x|^2, mu = 40 / C_max, and the data targets
+(the last term, off in the paper's settings, m = decrease_margin in [0, 1), asks directly for
+a share m of the decrease that the exact W has, W - W(f) = xi (1 - W(f)), which condition (c)
+of Section IX-B verifies), with alpha(x) = mu * alpha_scale * |x|^2, mu = 40 / C_max, and the data targets
 W_hat = 1 - exp(-mu V(z)) from simulated trajectories, W_hat = 1 when the trajectory leaves S,
 diverges (|x|_inf > C_X) or has V > C_max (the two cases of Section VIII).
 
@@ -23,7 +24,6 @@ import dataclasses
 import json
 import os
 import platform
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from .fileio import atomic_write
 from .network import MLP
 from .systems import System
 from .values import CONVERGED, ValueFunctions
@@ -143,7 +144,7 @@ def loss_terms(net, x, fx, xi, z, w_hat, s: Settings):
     """(total, residual, data, origin, decrease) losses of a batch."""
     w, wf = net(x)[:, 0], net(fx)[:, 0]
     res = (w - wf - xi * (1 - wf)).pow(2).mean()
-    dec = torch.relu(wf - w + s.decrease_margin * xi).pow(2).mean()
+    dec = torch.relu(wf - w + s.decrease_margin * xi * (1 - wf)).pow(2).mean()
     dat = (net(z)[:, 0] - w_hat).pow(2).mean() if z.shape[0] else torch.zeros((), dtype=x.dtype)
     zero = net(torch.zeros(1, x.shape[1], dtype=x.dtype, device=x.device))[0, 0] ** 2
     return res + s.lambda_d * dat + zero + s.decrease_weight * dec, res, dat, zero, dec
@@ -189,29 +190,20 @@ def make_dataset(system: System, s: Settings, gen: torch.Generator) -> Dataset:
     return Dataset(x.to(dt), fx.to(dt), xi.to(dt), z.to(dt), w_hat.to(dt), time.perf_counter() - t0)
 
 
-def _atomic_torch_save(obj, path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def checkpoint_path(out: Path) -> Path:
     return out.with_name(out.name + ".ckpt")
 
 
 def train(system: System, settings: Settings, seed: int = 0, out: str | Path | None = None,
-          resume: bool = False, progress: bool = True) -> MLP:
+          resume: bool = False, progress: bool = True, callback=None) -> MLP:
     """Train W_N; return it as an `MLP` whose metadata records the run.
 
     With `out`, a checkpoint `out.ckpt` is written after every epoch and the model is saved
     to `out` at the end (both atomically; the checkpoint is then removed). `resume` continues
-    from the checkpoint's last completed epoch (same settings and seed required)."""
+    from the checkpoint's last completed epoch (same settings and seed required); a resumed
+    run ends with the same weights as an uninterrupted one. `callback(epoch, history)` is
+    called after each epoch's checkpoint (for logging or stopping; an exception from it
+    stops training as Ctrl-C does, leaving the checkpoint)."""
     s = settings
     device = torch.device(s.device)
     if device.type == "cuda" and not torch.cuda.is_available():
@@ -258,9 +250,11 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         times["epochs_s"].append(time.perf_counter() - te)
         bar.set_postfix(loss=f"{mean[0]:.2e}", res=f"{mean[1]:.2e}", data=f"{mean[2]:.2e}")
         if ckpt is not None:
-            _atomic_torch_save({"net": net.state_dict(), "opt": opt.state_dict(), "gen": gen.get_state(),
+            atomic_write(ckpt, lambda fh: torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "gen": gen.get_state(),
                                 "epoch": epoch + 1, "history": history, "times": times, "seed": seed,
-                                "settings": dataclasses.asdict(s), "system": system.name}, ckpt)
+                                "settings": dataclasses.asdict(s), "system": system.name}, fh))
+        if callback is not None:
+            callback(epoch + 1, history)
     bar.close()
     times["total_s"] = data.time_s + sum(times["epochs_s"])  # epochs of a resumed run included
     meta = {"system": system.name, "settings": dataclasses.asdict(s), "seed": seed, "history": history,

@@ -20,3 +20,11 @@ def user_system_file(tmp_path):
         "              domain=[(-2, 2), (-2, 2)], g=[1 + 0.04 - ((x - 1)**2 + y**2)], dt=0.1)\n"
     )
     return path
+
+
+@pytest.fixture
+def reference():
+    """The paper authors' networks (../shared/reference); the test is skipped, saying so, without them."""
+    if not (REFERENCE / "van_der_pol.npz").is_file():
+        pytest.skip(f"the authors' networks are not at {REFERENCE}")
+    return REFERENCE

@@ -1,0 +1,127 @@
+"""The Zubov learner (Section VIII): losses, targets, determinism, files, resume, quality."""
+import numpy as np
+import pytest
+import torch
+
+from safedoa.network import MLP, ModelFileError, load_model
+from safedoa.systems import load_system
+from safedoa.train import (Settings, data_targets, evaluate, loss_terms, make_network, settings_for,
+                           train, value_functions)
+from safedoa.values import ValueFunctions, safe_doa_grid
+
+VDP = load_system("van_der_pol")
+TINY = Settings(hidden=(8, 8), collocation=512, data=64, epochs=3, batch=64)
+
+
+def test_losses_match_a_direct_evaluation():
+    gen = torch.Generator().manual_seed(1)
+    net = make_network(2, (6, 5), torch.float64, gen)
+    mlp = MLP.from_module(net)
+    x = torch.rand(50, 2, dtype=torch.float64, generator=gen) * 4 - 2
+    z = torch.rand(20, 2, dtype=torch.float64, generator=gen) * 4 - 2
+    s = TINY.replace(lambda_d=0.7, decrease_weight=0.3, decrease_margin=0.5)
+    vf = value_functions(VDP, s)
+    fx, xi, w_hat = VDP.f_torch(x), vf.xi(x), data_targets(VDP, s, z)
+    with torch.no_grad():
+        total, res, dat, zero, dec = loss_terms(net, x, fx, xi, z, w_hat, s)
+    # the same quantities point by point, in plain float64
+    W = lambda p: mlp.point(p)  # noqa: E731
+    r = [W(a) - W(b) - c * (1 - W(b)) for a, b, c in zip(x.tolist(), fx.tolist(), xi.tolist())]
+    d = [(W(p) - t) ** 2 for p, t in zip(z.tolist(), w_hat.tolist())]
+    h = [max(W(b) - W(a) + 0.5 * c * (1 - W(b)), 0) ** 2 for a, b, c in zip(x.tolist(), fx.tolist(), xi.tolist())]
+    assert float(res) == pytest.approx(np.mean(np.square(r)), rel=1e-10)
+    assert float(dat) == pytest.approx(np.mean(d), rel=1e-10)
+    assert float(dec) == pytest.approx(np.mean(h), rel=1e-10, abs=1e-15)
+    assert float(zero) == pytest.approx(W([0, 0]) ** 2, rel=1e-10)
+    assert float(total) == pytest.approx(np.mean(np.square(r)) + 0.7 * np.mean(d) + W([0, 0]) ** 2 + 0.3 * np.mean(h), rel=1e-10)
+
+
+def test_data_targets_follow_section_viii():
+    s = settings_for(VDP)
+    z = torch.tensor([[0.0, 0.0], [0.3, 0.2], [1.0, 1.0], [2.4, 3.4]], dtype=torch.float64)
+    w = data_targets(VDP, s, z)
+    assert w[0] == 0  # the origin
+    V = ValueFunctions(VDP, alpha_scale=s.alpha_scale, mu=s.mu).V(z[1:2])
+    assert float(w[1]) == pytest.approx(float(-torch.expm1(-V[0])), rel=1e-12) and w[1] < 1
+    assert w[2] == 1  # inside the obstacle: leaves S
+    assert w[3] == 1  # outside the safe DOA
+
+
+def test_settings_refuse_unknown_or_bad_names():
+    with pytest.raises(ValueError, match="unknown training setting.*epochz"):
+        TINY.parse(["epochz=3"])
+    with pytest.raises(ValueError, match="lr"):
+        TINY.parse(["lr=-1"])
+    assert TINY.parse(["hidden=4,4", "epochs=2"]).hidden == (4, 4)
+    with pytest.raises(ValueError, match="unknown profile"):
+        settings_for(VDP, "fast")
+
+
+def test_training_is_deterministic_and_round_trips(tmp_path):
+    a = train(VDP, TINY, seed=3, out=tmp_path / "a.npz", progress=False)
+    b = train(VDP, TINY, seed=3, progress=False)
+    c = train(VDP, TINY, seed=4, progress=False)
+    assert all(np.array_equal(x, y) for x, y in zip(a.weights, b.weights))
+    assert not np.array_equal(a.weights[0], c.weights[0])
+    back = load_model(tmp_path / "a.npz", 2)
+    assert all(np.array_equal(x, y) for x, y in zip(a.weights + a.biases, back.weights + back.biases))
+    assert back.metadata["seed"] == 3 and back.metadata["settings"]["epochs"] == 3
+    assert len(back.metadata["history"]) == 3 and "torch" in back.metadata["versions"]
+    assert not (tmp_path / "a.npz.ckpt").exists()
+    x = torch.rand(7, 2, dtype=torch.float64)
+    assert torch.allclose(back(x), torch.tensor([back.point(p) for p in x.tolist()], dtype=torch.float64), atol=1e-12)
+
+
+def test_interrupted_training_resumes_to_the_same_weights(tmp_path):
+    out = tmp_path / "m.npz"
+    out.write_bytes(b"previous model")
+
+    def stop(epoch, history):
+        if epoch == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(VDP, TINY, seed=5, out=out, progress=False, callback=stop)
+    assert out.read_bytes() == b"previous model"  # nothing half-written
+    assert (tmp_path / "m.npz.ckpt").exists()
+    with pytest.raises(ValueError, match="other settings, seed or system"):
+        train(VDP, TINY, seed=6, out=out, resume=True, progress=False)
+    resumed = train(VDP, TINY, seed=5, out=out, resume=True, progress=False)
+    straight = train(VDP, TINY, seed=5, progress=False)
+    assert all(np.array_equal(x, y) for x, y in zip(resumed.weights, straight.weights))
+    assert len(resumed.metadata["history"]) == TINY.epochs
+
+
+def test_bad_model_files_are_refused(tmp_path):
+    with pytest.raises(ModelFileError, match="does not exist"):
+        load_model(tmp_path / "none.npz")
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(ModelFileError, match="not a readable"):
+        load_model(tmp_path / "bad.npz")
+    np.savez(tmp_path / "gap.npz", W0=np.ones((3, 2)), b0=np.ones(3), W2=np.ones((1, 3)), b2=np.ones(1))
+    with pytest.raises(ModelFileError, match="lacks W1, b1"):
+        load_model(tmp_path / "gap.npz")
+    np.savez(tmp_path / "shape.npz", W0=np.ones((3, 2)), b0=np.ones(4), W1=np.ones((1, 3)), b1=np.ones(1))
+    with pytest.raises(ModelFileError, match="does not match"):
+        load_model(tmp_path / "shape.npz")
+    np.savez(tmp_path / "four.npz", W0=np.ones((3, 4)), b0=np.ones(3), W1=np.ones((1, 3)), b1=np.ones(1))
+    with pytest.raises(ModelFileError, match="takes 4 inputs, the system has 2"):
+        load_model(tmp_path / "four.npz", 2)
+
+
+def test_reference_networks_load(reference):
+    for name, n, hidden in (("van_der_pol", 2, (30, 30)), ("two_machine", 2, (30, 30)), ("power_4d", 4, (50, 50))):
+        m = load_model(reference / f"{name}.npz", n)
+        assert m.hidden == hidden and np.isfinite(m.point(np.zeros(n)))
+
+
+def test_quick_training_improves_agreement_with_the_true_doa():
+    s = settings_for(VDP, "quick")
+    doa = safe_doa_grid(ValueFunctions(VDP), 101)
+    untrained = MLP.from_module(make_network(2, s.hidden, torch.float64, torch.Generator().manual_seed(0)))
+    trained = train(VDP, s, seed=0, progress=False)
+    before = evaluate(VDP, untrained, s, grid=101, doa=doa)
+    after = evaluate(VDP, trained, s, grid=101, doa=doa)
+    assert after["best_iou"] > before["best_iou"] + 0.3
+    assert after["best_iou"] > 0.7
+    assert after["residual_mean"] < before["residual_mean"]
