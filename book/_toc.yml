@@ -3,4 +3,17 @@ root: index
 parts:
   - caption: Theory
     chapters:
+      - file: notebooks/01-safe-doa
       - file: notebooks/02-value-functions
+      - file: notebooks/03-zubov-equation
+      - file: notebooks/04-neural-solution
+      - file: notebooks/05-verified-roas
+  - caption: Examples
+    chapters:
+      - file: notebooks/06-van-der-pol
+      - file: notebooks/07-two-machine
+      - file: notebooks/08-power-4d
+  - caption: Verification
+    chapters:
+      - file: notebooks/09-verification-times
+      - file: notebooks/10-authors-networks

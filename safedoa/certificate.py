@@ -4,6 +4,8 @@
     (b) x in X, V_P(x) <= c2                =>  W_N(x) <= w2
     (c) x in X, w1 <= W_N(x) <= w2          =>  W_N(f(x)) - W_N(x) <= -eps, g(x) < 1, f(x) in X
 
+(with eps = 0, the decrease in (c) is strict: W_N(f(x)) - W_N(x) < 0)
+
 Then {x in X : W_N(x) <= w2} is a safe ROA (Proposition): trajectories from it stay in it and
 in S, and reach {W_N <= w1}, inside the quadratic safe ROA {V_P <= c2}.
 
@@ -62,7 +64,7 @@ def condition_b(system, fns, c2, w2) -> Condition:
 
 def condition_c(system, fns, w1, w2=None, eps: float = 1e-6) -> Condition:
     prem = [Limit("W", lo=w1)] + ([] if w2 is None else [Limit("W", hi=w2)])
-    concl = [Limit("dW", hi=-eps)]
+    concl = [Limit("dW", hi=-eps, strict=eps == 0)]  # eps = 0: strict decrease
     concl += [Limit(f"g{j}", hi=1.0, strict=True) for j in range(len(system.g))]
     concl += [Limit(f"f{i}", lo=float(system.lo[i]), hi=float(system.hi[i])) for i in range(system.n)]
     return Condition(fns, system.lo, system.hi, prem, concl,
@@ -71,13 +73,16 @@ def condition_c(system, fns, w1, w2=None, eps: float = 1e-6) -> Condition:
 
 def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float, w2: float,
                  eps: float = 1e-6, budget: Budget = Budget(), progress: bool = False,
-                 crown: bool = True) -> dict:
-    """Verify (a), (b), (c) at the given levels: {"a": Result, "b": Result, "c": Result}."""
+                 crown: bool = True, shell_from: float | None = None) -> dict:
+    """Verify (a), (b), (c) at the given levels: {"a": Result, "b": Result, "c": Result}.
+
+    `shell_from` starts the shell of (c) at another level than w1 (to audit specifications
+    that do so; the Proposition needs shell_from <= w1)."""
     if not (0 < w1 < w2):
         raise ValueError(f"levels must satisfy 0 < w1 < w2, got w1 = {w1}, w2 = {w2}")
     fns = functions(system, mlp, P, crown)
     conds = {"a": condition_a(system, fns, c2, w1), "b": condition_b(system, fns, c2, w2),
-             "c": condition_c(system, fns, w1, w2, eps)}
+             "c": condition_c(system, fns, w1 if shell_from is None else shell_from, w2, eps)}
     return {k: verify(c, budget, progress=progress) for k, c in conds.items()}
 
 
@@ -97,7 +102,7 @@ class NeuralLevels:
 
     @property
     def valid(self) -> bool:
-        return 0 < self.w1 < self.w2 and self.c2 <= self.c2_b and self.c2 > self.c1
+        return 0 < self.w1 < self.w2 and 0 < self.c2 <= self.c2_b
 
     def summary(self) -> dict:
         return {"c2": self.c2, "w1": self.w1, "w2": self.w2, "eps": self.eps, "c2_b": self.c2_b,
@@ -116,7 +121,9 @@ def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 
         c2_b = sup{c : (b) holds at c, w2}     = inf{V_P(x) : W_N(x) > w2}
 
     If c2 <= c2_b all three hold; otherwise c2 <- c2_b and repeat (c2, w1 and w2 only
-    decrease, so this ends, usually in two rounds). Levels of W_N are found to `tol`
+    decrease, so this ends, usually in two rounds). Lowering c2 is sound: {V_P <= c} is a
+    safe ROA for every 0 < c <= c2 (V_P decreases on {V_P <= c1} by the closed form and on
+    c1 <= V_P <= c2 by the quadratic certificate). Levels of W_N are found to `tol`
     (absolute; W_N runs from 0 to about 1), c2_b to the relative `tol`.
 
     `method` "bisection" finds each level by the paper's bisection with restarts instead."""
@@ -143,9 +150,12 @@ def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 
         lb = search(b, "V", 0.0, cap_V, tol, 0.0)
         searches = {"a": la, "c": lc, "b": lb}
         rounds.append({"c2": c2, "w1": w1, "w2": w2, "c2_b": lb.lower})
-        if c2 <= lb.lower or w2 <= w1 or lb.lower <= c1:
+        if c2 <= lb.lower and w2 > w1:
             break
-        c2 = lb.lower
+        # (b) fails: c2 <- c2_b; (c) fails at w1 already: halve c2 (a smaller shell may pass)
+        c2 = lb.lower if w2 > w1 else min(lb.lower, c2 / 2)
+        if c2 <= 0:
+            break
     return NeuralLevels(c2, w1, w2, eps, lb.lower, c1, searches, rounds, time.perf_counter() - t0)
 
 

@@ -226,7 +226,7 @@ def conditions(cert: dict, n_g: int, n: int) -> dict:
     recorded levels alone (Section IX-B)."""
     c2, w1, w2, eps = cert["c2"], cert["w1"], cert["w2"], cert["eps"]
     box = cert["box"]
-    c = [("dW", -_INF, -eps, False)] + [(f"g{j}", -_INF, 1.0, True) for j in range(n_g)] \
+    c = [("dW", -_INF, -eps, eps == 0)] + [(f"g{j}", -_INF, 1.0, True) for j in range(n_g)] \
         + [(f"f{i}", box[i][0], box[i][1], False) for i in range(n)]
     return {"a": ([("W", -_INF, w1, False)], [("V", -_INF, c2, False)]),
             "b": ([("V", -_INF, c2, False)], [("W", -_INF, w2, False)]),

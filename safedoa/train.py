@@ -5,11 +5,12 @@ W_N minimises, over collocation points x_i in X and data points z_i,
     Loss = mean_i (W_N(x_i) - W_N(f(x_i)) - xi(x_i) (1 - W_N(f(x_i))))^2     Zubov residual (1)
          + lambda_d mean_i (W_N(z_i) - W_hat(z_i))^2                          data loss
          + W_N(0)^2
-         + decrease_weight mean_i ReLU(W_N(f(x_i)) - W_N(x_i) + m xi(x_i) (1 - W_N(f(x_i))))^2
+         + decrease_weight mean_i ReLU((W_N(f(x_i)) - W_N(x_i)) / xi(x_i) + m (1 - W_N(f(x_i))))^2
 
 (the last term, off in the paper's settings, m = decrease_margin in [0, 1), asks directly for
 a share m of the decrease that the exact W has, W - W(f) = xi (1 - W(f)), which condition (c)
-of Section IX-B verifies), with alpha(x) = mu * alpha_scale * |x|^2, mu = 40 / C_max, and the data targets
+of Section IX-B verifies; it is relative to xi, so it weighs the small decrease near the
+origin as much as the large one far from it), with alpha(x) = mu * alpha_scale * |x|^2, mu = 40 / C_max, and the data targets
 W_hat = 1 - exp(-mu V(z)) from simulated trajectories, W_hat = 1 when the trajectory leaves S,
 diverges (|x|_inf > C_X) or has V > C_max (the two cases of Section VIII).
 
@@ -54,6 +55,8 @@ class Settings:
     alpha_scale: float = 1.0
     data_max_steps: int = 5000
     decrease_weight: float = 0.0
+    focus: float = 0.0
+    focus_scale: float = 0.2
     decrease_margin: float = 0.0
     device: str = "cpu"
     dtype: str = "float32"
@@ -62,6 +65,7 @@ class Settings:
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
         checks = {"collocation": self.collocation > 0, "data": self.data >= 0, "epochs": self.epochs > 0,
                   "lr": self.lr > 0, "batch": self.batch > 0, "lambda_d": self.lambda_d >= 0, "decrease_weight": self.decrease_weight >= 0,
+                  "focus": 0 <= self.focus <= 1, "focus_scale": 0 < self.focus_scale <= 1,
                   "c_max": self.c_max > 0, "alpha_scale": self.alpha_scale > 0,
                   "data_max_steps": self.data_max_steps > 0,
                   "hidden": len(self.hidden) > 0 and all(h > 0 for h in self.hidden),
@@ -107,8 +111,8 @@ class Settings:
 # the paper's settings (Section X) and a quick profile for tests and CI
 PROFILES = {
     "paper": {2: Settings(), 4: Settings(hidden=(50, 50), collocation=1_000_000, data=20_000, c_max=20_000.0)},
-    "quick": {2: Settings(collocation=30_000, data=1500, epochs=20, batch=64),
-              4: Settings(hidden=(50, 50), collocation=60_000, data=3000, epochs=15, batch=128,
+    "quick": {2: Settings(collocation=100_000, data=3000, epochs=20, batch=64),
+              4: Settings(hidden=(50, 50), collocation=100_000, data=5000, epochs=10, batch=128,
                           c_max=20_000.0)},
 }
 
@@ -144,7 +148,7 @@ def loss_terms(net, x, fx, xi, z, w_hat, s: Settings):
     """(total, residual, data, origin, decrease) losses of a batch."""
     w, wf = net(x)[:, 0], net(fx)[:, 0]
     res = (w - wf - xi * (1 - wf)).pow(2).mean()
-    dec = torch.relu(wf - w + s.decrease_margin * xi * (1 - wf)).pow(2).mean()
+    dec = torch.relu((wf - w) / xi.clamp(min=1e-12) + s.decrease_margin * (1 - wf)).pow(2).mean()
     dat = (net(z)[:, 0] - w_hat).pow(2).mean() if z.shape[0] else torch.zeros((), dtype=x.dtype)
     zero = net(torch.zeros(1, x.shape[1], dtype=x.dtype, device=x.device))[0, 0] ** 2
     return res + s.lambda_d * dat + zero + s.decrease_weight * dec, res, dat, zero, dec
@@ -177,10 +181,13 @@ class Dataset:
 
 
 def make_dataset(system: System, s: Settings, gen: torch.Generator) -> Dataset:
-    """Uniform collocation and data points in X; f, xi and the targets computed once."""
+    """Uniform collocation and data points in X (a share `focus` of the collocation points
+    in focus_scale * X, where W is small and its decrease too); f, xi and targets once."""
     t0 = time.perf_counter()
     lo, hi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
     x = lo + (hi - lo) * torch.rand(s.collocation, system.n, generator=gen, dtype=torch.float64)
+    k = int(s.focus * s.collocation)  # a share of the points near the origin, in focus_scale * X
+    x[:k] *= s.focus_scale
     z = lo + (hi - lo) * torch.rand(s.data, system.n, generator=gen, dtype=torch.float64)
     vf = value_functions(system, s)
     fx = system.f_torch(x)
@@ -312,3 +319,18 @@ def evaluate(system: System, mlp: MLP, settings: Settings | None = None, grid: i
             "data_rmse": float(np.sqrt(np.mean((w - w_hat) ** 2))), "data_max": float(np.max(np.abs(w - w_hat))),
             "iou": ious, "best_level": float(sweep[k]), "best_iou": float(scores[k]),
             "true_doa_area": doa.area, "time_s": time.perf_counter() - t0}
+
+
+def cached_model(system: System, settings: Settings, seed: int = 0, folder="artifacts",
+                 progress: bool = False) -> tuple[MLP, Path]:
+    """Train once and reuse: the model for (system, settings, seed) under `folder`, named by
+    a hash of all three, trained if it is not there yet. Returns (network, file)."""
+    import hashlib
+
+    key = json.dumps({"system": system.name, "settings": dataclasses.asdict(settings), "seed": seed}, sort_keys=True)
+    path = Path(folder) / f"{system.name}-{hashlib.sha256(key.encode()).hexdigest()[:12]}.npz"
+    if path.is_file():
+        from .network import load_model
+
+        return load_model(path, system.n), path
+    return train(system, settings, seed=seed, out=path, progress=progress), path

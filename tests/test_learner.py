@@ -28,7 +28,7 @@ def test_losses_match_a_direct_evaluation():
     W = lambda p: mlp.point(p)  # noqa: E731
     r = [W(a) - W(b) - c * (1 - W(b)) for a, b, c in zip(x.tolist(), fx.tolist(), xi.tolist())]
     d = [(W(p) - t) ** 2 for p, t in zip(z.tolist(), w_hat.tolist())]
-    h = [max(W(b) - W(a) + 0.5 * c * (1 - W(b)), 0) ** 2 for a, b, c in zip(x.tolist(), fx.tolist(), xi.tolist())]
+    h = [max((W(b) - W(a)) / c + 0.5 * (1 - W(b)), 0) ** 2 for a, b, c in zip(x.tolist(), fx.tolist(), xi.tolist())]
     assert float(res) == pytest.approx(np.mean(np.square(r)), rel=1e-10)
     assert float(dat) == pytest.approx(np.mean(d), rel=1e-10)
     assert float(dec) == pytest.approx(np.mean(h), rel=1e-10, abs=1e-15)
