@@ -1,4 +1,4 @@
-"""The neural certificate of Section IX-B: levels 0 < w1 < w2 with
+"""The neural certificate of Section IX-B: levels w1 < w2 with
 
     (a) x in X, W_N(x) <= w1                =>  V_P(x) <= c2
     (b) x in X, V_P(x) <= c2                =>  W_N(x) <= w2
@@ -7,7 +7,11 @@
 (with eps = 0, the decrease in (c) is strict: W_N(f(x)) - W_N(x) < 0)
 
 Then {x in X : W_N(x) <= w2} is a safe ROA (Proposition): trajectories from it stay in it and
-in S, and reach {W_N <= w1}, inside the quadratic safe ROA {V_P <= c2}.
+in S, and reach {W_N <= w1}, inside the quadratic safe ROA {V_P <= c2}. The paper asks for
+0 < w1, presuming W_N(0) = 0; the argument needs only w1 < w2 (W_N is bounded below on the
+compact X, and strictly decreasing on the compact shell, so the shell is left in finitely
+many steps), so a trained W_N with a slightly negative minimum is certified as it is.
+The union of the neural and the quadratic ROA is a safe ROA too.
 
 Each level is found directly by the engine (`verify.level_search`), no bisection:
 
@@ -78,8 +82,8 @@ def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float, 
 
     `shell_from` starts the shell of (c) at another level than w1 (to audit specifications
     that do so; the Proposition needs shell_from <= w1)."""
-    if not (0 < w1 < w2):
-        raise ValueError(f"levels must satisfy 0 < w1 < w2, got w1 = {w1}, w2 = {w2}")
+    if not w1 < w2:
+        raise ValueError(f"levels must satisfy w1 < w2, got w1 = {w1}, w2 = {w2}")
     fns = functions(system, mlp, P, crown)
     conds = {"a": condition_a(system, fns, c2, w1), "b": condition_b(system, fns, c2, w2),
              "c": condition_c(system, fns, w1 if shell_from is None else shell_from, w2, eps)}
@@ -102,7 +106,7 @@ class NeuralLevels:
 
     @property
     def valid(self) -> bool:
-        return 0 < self.w1 < self.w2 and 0 < self.c2 <= self.c2_b
+        return self.w1 < self.w2 and 0 < self.c2 <= self.c2_b
 
     def summary(self) -> dict:
         return {"c2": self.c2, "w1": self.w1, "w2": self.w2, "eps": self.eps, "c2_b": self.c2_b,
@@ -150,12 +154,9 @@ def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 
         lb = search(b, "V", 0.0, cap_V, tol, 0.0)
         searches = {"a": la, "c": lc, "b": lb}
         rounds.append({"c2": c2, "w1": w1, "w2": w2, "c2_b": lb.lower})
-        if c2 <= lb.lower and w2 > w1:
-            break
-        # (b) fails: c2 <- c2_b; (c) fails at w1 already: halve c2 (a smaller shell may pass)
-        c2 = lb.lower if w2 > w1 else min(lb.lower, c2 / 2)
-        if c2 <= 0:
-            break
+        if (c2 <= lb.lower and w2 > w1) or w2 <= w1 or lb.lower <= 0:
+            break  # valid, or (c) fails just above w1 (a lower c2 keeps that point in the shell)
+        c2 = lb.lower
     return NeuralLevels(c2, w1, w2, eps, lb.lower, c1, searches, rounds, time.perf_counter() - t0)
 
 
@@ -163,7 +164,7 @@ def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 
 
 def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, grid: int, doa=None) -> dict:
     """Areas (volumes) on a grid over X of the neural ROA {W_N <= w2}, the quadratic ROA
-    {V_P <= c2} and the true safe DOA, and the share of the DOA each covers. A certified
+    {V_P <= c2}, their union (also a certified safe ROA) and the true safe DOA, and the share of the DOA each covers. A certified
     ROA lies inside the DOA; `outside_doa` counts grid points where it does not (0 unless
     the grid's simulation misclassifies a point)."""
     from .values import ValueFunctions, grid_axes, grid_points, safe_doa_grid
@@ -177,9 +178,11 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
     inside = doa.inside.ravel()
     cell = doa.cell_volume
     neural, quad = W <= w2, V <= c2
+    union = neural | quad
     area = lambda m: float(m.sum()) * cell  # noqa: E731
     return {"grid": grid, "true_doa": doa.area, "neural_roa": area(neural), "quadratic_roa": area(quad),
-            "neural_coverage": area(neural & inside) / doa.area, "quadratic_coverage": area(quad & inside) / doa.area,
+            "union_roa": area(union), "neural_coverage": area(neural & inside) / doa.area,
+            "quadratic_coverage": area(quad & inside) / doa.area, "union_coverage": area(union & inside) / doa.area,
             "neural_outside_doa": int((neural & ~inside).sum()), "quadratic_outside_doa": int((quad & ~inside).sum())}
 
 
@@ -215,7 +218,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
                           f"(counterexample {lv.searches['c'].counterexample}); only the quadratic ROA is certified")
     t_v = time.perf_counter()
     grid = grid or (401 if system.n <= 2 else 15)
-    cert["areas"] = roa_areas(system, mlp, q.P, lv.c2 if lv.valid else q.c2, lv.w2 if lv.valid else -np.inf, grid)
+    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, lv.w2 if lv.valid else -np.inf, grid)
     cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
                      "areas_s": time.perf_counter() - t_v, "total_s": time.perf_counter() - t0}
     return cert, leaves

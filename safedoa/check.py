@@ -339,8 +339,8 @@ def check_certificate(cert_path, depth: int = 6) -> dict:
     system = load_system(cert.get("system_spec", cert["system"]))
     system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
     mlp = load_model(model, system.n)
-    if not (0 < cert["w1"] < cert["w2"]):
-        out["reason"] = "levels do not satisfy 0 < w1 < w2"
+    if not cert["w1"] < cert["w2"]:
+        out["reason"] = "levels do not satisfy w1 < w2"
         return out
     checker = Checker(system.states, system.f, system.g, np.array(cert["P"]), mlp.weights, mlp.biases)
     root_lo, root_hi = system.lo, system.hi

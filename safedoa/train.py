@@ -42,7 +42,12 @@ from .values import CONVERGED, ValueFunctions
 @dataclass(frozen=True)
 class Settings:
     """Training settings (Section VIII). `alpha_scale` 1.0 with mu = 40 / c_max is what the
-    paper authors' training code uses (alpha = mu |x|^2); the paper's text writes dt |x|^2."""
+    paper authors' training code uses (alpha = mu |x|^2); the paper's text writes dt |x|^2.
+
+    Two additions to the paper's loss are on by default, because they make the trained W_N
+    certifiable far more often (condition (c) fails on tiny positive decrements otherwise):
+    the relative decrease term (`decrease_weight`, `decrease_margin`) and a share `focus` of
+    the collocation points near the origin. `decrease_weight=0 focus=0` is the paper's loss."""
 
     hidden: tuple = (30, 30)
     collocation: int = 300_000
@@ -54,10 +59,10 @@ class Settings:
     c_max: float = 2000.0
     alpha_scale: float = 1.0
     data_max_steps: int = 5000
-    decrease_weight: float = 0.0
-    focus: float = 0.0
+    decrease_weight: float = 0.01
+    focus: float = 0.3
     focus_scale: float = 0.2
-    decrease_margin: float = 0.0
+    decrease_margin: float = 0.5
     device: str = "cpu"
     dtype: str = "float32"
 
@@ -112,8 +117,8 @@ class Settings:
 PROFILES = {
     "paper": {2: Settings(), 4: Settings(hidden=(50, 50), collocation=1_000_000, data=20_000, c_max=20_000.0)},
     "quick": {2: Settings(collocation=100_000, data=3000, epochs=20, batch=64),
-              4: Settings(hidden=(50, 50), collocation=100_000, data=5000, epochs=10, batch=128,
-                          c_max=20_000.0)},
+              4: Settings(hidden=(50, 50), collocation=30_000, data=1000, epochs=10, batch=128,
+                          c_max=20_000.0, data_max_steps=2000)},
 }
 
 

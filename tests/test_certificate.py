@@ -1,0 +1,196 @@
+"""Neural certificates (Section IX-B): bounds, known answers, the authors' networks, end to end."""
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from safedoa.certificate import check_levels, certify, find_levels, functions, write_certificate
+from safedoa.check import check_certificate
+from safedoa.netbounds import NetworkFunction
+from safedoa.network import MLP, load_model
+from safedoa.paper import AUTHOR_SPECS
+from safedoa.systems import load_system
+from safedoa.train import settings_for, train
+from safedoa.values import ValueFunctions, lyapunov_matrix
+from safedoa.verify import FALSIFIED, UNKNOWN, VERIFIED, Budget, Condition, Limit, verify
+
+VDP = load_system("van_der_pol")
+
+
+def random_mlp(n=2, hidden=(12, 9), seed=0):
+    rng = np.random.default_rng(seed)
+    sizes = (n, *hidden, 1)
+    return MLP(tuple(rng.normal(size=(sizes[i + 1], sizes[i])) for i in range(len(sizes) - 1)),
+               tuple(rng.normal(size=sizes[i + 1]) * 0.3 for i in range(len(sizes) - 1)))
+
+
+@pytest.mark.parametrize("kind", ["W", "Wf", "dW"])
+@pytest.mark.parametrize("tight", [False, True])
+def test_network_bounds_enclose_sampled_values(kind, tight):
+    fn = NetworkFunction(random_mlp(), kind, VDP.states, VDP.f)
+    gen = torch.Generator().manual_seed(1)
+    for radius in (0.5, 0.05, 0.002):
+        c = (torch.rand(300, 2, generator=gen, dtype=torch.float64) - 0.5) * 4
+        lo, hi = c - radius, c + radius
+        L, U, _ = fn.bounds_and_widths(lo, hi, tight)
+        for _ in range(5):
+            x = lo + (hi - lo) * torch.rand(lo.shape, generator=gen, dtype=torch.float64)
+            v = fn(x)
+            assert bool(((L <= v) & (v <= U)).all())
+        corners = torch.stack([lo, hi])  # the box's own corners too
+        assert bool(((L <= fn(corners[0])) & (fn(corners[1]) <= U)).all())
+        assert float(fn.point(c[0].tolist())) == pytest.approx(float(fn(c[:1])[0]), abs=1e-12)
+
+
+def test_known_answers_for_network_conditions():
+    mlp = random_mlp()
+    fn = {"W": NetworkFunction(mlp, "W", VDP.states)}
+    lo, hi = VDP.lo, VDP.hi
+    top = float(np.abs(mlp.weights[-1]).sum() + abs(mlp.biases[-1][0]))  # |W_N| <= this
+    ok = verify(Condition(fn, lo, hi, [], [Limit("W", hi=top + 1e-9)], name="true"))
+    assert ok.status == VERIFIED and ok.leaves >= 1
+    w0 = mlp.point([0.0, 0.0])
+    bad = Condition(fn, lo, hi, [], [Limit("W", lo=w0 + 0.01)], name="false at 0")
+    r = verify(bad)
+    assert r.status == FALSIFIED and bad.violates(r.counterexample)
+    assert mlp.point(r.counterexample) < w0 + 0.01
+    true = Condition(fn, lo, hi, [], [Limit("W", hi=top + 1e-9)], name="true, no time")
+    u = verify(true, Budget(time_s=0.0))
+    assert u.status == UNKNOWN and u.open_boxes == 1 and "time budget" in u.reason
+
+
+def _spec(name):
+    sys_ = dataclasses.replace(load_system(name), domain=AUTHOR_SPECS[name]["box"])
+    return sys_, AUTHOR_SPECS[name]
+
+
+@pytest.mark.parametrize("name,expect", [("van_der_pol", {"a": VERIFIED, "b": FALSIFIED, "c": FALSIFIED}),
+                                         ("two_machine", {"a": VERIFIED, "b": FALSIFIED, "c": FALSIFIED})])
+def test_authors_networks_at_their_levels(reference, name, expect):
+    sys_, spec = _spec(name)
+    path = reference / f"{name}.npz"
+    mlp, P = load_model(path, sys_.n), np.load(path)["P"]
+    res = check_levels(sys_, mlp, P, spec["c2"], spec["a"], spec["w2"], eps=0.0, shell_from=spec["b"],
+                       budget=Budget(time_s=120))
+    assert {k: r.status for k, r in res.items()} == expect
+    V = lambda x: float(np.asarray(x) @ P @ np.asarray(x))  # noqa: E731
+    xb = res["b"].counterexample  # V_P <= c2 but W_N > w2, by plain evaluation
+    assert V(xb) <= spec["c2"] and mlp.point(xb) > spec["w2"]
+    xc = res["c"].counterexample  # in the shell, and no strict decrease (or unsafe, or f leaves X)
+    fx = sys_.evaluate_point(xc)
+    assert spec["b"] <= mlp.point(xc) <= spec["w2"]
+    assert (mlp.point(fx) - mlp.point(xc) >= 0) or sys_.g_point(xc) >= 1 or not np.all((sys_.lo <= fx) & (fx <= sys_.hi))
+
+
+def test_authors_4d_network_fails_the_decrease(reference):
+    sys_, spec = _spec("power_4d")
+    path = reference / "power_4d.npz"
+    mlp, P = load_model(path, 4), np.load(path)["P"]
+    fns = functions(sys_, mlp, P)
+    from safedoa.certificate import condition_c
+    r = verify(condition_c(sys_, fns, spec["b"], spec["w2"], eps=0.0), Budget(time_s=120))
+    assert r.status == FALSIFIED
+    x = r.counterexample
+    assert mlp.point(sys_.evaluate_point(x)) - mlp.point(x) >= 0
+
+
+@pytest.fixture(scope="module")
+def vdp_certificate(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cert")
+    mlp = train(VDP, settings_for(VDP, "quick"), seed=0, out=d / "m.npz", progress=False)
+    cert, leaves = certify(VDP, mlp, model_file=str(d / "m.npz"), grid=101)
+    path = write_certificate(cert, leaves, d / "vdp.json")
+    return path, cert, mlp
+
+
+def test_certified_roa_is_safe_and_attractive(vdp_certificate):
+    path, cert, mlp = vdp_certificate
+    assert cert["verified"], cert.get("reason")
+    assert all(c["status"] == VERIFIED for c in cert["conditions"].values())
+    assert cert["w1"] < cert["w2"] and 0 < cert["c2"] <= cert["c2_quadratic"] + 1e-12
+    # sample the certified ROA and simulate: every point stays safe and converges
+    gen = torch.Generator().manual_seed(0)
+    lo, hi = torch.from_numpy(VDP.lo), torch.from_numpy(VDP.hi)
+    x = lo + (hi - lo) * torch.rand(40000, 2, generator=gen, dtype=torch.float64)
+    x = x[mlp(x) <= cert["w2"]][:5000]
+    assert len(x) > 1000
+    assert bool(ValueFunctions(VDP).simulate(x).in_doa.all())
+    a = cert["areas"]
+    assert a["neural_outside_doa"] == 0 and a["neural_coverage"] > a["quadratic_coverage"]
+
+
+def test_check_accepts_and_rejects_tampering(vdp_certificate, tmp_path):
+    path, cert, _ = vdp_certificate
+    assert check_certificate(path)["valid"]
+    raised = dict(cert, w2=cert["w2"] + 0.05)  # a tampered level
+    (tmp_path / "l.leaves.npz").write_bytes(path.with_name(cert_leaves(path)).read_bytes())
+    (tmp_path / "l.json").write_text(json.dumps(dict(raised, leaves_file="l.leaves.npz")))
+    report = check_certificate(tmp_path / "l.json")
+    assert not report["valid"] and not report["conditions"]["c"]["ok"]
+    data = dict(np.load(path.with_name(cert_leaves(path))))  # a tampered leaf, hash updated
+    data["c_hi"] = data["c_hi"].copy()
+    data["c_hi"][0, 0] = (data["c_lo"][0, 0] + data["c_hi"][0, 0]) / 2
+    np.savez(tmp_path / "t.leaves.npz", **data)
+    from safedoa.check import sha256
+    (tmp_path / "t.json").write_text(json.dumps(dict(cert, leaves_file="t.leaves.npz",
+                                                     leaves_sha256=sha256(tmp_path / "t.leaves.npz"))))
+    report = check_certificate(tmp_path / "t.json")
+    assert not report["valid"] and "reason" in report["conditions"]["c"]
+    (tmp_path / "h.json").write_text(json.dumps(dict(cert, leaves_file="t.leaves.npz")))  # stale hash
+    assert "does not match" in check_certificate(tmp_path / "h.json")["reason"]
+
+
+def cert_leaves(path):
+    return json.loads(path.read_text())["leaves_file"]
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "safedoa", *args], capture_output=True, text=True)
+
+
+def test_cli_verify_and_levels_on_the_authors_network(reference):
+    spec = AUTHOR_SPECS["van_der_pol"]
+    out = run("verify", "van_der_pol", "--weights", str(reference / "van_der_pol.npz"), "--c2", str(spec["c2"]),
+              "--w1", str(spec["a"]), "--w2", str(spec["w2"]), "--json")
+    assert out.returncode == 1, out.stderr  # not all three hold
+    res = json.loads(out.stdout)
+    assert res["conditions"]["a"]["status"] == VERIFIED and res["conditions"]["b"]["status"] == FALSIFIED
+    assert len(res["conditions"]["b"]["counterexample"]) == 2 and res["time_s"] > 0
+    out = run("levels", "van_der_pol", "--weights", str(reference / "van_der_pol.npz"), "--c2", str(spec["c2"]), "--json")
+    assert out.returncode == 0, out.stderr
+    lv = json.loads(out.stdout)
+    assert lv["valid"] and lv["w1"] < lv["w2"] and lv["c2"] <= spec["c2"]
+    # the printed levels verify from scratch
+    again = run("verify", "van_der_pol", "--weights", str(reference / "van_der_pol.npz"), "--c2", repr(lv["c2"]),
+                "--w1", repr(lv["w1"]), "--w2", repr(lv["w2"]), "--json")
+    assert again.returncode == 0 and all(c["status"] == VERIFIED for c in json.loads(again.stdout)["conditions"].values())
+
+
+def test_cli_certify_a_user_system(user_system_file, tmp_path):
+    model = tmp_path / "mine.npz"
+    out = run("train", f"{user_system_file}:mine", "--out", str(model), "--set", "collocation=20000",
+              "--set", "epochs=8", "--set", "data=500")
+    assert out.returncode == 0, out.stderr
+    out = run("certify", f"{user_system_file}:mine", "--model", str(model), "--out", str(tmp_path / "c.json"), "--json")
+    assert out.returncode in (0, 1), out.stderr
+    cert = json.loads((tmp_path / "c.json").read_text())
+    assert cert["system"] == "mine" and cert["c2_quadratic"] > 0 and "areas" in cert
+    if cert["verified"]:
+        assert run("check", str(tmp_path / "c.json")).returncode == 0
+    fig = tmp_path / "c.png"
+    assert run("plot", str(tmp_path / "c.json"), "--out", str(fig), "--grid", "61").returncode == 0 and fig.stat().st_size > 10000
+
+
+def test_bad_levels_and_files_are_refused(tmp_path):
+    P = lyapunov_matrix(VDP.A)
+    with pytest.raises(ValueError, match="w1 < w2"):
+        check_levels(VDP, random_mlp(), P, 1.0, 0.5, 0.2)
+    out = run("verify", "van_der_pol", "--weights", str(tmp_path / "none.npz"), "--c2", "1", "--w1", "0.1", "--w2", "0.2")
+    assert out.returncode == 2 and "does not exist" in out.stderr
+    out = run("check", str(tmp_path / "none.json"))
+    assert out.returncode == 2 and "does not exist" in out.stderr
