@@ -6,7 +6,10 @@ PY      := $(VENV)/bin/python
 PROFILE ?= quick
 STAMP   := $(VENV)/.installed
 
-.PHONY: env notebooks book test lock clean
+CHROMIUM ?= $(shell command -v chromium || command -v chromium-browser)
+SHOT    := book/_build/html/van-der-pol.png
+
+.PHONY: env notebooks html screenshot book test lock clean
 
 env: $(STAMP)
 
@@ -22,11 +25,24 @@ notebooks: env
 	$(PY) tools/run_notebooks.py --profile $(PROFILE)
 
 # Render the executed notebooks as HTML (book/_build/html/index.html).
-book: notebooks
+html: notebooks
 	$(VENV)/bin/jupyter-book build book --config _config.yml --path-output book --warningiserror --keep-going
 
-# Unit tests, then nbval on the executed notebooks (one pytest run).
-test: notebooks
+# A headless Chromium screenshot of the Van der Pol page, kept in the build output
+# (skipped, saying so, where Debian's chromium is not installed: .ci/run installs it).
+screenshot: html
+	@if [ -n "$(CHROMIUM)" ]; then \
+	  $(CHROMIUM) --headless --no-sandbox --disable-gpu --disable-quic --no-first-run \
+	    --disable-background-networking --disable-component-update --disable-sync \
+	    --user-data-dir="$$(mktemp -d)" --hide-scrollbars --window-size=1280,5200 \
+	    --screenshot=$(SHOT) "file://$(CURDIR)/book/_build/html/notebooks/06-van-der-pol.html" 2>/dev/null \
+	  && echo "screenshot: $(SHOT)"; \
+	else echo "screenshot skipped: no chromium (apt-get install chromium)"; fi
+
+book: screenshot
+
+# Unit tests, then nbval on the executed notebooks and checks of the rendered book (one pytest run).
+test: book
 	$(PY) -m pytest
 
 lock: env

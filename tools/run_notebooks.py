@@ -4,7 +4,7 @@ Each MyST source is converted with jupytext and executed with the parameters of 
 (`quick` for CI, `paper` for the paper's settings) plus any `-p name value` overrides.
 An output is written to a temporary file and renamed only when the notebook ran to the
 end, so an interrupted or failed run never leaves a half-written notebook in the book; a
-failed run is kept beside it as NAME.failed.ipynb for inspection.
+failed run is kept in book/failed/NAME.ipynb for inspection (outside the pages and tests).
 
     python tools/run_notebooks.py --profile quick [--only 02-value-functions] [-p grid 101]
 """
@@ -23,6 +23,7 @@ from tqdm import tqdm
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ROOT / "notebooks"
 OUT = ROOT / "book" / "notebooks"
+FAILED = ROOT / "book" / "failed"
 
 
 def run(names, profile: str, overrides: dict, out: Path = OUT) -> dict:
@@ -38,9 +39,11 @@ def run(names, profile: str, overrides: dict, out: Path = OUT) -> dict:
             pm.execute_notebook(str(staged), str(staged), parameters={"profile": profile, **overrides},
                                 cwd=str(ROOT / "notebooks"), progress_bar=False, kernel_name="python3")
         except BaseException:
-            staged.replace(out / f"{src.stem}.failed.ipynb")
+            FAILED.mkdir(parents=True, exist_ok=True)
+            staged.replace(FAILED / f"{src.stem}.ipynb")
             raise
         staged.replace(target)
+        (FAILED / f"{src.stem}.ipynb").unlink(missing_ok=True)
         times[src.stem] = time.perf_counter() - start
     return times
 

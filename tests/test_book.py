@@ -1,0 +1,45 @@
+"""The rendered book: every chapter has its page, with its figures, and the screenshot."""
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HTML = ROOT / "book" / "_build" / "html"
+CHAPTERS = sorted(p.stem for p in (ROOT / "notebooks").glob("*.md"))
+# chapters that draw figures; the last two print tables
+WITH_FIGURES = [c for c in CHAPTERS if c[:2] not in ("09", "10")]
+
+pytestmark = pytest.mark.skipif(not (HTML / "index.html").is_file(),
+                                reason="the book is not built (make book builds it)")
+
+
+def test_ten_chapters_in_the_toc():
+    toc = (ROOT / "book" / "_toc.yml").read_text()
+    assert len(CHAPTERS) == 10 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
+
+
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_every_chapter_has_its_page(chapter):
+    page = HTML / "notebooks" / f"{chapter}.html"
+    assert page.is_file()
+    html = page.read_text()
+    assert "Traceback" not in html
+    if chapter in WITH_FIGURES:
+        images = re.findall(r'<img[^>]+src="([^"]+)"', html)
+        assert images, f"{chapter} has no figure"
+        for src in images:
+            if not src.startswith("data:"):
+                assert (page.parent / src).resolve().is_file(), src
+
+
+def test_math_renders_offline():
+    html = (HTML / "notebooks" / "05-verified-roas.html").read_text()
+    assert "mathjax" in html.lower() and "cdn.jsdelivr" not in html
+
+
+@pytest.mark.skipif(not (shutil.which("chromium") or shutil.which("chromium-browser")), reason="no chromium installed")
+def test_screenshot_of_the_van_der_pol_page():
+    shot = HTML / "van-der-pol.png"
+    assert shot.is_file() and shot.stat().st_size > 50_000
