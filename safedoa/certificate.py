@@ -186,11 +186,25 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
             "neural_outside_doa": int((neural & ~inside).sum()), "quadratic_outside_doa": int((quad & ~inside).sum())}
 
 
+def _why_not(lv: NeuralLevels) -> str:
+    """Why no neural levels were certified, in words."""
+    c = lv.searches.get("c")
+    if c is not None and c.counterexample is not None and c.upper <= lv.w1 + 2 * (c.upper - c.lower) + 1e-9:
+        return (f"condition (c) fails just above w1 = {lv.w1:.6g} (counterexample {c.counterexample} at "
+                f"W_N = {c.upper:.6g}); only the quadratic ROA is certified")
+    if c is not None and c.lower < lv.w1:
+        return (f"the search for w2 stopped at its budget ({c.stats.total_s:.0f} s, {c.stats.boxes} boxes) before "
+                f"certifying a level above w1 = {lv.w1:.6g}; only the quadratic ROA is certified")
+    return f"(b) needs c2 <= {lv.c2_b:.6g}; no levels were found; only the quadratic ROA is certified"
+
+
 def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float = 1e-6,
             quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
-            progress: bool = False) -> tuple[dict, dict]:
+            tol: float = 1e-3, progress: bool = False) -> tuple[dict, dict]:
     """Quadratic certificate, neural levels, a final verification of (a), (b), (c) at the
     levels found (whose leaf boxes are returned for `check`) and the areas on a grid.
+    `budget` applies to each search; a search stopped by it still returns a certified level
+    (its lower bound), only further from the optimum than `tol`.
 
     Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...})."""
     from .quadratic import quadratic_certificate
@@ -198,7 +212,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     t0 = time.perf_counter()
     q = quadratic_certificate(system, eps=quad_eps, budget=budget, progress=progress)
     t_q = time.perf_counter()
-    lv = find_levels(system, mlp, q.P, q.c2, q.c1, eps=eps, budget=budget, progress=progress)
+    lv = find_levels(system, mlp, q.P, q.c2, q.c1, eps=eps, tol=tol, budget=budget, progress=progress)
     t_l = time.perf_counter()
     cert = {"format": "safedoa-certificate/1", "system": system.name,
             "box": [list(b) for b in system.domain], "model_file": model_file,
@@ -214,8 +228,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     else:
         cert["conditions"] = {}
         cert["verified"] = False
-        cert["reason"] = ("no levels satisfy (a), (b), (c) together: condition (c) fails just above w1 "
-                          f"(counterexample {lv.searches['c'].counterexample}); only the quadratic ROA is certified")
+        cert["reason"] = _why_not(lv)
     t_v = time.perf_counter()
     grid = grid or (401 if system.n <= 2 else 15)
     cert["areas"] = roa_areas(system, mlp, q.P, q.c2, lv.w2 if lv.valid else -np.inf, grid)

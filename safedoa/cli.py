@@ -185,7 +185,7 @@ def _cmd_certify(args) -> int:
     else:
         model = out.with_name(out.stem + ".model.npz")
         mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model)
-    cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps,
+    cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps, tol=args.tol,
                            budget=Budget(time_s=args.time_budget), progress=not args.json)
     cert["system_spec"] = args.system
     write_certificate(cert, leaves, out)
@@ -297,7 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", required=True, help="certificate to write (CERT.json; leaves in CERT.leaves.npz)")
     sp.add_argument("--eps", type=float, default=1e-6)
     sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
-    sp.add_argument("--time-budget", type=float, default=600.0)
+    sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
+    sp.add_argument("--time-budget", type=float, default=600.0, help="seconds per search (default 600)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_certify)
 
