@@ -34,7 +34,7 @@ screenshot: html
 	@if [ -n "$(CHROMIUM)" ]; then \
 	  $(CHROMIUM) --headless --no-sandbox --disable-gpu --disable-quic --no-first-run \
 	    --disable-background-networking --disable-component-update --disable-sync \
-	    --user-data-dir="$$(mktemp -d)" --hide-scrollbars --window-size=1280,5200 \
+	    --user-data-dir="$$(mktemp -d)" --hide-scrollbars --window-size=1280,3600 \
 	    --screenshot=$(SHOT) "file://$(CURDIR)/book/_build/html/notebooks/06-van-der-pol.html" 2>/dev/null \
 	  && echo "screenshot: $(SHOT)"; \
 	else echo "screenshot skipped: no chromium (apt-get install chromium)"; fi
