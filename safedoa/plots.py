@@ -25,9 +25,15 @@ def _mesh(system: System, dims=(0, 1), res: int = 400):
     return A, B, pts
 
 
+def _tex(symbol) -> str:
+    import sympy as sp
+
+    return f"${sp.latex(symbol)}$"
+
+
 def label_axes(ax, system: System, dims=(0, 1)):
-    ax.set_xlabel(f"${system.states[dims[0]]}$".replace("x", "x_"))
-    ax.set_ylabel(f"${system.states[dims[1]]}$".replace("x", "x_"))
+    ax.set_xlabel(_tex(system.states[dims[0]]))
+    ax.set_ylabel(_tex(system.states[dims[1]]))
     ax.set_xlim(system.lo[dims[0]], system.hi[dims[0]])
     ax.set_ylim(system.lo[dims[1]], system.hi[dims[1]])
     ax.set_aspect("equal")
@@ -104,8 +110,8 @@ def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 60, level=None):
     ax.plot_surface(A, B, Z, cmap="viridis", linewidth=0, antialiased=True, alpha=0.9)
     if level is not None:
         ax.contour(A, B, Z, levels=[level], colors="b", offset=level)
-    ax.set_xlabel(f"${system.states[dims[0]]}$".replace("x", "x_"))
-    ax.set_ylabel(f"${system.states[dims[1]]}$".replace("x", "x_"))
+    ax.set_xlabel(_tex(system.states[dims[0]]))
+    ax.set_ylabel(_tex(system.states[dims[1]]))
     ax.set_zlabel("$W_N$")
     return ax
 

@@ -125,7 +125,8 @@ def test_certified_roa_is_safe_and_attractive(vdp_certificate):
 
 
 def test_check_accepts_and_rejects_tampering(vdp_certificate, tmp_path):
-    path, cert, _ = vdp_certificate
+    path, _, _ = vdp_certificate
+    cert = json.loads(path.read_text())  # as written, with the hashes
     assert check_certificate(path)["valid"]
     raised = dict(cert, w2=cert["w2"] + 0.05)  # a tampered level
     (tmp_path / "l.leaves.npz").write_bytes(path.with_name(cert_leaves(path)).read_bytes())

@@ -37,7 +37,7 @@ def run(names, profile: str, overrides: dict, out: Path = OUT) -> dict:
         start = time.perf_counter()
         try:
             pm.execute_notebook(str(staged), str(staged), parameters={"profile": profile, **overrides},
-                                cwd=str(ROOT / "notebooks"), progress_bar=False, kernel_name="python3")
+                                cwd=str(out), progress_bar=False, kernel_name="python3")
         except BaseException:
             FAILED.mkdir(parents=True, exist_ok=True)
             staged.replace(FAILED / f"{src.stem}.ipynb")
