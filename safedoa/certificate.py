@@ -17,15 +17,13 @@ Each level is found directly by the engine (`verify.level_search`), no bisection
 
 - w1 = the largest level for (a): inf{W_N(x) : V_P(x) > c2}, certified from below;
 - w2 = the largest level for (c) from w1: inf{W_N(x) : W_N >= w1, conclusion of (c) fails};
-- (b) needs max{W_N(x) : V_P(x) <= c2} <= w2, a certified upper bound of that maximum
-  (`verify.level_search` of -W_N with a conclusion that never holds).
+- c2_b = the largest c2 for (b) at w2: inf{V_P(x) : W_N(x) > w2}.
 
-If (b) fails at c2 (the maximum exceeds w2), c2 is lowered: every level of V_P between c1 and
-c2 is itself a safe ROA, and a lower c2 lowers the maximum in (b) (and w1).
+If (b) fails (c2 > c2_b), c2 is lowered to c2_b and the three searches repeat (`find_levels`):
+every level 0 < c <= c2 of V_P is itself a safe ROA.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,8 +37,7 @@ from .netbounds import NetworkFunction
 from .network import MLP
 from .quadratic import quadratic_form
 from .systems import System
-from .verify import (VERIFIED, Budget, Condition, LevelResult, Limit, Result, level_search,
-                     verify, bisection)
+from .verify import VERIFIED, Budget, Condition, Limit, bisection, level_search, verify
 
 
 def functions(system: System, mlp: MLP, P: np.ndarray, crown: bool = True) -> dict:

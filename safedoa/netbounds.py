@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 import torch
 
-from .bounds import REL, SymbolicFunction, interval_extension
+from .bounds import REL, SymbolicFunction, _ulp, interval_extension
 from .network import MLP
 from .symbolic import FLOAT, TORCH, evaluate
 
@@ -47,7 +47,7 @@ def _cr(lo, hi):
 
 
 def _lohi(c, r):
-    return torch.nextafter(c - r, torch.full_like(c, -math.inf)), torch.nextafter(c + r, torch.full_like(c, math.inf))
+    return _ulp(c - r, c + r)
 
 
 def _matmul(c, r, W, b=None):
@@ -80,8 +80,7 @@ def _dtanh(lo, hi):
 def _imul(al, ah, bl, bh):
     """Elementwise interval product, rounded outward."""
     p = torch.stack([al * bl, al * bh, ah * bl, ah * bh])
-    lo, hi = p.amin(0), p.amax(0)
-    return torch.nextafter(lo, torch.full_like(lo, -math.inf)), torch.nextafter(hi, torch.full_like(hi, math.inf))
+    return _ulp(p.amin(0), p.amax(0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -244,18 +243,16 @@ class NetworkFunction:
         spread = torch.maximum(gl.abs(), gh.abs()) * r
         widths = 2 * spread
         s = _up(spread.sum(1) * (1 + 4 * lo.shape[1] * U))
-        mL, mU = torch.nextafter(cL - s, torch.full_like(cL, -math.inf)), torch.nextafter(cU + s, torch.full_like(cU, math.inf))
+        mL, mU = _ulp(cL - s, cU + s)
         return torch.maximum(L, mL), torch.minimum(Up, mU), widths
 
 
 def _add_col(gl, gh, i, pl, ph):
     gl, gh = gl.clone(), gh.clone()
-    gl[:, i] = torch.nextafter(gl[:, i] + pl, torch.full_like(pl, -math.inf))
-    gh[:, i] = torch.nextafter(gh[:, i] + ph, torch.full_like(ph, math.inf))
+    gl[:, i], gh[:, i] = _ulp(gl[:, i] + pl, gh[:, i] + ph)
     return gl, gh
 
 
 def _sub(al, ah, bl, bh):
     """[al, ah] - [bl, bh], rounded outward."""
-    return (torch.nextafter(al - bh, torch.full_like(al, -math.inf)),
-            torch.nextafter(ah - bl, torch.full_like(ah, math.inf)))
+    return _ulp(al - bh, ah - bl)
