@@ -79,12 +79,17 @@ def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float, 
 
     `shell_from` starts the shell of (c) at another level than w1 (to audit specifications
     that do so; the Proposition needs shell_from <= w1)."""
+    conds = conditions(system, functions(system, mlp, P, crown), c2, w1, w2, eps, shell_from)
+    return {k: verify(c, budget, progress=progress) for k, c in conds.items()}
+
+
+def conditions(system: System, fns: dict, c2: float, w1: float, w2: float, eps: float = 1e-6,
+               shell_from: float | None = None) -> dict:
+    """The three conditions at given levels: {"a": Condition, "b": ..., "c": ...}."""
     if not w1 < w2:
         raise ValueError(f"levels must satisfy w1 < w2, got w1 = {w1}, w2 = {w2}")
-    fns = functions(system, mlp, P, crown)
-    conds = {"a": condition_a(system, fns, c2, w1), "b": condition_b(system, fns, c2, w2),
-             "c": condition_c(system, fns, w1 if shell_from is None else shell_from, w2, eps)}
-    return {k: verify(c, budget, progress=progress) for k, c in conds.items()}
+    return {"a": condition_a(system, fns, c2, w1), "b": condition_b(system, fns, c2, w2),
+            "c": condition_c(system, fns, w1 if shell_from is None else shell_from, w2, eps)}
 
 
 @dataclass

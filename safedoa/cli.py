@@ -224,6 +224,24 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+def _cmd_export(args) -> int:
+    from .certificate import conditions, functions
+    from .export import export
+
+    system = _box(load_system(args.system), args.box)
+    mlp, P = _network_and_P(system, args.weights)
+    conds = conditions(system, functions(system, mlp, P, crown=False), args.c2, args.w1, args.w2,
+                       args.eps, args.shell_from)
+    formats = ("smt2", "vnnlib") if args.format == "all" else (args.format,)
+    levels = f"c2 = {args.c2!r}, w1 = {args.w1!r}, w2 = {args.w2!r}, eps = {args.eps!r}" + (
+        f", shell of (c) from {args.shell_from!r}" if args.shell_from is not None else "")
+    files = export(conds, args.out, formats, title=f"{system.name}: conditions (a), (b), (c)",
+                   system=system.name, model=args.weights, levels=levels, dtype=args.dtype)
+    for f in files:
+        print(f)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -288,6 +306,20 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--time-budget", type=float, default=600.0, help="seconds per search (default 600)")
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(run=fn)
+
+    sp = sub.add_parser("export", help="conditions (a), (b), (c) as SMT2 (dReal) and VNN-LIB + ONNX (alpha-beta-CROWN)")
+    sp.add_argument("system", help="registered name or path/to/file.py:NAME")
+    sp.add_argument("--weights", required=True, help="model file (.npz; its P is used if it has one)")
+    sp.add_argument("--c2", type=float, required=True)
+    sp.add_argument("--w1", type=float, required=True)
+    sp.add_argument("--w2", type=float, required=True)
+    sp.add_argument("--eps", type=float, default=1e-6, help="(c): W_N(f(x)) - W_N(x) <= -eps; 0: strict < 0")
+    sp.add_argument("--shell-from", type=float, help="start the shell of (c) at this level instead of w1")
+    sp.add_argument("--format", choices=["smt2", "vnnlib", "all"], default="all")
+    sp.add_argument("--dtype", choices=["float32", "float64"], default="float32", help="of the ONNX model")
+    sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+    sp.add_argument("--out", required=True, help="folder to write (created if missing)")
+    sp.set_defaults(run=_cmd_export)
 
     sp = sub.add_parser("certify", help="the whole pipeline: train (or load), quadratic, neural levels, JSON")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")

@@ -1,0 +1,411 @@
+"""The certificate conditions for other verifiers: SMT2 for dReal, VNN-LIB + ONNX for
+alpha-beta-CROWN (the tools of the paper's Section IX and Table I).
+
+A `verify.Condition` "for all x in [lo, hi]: premise(x) => conclusion(x)" is exported as the
+search for a counterexample,
+
+    exists x in [lo, hi]:  premise(x)  and  not conclusion(x),
+
+so `unsat` (dReal) or `safe`/`unsat` (alpha-beta-CROWN) means the condition holds. The
+conclusion is negated limit by limit: not(lo <= h <= hi) is h < lo or h > hi (for a strict
+limit, h <= lo or h >= hi).
+
+- SMT2 (`dreal FILE.smt2`): every function is written out as one term (dReal's SMT2 parser
+  has no `let`); numbers are the shortest decimals that read back as the same float64.
+- ONNX + VNN-LIB: one ONNX model maps X (1 x n) to Y (1 x m), the functions the conditions
+  use (`outputs`: W_N(f(x)) - W_N(x), W_N(x), g_j(x), V_P(x), f_i(x), the order of the
+  authors' specifications); one VNN-LIB property per condition. VNN-LIB has only <= and >=:
+  a strict h > hi is written h >= hi, which asks for more (a point with h = hi counts as a
+  counterexample too), so "no counterexample" stays sound.
+
+`parse_sexpr`, `smt2_counterexample` and `vnnlib_counterexample` read the files back (a
+small parser, used by the tests) and say whether a point satisfies the exported formula.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .bounds import SymbolicFunction
+from .fileio import atomic_write
+from .netbounds import NetworkFunction
+from .symbolic import evaluate
+from .verify import Condition, Limit
+
+ORDER = ("dW", "Wf", "W", "g", "V", "f")  # output order: the authors' Y0 = dW, Y1 = W, then g, V
+
+
+def outputs(conditions) -> list[str]:
+    """Names of the functions the conditions use, in the order of the ONNX outputs."""
+    used = {lim.fn for c in conditions for lim in c.premise + c.conclusion}
+    key = lambda name: (next(i for i, p in enumerate(ORDER) if name.startswith(p)), name)  # noqa: E731
+    return sorted(used, key=key)
+
+
+# ---- terms: one walker, any arithmetic (SMT2 text, dReal expressions) --------------------
+
+def _num(v: float) -> str:
+    """A float64 as an SMT-LIB decimal that reads back exactly (negatives as (- d))."""
+    v = float(v)
+    if not math.isfinite(v):
+        raise ValueError(f"cannot export the non-finite number {v}")
+    text = np.format_float_positional(abs(v), unique=True, trim="0")
+    return f"(- {text})" if v < 0 else text
+
+
+class Smt2Ops:
+    """`symbolic.evaluate` arithmetic that writes SMT2 terms."""
+
+    def const(self, value, like=None):
+        return _num(value)
+
+    def add(self, a, b):
+        return f"(+ {a} {b})"
+
+    def sum(self, terms):
+        return terms[0] if len(terms) == 1 else f"(+ {' '.join(terms)})"
+
+    def mul(self, a, b):
+        return f"(* {a} {b})"
+
+    def pow_int(self, a, k):
+        if k == 0:
+            return "1.0"
+        p = a if abs(k) == 1 else f"(^ {a} {abs(k)})"
+        return p if k > 0 else f"(/ 1.0 {p})"
+
+    def __getattr__(self, name):  # sqrt, sin, cos, tan, exp, log, tanh, atan, abs
+        return lambda a: f"({name} {a})"
+
+
+def _network_terms(mlp, inputs, ops):
+    """W_N at the terms `inputs`: tanh after every layer but the last."""
+    h = list(inputs)
+    for k, (W, b) in enumerate(zip(mlp.weights, mlp.biases)):
+        z = [ops.sum([ops.mul(ops.const(W[j, i]), h[i]) for i in range(len(h))] + [ops.const(b[j])])
+             for j in range(W.shape[0])]
+        h = z if k == len(mlp.weights) - 1 else [ops.tanh(t) for t in z]
+    return h[0]
+
+
+def function_term(fn, x, ops):
+    """The scalar function `fn` (SymbolicFunction or NetworkFunction) as a term in x."""
+    if isinstance(fn, SymbolicFunction):
+        return evaluate(fn.expr, dict(zip(fn.states, x)), ops)
+    if isinstance(fn, NetworkFunction):
+        if fn.kind == "W":
+            return _network_terms(fn.mlp, x, ops)
+        wf = _network_terms(fn.mlp, evaluate(list(fn.f), dict(zip(fn.states, x)), ops), ops)
+        if fn.kind == "Wf":
+            return wf
+        return ops.add(wf, ops.mul(ops.const(-1.0), _network_terms(fn.mlp, x, ops)))
+    raise TypeError(f"cannot export a function of type {type(fn).__name__}")
+
+
+def _violations(lim: Limit):
+    """The ways a limit fails: [(op, level)] with op one of '<', '<=', '>', '>='."""
+    out = []
+    if lim.lo > -math.inf:
+        out.append(("<=" if lim.strict else "<", lim.lo))
+    if lim.hi < math.inf:
+        out.append((">=" if lim.strict else ">", lim.hi))
+    return out
+
+
+def _holds(lim: Limit):
+    """The comparisons that make up a limit: [(op, level)]."""
+    out = []
+    if lim.lo > -math.inf:
+        out.append((">" if lim.strict else ">=", lim.lo))
+    if lim.hi < math.inf:
+        out.append(("<" if lim.strict else "<=", lim.hi))
+    return out
+
+
+# ---- SMT2 ----------------------------------------------------------------------------------
+
+def smt2(cond: Condition) -> str:
+    """The counterexample search for `cond` as an SMT2 script for dReal."""
+    n = cond.lo.size
+    x = [f"x{i}" for i in range(n)]
+    ops = Smt2Ops()
+    term = {name: function_term(cond.functions[name], x, ops) for name in cond._used()}
+    lines = [f"; safedoa export of {cond.name}",
+             "; exists x in the box: premise(x) and not conclusion(x).",
+             "; unsat: the condition holds; delta-sat: a box that may hold a counterexample.",
+             "(set-logic QF_NRA)"]
+    lines += [f"(declare-fun {v} () Real)" for v in x]
+    for v, lo, hi in zip(x, cond.lo, cond.hi):
+        lines += [f"(assert (<= {_num(lo)} {v}))", f"(assert (<= {v} {_num(hi)}))"]
+    for lim in cond.premise:
+        lines += [f"; premise {lim}"] + [f"(assert ({op} {term[lim.fn]} {_num(c)}))" for op, c in _holds(lim)]
+    fails = [f"({op} {term[lim.fn]} {_num(c)})" for lim in cond.conclusion for op, c in _violations(lim)]
+    lines += ["; not conclusion: " + ", ".join(map(str, cond.conclusion)),
+              f"(assert (or {' '.join(fails)}))" if len(fails) > 1 else f"(assert {fails[0]})",
+              "(check-sat)", "(exit)"]
+    return "\n".join(lines) + "\n"
+
+
+# ---- ONNX ------------------------------------------------------------------------------------
+
+class _OnnxGraph:
+    """`symbolic.evaluate` arithmetic that appends ONNX nodes; values are tensor names."""
+
+    def __init__(self, dtype):
+        from onnx import helper
+
+        self.helper, self.dtype = helper, np.dtype(dtype)
+        self.nodes, self.inits, self.k = [], [], 0
+
+    def _name(self, base):
+        self.k += 1
+        return f"{base}_{self.k}"
+
+    def node(self, op, *inputs, **attrs):
+        out = self._name(op.lower())
+        self.nodes.append(self.helper.make_node(op, list(inputs), [out], **attrs))
+        return out
+
+    def tensor(self, value, dtype=None):
+        from onnx import numpy_helper
+
+        name = self._name("c")
+        self.inits.append(numpy_helper.from_array(np.asarray(value, dtype or self.dtype), name))
+        return name
+
+    def const(self, value, like=None):
+        return self.tensor(value)
+
+    def add(self, a, b):
+        return self.node("Add", a, b)
+
+    def mul(self, a, b):
+        return self.node("Mul", a, b)
+
+    def pow_int(self, a, k):
+        if k == 0:
+            return self.const(1.0)
+        p = a
+        for _ in range(abs(k) - 1):
+            p = self.mul(p, a)
+        return p if k > 0 else self.node("Div", self.const(1.0), p)
+
+    def __getattr__(self, name):  # sqrt, sin, cos, tan, exp, log, tanh, atan, abs
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return lambda a: self.node(name.capitalize(), a)
+
+    def network(self, mlp, row):
+        """W_N on a 1 x n row tensor (MatMul, Add, Tanh), a 1 x 1 tensor."""
+        h = row
+        for k, (W, b) in enumerate(zip(mlp.weights, mlp.biases)):
+            h = self.add(self.node("MatMul", h, self.tensor(W.T)), self.tensor(b[None, :]))
+            if k < len(mlp.weights) - 1:
+                h = self.tanh(h)
+        return h
+
+
+def onnx_model(functions: dict, names: list[str], n: int, dtype="float32"):
+    """ONNX model X (1 x n) -> Y (1 x len(names)), Y_k = functions[names[k]](X)."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    g = _OnnxGraph(dtype)
+    x = [g.node("Slice", "X", g.tensor([i], np.int64), g.tensor([i + 1], np.int64), g.tensor([1], np.int64))
+         for i in range(n)]
+    cols = []
+    for name in names:
+        fn = functions[name]
+        if isinstance(fn, SymbolicFunction):
+            cols.append(evaluate(fn.expr, dict(zip(fn.states, x)), g))
+            continue
+        w = g.network(fn.mlp, "X") if fn.kind != "Wf" else None
+        if fn.kind != "W":
+            fx = evaluate(list(fn.f), dict(zip(fn.states, x)), g)
+            wf = g.network(fn.mlp, g.node("Concat", *fx, axis=1))
+            w = wf if fn.kind == "Wf" else g.node("Sub", wf, w)
+        cols.append(w)
+    g.nodes.append(helper.make_node("Concat", cols, ["Y"], axis=1))
+    elem = {np.dtype("float32"): TensorProto.FLOAT, np.dtype("float64"): TensorProto.DOUBLE}[g.dtype]
+    graph = helper.make_graph(g.nodes, "safedoa", [helper.make_tensor_value_info("X", elem, [1, n])],
+                              [helper.make_tensor_value_info("Y", elem, [1, len(names)])], g.inits)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)],
+                              producer_name="safedoa", doc_string="Y = " + ", ".join(names))
+    onnx.checker.check_model(model)
+    return model
+
+
+# ---- VNN-LIB ------------------------------------------------------------------------------
+
+def vnnlib(cond: Condition, names: list[str]) -> str:
+    """The counterexample search for `cond` as a VNN-LIB property over X and Y = names."""
+    y = {name: f"Y_{k}" for k, name in enumerate(names)}
+    op = {"<": "<=", "<=": "<=", ">": ">=", ">=": ">="}  # VNN-LIB: non-strict only (see module doc)
+    vnum = lambda v: np.format_float_positional(float(v), unique=True, trim="0")  # noqa: E731
+    n = cond.lo.size
+    lines = [f"; safedoa export of {cond.name}", "; outputs: " + ", ".join(f"{y[k]} = {k}" for k in names),
+             "; the property holds when no X satisfies every assertion (unsat / safe)."]
+    lines += [f"(declare-const X_{i} Real)" for i in range(n)]
+    lines += [f"(declare-const Y_{k} Real)" for k in range(len(names))]
+    for i in range(n):
+        lines += [f"(assert (>= X_{i} {vnum(cond.lo[i])}))", f"(assert (<= X_{i} {vnum(cond.hi[i])}))"]
+    prem = [f"({op[o]} {y[lim.fn]} {vnum(c)})" for lim in cond.premise for o, c in _holds(lim)]
+    fails = [f"({op[o]} {y[lim.fn]} {vnum(c)})" for lim in cond.conclusion for o, c in _violations(lim)]
+    lines.append("(assert (or " + " ".join(f"(and {' '.join(prem + [f])})" for f in fails) + "))")
+    return "\n".join(lines) + "\n"
+
+
+# ---- files -----------------------------------------------------------------------------
+
+README = """# {title}
+
+Exported by `safedoa export` ({system}, model {model}). Each file asks for a counterexample
+of one condition of the neural certificate (paper Section IX-B): `unsat` / `safe` means the
+condition holds; a `sat` answer names a point to re-check with `safedoa verify`.
+
+| condition | SMT2 (dReal) | VNN-LIB (alpha-beta-CROWN) |
+|---|---|---|
+{rows}
+
+Levels: {levels}.
+
+ONNX model `model.onnx` ({dtype}): input X (1 x {n}) = ({states}); output Y (1 x {m}):
+{outputs}
+
+Run them:
+
+    dreal --precision 1e-4 --model a.smt2            # and b.smt2, c.smt2
+    python abcrown.py --config abcrown.yaml --vnnlib_path a.vnnlib   # from alpha-beta-CROWN's complete_verifier/
+
+`abcrown.yaml` selects the input-split branch and bound that alpha-beta-CROWN uses for
+low-dimensional inputs. Strict inequalities are written non-strict in VNN-LIB (a point on the
+boundary counts as a counterexample, so `safe` stays sound).
+"""
+
+ABCROWN_YAML = """general:
+  device: cpu
+  complete_verifier: bab
+model:
+  onnx_path: model.onnx
+  input_shape: [1, {n}]
+specification:
+  vnnlib_path: a.vnnlib
+solver:
+  bound_prop_method: crown
+bab:
+  timeout: 3600
+  branching:
+    method: sb
+    input_split:
+      enable: true
+"""
+
+
+def export(conditions: dict, out, formats=("smt2", "vnnlib"), title="safedoa export",
+           system="", model="", levels="", dtype="float32") -> list[Path]:
+    """Write `conditions` ({"a": Condition, ...}) to the folder `out`: NAME.smt2,
+    NAME.vnnlib, model.onnx, abcrown.yaml and README.md. Returns the files written."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    conds = list(conditions.values())
+    names = outputs(conds)
+    files = {}
+    if "smt2" in formats:
+        files |= {f"{k}.smt2": smt2(c).encode() for k, c in conditions.items()}
+    if "vnnlib" in formats:
+        model_ = onnx_model(conds[0].functions, names, conds[0].lo.size, dtype)
+        files |= {f"{k}.vnnlib": vnnlib(c, names).encode() for k, c in conditions.items()}
+        files["model.onnx"] = model_.SerializeToString()
+        files["abcrown.yaml"] = ABCROWN_YAML.format(n=conds[0].lo.size).encode()
+    first = next(iter(conds[0].functions.values()))
+    rows = "\n".join(f"| {c.name} | `{k}.smt2` | `{k}.vnnlib` |" for k, c in conditions.items())
+    outs = "\n".join(f"- Y_{k} = {conds[0].functions[nm].name or nm}" for k, nm in enumerate(names))
+    files["README.md"] = README.format(title=title, system=system, model=model, rows=rows, levels=levels,
+                                       dtype=dtype, n=conds[0].lo.size, m=len(names), outputs=outs,
+                                       states=", ".join(map(str, first.states))).encode()
+    written = []
+    for name, data in files.items():
+        written.append(atomic_write(out / name, lambda fh, d=data: fh.write(d)))
+    return written
+
+
+# ---- reading the files back ------------------------------------------------------------
+
+def parse_sexpr(text: str) -> list:
+    """S-expressions of an SMT2 / VNN-LIB file as nested lists of strings (comments dropped)."""
+    tokens = " ".join(line.split(";", 1)[0] for line in text.splitlines()).replace("(", " ( ").replace(")", " ) ")
+    stack = [[]]
+    for tok in tokens.split():
+        if tok == "(":
+            stack.append([])
+        elif tok == ")":
+            if len(stack) == 1:
+                raise ValueError("unbalanced ')'")
+            done = stack.pop()
+            stack[-1].append(done)
+        else:
+            stack[-1].append(tok)
+    if len(stack) != 1:
+        raise ValueError("unbalanced '('")
+    return stack[0]
+
+
+_FUNCS = {"tanh": math.tanh, "sin": math.sin, "cos": math.cos, "tan": math.tan, "exp": math.exp,
+          "log": math.log, "sqrt": math.sqrt, "abs": abs, "atan": math.atan}
+_CMP = {"<": lambda a, b: a < b, "<=": lambda a, b: a <= b, ">": lambda a, b: a > b,
+        ">=": lambda a, b: a >= b, "=": lambda a, b: a == b}
+
+
+def eval_term(t, env: dict):
+    """Value (float or bool) of a parsed SMT2 / VNN-LIB term at the point `env`."""
+    if isinstance(t, str):
+        return env[t] if t in env else float(t)
+    head, args = t[0], t[1:]
+    if head == "and":
+        return all(eval_term(a, env) for a in args)
+    if head == "or":
+        return any(eval_term(a, env) for a in args)
+    if head == "not":
+        return not eval_term(args[0], env)
+    v = [eval_term(a, env) for a in args]
+    if head in _CMP:
+        return _CMP[head](v[0], v[1])
+    if head == "+":
+        return math.fsum(v)
+    if head == "-":
+        return -v[0] if len(v) == 1 else v[0] - math.fsum(v[1:])
+    if head == "*":
+        return math.prod(v)
+    if head == "/":
+        return v[0] / math.prod(v[1:])
+    if head in ("^", "pow"):
+        return v[0] ** v[1]
+    if head in _FUNCS:
+        return _FUNCS[head](v[0])
+    raise ValueError(f"unknown operation {head!r}")
+
+
+def _script(text: str, kinds: set):
+    cmds = parse_sexpr(text)
+    declared = [c[1] for c in cmds if c[0] in kinds]
+    asserts = [c[1] for c in cmds if c[0] == "assert"]
+    return declared, asserts
+
+
+def smt2_counterexample(text: str, x) -> bool:
+    """Does the point x satisfy every assertion of the SMT2 script (is it a counterexample)?"""
+    declared, asserts = _script(text, {"declare-fun", "declare-const"})
+    env = dict(zip(declared, map(float, x)))
+    return all(eval_term(a, env) for a in asserts)
+
+
+def vnnlib_counterexample(text: str, x, y) -> bool:
+    """Do the input x and the model's output y satisfy every assertion of the property?"""
+    declared, asserts = _script(text, {"declare-const"})
+    env = {f"X_{i}": float(v) for i, v in enumerate(x)} | {f"Y_{k}": float(v) for k, v in enumerate(y)}
+    missing = [d for d in declared if d not in env]
+    if missing:
+        raise ValueError(f"no value for {', '.join(missing)}")
+    return all(eval_term(a, env) for a in asserts)

@@ -1,0 +1,163 @@
+"""Exports for dReal (SMT2) and alpha-beta-CROWN (VNN-LIB + ONNX), and the dReal backend."""
+import dataclasses
+import subprocess
+import sys
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from safedoa import dreal_backend
+from safedoa.certificate import conditions, functions
+from safedoa.export import export, onnx_model, outputs, parse_sexpr, smt2_counterexample, vnnlib_counterexample
+from safedoa.network import load_model
+from safedoa.paper import AUTHOR_SPECS
+from safedoa.systems import load_system
+from safedoa.verify import FALSIFIED, VERIFIED, Budget, verify
+
+SYSTEMS = ["van_der_pol", "two_machine", "power_4d"]
+DREAL_OK, DREAL_WHY = dreal_backend.available()
+
+
+def _authors(reference, name):
+    """The system on the box of the authors' specs, their network, P and their conditions."""
+    spec = AUTHOR_SPECS[name]
+    sys_ = dataclasses.replace(load_system(name), domain=spec["box"])
+    path = reference / f"{name}.npz"
+    mlp, P = load_model(path, sys_.n), np.load(path)["P"]
+    fns = functions(sys_, mlp, P, crown=False)
+    conds = conditions(sys_, fns, spec["c2"], spec["a"], spec["w2"], eps=0.0, shell_from=spec["b"])
+    return sys_, spec, fns, conds
+
+
+def _onnx_run(model, x):
+    sess = ort.InferenceSession(model.SerializeToString())
+    return np.concatenate([sess.run(None, {"X": p[None, :]})[0] for p in x])
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+@pytest.mark.parametrize("dtype,tol", [("float64", 1e-10), ("float32", 2e-4)])
+def test_onnx_model_matches_the_torch_functions(reference, name, dtype, tol):
+    sys_, _, fns, conds = _authors(reference, name)
+    names = outputs(conds.values())
+    assert names[:2] == ["dW", "W"] and "V" in names  # the authors' order: Y0 = dW, Y1 = W
+    x = np.random.default_rng(1).uniform(sys_.lo, sys_.hi, (64, sys_.n))
+    y = _onnx_run(onnx_model(fns, names, sys_.n, dtype), x.astype(dtype))
+    with torch.no_grad():
+        ref = np.stack([fns[k](torch.from_numpy(x)).numpy() for k in names], 1)
+    assert y.shape == ref.shape
+    np.testing.assert_allclose(y, ref, atol=tol, rtol=tol)
+
+
+@pytest.mark.parametrize("name", ["van_der_pol", "two_machine"])
+def test_engine_counterexample_satisfies_the_exported_negation(reference, name, tmp_path):
+    sys_, _, fns, conds = _authors(reference, name)
+    export(conds, tmp_path, dtype="float64")
+    model = onnx_model(fns, outputs(conds.values()), sys_.n, "float64")
+    r = verify(conds["c"], Budget(time_s=120))
+    assert r.status == FALSIFIED  # as the audit of the authors' networks found
+    x = np.array(r.counterexample)
+    assert smt2_counterexample((tmp_path / "c.smt2").read_text(), x)
+    assert vnnlib_counterexample((tmp_path / "c.vnnlib").read_text(), x, _onnx_run(model, x[None])[0])
+    # on random points, at loose levels (many counterexamples), the exported formulas agree
+    # with the condition's own float64 re-check
+    c2 = AUTHOR_SPECS[name]["c2"]
+    pts = np.random.default_rng(0).uniform(sys_.lo, sys_.hi, (120, sys_.n))
+    for k, (levels, c) in enumerate([((c2, 0.6, 0.99), "a"), ((c2, 0.6, 0.99), "c"), ((4 * c2, 0.1, 0.3), "b")]):
+        cond = conditions(sys_, fns, *levels)[c]
+        export({c: cond}, tmp_path / str(k), dtype="float64")
+        smt, vnn = (tmp_path / str(k) / f"{c}.smt2").read_text(), (tmp_path / str(k) / f"{c}.vnnlib").read_text()
+        want = [cond.violates(p) for p in pts]
+        ys = _onnx_run(onnx_model(fns, outputs([cond]), sys_.n, "float64"), pts)
+        assert [smt2_counterexample(smt, p) for p in pts] == want
+        assert [vnnlib_counterexample(vnn, p, y) for p, y in zip(pts, ys)] == want
+        assert 0 < sum(want) < len(pts), c  # the comparison saw both kinds of points
+
+
+def _constraints(term):
+    """A parsed conjunction (and ...) or single comparison -> set of (op, name, value)."""
+    terms = term[1:] if term[0] == "and" else [term]
+    return frozenset((t[0], t[1], float(t[2])) for t in terms)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_exports_at_the_authors_levels_reproduce_their_properties(reference, name, tmp_path):
+    sys_, spec, _, conds = _authors(reference, name)
+    export(conds, tmp_path)
+    names = outputs(conds.values())
+    Y = {k: f"Y_{i}" for i, k in enumerate(names)}
+    for c in ("a", "c"):
+        cmds = parse_sexpr((tmp_path / f"{c}.vnnlib").read_text())
+        asserts = [cmd[1] for cmd in cmds if cmd[0] == "assert"]
+        box = {(a[0], a[1], float(a[2])) for a in asserts if a[0] != "or" and a[1].startswith("X_")}
+        assert box == {op for i, (lo, hi) in enumerate(spec["box"])
+                       for op in ((">=", f"X_{i}", lo), ("<=", f"X_{i}", hi))}
+        (disj,) = [a for a in asserts if a[0] == "or"]
+        got = {_constraints(d) for d in disj[1:]}
+        if c == "a":  # property A: W_N <= a and V_P > c2 is a counterexample
+            want = {frozenset({("<=", Y["W"], spec["a"]), (">=", Y["V"], spec["c2"])})}
+        else:  # property B: b <= W_N <= w2, and dW >= 0, or g >= 1, or f(x) outside X
+            shell = {(">=", Y["W"], spec["b"]), ("<=", Y["W"], spec["w2"])}
+            fails = [(">=", Y["dW"], 0.0)] + [(">=", Y[f"g{j}"], 1.0) for j in range(len(sys_.g))]
+            fails += [op for i, (lo, hi) in enumerate(spec["box"]) for op in (("<=", Y[f"f{i}"], lo),
+                                                                             (">=", Y[f"f{i}"], hi))]
+            want = {frozenset(shell | {f}) for f in fails}
+        assert got == want
+    smt = parse_sexpr((tmp_path / "c.smt2").read_text())
+    assert [cmd[1] for cmd in smt if cmd[0] == "declare-fun"] == [f"x{i}" for i in range(sys_.n)]
+    assert smt[-2:] == [["check-sat"], ["exit"]]
+
+
+def test_cli_export_writes_every_file_and_refuses_bad_levels(reference, tmp_path):
+    spec = AUTHOR_SPECS["van_der_pol"]
+    base = [sys.executable, "-m", "safedoa", "export", "van_der_pol", "--weights",
+            str(reference / "van_der_pol.npz"), "--c2", str(spec["c2"])]
+    out = tmp_path / "vdp"
+    r = subprocess.run(base + ["--w1", str(spec["a"]), "--w2", str(spec["w2"]), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    files = {p.name for p in out.iterdir()}
+    assert files == {"a.smt2", "b.smt2", "c.smt2", "a.vnnlib", "b.vnnlib", "c.vnnlib", "model.onnx",
+                     "abcrown.yaml", "README.md"}
+    readme = (out / "README.md").read_text()
+    assert "dreal --precision" in readme and "abcrown.py" in readme and "Y_1 = W_N(x)" in readme
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    r = subprocess.run(base + ["--w1", "0.5", "--w2", "0.4", "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 2 and "w1 < w2" in r.stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing overwritten
+
+
+def test_unbalanced_or_unknown_input_is_refused():
+    with pytest.raises(ValueError, match="unbalanced"):
+        parse_sexpr("(assert (<= x0 1.0)")
+    with pytest.raises(ValueError, match="no value for Y_1"):
+        vnnlib_counterexample("(declare-const X_0 Real)(declare-const Y_0 Real)(declare-const Y_1 Real)", [0], [0])
+
+
+# ---- the dReal backend: runs where `import dreal` works, skipped (with the reason) elsewhere --
+
+def test_dreal_unavailable_says_why():
+    if DREAL_OK:
+        pytest.skip(f"dReal is installed here ({DREAL_WHY})")
+    assert "import dreal failed" in DREAL_WHY and "libibex" in DREAL_WHY
+    sys_ = load_system("van_der_pol")
+    with pytest.raises(dreal_backend.DrealUnavailable, match="import dreal failed"):
+        dreal_backend.verify_dreal(conditions(sys_, functions(sys_, _tiny_mlp(), np.eye(2), False), 1, 0.1, 0.5)["a"])
+
+
+def _tiny_mlp():
+    from safedoa.network import MLP
+
+    rng = np.random.default_rng(0)
+    return MLP((rng.normal(size=(4, 2)), rng.normal(size=(1, 4))), (rng.normal(size=4), np.zeros(1)))
+
+
+@pytest.mark.skipif(not DREAL_OK, reason=DREAL_WHY)
+def test_dreal_agrees_with_the_engine_on_the_authors_network(reference):
+    _, _, _, conds = _authors(reference, "van_der_pol")
+    assert dreal_backend.verify_dreal(conds["a"], delta=1e-4, time_s=600).status == VERIFIED
+    r = dreal_backend.verify_dreal(conds["c"], delta=1e-4, time_s=600)
+    assert r.status in (FALSIFIED, "unknown")
+    if r.status == FALSIFIED:
+        assert conds["c"].violates(r.counterexample)
