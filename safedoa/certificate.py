@@ -40,7 +40,7 @@ from .systems import System
 from .verify import VERIFIED, Budget, Condition, Limit, bisection, level_search, verify
 
 
-def functions(system: System, mlp: MLP, P: np.ndarray, crown: bool = True) -> dict:
+def functions(system: System, mlp: MLP, P: np.ndarray, crown: bool | str = True) -> dict:
     """Every scalar function the three conditions refer to, by name."""
     s = system.states
     out = {"W": NetworkFunction(mlp, "W", s, crown=crown, name="W_N(x)"),
@@ -74,7 +74,7 @@ def condition_c(system, fns, w1, w2=None, eps: float = 1e-6) -> Condition:
 
 def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float, w2: float,
                  eps: float = 1e-6, budget: Budget = Budget(), progress: bool = False,
-                 crown: bool = True, shell_from: float | None = None) -> dict:
+                 crown: bool | str = True, shell_from: float | None = None) -> dict:
     """Verify (a), (b), (c) at the given levels: {"a": Result, "b": Result, "c": Result}.
 
     `shell_from` starts the shell of (c) at another level than w1 (to audit specifications
@@ -118,7 +118,7 @@ class NeuralLevels:
 
 def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 0.0,
                 eps: float = 1e-6, tol: float = 1e-3, method: str = "direct",
-                budget: Budget = Budget(), progress: bool = False, crown: bool = True,
+                budget: Budget = Budget(), progress: bool = False, crown: bool | str = True,
                 max_rounds: int = 6) -> NeuralLevels:
     """The largest certified levels, by a fixed-point iteration of three level searches:
 

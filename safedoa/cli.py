@@ -157,7 +157,7 @@ def _cmd_levels(args) -> int:
     if c2 is None:
         q = quadratic_certificate(system, budget=budget)
         c2, c1, P = q.c2, q.c1, q.P
-    lv = find_levels(system, mlp, P, c2, c1, eps=args.eps, method=args.method, budget=budget,
+    lv = find_levels(system, mlp, P, c2, c1, eps=args.eps, tol=args.tol, method=args.method, budget=budget,
                      progress=not args.json)
     out = lv.summary() | {"system": system.name, "c1": c1, "time_s": time.perf_counter() - start}
     if args.json:
@@ -301,6 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             sp.add_argument("--c2", type=float, help="default: the certified quadratic c2")
             sp.add_argument("--method", choices=["direct", "bisection"], default="direct")
+            sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
         sp.add_argument("--eps", type=float, default=1e-6, help="(c): W_N(f(x)) - W_N(x) <= -eps (default 1e-6)")
         sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
         sp.add_argument("--time-budget", type=float, default=600.0, help="seconds per search (default 600)")

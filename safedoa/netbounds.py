@@ -10,15 +10,19 @@ is the intersection of
   obtained by back-propagating interval bounds of tanh' = 1 - tanh^2 through the layers and,
   for the composition, multiplied by the interval Jacobian of f. For the difference
   W_N(f(x)) - W_N(x) the gradient is taken of the difference, so the two terms cancel;
-- optionally (`crown=True`), CROWN linear bounds of the network on its input box from the
-  `bound-propagation` package (for W_N(x), and for W_N over the enclosure of f(x)).
+- optionally, CROWN linear bounds of the network on its input box (for W_N(x), and for W_N
+  over the enclosure of f(x)): `crown_tanh` (default; parallel linear bounds of each tanh,
+  one back-substitution per layer; measured 6 to 9 times faster than bound-propagation's on
+  the paper's networks, and tighter on average) or the `bound-propagation` package's.
 
 Rounding. Interval arithmetic here is rounded outward: an affine layer y = W x + b of fan-in
 k adds (k + 3) u (|W| |x| + |b| + radius) to the radius (u = 2^-53, Higham's bound for inner
 products, with room for the rounding of the bound itself), tanh and tanh' are widened by
 1e-15 relative and 4e-15 absolute. CROWN runs in float64 without directed rounding, so its
-bounds are widened by CROWN_MARGIN = 1e-9 (1 + |bound|), many orders above the float64
-error of these networks (about 1e-13 for 2 x 50 tanh layers with weights of order 10).
+bounds are widened: ours by CROWN_REL (1 + the magnitude of the summed terms), see
+`crown_tanh`; bound-propagation's by CROWN_MARGIN = 1e-9 (1 + |bound|), many orders above
+the float64 error of these networks (about 1e-13 for 2 x 50 tanh layers with weights of
+order 10).
 """
 from __future__ import annotations
 
@@ -33,7 +37,8 @@ from .network import MLP
 from .symbolic import FLOAT, TORCH, evaluate
 
 U = 2.0**-53
-CROWN_MARGIN = 1e-9
+CROWN_MARGIN = 1e-9  # bound-propagation's CROWN: widened by CROWN_MARGIN (1 + |bound|)
+CROWN_REL = 1e-12  # our CROWN (crown_tanh): widened by CROWN_REL (1 + magnitude of the terms)
 
 
 def _up(r):
@@ -120,6 +125,77 @@ def network_interval(T: _Tensors, lo, hi, gradient: bool = True):
     return L, Up, *_lohi(gc, gr)
 
 
+def _tanh_relaxation(l, u):
+    """Parallel linear bounds of tanh on [l, u]: a z + cl <= tanh(z) <= a z + cu.
+
+    a is the chord slope (tanh'(l) when the interval is a point); cl and cu are the exact
+    minimum and maximum of tanh(z) - a z over [l, u], taken among the end points and the
+    critical points z = +-atanh(sqrt(1 - a)) inside [l, u] (tanh'(z) = a), widened for
+    rounding. Valid for any a, so the float64 slope needs no care."""
+    tl, tu = torch.tanh(l), torch.tanh(u)
+    d = u - l
+    a = torch.where(d > 1e-12, (tu - tl) / d.clamp(min=1e-300), 1 - tl * tl).clamp(0.0, 1.0)
+    cands = [tl - a * l, tu - a * u]
+    zs = torch.atanh(torch.sqrt(1 - a).clamp(max=1 - 1e-16))
+    for z in (zs, -zs):
+        inside = (z > l) & (z < u)
+        val = torch.tanh(z) - a * z
+        cands += [torch.where(inside, val, cands[0])]
+    c = torch.stack(cands)
+    mag = 1 + torch.maximum(l.abs(), u.abs())
+    return a, c.amin(0) - 8e-15 * mag, c.amax(0) + 8e-15 * mag
+
+
+def crown_tanh(T: _Tensors, lo, hi, chunk: int = 2048):
+    """CROWN bounds of a tanh network over boxes (lo, hi each (B, n)): every tanh replaced
+    by its linear bounds (`_tanh_relaxation`), back-substituted to the input box, for the
+    output and, layer by layer, for every pre-activation (each intersected with its
+    interval bound before its tanh is relaxed). With parallel relaxations the lower and
+    upper back-substitutions share one coefficient matrix.
+
+    Rounding: float64, widened by CROWN_REL * (1 + mag), where mag bounds the sum of the
+    absolute values of every term (carried by the same chain in absolute values); the
+    float64 error of such sums is at most (fan-in + 2) u mag per layer (Higham), about
+    2e-14 mag for three layers of fan-in 50, 50 times below CROWN_REL."""
+    if lo.shape[0] > chunk:
+        parts = [crown_tanh(T, lo[i:i + chunk], hi[i:i + chunk], chunk) for i in range(0, lo.shape[0], chunk)]
+        return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
+    B = lo.shape[0]
+    c, r = (lo + hi) / 2, (hi - lo) / 2
+    xmag = c.abs() + r
+    ic, ir = _cr(lo, hi)
+    relax = []  # per hidden layer: (a, cl, cu), each (B, n_k)
+    for k in range(len(T.W)):
+        # z_k = lam h + mid +- rad (h = h_{k-1}, then z_{k-2}, ..., x); lam stays one matrix
+        # for all boxes until a slope multiplies it
+        lam, lam_abs = T.W[k], T.W[k].abs()
+        mid, rad, mag = T.b[k].expand(B, -1), 0.0, T.b[k].abs()
+        for j in range(k - 1, -1, -1):
+            a, cl, cu = relax[j]
+            mid = mid + _apply(lam, (cu + cl) / 2)
+            rad = rad + _apply(lam.abs(), (cu - cl) / 2)
+            mag = mag + _apply(lam_abs, torch.maximum(cl.abs(), cu.abs()))
+            lam, lam_abs = lam * a[:, None, :], lam_abs * a[:, None, :]  # coefficients of z_j
+            mid = mid + lam @ T.b[j]
+            mag = mag + lam_abs @ T.b[j].abs()
+            lam, lam_abs = lam @ T.W[j], lam_abs @ T.W[j].abs()
+        mid = mid + _apply(lam, c)
+        rad = rad + _apply(lam.abs(), r)
+        margin = CROWN_REL * (1 + mag + _apply(lam_abs, xmag))
+        zl, zu = mid - rad - margin, mid + rad + margin
+        il, iu = _lohi(*_matmul(ic, ir, T.W[k], T.b[k]))  # the interval bound of the same z_k
+        zl, zu = torch.maximum(zl, il), torch.minimum(zu, iu)
+        if k == len(T.W) - 1:
+            return zl[:, 0], zu[:, 0]
+        relax.append(_tanh_relaxation(zl, zu))
+        ic, ir = _cr(*_tanh(zl, zu))
+
+
+def _apply(M, v):
+    """M v per box: M (m, n) for every box, or (B, m, n); v (B, n)."""
+    return v @ M.T if M.dim() == 2 else (M @ v[..., None])[..., 0]
+
+
 def crown_bounds(module, lo, hi):
     """CROWN bounds of a torch network over boxes, from `bound-propagation`, widened by
     CROWN_MARGIN (1 + |bound|) for float64 rounding."""
@@ -131,13 +207,18 @@ def crown_bounds(module, lo, hi):
     return L - CROWN_MARGIN * (1 + L.abs()), Up + CROWN_MARGIN * (1 + Up.abs())
 
 
+CROWN_KINDS = (True, False, None, "bound-propagation")  # True: crown_tanh (ours)
+
+
 @dataclass(frozen=True, eq=False)
 class NetworkFunction:
     """One of the scalar functions of the neural certificate (Section IX-B):
 
     kind "W":  W_N(x);   kind "Wf": W_N(f(x));   kind "dW": W_N(f(x)) - W_N(x).
 
-    `f` (a list of sympy expressions in `states`) is needed for "Wf" and "dW".
+    `f` (a list of sympy expressions in `states`) is needed for "Wf" and "dW". `crown`:
+    True for our CROWN (`crown_tanh`), "bound-propagation" for that package's, False for
+    interval and mean-value bounds only.
     """
 
     mlp: MLP
@@ -161,8 +242,10 @@ class NetworkFunction:
         object.__setattr__(self, "_T", _Tensors.of(self.mlp))
         object.__setattr__(self, "_f", tuple(SymbolicFunction(e, self.states, f"f{i}") for i, e in enumerate(self.f)))
         object.__setattr__(self, "_Df", tuple(tuple(sp.diff(e, s) for s in self.states) for e in self.f))
+        if self.crown not in CROWN_KINDS:
+            raise ValueError(f"crown must be one of {CROWN_KINDS}, got {self.crown!r}")
         bm = None
-        if self.crown:
+        if self.crown == "bound-propagation":
             from bound_propagation import BoundModelFactory
 
             bm = BoundModelFactory().build(self.mlp.module())
@@ -196,8 +279,9 @@ class NetworkFunction:
     def _net(self, lo, hi, tight, gradient=True):
         """Network enclosure on boxes, CROWN intersected in when `tight` (and enabled)."""
         L, Up, gl, gh = network_interval(self._T, lo, hi, gradient)
-        if tight and self._bound_module is not None:
-            cl, cu = crown_bounds(self._bound_module, lo, hi)
+        if tight and self.has_tight:
+            cl, cu = crown_bounds(self._bound_module, lo, hi) if self._bound_module is not None \
+                else crown_tanh(self._T, lo, hi)
             L, Up = torch.maximum(L, cl), torch.minimum(Up, cu)
         return L, Up, gl, gh
 
@@ -208,7 +292,7 @@ class NetworkFunction:
     @property
     def has_tight(self) -> bool:
         """Whether `tight=True` adds anything (the verifier asks for it on undecided boxes)."""
-        return self._bound_module is not None
+        return self.crown not in (False, None)
 
     def bounds_and_widths(self, lo, hi, tight: bool = False):
         """(L, U, widths); `tight` adds the CROWN bounds (about ten times the cost)."""

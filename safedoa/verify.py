@@ -171,9 +171,15 @@ class Result:
 
 @dataclass(frozen=True)
 class Budget:
+    """Limits of one search: wall time, boxes processed, boxes bounded per batch (a level
+    search must bound every box whose level is below the optimum anyway, so large batches
+    cost little extra and save queue work), and how many open boxes per batch gradient
+    ascent starts from (0: sampling only)."""
+
     time_s: float = 600.0
     boxes: int = 50_000_000
-    batch: int = 32768
+    batch: int = 65536
+    ascent: int = 256  # boxes per batch from whose centre gradient ascent looks for a counterexample
 
 
 def _bounds(cond: Condition, lo, hi, names=None):
@@ -248,6 +254,43 @@ def _violating(cond: Condition, x):
         conc &= lim.holds(v[lim.fn])
     finite = torch.stack([torch.isfinite(t) for t in v.values()]).all(0)
     return prem & ~conc & finite, v
+
+
+def _ascend(cond: Condition, x, lo, hi, steps: int = 8):
+    """Projected sign-gradient ascent on the violation min(premise slack, conclusion excess)
+    from the points x, each kept inside its box [lo, hi]; returns the final points.
+
+    A point with both terms positive is a counterexample candidate (re-checked by plain
+    evaluation before it is used): this finds counterexamples in boxes whose centre and
+    random point miss them, so that falsification and the upper bound of a level search
+    come earlier."""
+    x = x.clone()
+    width = hi - lo
+    for k in range(steps):
+        x.requires_grad_(True)
+        v = {name: cond.functions[name](x) for name in cond._used()}
+        slack = [torch.minimum(v[lim.fn] - lim.lo, lim.hi - v[lim.fn]) for lim in cond.premise]
+        excess = [torch.maximum(lim.lo - v[lim.fn], v[lim.fn] - lim.hi) for lim in cond.conclusion]
+        obj = torch.stack(excess).max(0).values
+        if slack:
+            obj = torch.minimum(obj, torch.stack(slack).min(0).values)
+        (g,) = torch.autograd.grad(torch.nan_to_num(obj).sum(), x)
+        with torch.no_grad():
+            x = torch.minimum(torch.maximum(x + 0.25 * 0.7**k * width * torch.sign(g), lo), hi)
+    return x.detach()
+
+
+def _search(cond: Condition, lo, hi, gen, ascent: int):
+    """Candidate points of the open boxes: centre and a random point of every box and, if
+    none of them violates the condition, gradient ascent from the centres of the first
+    `ascent` boxes. Returns (points, mask of violating points (batched evaluation), values)."""
+    pts = _candidates(lo, hi, gen)
+    bad, v = _violating(cond, pts)
+    if ascent and not bad.any():
+        k = min(ascent, lo.shape[0])
+        pts = torch.cat([pts, _ascend(cond, pts[:k], lo[:k], hi[:k])])
+        bad, v = _violating(cond, pts)
+    return pts, bad, v
 
 
 def _split(lo, hi, d):
@@ -340,8 +383,7 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
             if lo.shape[0] == 0:
                 continue
             t = time.perf_counter()
-            pts = _candidates(lo, hi, gen)
-            bad, _ = _violating(cond, pts)
+            pts, bad, _ = _search(cond, lo, hi, gen, budget.ascent)
             stats.search_s += time.perf_counter() - t
             if bad.any():
                 p = _confirm(cond, pts[bad])
@@ -456,8 +498,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         if blo.shape[0] == 0:
             continue
         t = time.perf_counter()
-        pts = _candidates(blo, bhi, gen)
-        bad, v = _violating(search, pts)
+        pts, bad, v = _search(search, blo, bhi, gen, budget.ascent)
         if bad.any():
             p = _confirm(cond, pts[bad][torch.argsort(v[fn][bad])], limit=16)  # lowest fn first
             if p is not None and cond.functions[fn].point(p) < upper:

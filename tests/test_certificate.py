@@ -30,9 +30,9 @@ def random_mlp(n=2, hidden=(12, 9), seed=0):
 
 
 @pytest.mark.parametrize("kind", ["W", "Wf", "dW"])
-@pytest.mark.parametrize("tight", [False, True])
-def test_network_bounds_enclose_sampled_values(kind, tight):
-    fn = NetworkFunction(random_mlp(), kind, VDP.states, VDP.f)
+@pytest.mark.parametrize("tight,crown", [(False, True), (True, True), (True, "bound-propagation")])
+def test_network_bounds_enclose_sampled_values(kind, tight, crown):
+    fn = NetworkFunction(random_mlp(), kind, VDP.states, VDP.f, crown=crown)
     gen = torch.Generator().manual_seed(1)
     for radius in (0.5, 0.05, 0.002):
         c = (torch.rand(300, 2, generator=gen, dtype=torch.float64) - 0.5) * 4
@@ -45,6 +45,33 @@ def test_network_bounds_enclose_sampled_values(kind, tight):
         corners = torch.stack([lo, hi])  # the box's own corners too
         assert bool(((L <= fn(corners[0])) & (fn(corners[1]) <= U)).all())
         assert float(fn.point(c[0].tolist())) == pytest.approx(float(fn(c[:1])[0]), abs=1e-12)
+
+
+def test_our_crown_is_sound_and_as_tight_as_interval_bounds():
+    """crown_tanh against sampled values (and the tanh relaxation against tanh itself), on a
+    deeper random network and wide boxes, where its relaxations matter."""
+    from safedoa.netbounds import _Tensors, _tanh_relaxation, crown_tanh, network_interval
+
+    gen = torch.Generator().manual_seed(3)
+    l = (torch.rand(2000, generator=gen, dtype=torch.float64) - 0.5) * 8
+    u = l + torch.rand(2000, generator=gen, dtype=torch.float64) ** 3 * 4
+    a, cl, cu = _tanh_relaxation(l, u)
+    z = l[:, None] + (u - l)[:, None] * torch.linspace(0, 1, 201, dtype=torch.float64)
+    gap = torch.tanh(z) - a[:, None] * z
+    assert bool((gap >= cl[:, None]).all() and (gap <= cu[:, None]).all())
+    mlp = random_mlp(n=3, hidden=(20, 15, 10), seed=4)
+    T = _Tensors.of(mlp)
+    for radius in (1.0, 0.1, 0.01):
+        c = (torch.rand(500, 3, generator=gen, dtype=torch.float64) - 0.5) * 4
+        lo, hi = c - radius, c + radius
+        L, U = crown_tanh(T, lo, hi, chunk=128)
+        IL, IU, _, _ = network_interval(T, lo, hi, gradient=False)
+        assert bool((L >= IL).all() and (U <= IU).all())  # intersected with the interval bounds
+        x = lo[:, None] + (hi - lo)[:, None] * torch.rand(500, 40, 3, generator=gen, dtype=torch.float64)
+        v = mlp(x.reshape(-1, 3)).reshape(500, 40)
+        assert bool((v >= L[:, None]).all() and (v <= U[:, None]).all())
+        if radius == 0.01:  # linear bounds win on small boxes
+            assert float((U - L).mean()) < 0.5 * float((IU - IL).mean())
 
 
 def test_known_answers_for_network_conditions():
