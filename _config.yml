@@ -8,6 +8,9 @@ only_build_toc_files: true
 execute:
   execute_notebooks: "off"
 
+bibtex_bibfiles:
+  - references.bib
+
 sphinx:
   extra_extensions:
     - sphinx-mathjax-offline

@@ -17,3 +17,6 @@ parts:
     chapters:
       - file: notebooks/09-verification-times
       - file: notebooks/10-authors-networks
+  - caption: Back matter
+    chapters:
+      - file: references

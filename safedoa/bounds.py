@@ -41,7 +41,7 @@ def _ulp(lo, hi, k: int = 1):
     """Round outward by k units in the last place: covers k correctly rounded operations
     (IEEE +, -, * round to nearest, an error of at most half an ulp each)."""
     for _ in range(k):
-        lo, hi = torch.nextafter(lo, _NEG.to(lo.dtype)), torch.nextafter(hi, _POS.to(hi.dtype))
+        lo, hi = torch.nextafter(lo, _NEG.to(lo)), torch.nextafter(hi, _POS.to(hi))
     return lo, hi
 
 

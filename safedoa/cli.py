@@ -43,11 +43,10 @@ def _cmd_doa(args) -> int:
 
 def _cmd_quadratic(args) -> int:
     from .quadratic import quadratic_certificate
-    from .verify import Budget
 
     system = load_system(args.system)
     cert = quadratic_certificate(system, method=args.method, eps=args.eps, rel_tol=args.rel_tol,
-                                 budget=Budget(time_s=args.time_budget), confirm=args.confirm,
+                                 budget=_budget(args), confirm=args.confirm,
                                  progress=not args.json)
     result = cert.summary()
     if args.json:
@@ -61,6 +60,19 @@ def _cmd_quadratic(args) -> int:
               f"counterexample {cert.counterexample})")
         print(f"  {cert.leaves} leaf boxes, {cert.boxes} boxes, {cert.times['total_s']:.2f} s")
     return 0 if cert.status == "verified" else 1
+
+
+def _budget(args):
+    """The search budget of a command: --time-budget seconds, on --device (auto: CUDA if
+    torch sees a CUDA device, else the CPU)."""
+    import torch
+
+    from .verify import Budget
+
+    device = args.device
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    return Budget(time_s=args.time_budget, device=device)
 
 
 def _box(system, spec):
@@ -125,13 +137,12 @@ def _cmd_evaluate(args) -> int:
 
 def _cmd_verify(args) -> int:
     from .certificate import check_levels
-    from .verify import Budget
 
     system = _box(load_system(args.system), args.box)
     mlp, P = _network_and_P(system, args.weights)
     start = time.perf_counter()
     res = check_levels(system, mlp, P, args.c2, args.w1, args.w2, eps=args.eps,
-                       budget=Budget(time_s=args.time_budget), progress=not args.json)
+                       budget=_budget(args), progress=not args.json)
     out = {"system": system.name, "box": [list(b) for b in system.domain], "c2": args.c2, "w1": args.w1,
            "w2": args.w2, "eps": args.eps,
            "conditions": {k: r.summary() for k, r in res.items()}, "time_s": time.perf_counter() - start}
@@ -147,11 +158,10 @@ def _cmd_verify(args) -> int:
 def _cmd_levels(args) -> int:
     from .certificate import find_levels
     from .quadratic import quadratic_certificate
-    from .verify import Budget
 
     system = _box(load_system(args.system), args.box)
     mlp, P = _network_and_P(system, args.weights)
-    budget = Budget(time_s=args.time_budget)
+    budget = _budget(args)
     start = time.perf_counter()
     c2, c1 = args.c2, 0.0
     if c2 is None:
@@ -175,7 +185,6 @@ def _cmd_certify(args) -> int:
     from .certificate import certify, write_certificate
     from .network import load_model
     from .train import settings_for, train
-    from .verify import Budget
 
     system = _box(load_system(args.system), args.box)
     out = Path(args.out)
@@ -186,7 +195,7 @@ def _cmd_certify(args) -> int:
         model = out.with_name(out.stem + ".model.npz")
         mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model)
     cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps, tol=args.tol,
-                           budget=Budget(time_s=args.time_budget), progress=not args.json)
+                           budget=_budget(args), progress=not args.json)
     cert["system_spec"] = args.system
     write_certificate(cert, leaves, out)
     a = cert["areas"]
@@ -266,6 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--eps", type=float, default=1e-4, help="V_P(f(x)) - V_P(x) <= -eps (default 1e-4)")
     sp.add_argument("--rel-tol", type=float, default=1e-3, help="relative gap at which the search stops")
     sp.add_argument("--time-budget", type=float, default=600.0, help="seconds (default 600)")
+    sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                    help="where boxes are bounded (auto: CUDA when present)")
     sp.add_argument("--confirm", action="store_true", help="verify again from scratch at the found c2")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     sp.set_defaults(run=_cmd_quadratic)
@@ -305,6 +316,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--eps", type=float, default=1e-6, help="(c): W_N(f(x)) - W_N(x) <= -eps (default 1e-6)")
         sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
         sp.add_argument("--time-budget", type=float, default=600.0, help="seconds per search (default 600)")
+        sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                        help="where boxes are bounded (auto: CUDA when present)")
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(run=fn)
 
@@ -332,6 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
     sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
     sp.add_argument("--time-budget", type=float, default=600.0, help="seconds per search (default 600)")
+    sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                    help="where boxes are bounded (auto: CUDA when present)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_certify)
 

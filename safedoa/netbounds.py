@@ -96,8 +96,9 @@ class _Tensors:
     b: tuple
 
     @classmethod
-    def of(cls, mlp: MLP):
-        return cls(tuple(torch.from_numpy(W) for W in mlp.weights), tuple(torch.from_numpy(b) for b in mlp.biases))
+    def of(cls, mlp: MLP, device="cpu"):
+        return cls(tuple(torch.from_numpy(W).to(device) for W in mlp.weights),
+                   tuple(torch.from_numpy(b).to(device) for b in mlp.biases))
 
 
 def network_interval(T: _Tensors, lo, hi, gradient: bool = True):
@@ -227,7 +228,7 @@ class NetworkFunction:
     f: tuple = ()
     crown: bool = True
     name: str = ""
-    _T: _Tensors = field(init=False, repr=False)
+    _T: dict = field(init=False, repr=False)  # device -> the weights as tensors there
     _f: tuple = field(init=False, repr=False)
     _Df: tuple = field(init=False, repr=False)
     _bound_module: object = field(init=False, repr=False)
@@ -239,7 +240,7 @@ class NetworkFunction:
         object.__setattr__(self, "f", tuple(sp.sympify(e) for e in self.f))
         if self.kind != "W" and len(self.f) != self.mlp.n:
             raise ValueError(f"{self.kind} needs f with {self.mlp.n} components, got {len(self.f)}")
-        object.__setattr__(self, "_T", _Tensors.of(self.mlp))
+        object.__setattr__(self, "_T", {})
         object.__setattr__(self, "_f", tuple(SymbolicFunction(e, self.states, f"f{i}") for i, e in enumerate(self.f)))
         object.__setattr__(self, "_Df", tuple(tuple(sp.diff(e, s) for s in self.states) for e in self.f))
         if self.crown not in CROWN_KINDS:
@@ -250,6 +251,12 @@ class NetworkFunction:
 
             bm = BoundModelFactory().build(self.mlp.module())
         object.__setattr__(self, "_bound_module", bm)
+
+    def _tensors(self, x) -> _Tensors:
+        key = str(x.device)
+        if key not in self._T:
+            self._T[key] = _Tensors.of(self.mlp, x.device)
+        return self._T[key]
 
     # plain evaluations -------------------------------------------------------------------
     def _fx(self, x):
@@ -278,10 +285,10 @@ class NetworkFunction:
 
     def _net(self, lo, hi, tight, gradient=True):
         """Network enclosure on boxes, CROWN intersected in when `tight` (and enabled)."""
-        L, Up, gl, gh = network_interval(self._T, lo, hi, gradient)
+        L, Up, gl, gh = network_interval(self._tensors(lo), lo, hi, gradient)
         if tight and self.has_tight:
             cl, cu = crown_bounds(self._bound_module, lo, hi) if self._bound_module is not None \
-                else crown_tanh(self._T, lo, hi)
+                else crown_tanh(self._tensors(lo), lo, hi)
             L, Up = torch.maximum(L, cl), torch.minimum(Up, cu)
         return L, Up, gl, gh
 
@@ -300,7 +307,7 @@ class NetworkFunction:
         _, r = _cr(lo, hi)
         if self.kind == "W":
             L, Up, gl, gh = self._net(lo, hi, tight)
-            cL, cU, _, _ = network_interval(self._T, c, c, gradient=False)
+            cL, cU, _, _ = network_interval(self._tensors(c), c, c, gradient=False)
         else:
             yl, yh = self._f_box(lo, hi)
             fL, fU, wgl, wgh = self._net(yl, yh, tight)
@@ -315,13 +322,13 @@ class NetworkFunction:
                     pl, ph = _imul(wgl[:, j], wgh[:, j], e.lo, e.hi)
                     gl, gh = _add_col(gl, gh, i, pl, ph)
             fcl, fch = self._f_box(c, c)
-            cL, cU, _, _ = network_interval(self._T, fcl, fch, gradient=False)
+            cL, cU, _, _ = network_interval(self._tensors(c), fcl, fch, gradient=False)
             L, Up = fL, fU
             if self.kind == "dW":
                 wL, wU, xgl, xgh = self._net(lo, hi, tight)
                 L, Up = _sub(fL, fU, wL, wU)
                 gl, gh = _sub(gl, gh, xgl, xgh)
-                pL, pU, _, _ = network_interval(self._T, c, c, gradient=False)
+                pL, pU, _, _ = network_interval(self._tensors(c), c, c, gradient=False)
                 cL, cU = _sub(cL, cU, pL, pU)
         # mean-value form: F(c) + sum_i G_i [-r_i, r_i]
         spread = torch.maximum(gl.abs(), gh.abs()) * r

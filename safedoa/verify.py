@@ -173,13 +173,15 @@ class Result:
 class Budget:
     """Limits of one search: wall time, boxes processed, boxes bounded per batch (a level
     search must bound every box whose level is below the optimum anyway, so large batches
-    cost little extra and save queue work), and how many open boxes per batch gradient
-    ascent starts from (0: sampling only)."""
+    cost little extra and save queue work), how many open boxes per batch gradient ascent
+    starts from (0: sampling only), and the torch device of the boxes ("cuda" where present;
+    counterexamples are re-checked on the CPU in plain float64 either way)."""
 
     time_s: float = 600.0
     boxes: int = 50_000_000
     batch: int = 65536
     ascent: int = 256  # boxes per batch from whose centre gradient ascent looks for a counterexample
+    device: str = "cpu"  # where boxes are bounded: "cpu" or "cuda"
 
 
 def _bounds(cond: Condition, lo, hi, names=None):
@@ -194,15 +196,34 @@ def _bounds(cond: Condition, lo, hi, names=None):
     return out
 
 
-def _assess(cond: Condition, lo, hi, scale):
+class _TightPolicy:
+    """When to pay for tight bounds: always for the first batches, then only while they
+    decide at least `min_share` of the boxes they are tried on (and on every `retry`-th
+    batch, in case that changes as boxes shrink). Performance only: every bound is sound."""
+
+    def __init__(self, min_share: float = 0.05, retry: int = 8):
+        self.min_share, self.retry = min_share, retry
+        self.calls = self.tried = self.decided = 0
+
+    def use(self) -> bool:
+        self.calls += 1
+        return self.tried < 2 * 4096 or self.decided >= self.min_share * self.tried or self.calls % self.retry == 0
+
+    def record(self, tried: int, decided: int):
+        self.tried += tried
+        self.decided += decided
+
+
+def _assess(cond: Condition, lo, hi, scale, policy: _TightPolicy | None = None):
     """Bounds and classification of a batch of boxes, in two stages: cheap bounds for all,
     then, on the boxes they leave undecided, the tight bounds of the functions that have
-    them (`has_tight`, e.g. CROWN for networks), intersected with the cheap ones."""
+    them (`has_tight`, e.g. CROWN for networks), intersected with the cheap ones, as long
+    as `policy` finds them worth their cost."""
     B = _bounds(cond, lo, hi)
     verdict = _classify(cond, B, lo, hi, scale)
     tight = [n for n in B if getattr(cond.functions[n], "has_tight", False)]
     undecided = ~(verdict[0] | verdict[1])
-    if tight and undecided.any():
+    if tight and undecided.any() and (policy is None or policy.use()):
         idx = undecided.nonzero()[:, 0]
         for n in tight:
             L, U, w = B[n]
@@ -211,6 +232,8 @@ def _assess(cond: Condition, lo, hi, scale):
             L[idx], U[idx], w[idx] = torch.maximum(L[idx], tL), torch.minimum(U[idx], tU), tw
             B[n] = (L, U, w)
         verdict = _classify(cond, B, lo, hi, scale)
+        if policy is not None:
+            policy.record(int(undecided.sum()), int((undecided & (verdict[0] | verdict[1])).sum()))
     return B, *verdict
 
 
@@ -222,7 +245,7 @@ def _classify(cond: Condition, B, lo, hi, scale):
     relative side length as a tie-breaker.
     """
     n_boxes = lo.shape[0]
-    impossible = torch.zeros(n_boxes, dtype=torch.bool)
+    impossible = torch.zeros(n_boxes, dtype=torch.bool, device=lo.device)
     score = 1e-3 * (hi - lo) / scale
     for lim in cond.premise:
         L, U, w = B[lim.fn]
@@ -232,7 +255,7 @@ def _classify(cond: Condition, B, lo, hi, scale):
             undecided = ~imp & ~lim.holds_on(L, U)
             score += torch.nan_to_num(w / (U - L).clamp(min=1e-300)[:, None]) * undecided[:, None]
     holds = torch.ones_like(impossible)
-    margin = torch.full((n_boxes,), math.inf, dtype=torch.float64)
+    margin = torch.full((n_boxes,), math.inf, dtype=torch.float64, device=lo.device)
     for lim in cond.conclusion:
         L, U, w = B[lim.fn]
         ok = lim.holds_on(L, U)
@@ -246,7 +269,7 @@ def _classify(cond: Condition, B, lo, hi, scale):
 def _violating(cond: Condition, x):
     """Mask of points where the premise holds and the conclusion fails (batched)."""
     v = {name: cond.functions[name](x) for name in cond._used()}
-    prem = torch.ones(x.shape[0], dtype=torch.bool)
+    prem = torch.ones(x.shape[0], dtype=torch.bool, device=x.device)
     for lim in cond.premise:
         prem &= lim.holds(v[lim.fn])
     conc = torch.ones_like(prem)
@@ -294,7 +317,7 @@ def _search(cond: Condition, lo, hi, gen, ascent: int):
 
 
 def _split(lo, hi, d):
-    rows = torch.arange(lo.shape[0])
+    rows = torch.arange(lo.shape[0], device=lo.device)
     mid = (lo[rows, d] + hi[rows, d]) / 2
     hi_left, lo_right = hi.clone(), lo.clone()
     hi_left[rows, d] = mid
@@ -308,10 +331,12 @@ def _candidates(lo, hi, gen):
     return torch.cat([centre, rand])
 
 
-def _root(cond: Condition):
-    """The root box as a batch of one, and the side lengths used to compare widths."""
-    lo = torch.as_tensor(cond.lo, dtype=torch.float64)[None]
-    hi = torch.as_tensor(cond.hi, dtype=torch.float64)[None]
+def _root(cond: Condition, device: str = "cpu"):
+    """The root box as a batch of one on `device`, and the side lengths used to compare widths."""
+    if device == "cuda" and not torch.cuda.is_available():
+        raise VerificationError("device 'cuda' asked for, but torch sees no CUDA device")
+    lo = torch.as_tensor(cond.lo, dtype=torch.float64, device=device)[None]
+    hi = torch.as_tensor(cond.hi, dtype=torch.float64, device=device)[None]
     return lo, hi, (hi - lo).clamp(min=1e-300)
 
 
@@ -327,12 +352,12 @@ class _Leaves:
             self.lo.append(lo)
             self.hi.append(hi)
             self.kind.append(kind.to(torch.int8) if torch.is_tensor(kind)
-                             else torch.full((lo.shape[0],), kind, dtype=torch.int8))
+                             else torch.full((lo.shape[0],), kind, dtype=torch.int8, device=lo.device))
 
     def arrays(self):
         if not (self.keep and self.lo):
             return None
-        return torch.cat(self.lo).numpy(), torch.cat(self.hi).numpy(), torch.cat(self.kind).numpy()
+        return tuple(torch.cat(t).cpu().numpy() for t in (self.lo, self.hi, self.kind))
 
 
 def _confirm(cond, pts, limit: int = 64):
@@ -349,8 +374,9 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
     counterexample) or `unknown` (budget spent, with the number of boxes left open)."""
     t0 = time.perf_counter()
     stats = Stats()
-    gen = torch.Generator().manual_seed(seed)
-    lo, hi, scale = _root(cond)
+    lo, hi, scale = _root(cond, budget.device)
+    gen = torch.Generator(device=lo.device).manual_seed(seed)
+    policy = _TightPolicy()
     queue_lo, queue_hi = [lo], [hi]
     leaves = _Leaves(record_leaves)
     min_margin = math.inf
@@ -372,7 +398,7 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
             stats.boxes += lo.shape[0]
             stats.batches += 1
             t = time.perf_counter()
-            _, impossible, holds, margin, dim = _assess(cond, lo, hi, scale)
+            _, impossible, holds, margin, dim = _assess(cond, lo, hi, scale, policy)
             stats.bound_s += time.perf_counter() - t
             closed = impossible | holds
             if holds.any():
@@ -455,9 +481,10 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         raise VerificationError(f"{cond.name}: level function {fn!r} is unknown")
     t0 = time.perf_counter()
     stats = Stats()
-    gen = torch.Generator().manual_seed(seed)
-    lo, hi, scale = _root(cond)
-    key = torch.full((1,), -math.inf, dtype=torch.float64)  # lower bound of fn on each box
+    lo, hi, scale = _root(cond, budget.device)
+    gen = torch.Generator(device=lo.device).manual_seed(seed)
+    policy = _TightPolicy()
+    key = torch.full((1,), -math.inf, dtype=torch.float64, device=lo.device)  # lower bound of fn per box
     upper, best = float(cap), None
     leaves = _Leaves(record_leaves)
     record = leaves.add
@@ -475,7 +502,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         k = min(budget.batch, lo.shape[0])
         if k < lo.shape[0]:
             order = torch.topk(key, k, largest=False).indices
-            rest = torch.ones(lo.shape[0], dtype=torch.bool)
+            rest = torch.ones(lo.shape[0], dtype=torch.bool, device=lo.device)
             rest[order] = False
             blo, bhi = lo[order], hi[order]
             lo, hi, key = lo[rest], hi[rest], key[rest]
@@ -485,7 +512,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         stats.boxes += blo.shape[0]
         stats.batches += 1
         t = time.perf_counter()
-        B, impossible, holds, margin, dim = _assess(search, blo, bhi, scale)
+        B, impossible, holds, margin, dim = _assess(search, blo, bhi, scale, policy)
         bkey = B[fn][0]
         above = ~impossible & ~holds & (bkey >= upper)
         if holds.any():

@@ -43,3 +43,25 @@ def test_math_renders_offline():
 def test_screenshot_of_the_van_der_pol_page():
     shot = HTML / "van-der-pol.png"
     assert shot.is_file() and shot.stat().st_size > 50_000
+
+
+def _cited_keys():
+    text = " ".join(p.read_text() for p in (ROOT / "notebooks").glob("*.md"))
+    return {k.strip() for group in re.findall(r"\{cite\}`([^`]+)`", text) for k in group.split(",")}
+
+
+def test_every_cited_key_is_in_the_bibliography_and_the_paper():
+    bib = (ROOT / "book" / "references.bib").read_text()
+    entries = set(re.findall(r"@\w+\{([^,]+),", bib))
+    paper = ROOT.parent / "shared" / "paper" / "paper.tex"
+    cited = _cited_keys()
+    assert cited and cited <= entries
+    if paper.is_file():  # the keys are the paper's own
+        tex_keys = {k.strip() for g in re.findall(r"\\cite\{([^}]+)\}", paper.read_text()) for k in g.split(",")}
+        assert entries <= tex_keys
+
+
+def test_references_page_lists_the_cited_entries():
+    html = (HTML / "references.html").read_text()
+    assert "dReal: An SMT solver" in html and "Zubov" in html
+    assert len(re.findall(r'class="citation"|role="doc-biblioentry"|<dt class="label"', html)) >= len(_cited_keys())

@@ -175,3 +175,24 @@ def test_c2_max_remark():
     # the ellipse {V_P <= c} touches the box: its extent along x_i is sqrt(c (P^-1)_ii)
     ext = np.sqrt(c * np.diag(np.linalg.inv(P)))
     assert np.isclose(min(2.5 - ext[0], 3.5 - ext[1]), 0, atol=1e-12)
+
+
+def test_gradient_ascent_finds_a_counterexample_that_sampling_misses():
+    # a bump of height 1.5 at (0.37, -0.23): "bump <= 1" fails only within 0.02 of its centre
+    bump = 1.5 * sp.exp(-((x - 0.37) ** 2 + (y + 0.23) ** 2) / 0.001)
+    c = cond([], [Limit("b", hi=1.0)], b=bump)
+    with_ascent = verify(c, Budget(boxes=8, batch=4))
+    assert with_ascent.status == FALSIFIED and c.violates(with_ascent.counterexample)
+    assert verify(c, Budget(boxes=8, batch=4, ascent=0)).status == UNKNOWN  # sampling alone: not yet
+
+
+def test_cuda_is_refused_clearly_without_a_gpu_and_agrees_with_the_cpu_with_one():
+    c = cond([Limit("r", 0.5, 0.8)], [Limit("s", hi=1.3, strict=True)], r=x**2 + y**2, s=x + y)
+    if not torch.cuda.is_available():
+        with pytest.raises(VerificationError, match="no CUDA device"):
+            verify(c, Budget(device="cuda"))
+        pytest.skip("no CUDA device here: the agreement with the CPU is checked where there is one")
+    cpu, gpu = verify(c), verify(c, Budget(device="cuda"))
+    assert cpu.status == gpu.status == VERIFIED and gpu.leaf_boxes[0].shape[1] == 2
+    lv = level_search(cond([], [Limit("s", hi=1.3)], r=x**2 + y**2, s=x + y), "r", cap=2.0, budget=Budget(device="cuda"))
+    assert lv.lower == pytest.approx(0.845, rel=2e-3)  # (1.3 / sqrt 2)^2
