@@ -206,17 +206,18 @@ def _why_not(lv: NeuralLevels) -> str:
 
 def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float = 1e-6,
             quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
-            tol: float = 1e-3, progress: bool = False) -> tuple[dict, dict]:
+            tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None) -> tuple[dict, dict]:
     """Quadratic certificate, neural levels, a final verification of (a), (b), (c) at the
     levels found (whose leaf boxes are returned for `check`) and the areas on a grid.
-    `budget` applies to each search; a search stopped by it still returns a certified level
-    (its lower bound), only further from the optimum than `tol`.
+    `budget` applies to each neural search, `quad_budget` (default: `budget`) to the
+    quadratic one; a search stopped by its budget still returns a certified level (its lower
+    bound), only further from the optimum than `tol`.
 
     Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...})."""
     from .quadratic import quadratic_certificate
 
     t0 = time.perf_counter()
-    q = quadratic_certificate(system, eps=quad_eps, budget=budget, progress=progress)
+    q = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
     t_q = time.perf_counter()
     lv = find_levels(system, mlp, q.P, q.c2, q.c1, eps=eps, tol=tol, budget=budget, progress=progress)
     t_l = time.perf_counter()

@@ -104,24 +104,19 @@ def function_term(fn, x, ops):
     raise TypeError(f"cannot export a function of type {type(fn).__name__}")
 
 
-def _violations(lim: Limit):
-    """The ways a limit fails: [(op, level)] with op one of '<', '<=', '>', '>='."""
-    out = []
-    if lim.lo > -math.inf:
-        out.append(("<=" if lim.strict else "<", lim.lo))
-    if lim.hi < math.inf:
-        out.append((">=" if lim.strict else ">", lim.hi))
-    return out
+def _comparisons(lim: Limit, fails: bool):
+    """[(op, level)]: the comparisons that make up a limit, or (fails=True) the ways it fails."""
+    below, above = (("<=", ">=") if lim.strict else ("<", ">")) if fails else \
+        ((">", "<") if lim.strict else (">=", "<="))
+    return [(below, lim.lo)] * (lim.lo > -math.inf) + [(above, lim.hi)] * (lim.hi < math.inf)
 
 
 def _holds(lim: Limit):
-    """The comparisons that make up a limit: [(op, level)]."""
-    out = []
-    if lim.lo > -math.inf:
-        out.append((">" if lim.strict else ">=", lim.lo))
-    if lim.hi < math.inf:
-        out.append(("<" if lim.strict else "<=", lim.hi))
-    return out
+    return _comparisons(lim, fails=False)
+
+
+def _violations(lim: Limit):
+    return _comparisons(lim, fails=True)
 
 
 # ---- SMT2 ----------------------------------------------------------------------------------
@@ -243,7 +238,7 @@ def vnnlib(cond: Condition, names: list[str]) -> str:
     """The counterexample search for `cond` as a VNN-LIB property over X and Y = names."""
     y = {name: f"Y_{k}" for k, name in enumerate(names)}
     op = {"<": "<=", "<=": "<=", ">": ">=", ">=": ">="}  # VNN-LIB: non-strict only (see module doc)
-    vnum = lambda v: np.format_float_positional(float(v), unique=True, trim="0")  # noqa: E731
+    vnum = lambda v: np.format_float_positional(float(v) + 0.0, unique=True, trim="0")  # noqa: E731 (+0.0: no -0.0)
     n = cond.lo.size
     lines = [f"; safedoa export of {cond.name}", "; outputs: " + ", ".join(f"{y[k]} = {k}" for k in names),
              "; the property holds when no X satisfies every assertion (unsat / safe)."]

@@ -191,7 +191,7 @@ def quadratic_certificate(system: System, method: str = "direct", eps: float = 1
     else:
         lv = bisection(cond, "V", c1, cmax, rel_tol=rel_tol, budget=budget, progress=progress)
     t_search = time.perf_counter()
-    c2 = lv.lower
+    c2 = max(lv.lower, c1)  # c* >= c1 by its premise; a search stopped early may report less
     status, leaves, margin, boxes = VERIFIED, lv.leaves, lv.min_margin, lv.stats.boxes
     if method == "bisection" or confirm:
         final = verify(cond.with_premise(Limit("V", hi=c2)), budget, progress=progress)
