@@ -63,5 +63,10 @@ def test_every_cited_key_is_in_the_bibliography_and_the_paper():
 
 def test_references_page_lists_the_cited_entries():
     html = (HTML / "references.html").read_text()
-    assert "dReal: An SMT solver" in html and "Zubov" in html
+    assert "dreal: an smt solver" in html.lower() and "Zubov" in html
     assert len(re.findall(r'class="citation"|role="doc-biblioentry"|<dt class="label"', html)) >= len(_cited_keys())
+
+
+def test_chapters_link_their_citations_to_the_references_page():
+    html = (HTML / "notebooks" / "05-verified-roas.html").read_text()
+    assert html.count('href="../references.html#') >= 4
