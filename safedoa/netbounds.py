@@ -12,7 +12,7 @@ is the intersection of
   W_N(f(x)) - W_N(x) the gradient is taken of the difference, so the two terms cancel;
 - optionally, CROWN linear bounds of the network on its input box (for W_N(x), and for W_N
   over the enclosure of f(x)): `crown_tanh` (default; parallel linear bounds of each tanh,
-  one back-substitution per layer; measured 6 to 9 times faster than bound-propagation's on
+  one back-substitution per layer; measured 5 to 6 times faster than bound-propagation's on
   the paper's networks, and tighter on average) or the `bound-propagation` package's.
 
 Rounding. Interval arithmetic here is rounded outward: an affine layer y = W x + b of fan-in
