@@ -194,6 +194,12 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
 
 def _why_not(lv: NeuralLevels) -> str:
     """Why no neural levels were certified, in words."""
+    a = lv.searches.get("a")
+    if a is not None and a.budget_spent and a.gap > 0.1 * max(abs(a.upper), 1e-3):
+        return (f"the search for w1 (condition (a)) stopped at its budget ({a.stats.total_s:.0f} s, "
+                f"{a.stats.boxes} boxes) with w1 = {a.lower:.6g} certified, far below the best counterexample "
+                f"level {a.upper:.6g}; (c) then failed from that w1; only the quadratic ROA is certified "
+                "(a larger budget may help)")
     c = lv.searches.get("c")
     if c is not None and c.counterexample is not None and c.upper <= lv.w1 + 2 * (c.upper - c.lower) + 1e-9:
         return (f"condition (c) fails just above w1 = {lv.w1:.6g} (counterexample {c.counterexample} at "

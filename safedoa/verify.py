@@ -450,6 +450,7 @@ class LevelResult:
     leaves: int = 0
     min_margin: float = math.inf
     leaf_boxes: tuple | None = None
+    budget_spent: bool = False  # stopped by its budget, not by the tolerance
 
     @property
     def gap(self):
@@ -459,7 +460,8 @@ class LevelResult:
         return {"fn": self.fn, "lower": self.lower, "upper": self.upper, "gap": self.gap,
                 "counterexample": self.counterexample, "capped": self.capped,
                 "leaves": self.leaves, "time_s": self.stats.total_s, "boxes": self.stats.boxes,
-                "verifications": self.verifications, "stats": self.stats.as_dict()}
+                "verifications": self.verifications, "budget_spent": self.budget_spent,
+                "stats": self.stats.as_dict()}
 
 
 def _below(v: float) -> float:
@@ -485,7 +487,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     gen = torch.Generator(device=lo.device).manual_seed(seed)
     policy = _TightPolicy()
     key = torch.full((1,), -math.inf, dtype=torch.float64, device=lo.device)  # lower bound of fn per box
-    upper, best = float(cap), None
+    upper, best, spent = float(cap), None, False
     leaves = _Leaves(record_leaves)
     record = leaves.add
     min_margin, it = math.inf, 0
@@ -497,6 +499,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         if upper - lower <= max(rel_tol * abs(upper), abs_tol, 1e-12):
             break
         if time.perf_counter() - t0 > budget.time_s or stats.boxes >= budget.boxes:
+            spent = True
             break
         it += 1
         k = min(budget.batch, lo.shape[0])
@@ -548,7 +551,8 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     record(lo, hi, 0)  # every open box has fn >= raw > lower: premise impossible at `lower`
     stats.total_s = time.perf_counter() - t0
     return LevelResult(fn, lower, upper, best, capped=best is None, stats=stats, iterations=it,
-                       leaves=leaves.count, min_margin=min_margin, leaf_boxes=leaves.arrays())
+                       leaves=leaves.count, min_margin=min_margin, leaf_boxes=leaves.arrays(),
+                       budget_spent=spent)
 
 
 def bisection(cond: Condition, fn: str, lo: float, hi: float, rel_tol: float = 1e-3,
