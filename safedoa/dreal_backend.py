@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from .export import _holds, _violations, function_term
+from .export import _CMP, ScalarNetwork, _holds, _violations, function_term
 from .verify import FALSIFIED, UNKNOWN, VERIFIED, Condition, Result, Stats
 
 
@@ -36,7 +36,7 @@ def available() -> tuple[bool, str]:
     return True, f"dreal {getattr(dreal, '__version__', '(version unknown)')}"
 
 
-class DrealOps:
+class DrealOps(ScalarNetwork):
     """`symbolic.evaluate` arithmetic on dReal expressions."""
 
     def __init__(self, dreal):
@@ -49,10 +49,7 @@ class DrealOps:
         return a + b
 
     def sum(self, terms):
-        out = terms[0]
-        for t in terms[1:]:
-            out = out + t
-        return out
+        return sum(terms[1:], terms[0])
 
     def mul(self, a, b):
         return a * b
@@ -69,10 +66,9 @@ def formula(cond: Condition, dreal):
     x = [dreal.Variable(f"x{i}") for i in range(cond.lo.size)]
     ops = DrealOps(dreal)
     term = {name: function_term(cond.functions[name], x, ops) for name in cond._used()}
-    cmp = {"<": lambda a, b: a < b, "<=": lambda a, b: a <= b, ">": lambda a, b: a > b, ">=": lambda a, b: a >= b}
     parts = [v >= float(lo) for v, lo in zip(x, cond.lo)] + [v <= float(hi) for v, hi in zip(x, cond.hi)]
-    parts += [cmp[op](term[lim.fn], c) for lim in cond.premise for op, c in _holds(lim)]
-    fails = [cmp[op](term[lim.fn], c) for lim in cond.conclusion for op, c in _violations(lim)]
+    parts += [_CMP[op](term[lim.fn], c) for lim in cond.premise for op, c in _holds(lim)]
+    fails = [_CMP[op](term[lim.fn], c) for lim in cond.conclusion for op, c in _violations(lim)]
     parts.append(dreal.Or(*fails) if len(fails) > 1 else fails[0])
     return x, dreal.And(*parts)
 

@@ -39,23 +39,34 @@ ORDER = ("dW", "Wf", "W", "g", "V", "f")  # output order: the authors' Y0 = dW, 
 
 def outputs(conditions) -> list[str]:
     """Names of the functions the conditions use, in the order of the ONNX outputs."""
-    used = {lim.fn for c in conditions for lim in c.premise + c.conclusion}
+    used = {name for c in conditions for name in c._used()}
     key = lambda name: (next(i for i, p in enumerate(ORDER) if name.startswith(p)), name)  # noqa: E731
     return sorted(used, key=key)
 
 
 # ---- terms: one walker, any arithmetic (SMT2 text, dReal expressions) --------------------
 
-def _num(v: float) -> str:
-    """A float64 as an SMT-LIB decimal that reads back exactly (negatives as (- d))."""
-    v = float(v)
+def _decimal(v: float) -> str:
+    """The shortest decimal (no exponent) that reads back as the float64 v; never -0.0."""
+    v = float(v) + 0.0
     if not math.isfinite(v):
         raise ValueError(f"cannot export the non-finite number {v}")
-    text = np.format_float_positional(abs(v), unique=True, trim="0")
-    return f"(- {text})" if v < 0 else text
+    return np.format_float_positional(v, unique=True, trim="0")
 
 
-class Smt2Ops:
+def _num(v: float) -> str:
+    """A float64 as an SMT-LIB decimal that reads back exactly (negatives as (- d))."""
+    return f"(- {_decimal(-v)})" if v < 0 else _decimal(v)
+
+
+class ScalarNetwork:
+    """`network` for arithmetic on scalar terms: W_N written out neuron by neuron."""
+
+    def network(self, mlp, inputs):
+        return _network_terms(mlp, inputs, self)
+
+
+class Smt2Ops(ScalarNetwork):
     """`symbolic.evaluate` arithmetic that writes SMT2 terms."""
 
     def const(self, value, like=None):
@@ -91,16 +102,17 @@ def _network_terms(mlp, inputs, ops):
 
 
 def function_term(fn, x, ops):
-    """The scalar function `fn` (SymbolicFunction or NetworkFunction) as a term in x."""
+    """The scalar function `fn` (SymbolicFunction or NetworkFunction) as a term in the state
+    terms x, in the arithmetic of `ops` (which also provides `network(mlp, inputs)`)."""
     if isinstance(fn, SymbolicFunction):
         return evaluate(fn.expr, dict(zip(fn.states, x)), ops)
     if isinstance(fn, NetworkFunction):
         if fn.kind == "W":
-            return _network_terms(fn.mlp, x, ops)
-        wf = _network_terms(fn.mlp, evaluate(list(fn.f), dict(zip(fn.states, x)), ops), ops)
+            return ops.network(fn.mlp, x)
+        wf = ops.network(fn.mlp, evaluate(list(fn.f), dict(zip(fn.states, x)), ops))
         if fn.kind == "Wf":
             return wf
-        return ops.add(wf, ops.mul(ops.const(-1.0), _network_terms(fn.mlp, x, ops)))
+        return ops.add(wf, ops.mul(ops.const(-1.0), ops.network(fn.mlp, x)))
     raise TypeError(f"cannot export a function of type {type(fn).__name__}")
 
 
@@ -192,9 +204,9 @@ class _OnnxGraph:
             raise AttributeError(name)
         return lambda a: self.node(name.capitalize(), a)
 
-    def network(self, mlp, row):
-        """W_N on a 1 x n row tensor (MatMul, Add, Tanh), a 1 x 1 tensor."""
-        h = row
+    def network(self, mlp, inputs):
+        """W_N of the 1 x 1 tensors `inputs`, concatenated to a row (MatMul, Add, Tanh)."""
+        h = self.node("Concat", *inputs, axis=1)
         for k, (W, b) in enumerate(zip(mlp.weights, mlp.biases)):
             h = self.add(self.node("MatMul", h, self.tensor(W.T)), self.tensor(b[None, :]))
             if k < len(mlp.weights) - 1:
@@ -210,18 +222,7 @@ def onnx_model(functions: dict, names: list[str], n: int, dtype="float32"):
     g = _OnnxGraph(dtype)
     x = [g.node("Slice", "X", g.tensor([i], np.int64), g.tensor([i + 1], np.int64), g.tensor([1], np.int64))
          for i in range(n)]
-    cols = []
-    for name in names:
-        fn = functions[name]
-        if isinstance(fn, SymbolicFunction):
-            cols.append(evaluate(fn.expr, dict(zip(fn.states, x)), g))
-            continue
-        w = g.network(fn.mlp, "X") if fn.kind != "Wf" else None
-        if fn.kind != "W":
-            fx = evaluate(list(fn.f), dict(zip(fn.states, x)), g)
-            wf = g.network(fn.mlp, g.node("Concat", *fx, axis=1))
-            w = wf if fn.kind == "Wf" else g.node("Sub", wf, w)
-        cols.append(w)
+    cols = [function_term(functions[name], x, g) for name in names]
     g.nodes.append(helper.make_node("Concat", cols, ["Y"], axis=1))
     elem = {np.dtype("float32"): TensorProto.FLOAT, np.dtype("float64"): TensorProto.DOUBLE}[g.dtype]
     graph = helper.make_graph(g.nodes, "safedoa", [helper.make_tensor_value_info("X", elem, [1, n])],
@@ -238,16 +239,15 @@ def vnnlib(cond: Condition, names: list[str]) -> str:
     """The counterexample search for `cond` as a VNN-LIB property over X and Y = names."""
     y = {name: f"Y_{k}" for k, name in enumerate(names)}
     op = {"<": "<=", "<=": "<=", ">": ">=", ">=": ">="}  # VNN-LIB: non-strict only (see module doc)
-    vnum = lambda v: np.format_float_positional(float(v) + 0.0, unique=True, trim="0")  # noqa: E731 (+0.0: no -0.0)
     n = cond.lo.size
     lines = [f"; safedoa export of {cond.name}", "; outputs: " + ", ".join(f"{y[k]} = {k}" for k in names),
              "; the property holds when no X satisfies every assertion (unsat / safe)."]
     lines += [f"(declare-const X_{i} Real)" for i in range(n)]
     lines += [f"(declare-const Y_{k} Real)" for k in range(len(names))]
     for i in range(n):
-        lines += [f"(assert (>= X_{i} {vnum(cond.lo[i])}))", f"(assert (<= X_{i} {vnum(cond.hi[i])}))"]
-    prem = [f"({op[o]} {y[lim.fn]} {vnum(c)})" for lim in cond.premise for o, c in _holds(lim)]
-    fails = [f"({op[o]} {y[lim.fn]} {vnum(c)})" for lim in cond.conclusion for o, c in _violations(lim)]
+        lines += [f"(assert (>= X_{i} {_decimal(cond.lo[i])}))", f"(assert (<= X_{i} {_decimal(cond.hi[i])}))"]
+    prem = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.premise for o, c in _holds(lim)]
+    fails = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.conclusion for o, c in _violations(lim)]
     lines.append("(assert (or " + " ".join(f"(and {' '.join(prem + [f])})" for f in fails) + "))")
     return "\n".join(lines) + "\n"
 

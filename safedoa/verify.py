@@ -292,9 +292,8 @@ def _ascend(cond: Condition, x, lo, hi, steps: int = 8):
     for k in range(steps):
         x.requires_grad_(True)
         v = {name: cond.functions[name](x) for name in cond._used()}
-        slack = [torch.minimum(v[lim.fn] - lim.lo, lim.hi - v[lim.fn]) for lim in cond.premise]
-        excess = [torch.maximum(lim.lo - v[lim.fn], v[lim.fn] - lim.hi) for lim in cond.conclusion]
-        obj = torch.stack(excess).max(0).values
+        slack = [lim.slack(v[lim.fn], v[lim.fn]) for lim in cond.premise]
+        obj = -torch.stack([lim.slack(v[lim.fn], v[lim.fn]) for lim in cond.conclusion]).min(0).values
         if slack:
             obj = torch.minimum(obj, torch.stack(slack).min(0).values)
         (g,) = torch.autograd.grad(torch.nan_to_num(obj).sum(), x)
