@@ -43,12 +43,13 @@ from .verify import VERIFIED, Budget, Condition, Limit, bisection, level_search,
 def functions(system: System, mlp: MLP, P: np.ndarray, crown: bool | str = True) -> dict:
     """Every scalar function the three conditions refer to, by name. `crown` selects the
     linear bounds of W_N (see `netbounds.NetworkFunction`). W_N(f(x)) - W_N(x) is bounded
-    by the mean-value form of the difference, without CROWN: CROWN bounds each term on its
-    own and loses their cancellation (measured: the same boxes, 1.2 to 2 times the time on
-    the paper's 2-D networks, twice the time in 4-D)."""
+    by the mean-value form of the difference, never by CROWN on each term (which loses
+    their cancellation: measured 1.2 to 2 times the time on the paper's 2-D networks,
+    twice in 4-D); with `crown`, its tight stage takes the gradient of the difference
+    from the Hessian of W_N on the segment [x, f(x)] (`netbounds.segment_gradient`)."""
     s = system.states
     out = {"W": NetworkFunction(mlp, "W", s, crown=crown, name="W_N(x)"),
-           "dW": NetworkFunction(mlp, "dW", s, system.f, crown=False, name="W_N(f(x)) - W_N(x)"),
+           "dW": NetworkFunction(mlp, "dW", s, system.f, crown=bool(crown), name="W_N(f(x)) - W_N(x)"),
            "V": SymbolicFunction(quadratic_form(P, s), s, "V_P(x)")}
     for j, gj in enumerate(system.g):
         out[f"g{j}"] = SymbolicFunction(gj, s, f"g{j}(x)")

@@ -147,7 +147,7 @@ def _tanh_relaxation(l, u):
     return a, c.amin(0) - 8e-15 * mag, c.amax(0) + 8e-15 * mag
 
 
-def crown_tanh(T: _Tensors, lo, hi, chunk: int = 2048):
+def crown_tanh(T: _Tensors, lo, hi, chunk: int = 2048, preactivations: bool = False):
     """CROWN bounds of a tanh network over boxes (lo, hi each (B, n)): every tanh replaced
     by its linear bounds (`_tanh_relaxation`), back-substituted to the input box, for the
     output and, layer by layer, for every pre-activation (each intersected with its
@@ -157,15 +157,22 @@ def crown_tanh(T: _Tensors, lo, hi, chunk: int = 2048):
     Rounding: float64, widened by CROWN_REL * (1 + mag), where mag bounds the sum of the
     absolute values of every term (carried by the same chain in absolute values); the
     float64 error of such sums is at most (fan-in + 2) u mag per layer (Higham), about
-    2e-14 mag for three layers of fan-in 50, 50 times below CROWN_REL."""
+    2e-14 mag for three layers of fan-in 50, 50 times below CROWN_REL.
+
+    With `preactivations`, also returns the list of (zl, zu), the bounds of the
+    pre-activations of every hidden layer (as used for its relaxation)."""
     if lo.shape[0] > chunk:
-        parts = [crown_tanh(T, lo[i:i + chunk], hi[i:i + chunk], chunk) for i in range(0, lo.shape[0], chunk)]
-        return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
+        parts = [crown_tanh(T, lo[i:i + chunk], hi[i:i + chunk], chunk, preactivations)
+                 for i in range(0, lo.shape[0], chunk)]
+        out = torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
+        if not preactivations:
+            return out
+        return *out, [tuple(torch.cat([p[2][k][i] for p in parts]) for i in (0, 1)) for k in range(len(parts[0][2]))]
     B = lo.shape[0]
     c, r = (lo + hi) / 2, (hi - lo) / 2
     xmag = c.abs() + r
     ic, ir = _cr(lo, hi)
-    relax = []  # per hidden layer: (a, cl, cu), each (B, n_k)
+    relax, pre = [], []  # per hidden layer: (a, cl, cu) and (zl, zu), each (B, n_k)
     for k in range(len(T.W)):
         # z_k = lam h + mid +- rad (h = h_{k-1}, then z_{k-2}, ..., x); lam stays one matrix
         # for all boxes until a slope multiplies it
@@ -187,7 +194,8 @@ def crown_tanh(T: _Tensors, lo, hi, chunk: int = 2048):
         il, iu = _lohi(*_matmul(ic, ir, T.W[k], T.b[k]))  # the interval bound of the same z_k
         zl, zu = torch.maximum(zl, il), torch.minimum(zu, iu)
         if k == len(T.W) - 1:
-            return zl[:, 0], zu[:, 0]
+            return (zl[:, 0], zu[:, 0], pre) if preactivations else (zl[:, 0], zu[:, 0])
+        pre.append((zl, zu))
         relax.append(_tanh_relaxation(zl, zu))
         ic, ir = _cr(*_tanh(zl, zu))
 
@@ -195,6 +203,100 @@ def crown_tanh(T: _Tensors, lo, hi, chunk: int = 2048):
 def _apply(M, v):
     """M v per box: M (m, n) for every box, or (B, m, n); v (B, n)."""
     return v @ M.T if M.dim() == 2 else (M @ v[..., None])[..., 0]
+
+
+def _ddtanh(lo, hi):
+    """Enclosure of tanh''(z) = -2 tanh(z) (1 - tanh(z)^2) for z in [lo, hi]: its extremes
+    lie among the end points and the critical points +-atanh(1/sqrt(3)) inside."""
+    q = lambda z: -2 * torch.tanh(z) * (1 - torch.tanh(z) ** 2)  # noqa: E731
+    ql, qh = torch.minimum(q(lo), q(hi)), torch.maximum(q(lo), q(hi))
+    zs = math.atanh(1 / math.sqrt(3))
+    for z in (zs, -zs):
+        inside = (lo < z) & (hi > z)
+        v = q(torch.tensor(z, dtype=lo.dtype, device=lo.device))
+        ql, qh = torch.where(inside, torch.minimum(ql, v), ql), torch.where(inside, torch.maximum(qh, v), qh)
+    return ql - (ql.abs() * REL + 4e-15), qh + (qh.abs() * REL + 4e-15)
+
+
+def _cmul(xc, xr, yc, yr):
+    """Centre-radius product of intervals (broadcasting), rounded outward."""
+    c = xc * yc
+    return c, _up((xc.abs() * yr + xr * yc.abs() + xr * yr) * (1 + 8 * U) + 2 * U * c.abs() + 1e-300)
+
+
+def _csum(c, r, dim):
+    """Centre-radius sum of intervals along `dim`, rounded outward."""
+    k = c.shape[dim] + 2
+    return c.sum(dim), _up((r.sum(dim) + k * U * c.abs().sum(dim)) * (1 + k * U) + 1e-300)
+
+
+def _lin(c, r, W):
+    """W applied along dim 1 of a centre-radius tensor (B, k, ...) -> (B, m, ...), rounded."""
+    zc, zr = _matmul(c.movedim(1, -1), r.movedim(1, -1), W)
+    return zc.movedim(-1, 1), zr.movedim(-1, 1)
+
+
+def network_derivatives(T: _Tensors, lo, hi, pre, hessian: bool = True):
+    """Enclosures of the gradient (B, n) and, if asked, the Hessian (B, n, n) of W_N over
+    boxes, in centre-radius form, by forward-mode differentiation in interval arithmetic:
+
+        z = W a + b:  Dz = W Da,  D2z = W D2a;
+        a = tanh(z):  Da = tanh'(z) Dz,  D2a = tanh''(z) Dz Dz^T + tanh'(z) D2z,
+
+    with tanh' and tanh'' enclosed on `pre`, the bounds of every hidden pre-activation on
+    the boxes (from `crown_tanh(..., preactivations=True)`: far tighter than interval
+    ones after the first layer). Returns (gc, gr, Hc, Hr); Hc, Hr are None without `hessian`."""
+    B, n = lo.shape
+    Jc = torch.eye(n, dtype=lo.dtype, device=lo.device).expand(B, n, n)
+    Jr = torch.zeros(B, n, n, dtype=lo.dtype, device=lo.device)
+    Hc = Hr = torch.zeros(B, n, n, n, dtype=lo.dtype, device=lo.device) if hessian else None
+    for k, W in enumerate(T.W):
+        Jc, Jr = _lin(Jc, Jr, W)
+        if hessian:
+            Hc, Hr = _lin(Hc, Hr, W)
+        if k == len(T.W) - 1:
+            return Jc[:, 0], Jr[:, 0], *((Hc[:, 0], Hr[:, 0]) if hessian else (None, None))
+        sc, sr = _cr(*_dtanh(*pre[k]))
+        if hessian:
+            qc, qr = _cr(*_ddtanh(*pre[k]))
+            oc, orr = _cmul(Jc[..., :, None], Jr[..., :, None], Jc[..., None, :], Jr[..., None, :])
+            h1 = _cmul(qc[..., None, None], qr[..., None, None], oc, orr)
+            h2 = _cmul(sc[..., None, None], sr[..., None, None], Hc, Hr)
+            Hc, Hr = h1[0] + h2[0], _up((h1[1] + h2[1]) * (1 + 4 * U) + 4 * U * (h1[0].abs() + h2[0].abs()))
+        Jc, Jr = _cmul(sc[..., None], sr[..., None], Jc, Jr)
+
+
+def segment_gradient(T: _Tensors, lo, hi, yl, yh, d, Dd, chunk: int = 2048):
+    """Enclosure of the gradient of D(x) = W_N(f(x)) - W_N(x) over boxes [lo, hi] that keeps
+    the cancellation of the two terms. With f(x) = x + d(x) (d small: f is a time step),
+
+        grad D(x) = Dd(x)^T grad W_N(f(x)) + (grad W_N(f(x)) - grad W_N(x))
+                  in Dd(B)^T [grad W_N(Y)] + [Hess W_N(H)] d(B),
+
+    where Y = [yl, yh] encloses f(B), H is the hull of B and Y (it holds the segment from
+    x to f(x), on which the mean-value theorem puts the integral of the Hessian) and d(B),
+    Dd(B) are interval extensions (`Interval`s) of d = f - x and its Jacobian (Dd[j][i] =
+    d d_j / d x_i). Both terms are of the size of d, not of the gradients themselves; the
+    first-order enclosure (gradient of each term alone) is of the size of the Hessian times
+    the box width. Returns (lo, hi) of the gradient, (B, n) each."""
+    n = lo.shape[1]
+    if lo.shape[0] > chunk:  # the Hessians take (B, 50, n, n) tensors: keep them small
+        part = lambda I, a, b: I.__class__(I.lo[a:b], I.hi[a:b])  # noqa: E731
+        parts = [segment_gradient(T, lo[a:a + chunk], hi[a:a + chunk], yl[a:a + chunk], yh[a:a + chunk],
+                                  [part(e, a, a + chunk) for e in d],
+                                  [[part(e, a, a + chunk) for e in row] for row in Dd], chunk)
+                 for a in range(0, lo.shape[0], chunk)]
+        return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
+    gYc, gYr, _, _ = network_derivatives(T, yl, yh, crown_tanh(T, yl, yh, preactivations=True)[2], hessian=False)
+    Hl, Hh = torch.minimum(lo, yl), torch.maximum(hi, yh)
+    _, _, HHc, HHr = network_derivatives(T, Hl, Hh, crown_tanh(T, Hl, Hh, preactivations=True)[2])
+    dc, dr = _cr(torch.stack([e.lo for e in d], 1), torch.stack([e.hi for e in d], 1))
+    Ddc, Ddr = (_cr(torch.stack([Dd[j][i].lo for j in range(n) for i in range(n)], 1),
+                    torch.stack([Dd[j][i].hi for j in range(n) for i in range(n)], 1)))
+    t1 = _csum(*_cmul(Ddc.view(-1, n, n), Ddr.view(-1, n, n), gYc[:, :, None], gYr[:, :, None]), 1)
+    t2 = _csum(*_cmul(HHc, HHr, dc[:, None, :], dr[:, None, :]), 2)
+    c, r = _csum(torch.stack([t1[0], t2[0]]), torch.stack([t1[1], t2[1]]), 0)
+    return _lohi(c, r)
 
 
 def crown_bounds(module, lo, hi):
@@ -231,6 +333,8 @@ class NetworkFunction:
     _T: dict = field(init=False, repr=False)  # device -> the weights as tensors there
     _f: tuple = field(init=False, repr=False)
     _Df: tuple = field(init=False, repr=False)
+    _d: tuple = field(init=False, repr=False)  # d = f - x and its Jacobian (segment_gradient)
+    _Dd: tuple = field(init=False, repr=False)
     _bound_module: object = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -243,6 +347,9 @@ class NetworkFunction:
         object.__setattr__(self, "_T", {})
         object.__setattr__(self, "_f", tuple(SymbolicFunction(e, self.states, f"f{i}") for i, e in enumerate(self.f)))
         object.__setattr__(self, "_Df", tuple(tuple(sp.diff(e, s) for s in self.states) for e in self.f))
+        d = tuple(sp.expand(e - s) for e, s in zip(self.f, self.states))
+        object.__setattr__(self, "_d", d)
+        object.__setattr__(self, "_Dd", tuple(tuple(sp.diff(e, s) for s in self.states) for e in d))
         if self.crown not in CROWN_KINDS:
             raise ValueError(f"crown must be one of {CROWN_KINDS}, got {self.crown!r}")
         bm = None
@@ -302,7 +409,8 @@ class NetworkFunction:
         return self.crown not in (False, None)
 
     def bounds_and_widths(self, lo, hi, tight: bool = False):
-        """(L, U, widths); `tight` adds the CROWN bounds (about ten times the cost)."""
+        """(L, U, widths); `tight` adds the CROWN bounds (about ten times the cost); for
+        "dW", it intersects the gradient of the difference with `segment_gradient`."""
         c = (lo + hi) / 2
         _, r = _cr(lo, hi)
         if self.kind == "W":
@@ -310,7 +418,7 @@ class NetworkFunction:
             cL, cU, _, _ = network_interval(self._tensors(c), c, c, gradient=False)
         else:
             yl, yh = self._f_box(lo, hi)
-            fL, fU, wgl, wgh = self._net(yl, yh, tight)
+            fL, fU, wgl, wgh = self._net(yl, yh, tight and self.kind == "Wf")
             # chain rule: grad W_N(f(x)) = grad W_N(f(x)) Df(x), all as intervals
             Df = interval_extension([d for row in self._Df for d in row], self.states, lo, hi)
             n = self.mlp.n
@@ -325,9 +433,14 @@ class NetworkFunction:
             cL, cU, _, _ = network_interval(self._tensors(c), fcl, fch, gradient=False)
             L, Up = fL, fU
             if self.kind == "dW":
-                wL, wU, xgl, xgh = self._net(lo, hi, tight)
+                wL, wU, xgl, xgh = self._net(lo, hi, False)
                 L, Up = _sub(fL, fU, wL, wU)
                 gl, gh = _sub(gl, gh, xgl, xgh)
+                if tight and self.has_tight:
+                    d = [interval_extension(e, self.states, lo, hi) for e in self._d]
+                    Dd = [interval_extension(list(row), self.states, lo, hi) for row in self._Dd]
+                    sl, sh = segment_gradient(self._tensors(lo), lo, hi, yl, yh, d, Dd)
+                    gl, gh = torch.maximum(gl, sl), torch.minimum(gh, sh)
                 pL, pU, _, _ = network_interval(self._tensors(c), c, c, gradient=False)
                 cL, cU = _sub(cL, cU, pL, pU)
         # mean-value form: F(c) + sum_i G_i [-r_i, r_i]

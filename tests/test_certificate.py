@@ -74,6 +74,45 @@ def test_our_crown_is_sound_and_as_tight_as_interval_bounds():
             assert float((U - L).mean()) < 0.5 * float((IU - IL).mean())
 
 
+def test_network_derivatives_and_segment_gradient_enclose_autograd():
+    """Forward-mode interval gradient and Hessian of W_N, and the gradient of
+    W_N(f(x)) - W_N(x) from the Hessian on the segment [x, f(x)], against autograd at
+    sampled points; on small boxes of the 4-D system the segment form is much narrower than
+    the first-order one (the gradients of the two terms alone), which is why it exists."""
+    from safedoa.bounds import interval_extension
+    from safedoa.netbounds import _Tensors, crown_tanh, network_derivatives, network_interval, segment_gradient
+
+    gen = torch.Generator().manual_seed(5)
+    mlp = random_mlp(n=3, hidden=(20, 15, 10), seed=6)
+    T = _Tensors.of(mlp)
+    c = (torch.rand(200, 3, generator=gen, dtype=torch.float64) - 0.5) * 4
+    lo, hi = c - 0.2, c + 0.2
+    gc, gr, Hc, Hr = network_derivatives(T, lo, hi, crown_tanh(T, lo, hi, preactivations=True)[2])
+    x = lo + (hi - lo) * torch.rand(lo.shape, generator=gen, dtype=torch.float64)
+    for i in range(0, 200, 20):
+        g = torch.autograd.functional.jacobian(lambda y: mlp(y[None])[0], x[i])
+        H = torch.autograd.functional.hessian(lambda y: mlp(y[None])[0], x[i])
+        assert bool(((g - gc[i]).abs() <= gr[i]).all() and ((H - Hc[i]).abs() <= Hr[i]).all())
+    system = load_system("power_4d")
+    mlp = random_mlp(n=4, hidden=(50, 50), seed=7)
+    mlp = MLP(tuple(W * 0.3 for W in mlp.weights), mlp.biases)
+    fn = NetworkFunction(mlp, "dW", system.states, system.f)
+    T = _Tensors.of(mlp)
+    c = (torch.rand(300, 4, generator=gen, dtype=torch.float64) - 0.5) * 4
+    lo, hi = c - 0.025, c + 0.025
+    yl, yh = fn._f_box(lo, hi)
+    d = [interval_extension(e, system.states, lo, hi) for e in fn._d]
+    Dd = [interval_extension(list(row), system.states, lo, hi) for row in fn._Dd]
+    sl, sh = segment_gradient(T, lo, hi, yl, yh, d, Dd, chunk=128)
+    x = (lo + (hi - lo) * torch.rand(lo.shape, generator=gen, dtype=torch.float64)).requires_grad_(True)
+    (g,) = torch.autograd.grad(fn(x).sum(), x)
+    assert bool(((sl <= g) & (g <= sh)).all())
+    _, _, yg_lo, yg_hi = network_interval(T, yl, yh)  # first order: grad W_N(Y) Df(B) - grad W_N(B)
+    _, _, xg_lo, xg_hi = network_interval(T, lo, hi)
+    first = (yg_hi - yg_lo).sum(1) + (xg_hi - xg_lo).sum(1)  # a lower bound of its width
+    assert float((sh - sl).sum(1).median()) < 0.25 * float(first.median())
+
+
 def test_known_answers_for_network_conditions():
     mlp = random_mlp()
     fn = {"W": NetworkFunction(mlp, "W", VDP.states)}
