@@ -491,8 +491,6 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     record = leaves.add
     min_margin, it = math.inf, 0
     search = cond.with_premise(Limit(fn))  # so that fn is bounded with the rest
-    # a failing point meets the premise, so fn >= every lower limit the premise puts on fn
-    floor = max([lim.lo for lim in cond.premise if lim.fn == fn], default=-math.inf)
     bar = tqdm(desc=f"level of {fn}", unit="batch", disable=not progress)
 
     while lo.shape[0]:
@@ -517,7 +515,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         stats.batches += 1
         t = time.perf_counter()
         B, impossible, holds, margin, dim = _assess(search, blo, bhi, scale, policy)
-        bkey = B[fn][0].clamp(min=floor)
+        bkey = B[fn][0]
         above = ~impossible & ~holds & (bkey >= upper)
         if holds.any():
             min_margin = min(min_margin, float(margin[holds].min()))
