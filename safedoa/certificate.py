@@ -124,7 +124,7 @@ class NeuralLevels:
 def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 0.0,
                 eps: float = 1e-6, tol: float = 1e-3, method: str = "direct",
                 budget: Budget = Budget(), progress: bool = False, crown: bool | str = True,
-                max_rounds: int = 6) -> NeuralLevels:
+                max_rounds: int = 6, time_s: float | None = None) -> NeuralLevels:
     """The largest certified levels, by a fixed-point iteration of three level searches:
 
         w1   = sup{w : (a) holds at c2, w}     = inf{W_N(x) : V_P(x) > c2}
@@ -137,7 +137,9 @@ def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 
     c1 <= V_P <= c2 by the quadratic certificate). Levels of W_N are found to `tol`
     (absolute; W_N runs from 0 to about 1), c2_b to the relative `tol`.
 
-    `method` "bisection" finds each level by the paper's bisection with restarts instead."""
+    `method` "bisection" finds each level by the paper's bisection with restarts instead.
+    `budget` applies to each search; after `time_s` seconds no new round starts (so the
+    whole takes at most time_s plus one round, three searches of `budget`)."""
     if method not in ("direct", "bisection"):
         raise ValueError(f"method must be 'direct' or 'bisection', got {method!r}")
     t0 = time.perf_counter()
@@ -152,7 +154,10 @@ def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 
         return bisection(cond, fn, lo, hi, rel_tol=rel, abs_tol=ab, budget=budget, progress=progress)
 
     rounds, searches = [], {}
-    for _ in range(max_rounds):
+    for k in range(max_rounds):
+        if k and time_s is not None and time.perf_counter() - t0 > time_s:
+            c2 = rounds[-1]["c2"]  # out of time: the last round's levels, at its c2 (> c2_b: not valid)
+            break
         la = search(condition_a(system, fns, c2), "W", 0.0, top, 0.0, tol)
         w1 = la.lower
         lc = search(condition_c(system, fns, w1, eps=eps), "W", w1, top, 0.0, tol)
@@ -213,12 +218,14 @@ def _why_not(lv: NeuralLevels) -> str:
 
 def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float = 1e-6,
             quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
-            tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None) -> tuple[dict, dict]:
+            tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
+            levels_s: float | None = None) -> tuple[dict, dict]:
     """Quadratic certificate, neural levels, a final verification of (a), (b), (c) at the
     levels found (whose leaf boxes are returned for `check`) and the areas on a grid.
     `budget` applies to each neural search, `quad_budget` (default: `budget`) to the
-    quadratic one; a search stopped by its budget still returns a certified level (its lower
-    bound), only further from the optimum than `tol`.
+    quadratic one; `levels_s` bounds the neural searches together (`find_levels`' time_s);
+    a search stopped by its budget still returns a certified level (its lower bound), only
+    further from the optimum than `tol`.
 
     Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...})."""
     from .quadratic import quadratic_certificate
@@ -226,7 +233,8 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     t0 = time.perf_counter()
     q = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
     t_q = time.perf_counter()
-    lv = find_levels(system, mlp, q.P, q.c2, q.c1, eps=eps, tol=tol, budget=budget, progress=progress)
+    lv = find_levels(system, mlp, q.P, q.c2, q.c1, eps=eps, tol=tol, budget=budget, progress=progress,
+                     time_s=levels_s)
     t_l = time.perf_counter()
     cert = {"format": "safedoa-certificate/1", "system": system.name,
             "box": [list(b) for b in system.domain], "model_file": model_file,

@@ -190,6 +190,17 @@ def test_certified_roa_is_safe_and_attractive(vdp_certificate):
     assert a["neural_outside_doa"] == 0 and a["neural_coverage"] > a["quadratic_coverage"]
 
 
+def test_levels_out_of_time_keep_the_round_they_were_found_in(vdp_certificate):
+    """With no time left after the first round, find_levels returns that round's levels at
+    that round's c2 (where (b) fails: not valid), never its w1 with a lowered c2."""
+    _, cert, mlp = vdp_certificate
+    assert len(cert["levels"]["rounds"]) == 2  # this network needs c2 lowered once
+    P = np.array(cert["P"])
+    lv = find_levels(VDP, mlp, P, cert["c2_quadratic"], cert["c1"], time_s=0.0)
+    assert len(lv.rounds) == 1 and lv.c2 == cert["c2_quadratic"] and lv.c2 > lv.c2_b and not lv.valid
+    assert lv.w1 == pytest.approx(lv.rounds[0]["w1"])
+
+
 def test_check_accepts_and_rejects_tampering(vdp_certificate, tmp_path):
     path, _, _ = vdp_certificate
     cert = json.loads(path.read_text())  # as written, with the hashes
