@@ -13,13 +13,19 @@ is the intersection of
 - optionally, CROWN linear bounds of the network on its input box (for W_N(x), and for W_N
   over the enclosure of f(x)): `crown_tanh` (default; parallel linear bounds of each tanh,
   one back-substitution per layer; measured 5 to 6 times faster than bound-propagation's on
-  the paper's networks, and tighter on average) or the `bound-propagation` package's.
+  the paper's networks, and tighter on average) or the `bound-propagation` package's;
+- for the difference, as its tight stage: the mean-value form with the gradient enclosed
+  by `segment_gradient` (the Hessian of W_N on the segment [x, f(x)] times d = f(x) - x),
+  whose width is of the size of d instead of the box width times the Hessian (measured
+  on the 4-D network: decrease proven on boxes twice as wide, local (c) problems 12 to 18
+  times faster; benchmarks/decrease.py).
 
 Rounding. Interval arithmetic here is rounded outward: an affine layer y = W x + b of fan-in
 k adds (k + 3) u (|W| |x| + |b| + radius) to the radius (u = 2^-53, Higham's bound for inner
 products, with room for the rounding of the bound itself), tanh and tanh' are widened by
-1e-15 relative and 4e-15 absolute. CROWN runs in float64 without directed rounding, so its
-bounds are widened: ours by CROWN_REL (1 + the magnitude of the summed terms), see
+1e-15 relative and 4e-15 absolute (tanh'' too); centre-radius products and sums of the
+derivative enclosures are widened by their float64 error bounds (`_cmul`, `_csum`). CROWN
+runs in float64 without directed rounding, so its bounds are widened: ours by CROWN_REL (1 + the magnitude of the summed terms), see
 `crown_tanh`; bound-propagation's by CROWN_MARGIN = 1e-9 (1 + |bound|), many orders above
 the float64 error of these networks (about 1e-13 for 2 x 50 tanh layers with weights of
 order 10).
@@ -321,7 +327,8 @@ class NetworkFunction:
 
     `f` (a list of sympy expressions in `states`) is needed for "Wf" and "dW". `crown`:
     True for our CROWN (`crown_tanh`), "bound-propagation" for that package's, False for
-    interval and mean-value bounds only.
+    interval and mean-value bounds only. For "dW" any CROWN setting enables the tight stage
+    `segment_gradient` (on our CROWN's pre-activation bounds), never CROWN on each term.
     """
 
     mlp: MLP
