@@ -25,8 +25,9 @@ k adds (k + 3) u (|W| |x| + |b| + radius) to the radius (u = 2^-53, Higham's bou
 products, with room for the rounding of the bound itself), tanh and tanh' are widened by
 1e-15 relative and 4e-15 absolute (tanh'' too); centre-radius products and sums of the
 derivative enclosures are widened by their float64 error bounds (`_cmul`, `_csum`). CROWN
-runs in float64 without directed rounding, so its bounds are widened: ours by CROWN_REL (1 + the magnitude of the summed terms), see
-`crown_tanh`; bound-propagation's by CROWN_MARGIN = 1e-9 (1 + |bound|), many orders above
+runs in float64 without directed rounding, so its bounds are widened: ours by CROWN_REL
+(1 + the magnitude of the summed terms), see `crown_tanh`; bound-propagation's by
+CROWN_MARGIN = 1e-9 (1 + |bound|), many orders above
 the float64 error of these networks (about 1e-13 for 2 x 50 tanh layers with weights of
 order 10).
 """
