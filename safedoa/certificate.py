@@ -207,12 +207,13 @@ def _why_not(lv: NeuralLevels) -> str:
                 f"level {a.upper:.6g}; (c) then failed from that w1; only the quadratic ROA is certified "
                 "(a larger budget may help)")
     c = lv.searches.get("c")
-    if c is not None and c.counterexample is not None and c.upper <= lv.w1 + 2 * (c.upper - c.lower) + 1e-9:
+    if c is not None and c.budget_spent and c.lower <= lv.w1:
+        return (f"the search for w2 stopped at its budget ({c.stats.total_s:.0f} s, {c.stats.boxes} boxes) before "
+                f"certifying a level above w1 = {lv.w1:.6g} (best counterexample at W_N = {c.upper:.6g}); "
+                "only the quadratic ROA is certified")
+    if c is not None and c.counterexample is not None and c.lower <= lv.w1:
         return (f"condition (c) fails just above w1 = {lv.w1:.6g} (counterexample {c.counterexample} at "
                 f"W_N = {c.upper:.6g}); only the quadratic ROA is certified")
-    if c is not None and c.lower < lv.w1:
-        return (f"the search for w2 stopped at its budget ({c.stats.total_s:.0f} s, {c.stats.boxes} boxes) before "
-                f"certifying a level above w1 = {lv.w1:.6g}; only the quadratic ROA is certified")
     return f"(b) needs c2 <= {lv.c2_b:.6g}; no levels were found; only the quadratic ROA is certified"
 
 

@@ -201,6 +201,23 @@ def test_levels_out_of_time_keep_the_round_they_were_found_in(vdp_certificate):
     assert lv.w1 == pytest.approx(lv.rounds[0]["w1"])
 
 
+def test_why_no_levels_names_the_budget_or_the_counterexample():
+    """The reason certify gives: a (c) search stopped by its budget is said to be so (even with
+    a counterexample far above w1), a converged one that fails just above w1 names its
+    counterexample."""
+    from safedoa.certificate import NeuralLevels, _why_not
+    from safedoa.verify import LevelResult, Stats
+
+    def levels(c):
+        a = LevelResult("W", 0.2, 0.2005, [0.0], False, Stats())
+        return NeuralLevels(140.0, 0.2, c.lower, 1e-6, 95.0, searches={"a": a, "c": c})
+
+    spent = LevelResult("W", 0.1925, 0.63, [1.0, 2.0], False, Stats(), budget_spent=True)
+    assert "stopped at its budget" in _why_not(levels(spent))
+    fails = LevelResult("W", 0.2, 0.2004, [1.0, 2.0], False, Stats())
+    assert "fails just above w1" in _why_not(levels(fails)) and "[1.0, 2.0]" in _why_not(levels(fails))
+
+
 def test_check_accepts_and_rejects_tampering(vdp_certificate, tmp_path):
     path, _, _ = vdp_certificate
     cert = json.loads(path.read_text())  # as written, with the hashes
