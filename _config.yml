@@ -4,6 +4,8 @@ title: "safedoa: safe domains of attraction, learned and verified"
 author: safedoa developers
 copyright: "2026"
 only_build_toc_files: true
+# notebooks being executed are staged as hidden .NAME.tmp.ipynb files beside the pages
+exclude_patterns: [_build, "**.ipynb_checkpoints", "**/.*.ipynb"]
 
 execute:
   execute_notebooks: "off"

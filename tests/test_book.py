@@ -70,3 +70,19 @@ def test_references_page_lists_the_cited_entries():
 def test_chapters_link_their_citations_to_the_references_page():
     html = (HTML / "notebooks" / "05-verified-roas.html").read_text()
     assert html.count('href="../references.html#') >= 4
+
+
+def test_a_killed_runs_staged_notebook_is_removed_and_never_rendered(tmp_path):
+    """A run killed by a signal leaves its staged .NAME.tmp.ipynb behind: the next run removes
+    it, and the book's configuration excludes such files (one broke a build with
+    --warningiserror)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("run_notebooks", ROOT / "tools" / "run_notebooks.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    (tmp_path / ".01-safe-doa.tmp.ipynb").write_text("{}")
+    (tmp_path / "01-safe-doa.ipynb").write_text("{}")  # a finished page stays
+    assert mod.run([], "quick", {}, out=tmp_path) == {}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["01-safe-doa.ipynb"]
+    assert '"**/.*.ipynb"' in (ROOT / "_config.yml").read_text()

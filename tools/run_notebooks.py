@@ -28,6 +28,8 @@ FAILED = ROOT / "book" / "failed"
 
 def run(names, profile: str, overrides: dict, out: Path = OUT) -> dict:
     out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".*.tmp.ipynb"):  # staged by a run that was killed (SIGKILL, SIGTERM)
+        stale.unlink()
     times = {}
     for src in tqdm(names, desc=f"notebooks ({profile})", unit="nb"):
         nb = jupytext.read(src)
