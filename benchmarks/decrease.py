@@ -66,7 +66,9 @@ def main(argv=None):
             us = 1e6 * (time.perf_counter() - t) / len(centres)
             row.append(f"{name} +{float((U - d0).median()):.2e}, proven {float((U < 0).double().mean()):.3f}, {us:5.0f} us/box")
         print(f"box side {h:<6}: " + "; ".join(row), flush=True)
-    thin = centres[(fns["W"](centres) > w1 + 0.0015) & (fns["W"](centres) < w1 + 0.0055)][:3].numpy()
+    with torch.no_grad():
+        Wc = mlp(centres)
+    thin = centres[(Wc > w1 + 0.0015) & (Wc < w1 + 0.0055)][:3].numpy()
     for c0 in thin:
         for name, fn in (("segment", fns["dW"]), ("first-order", first)):
             cond = condition_c(system, {**fns, "dW": fn}, w1, w1 + 0.0134)

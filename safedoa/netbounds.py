@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 import torch
 
-from .bounds import REL, SymbolicFunction, _ulp, interval_extension
+from .bounds import REL, Interval, SymbolicFunction, _ulp, interval_extension
 from .network import MLP
 from .symbolic import FLOAT, TORCH, evaluate
 
@@ -288,10 +288,9 @@ def segment_gradient(T: _Tensors, lo, hi, yl, yh, d, Dd, chunk: int = 2048):
     the box width. Returns (lo, hi) of the gradient, (B, n) each."""
     n = lo.shape[1]
     if lo.shape[0] > chunk:  # the Hessians take (B, 50, n, n) tensors: keep them small
-        part = lambda I, a, b: I.__class__(I.lo[a:b], I.hi[a:b])  # noqa: E731
+        part = lambda e, a: Interval(e.lo[a:a + chunk], e.hi[a:a + chunk])  # noqa: E731
         parts = [segment_gradient(T, lo[a:a + chunk], hi[a:a + chunk], yl[a:a + chunk], yh[a:a + chunk],
-                                  [part(e, a, a + chunk) for e in d],
-                                  [[part(e, a, a + chunk) for e in row] for row in Dd], chunk)
+                                  [part(e, a) for e in d], [[part(e, a) for e in row] for row in Dd], chunk)
                  for a in range(0, lo.shape[0], chunk)]
         return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
     gYc, gYr, _, _ = network_derivatives(T, yl, yh, crown_tanh(T, yl, yh, preactivations=True)[2], hessian=False)
