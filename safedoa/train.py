@@ -14,6 +14,15 @@ origin as much as the large one far from it), with alpha(x) = mu * alpha_scale *
 W_hat = 1 - exp(-mu V(z)) from simulated trajectories, W_hat = 1 when the trajectory leaves S,
 diverges (|x|_inf > C_X) or has V > C_max (the two cases of Section VIII).
 
+After the `epochs` epochs, `refine_rounds` rounds of counterexample-guided refinement
+(`counterexamples`): each samples X afresh, finds the points below `refine_level` where W_N
+breaks the conclusion of condition (c) (Section IX-B) -- a decrease short of the margin above,
+or x outside S or f(x) outside X -- adds jittered copies of them to the collocation points
+(decrease) or to the data points (targets W_hat by simulation, 1 in an obstacle), and trains one
+epoch with the decrease weight `refine_weight`. The trained W_N of a smooth network rounds off
+the jump of W to 1 at an obstacle and so tends to rise along trajectories that skim it; these
+rounds are what let the certified levels reach those regions.
+
 `Settings` holds every knob, by name; `PROFILES` gives the paper's settings ("paper") and
 small ones for tests and CI ("quick"), both run by the same `train`. Training is
 deterministic for a seed on one machine (CPU), shows a progress bar per epoch, writes a
@@ -21,6 +30,7 @@ checkpoint after every epoch (atomically) and can resume from it.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import os
@@ -44,10 +54,12 @@ class Settings:
     """Training settings (Section VIII). `alpha_scale` 1.0 with mu = 40 / c_max is what the
     paper authors' training code uses (alpha = mu |x|^2); the paper's text writes dt |x|^2.
 
-    Two additions to the paper's loss are on by default, because they make the trained W_N
-    certifiable far more often (condition (c) fails on tiny positive decrements otherwise):
-    the relative decrease term (`decrease_weight`, `decrease_margin`) and a share `focus` of
-    the collocation points near the origin. `decrease_weight=0 focus=0` is the paper's loss."""
+    Three additions to the paper's training are on by default, because they make the trained
+    W_N certifiable far more often and on a larger region (condition (c) fails on tiny positive
+    decrements otherwise): the relative decrease term (`decrease_weight`, `decrease_margin`),
+    a share `focus` of the collocation points near the origin, and `refine_rounds` rounds of
+    counterexample-guided refinement after the `epochs` epochs (`refine`).
+    `decrease_weight=0 focus=0 refine_rounds=0` is the paper's training."""
 
     hidden: tuple = (30, 30)
     collocation: int = 300_000
@@ -63,6 +75,14 @@ class Settings:
     focus: float = 0.3
     focus_scale: float = 0.2
     decrease_margin: float = 0.5
+    refine_rounds: int = 5
+    refine_sample: int = 200_000
+    refine_level: float = 0.95
+    refine_max: int = 10_000
+    refine_copies: int = 20
+    refine_jitter: float = 0.02
+    refine_weight: float = 1.0
+    refine_lr: float = 3e-4
     device: str = "cpu"
     dtype: str = "float32"
 
@@ -71,6 +91,10 @@ class Settings:
         checks = {"collocation": self.collocation > 0, "data": self.data >= 0, "epochs": self.epochs > 0,
                   "lr": self.lr > 0, "batch": self.batch > 0, "lambda_d": self.lambda_d >= 0, "decrease_weight": self.decrease_weight >= 0,
                   "focus": 0 <= self.focus <= 1, "focus_scale": 0 < self.focus_scale <= 1,
+                  "refine_rounds": self.refine_rounds >= 0, "refine_sample": self.refine_sample > 0,
+                  "refine_level": 0 < self.refine_level <= 1, "refine_max": self.refine_max >= 0,
+                  "refine_copies": self.refine_copies > 0, "refine_jitter": self.refine_jitter >= 0,
+                  "refine_weight": self.refine_weight >= 0, "refine_lr": self.refine_lr > 0,
                   "c_max": self.c_max > 0, "alpha_scale": self.alpha_scale > 0,
                   "data_max_steps": self.data_max_steps > 0,
                   "hidden": len(self.hidden) > 0 and all(h > 0 for h in self.hidden),
@@ -116,9 +140,9 @@ class Settings:
 # the paper's settings (Section X) and a quick profile for tests and CI
 PROFILES = {
     "paper": {2: Settings(), 4: Settings(hidden=(50, 50), collocation=1_000_000, data=20_000, c_max=20_000.0)},
-    "quick": {2: Settings(collocation=100_000, data=3000, epochs=20, batch=64),
+    "quick": {2: Settings(collocation=100_000, data=3000, epochs=20, batch=64, refine_sample=100_000, refine_max=2500),
               4: Settings(hidden=(50, 50), collocation=30_000, data=1000, epochs=10, batch=128,
-                          c_max=20_000.0, data_max_steps=2000)},
+                          c_max=20_000.0, data_max_steps=2000, refine_sample=50_000, refine_max=1000)},
 }
 
 
@@ -175,6 +199,9 @@ def make_network(n: int, hidden: tuple, dtype, gen: torch.Generator) -> torch.nn
     return torch.nn.Sequential(*layers)
 
 
+POINTS = ("x", "fx", "xi", "z", "w_hat")
+
+
 @dataclass
 class Dataset:
     x: torch.Tensor  # collocation points
@@ -202,13 +229,41 @@ def make_dataset(system: System, s: Settings, gen: torch.Generator) -> Dataset:
     return Dataset(x.to(dt), fx.to(dt), xi.to(dt), z.to(dt), w_hat.to(dt), time.perf_counter() - t0)
 
 
+def counterexamples(system: System, net: torch.nn.Module, s: Settings, gen: torch.Generator):
+    """Points for one refinement round: sample `refine_sample` points uniformly in X and keep,
+    among those with W_N(x) < refine_level, (1) where the decrease is short of the margin,
+    (W_N(f(x)) - W_N(x)) / xi(x) + m (1 - W_N(f(x))) > 0 with x in S and f(x) in X, and (2)
+    where x is outside S or f(x) outside X; at most `refine_max` of each (in sampled order),
+    each repeated `refine_copies` times with Gaussian jitter of `refine_jitter` times the box
+    width, clipped to X. Evaluated in float64. Returns (decrease points, unsafe points, counts)."""
+    lo, hi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
+    x = lo + (hi - lo) * torch.rand(s.refine_sample, system.n, generator=gen, dtype=torch.float64)
+    fx = system.f_torch(x)
+    net64 = copy.deepcopy(net).to("cpu", torch.float64)
+    with torch.no_grad():
+        w, wf = net64(x)[:, 0], net64(fx)[:, 0]
+    xi = value_functions(system, s).xi(x)
+    below = w < s.refine_level
+    ok = (system.g_torch(x) < 1) & system.in_box(fx)
+    short = (wf - w) / xi.clamp(min=1e-300) + s.decrease_margin * (1 - wf) > 0
+    found = {"decrease": x[below & ok & short][:s.refine_max], "unsafe": x[below & ~ok][:s.refine_max]}
+
+    def jitter(p):
+        p = p.repeat(s.refine_copies, 1)
+        p = p + s.refine_jitter * (hi - lo) * torch.randn(p.shape, generator=gen, dtype=torch.float64)
+        return torch.minimum(torch.maximum(p, lo), hi)
+
+    return jitter(found["decrease"]), jitter(found["unsafe"]), {k: len(v) for k, v in found.items()}
+
+
 def checkpoint_path(out: Path) -> Path:
     return out.with_name(out.name + ".ckpt")
 
 
 def train(system: System, settings: Settings, seed: int = 0, out: str | Path | None = None,
           resume: bool = False, progress: bool = True, callback=None) -> MLP:
-    """Train W_N; return it as an `MLP` whose metadata records the run.
+    """Train W_N: `epochs` epochs, then `refine_rounds` refinement epochs (`counterexamples`);
+    return it as an `MLP` whose metadata records the run.
 
     With `out`, a checkpoint `out.ckpt` is written after every epoch and the model is saved
     to `out` at the end (both atomically; the checkpoint is then removed). `resume` continues
@@ -224,8 +279,10 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     gen = torch.Generator().manual_seed(seed)
     data = make_dataset(system, s, gen)
     net = make_network(system.n, s.hidden, dt, gen).to(device)
-    opt = torch.optim.Adam(net.parameters(), lr=s.lr)
+    adam = lambda epoch: torch.optim.Adam(net.parameters(), lr=s.lr if epoch < s.epochs else s.refine_lr)  # noqa: E731
+    opt = adam(0)
     history, start, times = [], 0, {"data_s": data.time_s, "epochs_s": []}
+    added = {k: getattr(data, k)[:0] for k in POINTS}  # the refinement rounds' points so far
     out = Path(out) if out is not None else None
     ckpt = checkpoint_path(out) if out is not None else None
     if resume:
@@ -235,35 +292,47 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         if state["settings"] != dataclasses.asdict(s) or state["seed"] != seed or state["system"] != system.name:
             raise ValueError(f"checkpoint {ckpt} was written for other settings, seed or system")
         net.load_state_dict(state["net"])
+        opt = adam(state["epoch"] - 1)
         opt.load_state_dict(state["opt"])
         gen.set_state(state["gen"])
-        history, start, times = state["history"], state["epoch"], state["times"]
-    x, fx, xi, z, w_hat = (t.to(device) for t in (data.x, data.fx, data.xi, data.z, data.w_hat))
-    n_batches = (s.collocation + s.batch - 1) // s.batch
-    bar = tqdm(range(start, s.epochs), desc=f"train {system.name}", unit="epoch", disable=not progress,
-               initial=start, total=s.epochs)
+        history, start, times, added = state["history"], state["epoch"], state["times"], state["added"]
+    vf = value_functions(system, s)
+    total_epochs = s.epochs + s.refine_rounds
+    bar = tqdm(range(start, total_epochs), desc=f"train {system.name}", unit="epoch", disable=not progress,
+               initial=start, total=total_epochs)
     for epoch in bar:
         te = time.perf_counter()
-        perm = torch.randperm(s.collocation, generator=gen)
-        zperm = torch.randint(0, max(s.data, 1), (n_batches, min(s.batch, s.data)), generator=gen)
+        found, ls = {}, s
+        if epoch >= s.epochs:  # a refinement round: add the counterexamples of the current W_N
+            if epoch == s.epochs:
+                opt = adam(epoch)
+            xd, xu, found = counterexamples(system, net, s, gen)
+            new = {"x": xd, "fx": system.f_torch(xd), "xi": vf.xi(xd), "z": xu, "w_hat": data_targets(system, s, xu)}
+            added = {k: torch.cat([added[k], new[k].to(dt)]) for k in POINTS}
+            ls = s.replace(decrease_weight=s.refine_weight)
+        x, fx, xi, z, w_hat = (torch.cat([getattr(data, k), added[k]]).to(device) for k in POINTS)
+        n_points = x.shape[0]
+        n_batches = (n_points + s.batch - 1) // s.batch
+        perm = torch.randperm(n_points, generator=gen)
+        zperm = torch.randint(0, max(z.shape[0], 1), (n_batches, min(s.batch, z.shape[0])), generator=gen)
         sums = np.zeros(5)
         for b in range(n_batches):
             idx = perm[b * s.batch:(b + 1) * s.batch].to(device)
-            zi = zperm[b].to(device) if s.data else zperm[b][:0].to(device)
-            terms = loss_terms(net, x[idx], fx[idx], xi[idx], z[zi], w_hat[zi], s)
-            total = terms[0]
+            zi = zperm[b].to(device)
+            terms = loss_terms(net, x[idx], fx[idx], xi[idx], z[zi], w_hat[zi], ls)
             opt.zero_grad()
-            total.backward()
+            terms[0].backward()
             opt.step()
             sums += [float(t.detach()) for t in terms]
         mean = sums / n_batches
         history.append({"epoch": epoch + 1, "loss": mean[0], "residual": mean[1], "data": mean[2], "origin": mean[3],
-                        "decrease": mean[4]})
+                        "decrease": mean[4]} | {f"counterexamples_{k}": v for k, v in found.items()})
         times["epochs_s"].append(time.perf_counter() - te)
-        bar.set_postfix(loss=f"{mean[0]:.2e}", res=f"{mean[1]:.2e}", data=f"{mean[2]:.2e}")
+        bar.set_postfix(loss=f"{mean[0]:.2e}", res=f"{mean[1]:.2e}", data=f"{mean[2]:.2e}",
+                        **{k: v for k, v in found.items()})
         if ckpt is not None:
             atomic_write(ckpt, lambda fh: torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "gen": gen.get_state(),
-                                "epoch": epoch + 1, "history": history, "times": times, "seed": seed,
+                                "epoch": epoch + 1, "history": history, "times": times, "seed": seed, "added": added,
                                 "settings": dataclasses.asdict(s), "system": system.name}, fh))
         if callback is not None:
             callback(epoch + 1, history)

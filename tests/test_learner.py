@@ -5,12 +5,13 @@ import torch
 
 from safedoa.network import MLP, ModelFileError, load_model
 from safedoa.systems import load_system
-from safedoa.train import (Settings, data_targets, evaluate, loss_terms, make_network, settings_for,
+from safedoa.train import (Settings, counterexamples, data_targets, evaluate, loss_terms, make_network, settings_for,
                            train, value_functions)
 from safedoa.values import ValueFunctions, safe_doa_grid
 
 VDP = load_system("van_der_pol")
-TINY = Settings(hidden=(8, 8), collocation=512, data=64, epochs=3, batch=64)
+TINY = Settings(hidden=(8, 8), collocation=512, data=64, epochs=3, batch=64, refine_rounds=2, refine_sample=4000,
+                refine_copies=3)
 
 
 def test_losses_match_a_direct_evaluation():
@@ -66,7 +67,7 @@ def test_training_is_deterministic_and_round_trips(tmp_path):
     back = load_model(tmp_path / "a.npz", 2)
     assert all(np.array_equal(x, y) for x, y in zip(a.weights + a.biases, back.weights + back.biases))
     assert back.metadata["seed"] == 3 and back.metadata["settings"]["epochs"] == 3
-    assert len(back.metadata["history"]) == 3 and "torch" in back.metadata["versions"]
+    assert len(back.metadata["history"]) == 5 and "torch" in back.metadata["versions"]
     assert not (tmp_path / "a.npz.ckpt").exists()
     x = torch.rand(7, 2, dtype=torch.float64)
     assert torch.allclose(back(x), torch.tensor([back.point(p) for p in x.tolist()], dtype=torch.float64), atol=1e-12)
@@ -77,7 +78,7 @@ def test_interrupted_training_resumes_to_the_same_weights(tmp_path):
     out.write_bytes(b"previous model")
 
     def stop(epoch, history):
-        if epoch == 2:
+        if epoch == TINY.epochs + 1:  # inside the refinement rounds
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
@@ -89,7 +90,7 @@ def test_interrupted_training_resumes_to_the_same_weights(tmp_path):
     resumed = train(VDP, TINY, seed=5, out=out, resume=True, progress=False)
     straight = train(VDP, TINY, seed=5, progress=False)
     assert all(np.array_equal(x, y) for x, y in zip(resumed.weights, straight.weights))
-    assert len(resumed.metadata["history"]) == TINY.epochs
+    assert len(resumed.metadata["history"]) == TINY.epochs + TINY.refine_rounds
 
 
 def test_bad_model_files_are_refused(tmp_path):
@@ -125,3 +126,25 @@ def test_quick_training_improves_agreement_with_the_true_doa():
     assert after["best_iou"] > before["best_iou"] + 0.3
     assert after["best_iou"] > 0.7
     assert after["residual_mean"] < before["residual_mean"]
+
+
+def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c():
+    """The refinement rounds train on the points where W_N breaks the conclusion of (c): on a
+    fresh sample, fewer such points remain than in the same network before them (the
+    epochs before refinement draw the same random numbers, so `refine_rounds=0` is that network)."""
+    s = settings_for(VDP, "quick").replace(collocation=20_000, epochs=8, refine_rounds=3, refine_sample=50_000)
+    before = train(VDP, s.replace(refine_rounds=0), seed=0, progress=False)
+    after = train(VDP, s, seed=0, progress=False)
+    rounds = after.metadata["history"][s.epochs:]
+    assert len(rounds) == 3 and all(r["counterexamples_decrease"] > 0 for r in rounds[:1])
+    counts = [counterexamples(VDP, m.module(torch.float32), s, torch.Generator().manual_seed(9))[2] for m in (before, after)]
+    assert counts[1]["decrease"] < counts[0]["decrease"] / 2, counts
+    assert counts[1]["unsafe"] <= counts[0]["unsafe"], counts
+    # a round's points are what they claim: below refine_level, and short of the decrease or unsafe
+    xd, xu, found = counterexamples(VDP, before.module(torch.float32), s.replace(refine_jitter=0.0, refine_copies=1),
+                                    torch.Generator().manual_seed(9))
+    with torch.no_grad():
+        w, wf = before(xd), before(VDP.f_torch(xd))
+        xi = value_functions(VDP, s).xi(xd)
+        assert bool(((wf - w) / xi + s.decrease_margin * (1 - wf) > 0).all() and (w < s.refine_level).all())
+        assert bool(((VDP.g_torch(xu) >= 1) | ~VDP.in_box(VDP.f_torch(xu))).all() and (before(xu) < s.refine_level).all())
