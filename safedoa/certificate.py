@@ -198,6 +198,16 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
             "neural_outside_doa": int((neural & ~inside).sum()), "quadratic_outside_doa": int((quad & ~inside).sum())}
 
 
+def conclusion_c(system: System, mlp: MLP, x) -> dict:
+    """The parts of the conclusion of (c) at one point, in plain float64 (to say which part a
+    counterexample breaks): W_N(x), the decrease W_N(f(x)) - W_N(x), g(x) (S is g < 1) and
+    whether f(x) is in X."""
+    x = np.asarray(x, dtype=np.float64)
+    fx = system.evaluate_point(x)
+    return {"x": x.tolist(), "W": mlp.point(x), "dW": mlp.point(fx) - mlp.point(x), "g": system.g_point(x),
+            "f_in_X": bool(np.all((fx >= system.lo) & (fx <= system.hi)))}
+
+
 def _why_not(lv: NeuralLevels) -> str:
     """Why no neural levels were certified, in words."""
     a = lv.searches.get("a")

@@ -114,8 +114,11 @@ def _cmd_train(args) -> int:
     mlp = train(system, settings, seed=args.seed, out=args.out, resume=args.resume, progress=True)
     h = mlp.metadata["history"][-1]
     print(f"{system.name}: wrote {args.out} ({'x'.join(map(str, mlp.hidden))} tanh, "
-          f"{settings.epochs} epochs, {mlp.metadata['wall_time_s']:.1f} s; last epoch loss {h['loss']:.3e}, "
-          f"residual {h['residual']:.3e}, data {h['data']:.3e})")
+          f"{settings.epochs} epochs + {settings.refine_rounds} refinement rounds, {mlp.metadata['wall_time_s']:.1f} s; "
+          f"last epoch loss {h['loss']:.3e}, residual {h['residual']:.3e}, data {h['data']:.3e})")
+    if settings.refine_rounds:
+        print("counterexamples of (c) the refinement rounds found (short of the decrease / unsafe): " + ", ".join(
+            f"{e['counterexamples_decrease']}/{e['counterexamples_unsafe']}" for e in mlp.metadata["history"][settings.epochs:]))
     return 0
 
 

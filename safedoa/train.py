@@ -58,7 +58,7 @@ class Settings:
     W_N certifiable far more often and on a larger region (condition (c) fails on tiny positive
     decrements otherwise): the relative decrease term (`decrease_weight`, `decrease_margin`),
     a share `focus` of the collocation points near the origin, and `refine_rounds` rounds of
-    counterexample-guided refinement after the `epochs` epochs (`refine`).
+    counterexample-guided refinement after the `epochs` epochs (`counterexamples`).
     `decrease_weight=0 focus=0 refine_rounds=0` is the paper's training."""
 
     hidden: tuple = (30, 30)
@@ -262,8 +262,11 @@ def checkpoint_path(out: Path) -> Path:
 
 def train(system: System, settings: Settings, seed: int = 0, out: str | Path | None = None,
           resume: bool = False, progress: bool = True, callback=None) -> MLP:
-    """Train W_N: `epochs` epochs, then `refine_rounds` refinement epochs (`counterexamples`);
-    return it as an `MLP` whose metadata records the run.
+    """Train W_N: `epochs` epochs at `lr`, then `refine_rounds` refinement epochs
+    (`counterexamples`) with a fresh Adam at `refine_lr`; return it as an `MLP` whose metadata
+    records the run (the counterexamples each round found, in its history). The epochs before
+    refinement draw the same random numbers whatever the refinement settings, so
+    `refine_rounds=0` gives the network as it was before its refinement rounds.
 
     With `out`, a checkpoint `out.ckpt` is written after every epoch and the model is saved
     to `out` at the end (both atomically; the checkpoint is then removed). `resume` continues

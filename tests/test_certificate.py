@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from safedoa.certificate import check_levels, certify, find_levels, functions, write_certificate
+from safedoa.certificate import check_levels, certify, conclusion_c, find_levels, functions, write_certificate
 from safedoa.check import check_certificate
 from safedoa.netbounds import NetworkFunction
 from safedoa.network import MLP, load_model
@@ -188,6 +188,12 @@ def test_certified_roa_is_safe_and_attractive(vdp_certificate):
     assert bool(ValueFunctions(VDP).simulate(x).in_doa.all())
     a = cert["areas"]
     assert a["neural_outside_doa"] == 0 and a["neural_coverage"] > a["quadratic_coverage"]
+    # the refinement rounds of training carry the quick network past 45% (40% without them)
+    assert a["neural_coverage"] > 0.45, a
+    # w2 is set by a genuine counterexample of (c) just above it, re-checked by plain evaluation
+    p = conclusion_c(VDP, mlp, cert["levels"]["searches"]["c"]["counterexample"])
+    assert cert["w2"] <= p["W"] <= cert["w2"] + 2e-3
+    assert p["dW"] > -cert["eps"] or p["g"] >= 1 or not p["f_in_X"], p
 
 
 def test_levels_out_of_time_keep_the_round_they_were_found_in(vdp_certificate):
