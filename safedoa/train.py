@@ -300,6 +300,8 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         gen.set_state(state["gen"])
         history, start, times, added = state["history"], state["epoch"], state["times"], state["added"]
     vf = value_functions(system, s)
+    joined = lambda: tuple(torch.cat([getattr(data, k), added[k]]).to(device) for k in POINTS)  # noqa: E731
+    x, fx, xi, z, w_hat = joined()
     total_epochs = s.epochs + s.refine_rounds
     bar = tqdm(range(start, total_epochs), desc=f"train {system.name}", unit="epoch", disable=not progress,
                initial=start, total=total_epochs)
@@ -312,8 +314,8 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
             xd, xu, found = counterexamples(system, net, s, gen)
             new = {"x": xd, "fx": system.f_torch(xd), "xi": vf.xi(xd), "z": xu, "w_hat": data_targets(system, s, xu)}
             added = {k: torch.cat([added[k], new[k].to(dt)]) for k in POINTS}
+            x, fx, xi, z, w_hat = joined()
             ls = s.replace(decrease_weight=s.refine_weight)
-        x, fx, xi, z, w_hat = (torch.cat([getattr(data, k), added[k]]).to(device) for k in POINTS)
         n_points = x.shape[0]
         n_batches = (n_points + s.batch - 1) // s.batch
         perm = torch.randperm(n_points, generator=gen)
@@ -331,8 +333,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         history.append({"epoch": epoch + 1, "loss": mean[0], "residual": mean[1], "data": mean[2], "origin": mean[3],
                         "decrease": mean[4]} | {f"counterexamples_{k}": v for k, v in found.items()})
         times["epochs_s"].append(time.perf_counter() - te)
-        bar.set_postfix(loss=f"{mean[0]:.2e}", res=f"{mean[1]:.2e}", data=f"{mean[2]:.2e}",
-                        **{k: v for k, v in found.items()})
+        bar.set_postfix(loss=f"{mean[0]:.2e}", res=f"{mean[1]:.2e}", data=f"{mean[2]:.2e}", **found)
         if ckpt is not None:
             atomic_write(ckpt, lambda fh: torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "gen": gen.get_state(),
                                 "epoch": epoch + 1, "history": history, "times": times, "seed": seed, "added": added,
