@@ -21,6 +21,18 @@ Each level is found directly by the engine (`verify.level_search`), no bisection
 
 If (b) fails (c2 > c2_b), c2 is lowered to c2_b and the three searches repeat (`find_levels`):
 every level 0 < c <= c2 of V_P is itself a safe ROA.
+
+The shell form (ours, beyond the paper; DESIGN.md "Beyond one sublevel set"): with
+E = {V_P <= c2} the certified quadratic safe ROA and Omega = {x in X : W_N(x) <= w2}, one
+condition
+
+    (s) x in X, W_N(x) <= w2, V_P(x) >= c2  =>  W_N(f(x)) - W_N(x) <= -eps, g(x) < 1, f(x) in X
+
+makes Omega ∪ E a safe ROA: from Omega \ E, W_N drops by eps a step while the state stays in
+Omega, safe and in X, so it reaches E in finitely many steps. (a) and (c) imply (s), so (s) is
+weaker; it needs no w1, no (b) and never lowers c2, and one level search gives
+w2 = inf{W_N(x) : V_P(x) >= c2, the conclusion of (s) fails at x} (`find_shell_level`).
+`certify` uses it by default (`form="shell"`): its region contains the paper form's.
 """
 from __future__ import annotations
 
@@ -68,19 +80,34 @@ def condition_b(system, fns, c2, w2) -> Condition:
                      name="(b) V_P <= c2 => W_N <= w2")
 
 
-def condition_c(system, fns, w1, w2=None, eps: float = 1e-6) -> Condition:
-    prem = [Limit("W", lo=w1)] + ([] if w2 is None else [Limit("W", hi=w2)])
-    concl = [Limit("dW", hi=-eps, strict=eps == 0)]  # eps = 0: strict decrease
+def decrease(system, eps: float = 1e-6) -> list:
+    """The conclusion of (c) and (s): W_N(f(x)) - W_N(x) <= -eps (eps = 0: strict < 0),
+    every g_j(x) < 1, f(x) in X."""
+    concl = [Limit("dW", hi=-eps, strict=eps == 0)]
     concl += [Limit(f"g{j}", hi=1.0, strict=True) for j in range(len(system.g))]
     concl += [Limit(f"f{i}", lo=float(system.lo[i]), hi=float(system.hi[i])) for i in range(system.n)]
-    return Condition(fns, system.lo, system.hi, prem, concl,
+    return concl
+
+
+def condition_c(system, fns, w1, w2=None, eps: float = 1e-6) -> Condition:
+    prem = [Limit("W", lo=w1)] + ([] if w2 is None else [Limit("W", hi=w2)])
+    return Condition(fns, system.lo, system.hi, prem, decrease(system, eps),
                      name="(c) w1 <= W_N <= w2 => W_N(f) - W_N <= -eps, g < 1, f in X")
 
 
-def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float, w2: float,
+def condition_s(system, fns, c2, w2=None, eps: float = 1e-6) -> Condition:
+    """The shell form's one condition. Its premise V_P >= c2 contains V_P > c2 (so verifying
+    it proves (s)); it is compact, which is what eps = 0 (strict decrease) needs."""
+    prem = [Limit("V", lo=c2)] + ([] if w2 is None else [Limit("W", hi=w2)])
+    return Condition(fns, system.lo, system.hi, prem, decrease(system, eps),
+                     name="(s) W_N <= w2, V_P >= c2 => W_N(f) - W_N <= -eps, g < 1, f in X")
+
+
+def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float | None, w2: float,
                  eps: float = 1e-6, budget: Budget = Budget(), progress: bool = False,
                  crown: bool | str = True, shell_from: float | None = None) -> dict:
-    """Verify (a), (b), (c) at the given levels: {"a": Result, "b": Result, "c": Result}.
+    """Verify the certificate's conditions at the given levels: (a), (b), (c) of the
+    Proposition ({"a": Result, "b": ..., "c": ...}), or (s) of the shell form when w1 is None.
 
     `shell_from` starts the shell of (c) at another level than w1 (to audit specifications
     that do so; the Proposition needs shell_from <= w1)."""
@@ -88,9 +115,14 @@ def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float, 
     return {k: verify(c, budget, progress=progress) for k, c in conds.items()}
 
 
-def conditions(system: System, fns: dict, c2: float, w1: float, w2: float, eps: float = 1e-6,
+def conditions(system: System, fns: dict, c2: float, w1: float | None, w2: float, eps: float = 1e-6,
                shell_from: float | None = None) -> dict:
-    """The three conditions at given levels: {"a": Condition, "b": ..., "c": ...}."""
+    """The conditions at given levels: {"a": Condition, "b": ..., "c": ...} (Proposition), or
+    {"s": Condition} (shell form) when w1 is None."""
+    if w1 is None:
+        if shell_from is not None:
+            raise ValueError("shell_from is a level of condition (c); the shell form has no w1")
+        return {"s": condition_s(system, fns, c2, w2, eps)}
     if not w1 < w2:
         raise ValueError(f"levels must satisfy w1 < w2, got w1 = {w1}, w2 = {w2}")
     return {"a": condition_a(system, fns, c2, w1), "b": condition_b(system, fns, c2, w2),
@@ -140,18 +172,15 @@ def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 
     `method` "bisection" finds each level by the paper's bisection with restarts instead.
     `budget` applies to each search; after `time_s` seconds no new round starts (so the
     whole takes at most time_s plus one round, three searches of `budget`)."""
-    if method not in ("direct", "bisection"):
-        raise ValueError(f"method must be 'direct' or 'bisection', got {method!r}")
+    _method(method)
     t0 = time.perf_counter()
     fns = functions(system, mlp, P, crown)
-    top = 1.0 + abs(mlp.point(np.zeros(system.n)))  # W_N is near 1 at the edge of the DOA
+    top = _top(system, mlp)
     corners = np.array(np.meshgrid(*system.domain, indexing="ij")).reshape(system.n, -1).T
     cap_V = float(np.max(np.einsum("bi,ij,bj->b", corners, P, corners)))  # max of V_P on X (convex)
 
     def search(cond, fn, lo, hi, rel, ab):
-        if method == "direct":
-            return level_search(cond, fn, cap=hi, rel_tol=rel, abs_tol=ab, budget=budget, progress=progress)
-        return bisection(cond, fn, lo, hi, rel_tol=rel, abs_tol=ab, budget=budget, progress=progress)
+        return _level(method, cond, fn, lo, hi, rel, ab, budget, progress)
 
     rounds, searches = [], {}
     for k in range(max_rounds):
@@ -172,13 +201,84 @@ def find_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 
     return NeuralLevels(c2, w1, w2, eps, lb.lower, c1, searches, rounds, time.perf_counter() - t0)
 
 
+def _method(method):
+    if method not in ("direct", "bisection"):
+        raise ValueError(f"method must be 'direct' or 'bisection', got {method!r}")
+
+
+def _top(system, mlp) -> float:
+    return 1.0 + abs(mlp.point(np.zeros(system.n)))  # W_N is near 1 at the edge of the DOA
+
+
+def _level(method, cond, fn, lo, hi, rel, ab, budget, progress):
+    """The largest level of `fn` in [lo, hi] for `cond`: one direct search, or bisection."""
+    if method == "direct":
+        return level_search(cond, fn, cap=hi, rel_tol=rel, abs_tol=ab, budget=budget, progress=progress)
+    return bisection(cond, fn, lo, hi, rel_tol=rel, abs_tol=ab, budget=budget, progress=progress)
+
+
+@dataclass
+class ShellLevel:
+    """The shell form's level: (s) holds at c2 (the quadratic certificate's) and w2, so
+    {x in X : W_N <= w2} ∪ {V_P <= c2} is a safe ROA. Always valid: a w2 below min W_N
+    leaves Omega empty and the region is E."""
+
+    c2: float
+    w2: float
+    eps: float
+    search: object  # LevelResult
+    time_s: float = 0.0
+    w1 = None
+    valid = True
+
+    @property
+    def searches(self) -> dict:
+        return {"s": self.search}
+
+    def summary(self) -> dict:
+        return {"c2": self.c2, "w2": self.w2, "eps": self.eps, "valid": True, "time_s": self.time_s,
+                "searches": {"s": self.search.summary()}}
+
+
+def find_shell_level(system: System, mlp: MLP, P: np.ndarray, c2: float, eps: float = 1e-6,
+                     tol: float = 1e-3, method: str = "direct", budget: Budget = Budget(),
+                     progress: bool = False, crown: bool | str = True) -> ShellLevel:
+    """w2 = inf{W_N(x) : x in X, V_P(x) >= c2, the conclusion of (s) fails at x}, certified
+    from below to the absolute `tol`, by one level search (or the paper's bisection)."""
+    _method(method)
+    t0 = time.perf_counter()
+    cond = condition_s(system, functions(system, mlp, P, crown), c2, eps=eps)
+    r = _level(method, cond, "W", 0.0, _top(system, mlp), 0.0, tol, budget, progress)
+    return ShellLevel(c2, r.lower, eps, r, time.perf_counter() - t0)
+
+
+def find(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 0.0, form: str = "shell",
+         **options):
+    """The levels of one form: `find_shell_level` ("shell") or `find_levels` ("paper")."""
+    if form not in FORMS:
+        raise ValueError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
+    if form == "shell":
+        options.pop("time_s", None), options.pop("max_rounds", None)
+        return find_shell_level(system, mlp, P, c2, **options)
+    return find_levels(system, mlp, P, c2, c1, **options)
+
+
+FORMS = {
+    "shell": "{x in X : W_N(x) <= w2} ∪ {V_P(x) <= c2}, by (s) (shell form, ours)",
+    "paper": "{x in X : W_N(x) <= w2}, by (a), (b), (c) (Proposition, Section IX-B); "
+             "its union with {V_P(x) <= c2_quadratic} is a safe ROA too",
+}
+
+
 # ---- the whole pipeline ----------------------------------------------------------------
 
-def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, grid: int, doa=None) -> dict:
+def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, grid: int, doa=None,
+              cells=None) -> dict:
     """Areas (volumes) on a grid over X of the neural ROA {W_N <= w2}, the quadratic ROA
-    {V_P <= c2}, their union (also a certified safe ROA) and the true safe DOA, and the share of the DOA each covers. A certified
-    ROA lies inside the DOA; `outside_doa` counts grid points where it does not (0 unless
-    the grid's simulation misclassifies a point)."""
+    {V_P <= c2}, their union (a certified safe ROA in both forms), the union with the grown
+    cells (`cells`, a `grow.Cells`, when given) and the true safe DOA, and the share of the
+    DOA each covers. A certified ROA lies inside the DOA; `*_outside_doa` counts grid points
+    where it does not (0 unless the grid's simulation misclassifies a point)."""
     from .values import ValueFunctions, grid_axes, grid_points, safe_doa_grid
 
     if doa is None:
@@ -192,10 +292,17 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
     neural, quad = W <= w2, V <= c2
     union = neural | quad
     area = lambda m: float(m.sum()) * cell  # noqa: E731
-    return {"grid": grid, "true_doa": doa.area, "neural_roa": area(neural), "quadratic_roa": area(quad),
+    out = {"grid": grid, "true_doa": doa.area, "neural_roa": area(neural), "quadratic_roa": area(quad),
             "union_roa": area(union), "neural_coverage": area(neural & inside) / doa.area,
             "quadratic_coverage": area(quad & inside) / doa.area, "union_coverage": area(union & inside) / doa.area,
             "neural_outside_doa": int((neural & ~inside).sum()), "quadratic_outside_doa": int((quad & ~inside).sum())}
+    out["certified_roa"], out["certified_coverage"] = out["union_roa"], out["union_coverage"]
+    if cells is not None:
+        grown = union | cells.contains(x)
+        out |= {"grown_roa": area(grown), "grown_coverage": area(grown & inside) / doa.area,
+                "grown_outside_doa": int((grown & ~inside).sum())}
+        out["certified_roa"], out["certified_coverage"] = out["grown_roa"], out["grown_coverage"]
+    return out
 
 
 def conclusion_c(system: System, mlp: MLP, x) -> dict:
@@ -230,28 +337,33 @@ def _why_not(lv: NeuralLevels) -> str:
 def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float = 1e-6,
             quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
             tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
-            levels_s: float | None = None) -> tuple[dict, dict]:
-    """Quadratic certificate, neural levels, a final verification of (a), (b), (c) at the
-    levels found (whose leaf boxes are returned for `check`) and the areas on a grid.
+            levels_s: float | None = None, form: str = "shell", grow=None) -> tuple[dict, dict]:
+    """Quadratic certificate, neural levels of `form` ("shell": (s), ours, the default, whose
+    region contains the paper form's; "paper": (a), (b), (c) of the Proposition), a final
+    verification at the levels found (whose leaf boxes are returned for `check`), optionally
+    the verified backward-reachable cells grown from the certified region (`grow`, a
+    `safedoa.grow.Growth`), and the areas on a grid.
     `budget` applies to each neural search, `quad_budget` (default: `budget`) to the
-    quadratic one; `levels_s` bounds the neural searches together (`find_levels`' time_s);
-    a search stopped by its budget still returns a certified level (its lower bound), only
-    further from the optimum than `tol`.
+    quadratic one; `levels_s` bounds the paper form's searches together (`find_levels`'
+    time_s); a search stopped by its budget still returns a certified level (its lower
+    bound), only further from the optimum than `tol`.
 
-    Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...})."""
+    Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...}; with
+    growth also "cells": (index, round, steps))."""
     from .quadratic import quadratic_certificate
 
     t0 = time.perf_counter()
     q = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
     t_q = time.perf_counter()
-    lv = find_levels(system, mlp, q.P, q.c2, q.c1, eps=eps, tol=tol, budget=budget, progress=progress,
-                     time_s=levels_s)
+    lv = find(system, mlp, q.P, q.c2, q.c1, form=form, eps=eps, tol=tol, budget=budget, progress=progress,
+              time_s=levels_s)
     t_l = time.perf_counter()
-    cert = {"format": "safedoa-certificate/1", "system": system.name,
+    cert = {"format": "safedoa-certificate/1", "form": form, "region": FORMS[form], "system": system.name,
             "box": [list(b) for b in system.domain], "model_file": model_file,
             "network": {"hidden": list(mlp.hidden), "n": mlp.n},
             "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
-            "c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "c2_b": lv.c2_b, "eps": eps, "levels": lv.summary()}
+            "c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "c2_b": getattr(lv, "c2_b", None), "eps": eps,
+            "levels": lv.summary()}
     leaves = {}
     if lv.valid:
         res = check_levels(system, mlp, q.P, lv.c2, lv.w1, lv.w2, eps=eps, budget=budget, progress=progress)
@@ -263,10 +375,22 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
         cert["verified"] = False
         cert["reason"] = _why_not(lv)
     t_v = time.perf_counter()
+    w2 = lv.w2 if cert["verified"] else -np.inf
+    cells = None
+    if grow is not None:
+        from .grow import Core, grow_region
+
+        core = Core(q.P, q.c2, mlp if cert["verified"] else None, w2)
+        region = grow_region(system, core, grow, progress=progress)
+        cert["growth"] = region.summary()
+        cells = region.cells
+        leaves["cells"] = region.arrays()
+    t_g = time.perf_counter()
     grid = grid or (401 if system.n <= 2 else 15)
-    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, lv.w2 if lv.valid else -np.inf, grid)
+    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, cells=cells)
     cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
-                     "areas_s": time.perf_counter() - t_v, "total_s": time.perf_counter() - t0}
+                     "growth_s": t_g - t_v, "areas_s": time.perf_counter() - t_g,
+                     "total_s": time.perf_counter() - t0}
     return cert, leaves
 
 

@@ -1,0 +1,397 @@
+"""Verified backward reachability: a certified safe ROA grown over a grid of cells (ours,
+beyond the paper; DESIGN.md "Beyond one sublevel set").
+
+If R is a safe ROA and, for every x in a box B, x, f(x), ..., f^(j-1)(x) are in S and f^j(x)
+is in R, then every point of B is in the safe DOA: its trajectory is safe for j steps and
+then in R. Starting from the certified core R0 = {x in X : W_N(x) <= w2} ∪ {V_P(x) <= c2},
+a cell B of a uniform grid over X joins in round r when, for some 1 <= j <= m (`steps`),
+
+    B ⊂ S,   [f^i](B) ⊂ S for 1 <= i < j,   [f^j](B) ⊂ X,
+
+and [f^j](B) lies in R0 (by a bound of V_P or W_N on the enclosure) or in the cells of
+R0 and of rounds before r. By induction on the round, R0 and all added cells form a safe
+ROA. Rounds repeat to a fixed point (or `rounds`).
+
+Enclosures [f^j](B) are outward rounded (`bounds.IntervalOps`) and the intersection of
+- the step-wise natural extension [f]([f^(j-1)](B)), with the mean-value form of one step
+  f(c') + [Df]([f^(j-1)](B)) ([f^(j-1)](B) - c'), c' its centre;
+- the mean-value form of f^j on B: f^j(c) + J_j (B - c), J_j = [Df](X_(j-1)) ... [Df](X_0)
+  (the interval product of the Jacobian enclosures along the enclosures X_i = [f^i](B); the
+  integral form of the mean-value theorem puts Df^j(y) in J_j for every y in B), whose
+  width grows with the product of the Jacobians, not with the wrapping of boxes.
+
+Coverage of an enclosure by marked cells is one summed-area table lookup (2^n terms) over
+the grid. Each cell records its round and j, so that `safedoa check` re-validates the cells
+one by one with its own interval arithmetic.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .bounds import INTERVAL, Interval, SymbolicFunction, _ulp, interval_extension
+from .systems import System
+
+
+@dataclass(frozen=True)
+class Growth:
+    """Settings of the growth: `cells` grid cells in all (split over the axes in proportion
+    to the sides of X), or `shape` cells per axis; `steps` m, the most steps a cell may take
+    to reach the region; at most `rounds` rounds; `batch` cells bounded at a time."""
+
+    cells: int = 400_000
+    steps: int = 8
+    rounds: int = 200
+    batch: int = 32768
+    shape: tuple | None = None
+
+    def grid(self, system: System) -> tuple:
+        if self.shape is not None:
+            if len(self.shape) != system.n or min(self.shape) < 1:
+                raise ValueError(f"growth: shape needs {system.n} positive cell counts, got {self.shape}")
+            return tuple(int(k) for k in self.shape)
+        if self.cells < 1:
+            raise ValueError(f"growth: cells must be positive, got {self.cells}")
+        side = system.hi - system.lo
+        h = (float(np.prod(side)) / self.cells) ** (1 / system.n)
+        return tuple(max(1, int(round(s / h))) for s in side)
+
+    def __post_init__(self):
+        if self.steps < 1 or self.rounds < 0 or self.batch < 1:
+            raise ValueError(f"growth: steps >= 1, rounds >= 0 and batch >= 1 needed, got {self}")
+
+
+@dataclass
+class Core:
+    """The certified safe ROA the cells grow from: {V_P <= c2} ∪ {x in X : W_N <= w2}
+    (no network, or w2 = -inf: the quadratic ROA alone)."""
+
+    P: np.ndarray
+    c2: float
+    mlp: object = None
+    w2: float = -math.inf
+
+
+def grid_edges(lo: float, hi: float, k: int) -> np.ndarray:
+    """Cell edges along one axis: lo + (hi - lo) i / k, i = 0..k, the last exactly hi."""
+    e = lo + (hi - lo) * (np.arange(k + 1, dtype=np.float64) / k)
+    e[0], e[-1] = lo, hi
+    return e
+
+
+@dataclass
+class Cells:
+    """Cells of the grid `shape` over the box [lo, hi] that belong to the certified region:
+    flat indices (C order), the round each joined in (0: inside the core) and its steps j."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    shape: tuple
+    index: np.ndarray
+    round: np.ndarray
+    steps: np.ndarray
+
+    def edges(self) -> list:
+        return [grid_edges(a, b, k) for a, b, k in zip(self.lo, self.hi, self.shape)]
+
+    def boxes(self, index=None) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the cells with the given flat indices (default: all recorded)."""
+        index = self.index if index is None else index
+        sub = np.unravel_index(index, self.shape)
+        e = self.edges()
+        lo = np.stack([e[d][sub[d]] for d in range(len(e))], 1)
+        hi = np.stack([e[d][sub[d] + 1] for d in range(len(e))], 1)
+        return lo, hi
+
+    def mask(self) -> np.ndarray:
+        m = np.zeros(int(np.prod(self.shape)), bool)
+        m[self.index] = True
+        return m.reshape(self.shape)
+
+    def contains(self, x: np.ndarray) -> np.ndarray:
+        """For points x (batch, n): does a recorded cell (a closed box) contain the point?"""
+        x = np.asarray(x, dtype=np.float64)
+        inside = np.all((x >= self.lo) & (x <= self.hi), 1)
+        m, e, out = self.mask(), self.edges(), np.zeros(len(x), bool)
+        for side in ("right", "left"):  # a point on a shared face: either cell
+            sub = tuple(np.clip(np.searchsorted(e[d], x[:, d], side=side) - 1, 0, self.shape[d] - 1)
+                        for d in range(len(e)))
+            out |= m[sub]
+        return out & inside
+
+    def grown(self) -> int:
+        return int((self.round > 0).sum())
+
+    def volume(self, which="grown") -> float:
+        cell = float(np.prod((self.hi - self.lo) / np.array(self.shape)))
+        k = self.grown() if which == "grown" else len(self.index)
+        return k * cell
+
+    def arrays(self) -> tuple:
+        return self.index, self.round, self.steps
+
+
+@dataclass
+class GrownRegion:
+    """The result of `grow_region`: the cells, the rounds run and where the time went."""
+
+    cells: Cells
+    settings: Growth
+    rounds: int
+    per_round: list
+    fixed_point: bool
+    times: dict = field(default_factory=dict)
+    stop: str = ""
+
+    def arrays(self) -> tuple:
+        return self.cells.arrays()
+
+    def summary(self) -> dict:
+        c = self.cells
+        return {"shape": list(c.shape), "lo": c.lo.tolist(), "hi": c.hi.tolist(), "steps": self.settings.steps,
+                "core_cells": int((c.round == 0).sum()), "grown_cells": c.grown(),
+                "grown_volume": c.volume("grown"), "rounds": self.rounds, "added_per_round": self.per_round,
+                "fixed_point": self.fixed_point, "stop": self.stop, "times": self.times}
+
+
+# ---- enclosures of f^j over boxes -------------------------------------------------------------
+
+def _iv(lo, hi, d):
+    return Interval(lo[:, d], hi[:, d])
+
+
+def _meet(a: Interval, b: Interval) -> Interval:
+    return Interval(torch.maximum(a.lo, b.lo), torch.minimum(a.hi, b.hi))
+
+
+def _stack(ivs):
+    return torch.stack([v.lo for v in ivs], 1), torch.stack([v.hi for v in ivs], 1)
+
+
+def _matvec(J, r):
+    """Interval matrix (list of rows of Intervals) times interval vector."""
+    out = []
+    for row in J:
+        acc = INTERVAL.mul(row[0], r[0])
+        for a, b in zip(row[1:], r[1:]):
+            acc = INTERVAL.add(acc, INTERVAL.mul(a, b))
+        out.append(acc)
+    return out
+
+
+def _matmul(D, J):
+    n = len(J)
+    return [[_matvec([D[i]], [J[k][c] for k in range(n)])[0] for c in range(n)] for i in range(n)]
+
+
+class Reach:
+    """Outward-rounded enclosures of f^j over batches of boxes, j = 1, 2, ... (see the module
+    docstring), and safety of the enclosures."""
+
+    def __init__(self, system: System):
+        self.system = system
+        self.n = system.n
+        self.jac = [e for row in system.jacobian.tolist() for e in row]
+        self.g = [SymbolicFunction(gj, system.states, f"g{j}") for j, gj in enumerate(system.g)]
+
+    def f_and_Df(self, lo, hi):
+        vals = interval_extension([*self.system.f, *self.jac], self.system.states, lo, hi)
+        F, D = vals[: self.n], vals[self.n:]
+        return F, [D[i * self.n:(i + 1) * self.n] for i in range(self.n)]
+
+    def f(self, lo, hi):
+        return interval_extension(list(self.system.f), self.system.states, lo, hi)
+
+    def safe(self, lo, hi) -> torch.Tensor:
+        """Is every box inside S (all g_j < 1)? (NaN: no.)"""
+        ok = torch.ones(lo.shape[0], dtype=torch.bool)
+        for g in self.g:
+            ok &= g.bounds(lo, hi)[1] < 1
+        return ok
+
+    def enclosures(self, lo, hi, steps: int):
+        """Yield (j, L_j, U_j, safe_before_j) for j = 1..steps: [f^j](B) ⊂ [L_j, U_j] and
+        whether B, [f](B), ..., [f^(j-1)](B) are all inside S."""
+        n = self.n
+        c = (lo + hi) / 2
+        r = [Interval(*_ulp(lo[:, d] - c[:, d], hi[:, d] - c[:, d])) for d in range(n)]
+        one = torch.ones_like(c[:, 0])
+        J = [[Interval(one if i == k else 0 * one, one if i == k else 0 * one, value=float(i == k))
+              for k in range(n)] for i in range(n)]
+        Clo, Chi = c, c  # enclosure of f^j(c)
+        Xlo, Xhi = lo, hi
+        safe = self.safe(lo, hi)
+        for j in range(1, steps + 1):
+            F, D = self.f_and_Df(Xlo, Xhi)
+            m = (Xlo + Xhi) / 2
+            Fm = self.f(m, m)
+            dm = [Interval(*_ulp(Xlo[:, d] - m[:, d], Xhi[:, d] - m[:, d])) for d in range(n)]
+            step_mv = [INTERVAL.add(Fm[i], v) for i, v in enumerate(_matvec(D, dm))]
+            J = _matmul(D, J)
+            C = self.f(Clo, Chi)
+            comp_mv = [INTERVAL.add(C[i], v) for i, v in enumerate(_matvec(J, r))]
+            X = [_meet(_meet(F[i], step_mv[i]), comp_mv[i]) for i in range(n)]
+            Xlo, Xhi = _stack(X)
+            Clo, Chi = _stack(C)
+            yield j, Xlo, Xhi, safe
+            if j < steps:
+                safe = safe & self.safe(Xlo, Xhi)
+
+
+# ---- the grid: coverage by a summed-area table --------------------------------------------------
+
+class _Grid:
+    def __init__(self, system: System, shape):
+        self.shape, self.n = tuple(shape), system.n
+        self.lo, self.hi = system.lo, system.hi
+        self.edges = [torch.from_numpy(grid_edges(a, b, k)) for a, b, k in zip(self.lo, self.hi, self.shape)]
+        self.size = int(np.prod(self.shape))
+        self.tlo, self.thi = torch.from_numpy(self.lo), torch.from_numpy(self.hi)
+
+    def boxes(self, flat: torch.Tensor):
+        sub = torch.from_numpy(np.stack(np.unravel_index(flat.numpy(), self.shape), 1))
+        lo = torch.stack([self.edges[d][sub[:, d]] for d in range(self.n)], 1)
+        hi = torch.stack([self.edges[d][sub[:, d] + 1] for d in range(self.n)], 1)
+        return lo, hi
+
+    def ranges(self, L, U):
+        """Index ranges [i0, i1] (inclusive, per axis) of the cells that meet the boxes
+        [L, U], and whether each box lies in X (NaN: no)."""
+        inX = ((L >= self.tlo) & (U <= self.thi) & (L <= U)).all(1)
+        i0, i1 = [], []
+        for d in range(self.n):
+            e, k = self.edges[d], self.shape[d]
+            i0.append((torch.searchsorted(e, L[:, d].contiguous(), right=True) - 1).clamp(0, k - 1))
+            i1.append((torch.searchsorted(e, U[:, d].contiguous(), right=False) - 1).clamp(0, k - 1))
+        return torch.stack(i0, 1).to(torch.int32), torch.stack(i1, 1).to(torch.int32), inX
+
+    def table(self, marks: torch.Tensor) -> torch.Tensor:
+        """Summed-area table: S[k] = number of marked cells with index < k in every axis."""
+        S = marks.reshape(self.shape).to(torch.int64)
+        for d in range(self.n):
+            S = torch.nn.functional.pad(S.cumsum(d), [0, 0] * (self.n - 1 - d) + [1, 0])
+        return S
+
+    def covered(self, S, i0, i1) -> torch.Tensor:
+        """Are all cells of the ranges marked?"""
+        i0, i1 = i0.long(), i1.long()
+        strides = torch.tensor([int(np.prod([k + 1 for k in self.shape[d + 1:]])) for d in range(self.n)])
+        flat = S.reshape(-1)
+        total = torch.zeros(i0.shape[0], dtype=torch.int64)
+        for corner in range(2 ** self.n):
+            idx = torch.zeros(i0.shape[0], dtype=torch.int64)
+            sign = 1
+            for d in range(self.n):
+                if corner >> d & 1:
+                    idx += (i1[:, d] + 1) * strides[d]
+                else:
+                    idx += i0[:, d] * strides[d]
+                    sign = -sign
+            total += sign * flat[idx]
+        return total == (i1 - i0 + 1).prod(1)
+
+
+def _in_core(core: Core, V, W, L, U) -> torch.Tensor:
+    """Does each box [L, U] lie in {V_P <= c2} (or, when it lies in X, in {W_N <= w2})?
+    Only boxes whose centre lies in the set are bounded (the others cannot lie in it)."""
+    ok = torch.zeros(L.shape[0], dtype=torch.bool)
+    c = (L + U) / 2
+    for fn, level in ((V, core.c2), (W, core.w2)):
+        if fn is None:
+            continue
+        with torch.no_grad():
+            try_ = (~ok & (fn(torch.nan_to_num(c)) <= level) & torch.isfinite(c).all(1)).nonzero()[:, 0]
+        if try_.numel():
+            ok[try_] = fn.bounds(L[try_], U[try_])[1] <= level
+    return ok
+
+
+def grow_region(system: System, core: Core, settings: Growth = Growth(), progress: bool = False) -> GrownRegion:
+    """Grow the certified core over a grid of cells by verified backward reachability (see the
+    module docstring). Deterministic: bounded by counts (cells, steps, rounds), not by time."""
+    from .netbounds import NetworkFunction
+    from .quadratic import quadratic_form
+
+    t0 = time.perf_counter()
+    grid = _Grid(system, settings.grid(system))
+    reach = Reach(system)
+    V = SymbolicFunction(quadratic_form(np.asarray(core.P), system.states), system.states, "V_P")
+    W = None
+    if core.mlp is not None and math.isfinite(core.w2):
+        W = NetworkFunction(core.mlp, "W", system.states, crown=False, name="W_N(x)")
+    m, B = settings.steps, settings.batch
+    round_of = torch.full((grid.size,), -1, dtype=torch.int32)  # -1: not in the region
+    steps_of = torch.zeros(grid.size, dtype=torch.int16)
+    # ranges[j] of the cells still candidates: int16 where the grid allows (memory)
+    itype = torch.int16 if max(grid.shape) < 2**15 else torch.int32
+    cand, R0, R1, usable = [], [], [], []
+    bar = tqdm(total=grid.size, desc="growth: cells bounded", unit="cell", disable=not progress)
+    first = []  # cells reaching the core directly: (flat, j)
+    for s in range(0, grid.size, B):
+        flat = torch.arange(s, min(s + B, grid.size))
+        lo, hi = grid.boxes(flat)
+        inside = _in_core(core, V, W, lo, hi)
+        round_of[flat[inside]] = 0
+        flat, lo, hi = flat[~inside], lo[~inside], hi[~inside]
+        best = torch.zeros(flat.shape[0], dtype=torch.int16)
+        r0 = torch.zeros((flat.shape[0], m, system.n), dtype=itype)
+        r1 = torch.zeros_like(r0)
+        ok = torch.zeros((flat.shape[0], m), dtype=torch.bool)
+        for j, L, U, safe in reach.enclosures(lo, hi, m):
+            i0, i1, inX = grid.ranges(L, U)
+            good = safe & inX
+            direct = good & (best == 0) & _in_core(core, V, W, L, U)
+            best[direct] = j
+            r0[:, j - 1], r1[:, j - 1], ok[:, j - 1] = i0.to(itype), i1.to(itype), good
+        hit = best > 0
+        first.append((flat[hit], best[hit]))
+        alive = ~hit & ok.any(1)
+        cand.append(flat[alive]); R0.append(r0[alive]); R1.append(r1[alive]); usable.append(ok[alive])
+        bar.update(int(flat.shape[0] + inside.sum()))
+    bar.close()
+    t_bound = time.perf_counter()
+    per_round = []
+    for flat, j in first:
+        round_of[flat], steps_of[flat] = 1, j
+    n_first = sum(int(f.shape[0]) for f, _ in first)
+    if n_first:
+        per_round.append(n_first)
+    cand, R0, R1, usable = torch.cat(cand), torch.cat(R0), torch.cat(R1), torch.cat(usable)
+    r, fixed, stop = len(per_round), False, ""
+    while True:
+        if r >= settings.rounds:
+            stop = f"round limit ({settings.rounds}) reached before the fixed point"
+            break
+        S = grid.table(round_of >= 0)
+        added = torch.zeros(cand.shape[0], dtype=torch.int16)
+        for s in range(0, cand.shape[0], 4 * B):
+            sl = slice(s, s + 4 * B)
+            for j in range(m):
+                todo = (added[sl] == 0) & usable[sl, j]
+                if not todo.any():
+                    continue
+                idx = todo.nonzero()[:, 0]
+                cov = grid.covered(S, R0[sl][idx, j], R1[sl][idx, j])
+                added[sl][idx[cov]] = j + 1
+        new = added > 0
+        if not new.any():
+            fixed = True
+            break
+        r += 1
+        round_of[cand[new]], steps_of[cand[new]] = r, added[new]
+        per_round.append(int(new.sum()))
+        keep = ~new
+        cand, R0, R1, usable = cand[keep], R0[keep], R1[keep], usable[keep]
+        if progress:
+            tqdm.write(f"growth round {r}: {per_round[-1]} cells added")
+    member = (round_of >= 0).nonzero()[:, 0]
+    cells = Cells(system.lo.copy(), system.hi.copy(), grid.shape, member.numpy().astype(np.int64),
+                  round_of[member].numpy().astype(np.int32), steps_of[member].numpy().astype(np.int16))
+    t_end = time.perf_counter()
+    return GrownRegion(cells, settings, r, per_round, fixed,
+                       {"bound_s": t_bound - t0, "rounds_s": t_end - t_bound, "total_s": t_end - t0}, stop)
