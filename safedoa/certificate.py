@@ -395,8 +395,9 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
 
 
 def write_certificate(cert: dict, leaves: dict, out) -> Path:
-    """CERT.json plus its leaf boxes in CERT.leaves.npz (hash recorded in the JSON); both
-    written to temporary files and renamed, the leaves first."""
+    """CERT.json plus its leaf boxes (and grown cells: index, round, steps) in
+    CERT.leaves.npz (hash recorded in the JSON); both written to temporary files and
+    renamed, the leaves first."""
     import hashlib
     import io
     import json
@@ -406,8 +407,9 @@ def write_certificate(cert: dict, leaves: dict, out) -> Path:
     if leaves:
         leaves_path = out.with_name(out.stem + ".leaves.npz")
         arrays = {}
-        for k, (lo, hi, kind) in leaves.items():
-            arrays |= {f"{k}_lo": lo, f"{k}_hi": hi, f"{k}_kind": kind}
+        for k, v in leaves.items():
+            names = ("index", "round", "steps") if k == "cells" else ("lo", "hi", "kind")
+            arrays |= {f"{k}_{name}": a for name, a in zip(names, v)}
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
         atomic_write(leaves_path, lambda fh: fh.write(buf.getvalue()))

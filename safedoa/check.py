@@ -1,14 +1,17 @@
-"""An independent re-validation of a neural certificate (`safedoa check CERT.json`).
+"""An independent re-validation of a certificate (`safedoa check CERT.json`).
 
-Nothing here uses `safedoa.bounds`, `safedoa.netbounds`, `safedoa.symbolic` or
-`safedoa.verify`: the conditions (a), (b), (c) of Section IX-B are rebuilt from the recorded
-levels, and every leaf box recorded by the branch and bound is re-proved with a separately
-written numpy interval arithmetic (lower/upper arrays, every operation rounded outward by
-`np.nextafter`, elementary functions by 4 ulps), by the natural extension intersected with a
-mean-value form (interval gradients by the chain rule). A leaf the bounds cannot decide is
-bisected in every coordinate, up to `depth` times. Before that, the leaves are checked to
-partition X exactly: descending from X, every node is either a recorded leaf or is split in
-two along a coordinate that separates all the leaves inside it.
+Nothing here uses `safedoa.bounds`, `safedoa.netbounds`, `safedoa.symbolic`, `safedoa.verify`
+or `safedoa.grow`: the conditions ((a), (b), (c) of Section IX-B, or (s) of the shell form)
+are rebuilt from the recorded levels, and every leaf box recorded by the branch and bound is
+re-proved with a separately written numpy interval arithmetic (lower/upper arrays, every
+operation rounded outward by `np.nextafter`, elementary functions by 4 ulps), by the natural
+extension intersected with a mean-value form (interval gradients by the chain rule). A leaf
+the bounds cannot decide is bisected along one coordinate at a time (its widest side), up to
+`depth` times and `budget` sub-boxes per leaf (`prove`), so that memory and time stay bounded
+in any dimension. Before that, the leaves are checked to partition X exactly: descending from
+X, every node is either a recorded leaf or is split in two along a coordinate that separates
+all the leaves inside it. Grown cells are re-validated round by round with own enclosures of
+f^j (`Reach`, `check_cells`).
 """
 from __future__ import annotations
 
@@ -223,11 +226,13 @@ class Checker:
 
 def conditions(cert: dict, n_g: int, n: int) -> dict:
     """(premise, conclusion) per condition: lists of (name, lo, hi, strict), from the
-    recorded levels alone (Section IX-B)."""
+    recorded levels alone: (a), (b), (c) of Section IX-B, or (s) of the shell form."""
     c2, w1, w2, eps = cert["c2"], cert["w1"], cert["w2"], cert["eps"]
     box = cert["box"]
     c = [("dW", -_INF, -eps, eps == 0)] + [(f"g{j}", -_INF, 1.0, True) for j in range(n_g)] \
         + [(f"f{i}", box[i][0], box[i][1], False) for i in range(n)]
+    if cert.get("form", "paper") == "shell":  # (s): the shell form, ours
+        return {"s": ([("V", c2, _INF, False), ("W", -_INF, w2, False)], c)}
     return {"a": ([("W", -_INF, w1, False)], [("V", -_INF, c2, False)]),
             "b": ([("V", -_INF, c2, False)], [("W", -_INF, w2, False)]),
             "c": ([("W", w1, w2, False)], c)}
@@ -272,45 +277,214 @@ def partition_error(lo, hi, root_lo, root_hi, max_depth: int = 200) -> str | Non
     return "partition deeper than the check allows"
 
 
-def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 6, chunk: int = 4096):
+def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = 4096):
+    """Prove `test(lo, hi)` (a boolean per box) on every box, bisecting a box it cannot
+    decide along its widest side relative to its leaf, one coordinate at a time, up to
+    `depth` times and `budget` sub-boxes per leaf. Memory stays bounded (depth first, at
+    most `chunk` boxes bounded at a time). Returns the index of the first box not proved,
+    or None."""
+    spent = np.zeros(len(lo), np.int64)
+    for s in range(0, len(lo), chunk):
+        stop = min(s + chunk, len(lo))
+        stack = [(lo[s:stop], hi[s:stop], np.arange(s, stop), np.zeros(stop - s, int))]
+        while stack:
+            blo, bhi, own, dep = stack.pop()
+            if len(blo) > chunk:
+                stack.append((blo[chunk:], bhi[chunk:], own[chunk:], dep[chunk:]))
+                blo, bhi, own, dep = blo[:chunk], bhi[:chunk], own[:chunk], dep[:chunk]
+            bad = ~test(blo, bhi)
+            if not bad.any():
+                continue
+            blo, bhi, own, dep = blo[bad], bhi[bad], own[bad], dep[bad]
+            np.add.at(spent, own, 2)
+            over = (dep >= depth) | (spent[own] > budget)
+            if over.any():
+                return int(own[over][0])
+            d = np.argmax((bhi - blo) / (hi[own] - lo[own]), 1)
+            rows = np.arange(len(blo))
+            mid = (blo[rows, d] + bhi[rows, d]) / 2
+            h1, l2 = bhi.copy(), blo.copy()
+            h1[rows, d], l2[rows, d] = mid, mid
+            stack.append((np.concatenate([blo, l2]), np.concatenate([h1, bhi]),
+                          np.concatenate([own, own]), np.concatenate([dep, dep]) + 1))
+    return None
+
+
+def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 16, budget: int = 2048):
     """Re-prove "premise impossible or conclusion holds" on every box; returns the index
     of the first leaf that could not be re-proved, or None."""
-    n = lo.shape[1]
-    for s in range(0, len(lo), chunk):
-        blo, bhi, owner = lo[s:s + chunk], hi[s:s + chunk], np.arange(s, min(s + chunk, len(lo)))
-        for level in range(depth + 1):
-            cache = {}
-            get = lambda name: cache.setdefault(name, checker.bounds(name, blo, bhi))  # noqa: E731
-            imp = np.zeros(len(blo), bool)
-            for name, a, b, strict in premise:
-                imp |= _impossible(get(name), a, b, strict)
-            ok = imp.copy()
-            rest = ~imp
-            if rest.any():
-                hold = np.ones(len(blo), bool)
-                for name, a, b, strict in conclusion:
-                    hold &= _holds(get(name), a, b, strict)
-                ok |= hold
-            if ok.all():
-                break
-            if level == depth:
-                return int(owner[~ok][0])
-            blo, bhi, owner = blo[~ok], bhi[~ok], owner[~ok]
-            for d in range(n):  # bisect every coordinate
-                mid = (blo[:, d] + bhi[:, d]) / 2
-                l2, h1 = blo.copy(), bhi.copy()
-                l2[:, d], h1[:, d] = mid, mid
-                blo, bhi, owner = np.concatenate([blo, l2]), np.concatenate([h1, bhi]), np.concatenate([owner, owner])
-    return None
+    def test(blo, bhi):
+        cache = {}
+        get = lambda name: cache.setdefault(name, checker.bounds(name, blo, bhi))  # noqa: E731
+        ok = np.zeros(len(blo), bool)
+        for name, a, b, strict in premise:
+            ok |= _impossible(get(name), a, b, strict)
+        if not ok.all():
+            hold = np.ones(len(blo), bool)
+            for name, a, b, strict in conclusion:
+                hold &= _holds(get(name), a, b, strict)
+            ok |= hold
+        return ok
+
+    return prove(test, lo, hi, depth, budget)
+
+
+# ---- grown cells (verified backward reachability) ------------------------------------------
+
+def _meet(a: I, b: I) -> I:
+    return I(np.maximum(a.lo, b.lo), np.minimum(a.hi, b.hi))
+
+
+def _stack(v: list) -> tuple:
+    return np.stack([t.lo for t in v], 1), np.stack([t.hi for t in v], 1)
+
+
+class Reach:
+    """Own enclosures of f^j over boxes: the natural extension of each step intersected with
+    the mean-value form of f^j, f^j(c) + J_j (B - c), J_j the interval product of the
+    Jacobian enclosures along the step enclosures."""
+
+    def __init__(self, checker: Checker):
+        self.c = checker
+
+    def safe(self, lo, hi):
+        ok = np.ones(len(lo), bool)
+        for j in range(len(self.c.g)):
+            ok &= self.c.bounds(f"g{j}", lo, hi).hi < 1
+        return ok
+
+    def run(self, lo, hi, steps: int):
+        """(X_steps as (lo, hi), whether B and X_1 .. X_(steps-1) are inside S)."""
+        n, shape = lo.shape[1], (len(lo),)
+        c = (lo + hi) / 2
+        r = [I(_dn(lo[:, d] - c[:, d]), _up(hi[:, d] - c[:, d])) for d in range(n)]
+        J = [[I(np.full(shape, float(i == k)), np.full(shape, float(i == k))) for k in range(n)] for i in range(n)]
+        C = [I(c[:, d].copy(), c[:, d].copy()) for d in range(n)]
+        X = [I(lo[:, d].copy(), hi[:, d].copy()) for d in range(n)]
+        safe = self.safe(lo, hi)
+        for j in range(1, steps + 1):
+            env = {s: X[i] for i, s in enumerate(self.c.states)}
+            F = [_eval(fi, env, shape) for fi in self.c.f]
+            D = [[_eval(e, env, shape) for e in row] for row in self.c.Df]
+            J = [[_dot([D[i][k] for k in range(n)], [J[k][q] for k in range(n)]) for q in range(n)] for i in range(n)]
+            C = [_eval(fi, {s: C[i] for i, s in enumerate(self.c.states)}, shape) for fi in self.c.f]
+            X = [_meet(F[i], C[i] + _dot(J[i], r)) for i in range(n)]
+            if j < steps:
+                safe &= self.safe(*_stack(X))
+        return _stack(X), safe
+
+
+def _dot(a: list, b: list) -> I:
+    out = a[0] * b[0]
+    for x, y in zip(a[1:], b[1:]):
+        out = out + x * y
+    return out
+
+
+def _edges(lo, hi, k):
+    e = lo + (hi - lo) * (np.arange(k + 1, dtype=np.float64) / k)
+    e[0], e[-1] = lo, hi
+    return e
+
+
+def _table(marks):
+    S = marks.astype(np.int64)
+    for d in range(S.ndim):
+        S = np.concatenate([np.zeros_like(S.take([0], axis=d)), S.cumsum(d)], axis=d)
+    return S
+
+
+def _covered(S, edges, L, U):
+    """Are all grid cells that meet the boxes [L, U] marked? (S: summed-area table)"""
+    n = len(edges)
+    i0 = np.stack([np.clip(np.searchsorted(edges[d], L[:, d], "right") - 1, 0, len(edges[d]) - 2) for d in range(n)], 1)
+    i1 = np.stack([np.clip(np.searchsorted(edges[d], U[:, d], "left") - 1, 0, len(edges[d]) - 2) for d in range(n)], 1)
+    total = np.zeros(len(L), np.int64)
+    for corner in range(2 ** n):
+        idx = tuple(np.where(corner >> d & 1, i1[:, d] + 1, i0[:, d]) for d in range(n))
+        total += (-1) ** (n - bin(corner).count("1")) * S[idx]
+    return total == np.prod(i1 - i0 + 1, 1)
+
+
+def _reaches(reach: Reach, j: int, S, edges, lo_X, hi_X, core):
+    """The test of a cell with j steps: B and [f^i](B), i < j, in S; [f^j](B) in X and
+    covered by the marked cells (table S) or inside the core."""
+    def test(blo, bhi):
+        (L, U), ok = reach.run(blo, bhi, j)
+        ok &= np.all((L >= lo_X) & (U <= hi_X) & (L <= U), 1)
+        idx = ok.nonzero()[0]
+        hit = _covered(S, edges, L[idx], U[idx])
+        rest = idx[~hit]
+        if len(rest):
+            hit[~hit] = core(L[rest], U[rest])
+        ok[idx] = hit
+        return ok
+    return test
+
+
+def check_cells(checker: Checker, cert: dict, index, rounds, steps, has_W: bool, depth: int = 16,
+                budget: int = 2048) -> dict:
+    """Re-validate the grown cells in the order of their rounds: a round-0 cell lies in the
+    core {V_P <= c2} ∪ {x in X : W_N <= w2}; a cell of round r >= 1 with steps j lies in S,
+    so do its enclosures [f^i] for i < j, and [f^j] lies in X and in the core or in cells of
+    rounds < r. Returns {"ok": bool, "cells": count, "reason": ...}."""
+    g = cert["growth"]
+    shape, box = tuple(g["shape"]), np.array(cert["box"], float)
+    lo_X, hi_X = box[:, 0], box[:, 1]
+    out = {"ok": False, "cells": int(len(index))}
+    size = int(np.prod(shape))
+    if not (len(index) == len(rounds) == len(steps)) or len(np.unique(index)) != len(index) \
+            or np.any(index < 0) or np.any(index >= size):
+        out["reason"] = "cell indices are not distinct cells of the grid"
+        return out
+    if np.any(rounds < 0) or np.any(steps < 0) or np.any(steps > g["steps"]) or np.any((rounds == 0) != (steps == 0)):
+        out["reason"] = "a cell's round or steps are out of range"
+        return out
+    edges = [_edges(lo_X[d], hi_X[d], shape[d]) for d in range(len(shape))]
+    sub = np.unravel_index(index, shape)
+    clo = np.stack([edges[d][sub[d]] for d in range(len(shape))], 1)
+    chi = np.stack([edges[d][sub[d] + 1] for d in range(len(shape))], 1)
+    c2, w2 = cert["c2_quadratic"], cert["w2"]  # the core: {V_P <= c2_quadratic} ∪ {x in X : W_N <= w2}
+
+    def core(L, U):
+        ok = checker.bounds("V", L, U).hi <= c2
+        if has_W and not ok.all():
+            rest = ~ok
+            ok[rest] = checker.bounds("W", L[rest], U[rest]).hi <= w2
+        return ok
+
+    reach = Reach(checker)
+    order = np.argsort(rounds, kind="stable")
+    marks = np.zeros(shape, bool)
+    for r in np.unique(rounds):
+        sel = order[rounds[order] == r]
+        if r == 0:
+            groups = [(sel, core)]
+        else:
+            S = _table(marks)
+            groups = [(sel[steps[sel] == j], _reaches(reach, int(j), S, edges, lo_X, hi_X, core))
+                      for j in np.unique(steps[sel])]
+        for part, test in groups:
+            k = prove(test, clo[part], chi[part], depth, budget)
+            if k is not None:
+                i = int(part[k])
+                out["reason"] = (f"cell {int(index[i])} (round {int(rounds[i])}, {int(steps[i])} steps) "
+                                 f"{clo[i].tolist()} .. {chi[i].tolist()} is not re-proved")
+                return out
+        marks[tuple(s[sel] for s in sub)] = True
+    out["ok"] = True
+    return out
 
 
 def sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def check_certificate(cert_path, depth: int = 6) -> dict:
+def check_certificate(cert_path, depth: int = 16, budget: int = 2048) -> dict:
     """Re-validate CERT.json: hashes of the model and leaf files, the partition of X by the
-    leaves of each condition, and each leaf. Returns {"valid": bool, "conditions": {...}}."""
+    leaves of each condition, each leaf, and each grown cell (`check_cells`). Returns
+    {"valid": bool, "conditions": {...}, "cells": {...}}. `depth` and `budget`: bisections
+    and sub-boxes allowed per leaf or cell."""
     from .network import load_model
     from .systems import load_system
 
@@ -322,7 +496,8 @@ def check_certificate(cert_path, depth: int = 6) -> dict:
     except json.JSONDecodeError as exc:
         raise ValueError(f"certificate {cert_path} is not valid JSON ({exc})") from None
     out = {"certificate": str(cert_path), "conditions": {}, "valid": False}
-    if not cert.get("verified"):
+    verified, growth = bool(cert.get("verified")), "growth" in cert
+    if not (verified or growth):
         out["reason"] = "the certificate does not claim verified levels"
         return out
     model = Path(cert["model_file"])
@@ -339,17 +514,17 @@ def check_certificate(cert_path, depth: int = 6) -> dict:
     system = load_system(cert.get("system_spec", cert["system"]))
     system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
     mlp = load_model(model, system.n)
-    if not cert["w1"] < cert["w2"]:
+    if verified and cert.get("form", "paper") == "paper" and not cert["w1"] < cert["w2"]:
         out["reason"] = "levels do not satisfy w1 < w2"
         return out
     checker = Checker(system.states, system.f, system.g, np.array(cert["P"]), mlp.weights, mlp.biases)
     root_lo, root_hi = system.lo, system.hi
     data = np.load(leaves_file)
     valid = True
-    for k, (premise, conclusion) in conditions(cert, len(system.g), system.n).items():
+    for k, (premise, conclusion) in (conditions(cert, len(system.g), system.n).items() if verified else ()):
         lo, hi = data[f"{k}_lo"], data[f"{k}_hi"]
         err = partition_error(lo, hi, root_lo, root_hi)
-        bad = None if err else check_condition(checker, premise, conclusion, lo, hi, depth)
+        bad = None if err else check_condition(checker, premise, conclusion, lo, hi, depth, budget)
         ok = err is None and bad is None
         out["conditions"][k] = {"ok": ok, "leaves": int(len(lo))}
         if err:
@@ -357,5 +532,9 @@ def check_certificate(cert_path, depth: int = 6) -> dict:
         if bad is not None:
             out["conditions"][k]["reason"] = f"leaf {bad} {lo[bad].tolist()} .. {hi[bad].tolist()} is not re-proved"
         valid &= ok
+    if growth:
+        out["cells"] = check_cells(checker, cert, data["cells_index"], data["cells_round"], data["cells_steps"],
+                                   has_W=verified, depth=depth, budget=budget)
+        valid &= out["cells"]["ok"]
     out["valid"] = bool(valid)
     return out

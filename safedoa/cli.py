@@ -13,6 +13,7 @@ import time
 from .systems import REGISTRY, InvalidSystem, load_system
 from .network import ModelFileError
 from .verify import VerificationError
+from .grow import Growth
 from .values import ValueFunctions, safe_doa_grid
 
 
@@ -144,10 +145,11 @@ def _cmd_verify(args) -> int:
     system = _box(load_system(args.system), args.box)
     mlp, P = _network_and_P(system, args.weights)
     start = time.perf_counter()
-    res = check_levels(system, mlp, P, args.c2, args.w1, args.w2, eps=args.eps,
+    w1 = _w1(args)
+    res = check_levels(system, mlp, P, args.c2, w1, args.w2, eps=args.eps,
                        budget=_budget(args), progress=not args.json)
-    out = {"system": system.name, "box": [list(b) for b in system.domain], "c2": args.c2, "w1": args.w1,
-           "w2": args.w2, "eps": args.eps,
+    out = {"system": system.name, "box": [list(b) for b in system.domain], "form": args.form, "c2": args.c2,
+           "w1": w1, "w2": args.w2, "eps": args.eps,
            "conditions": {k: r.summary() for k, r in res.items()}, "time_s": time.perf_counter() - start}
     if args.json:
         print(json.dumps(out))
@@ -158,8 +160,17 @@ def _cmd_verify(args) -> int:
     return 0 if all(r.status == "verified" for r in res.values()) else 1
 
 
+def _w1(args):
+    """--w1 for the paper form; the shell form has none."""
+    if args.form == "paper" and args.w1 is None:
+        raise ValueError("--form paper needs --w1 (the shell form, the default, needs only --c2 and --w2)")
+    if args.form == "shell" and args.w1 is not None:
+        raise ValueError("--w1 is a level of the paper form: add --form paper, or leave --w1 out")
+    return args.w1 if args.form == "paper" else None
+
+
 def _cmd_levels(args) -> int:
-    from .certificate import find_levels
+    from .certificate import find
     from .quadratic import quadratic_certificate
 
     system = _box(load_system(args.system), args.box)
@@ -170,11 +181,16 @@ def _cmd_levels(args) -> int:
     if c2 is None:
         q = quadratic_certificate(system, budget=budget)
         c2, c1, P = q.c2, q.c1, q.P
-    lv = find_levels(system, mlp, P, c2, c1, eps=args.eps, tol=args.tol, method=args.method, budget=budget,
-                     progress=not args.json)
-    out = lv.summary() | {"system": system.name, "c1": c1, "time_s": time.perf_counter() - start}
+    lv = find(system, mlp, P, c2, c1, form=args.form, eps=args.eps, tol=args.tol, method=args.method,
+              budget=budget, progress=not args.json)
+    out = lv.summary() | {"system": system.name, "form": args.form, "c1": c1, "time_s": time.perf_counter() - start}
     if args.json:
         print(json.dumps(out))
+    elif args.form == "shell":
+        r = lv.search
+        print(f"{system.name}: shell form, c2 = {lv.c2:.6g}, w2 = {lv.w2:.6g} (certified; "
+              f"{'stopped by its budget, ' if r.budget_spent else ''}best counterexample at W_N = {r.upper:.6g}), "
+              f"{out['time_s']:.1f} s")
     else:
         state = "certified" if lv.valid else "NOT certified"
         print(f"{system.name}: c2 = {lv.c2:.6g}, w1 = {lv.w1:.6g}, w2 = {lv.w2:.6g} ({state}; "
@@ -197,26 +213,53 @@ def _cmd_certify(args) -> int:
     else:
         model = out.with_name(out.stem + ".model.npz")
         mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model)
+    grow = None if args.no_grow else Growth(**({"cells": args.cells} if args.cells else {}),
+                                             **({"steps": args.steps} if args.steps else {}))
     cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps, tol=args.tol,
-                           budget=_budget(args), progress=not args.json)
+                           budget=_budget(args), progress=not args.json, form=args.form, grow=grow)
     cert["system_spec"] = args.system
     write_certificate(cert, leaves, out)
     a = cert["areas"]
     if args.json:
-        print(json.dumps({k: cert[k] for k in ("system", "c1", "c2", "w1", "w2", "verified", "areas", "times")}))
+        print(json.dumps({k: cert.get(k) for k in ("system", "form", "c1", "c2", "w1", "w2", "verified", "growth",
+                                                   "areas", "times")}))
     else:
-        print(f"{system.name}: {'VERIFIED' if cert['verified'] else 'not verified'}; c1 = {cert['c1']:.4g}, "
-              f"c2 = {cert['c2']:.6g}, w1 = {cert['w1']:.6g}, w2 = {cert['w2']:.6g}")
+        w1 = "" if cert["w1"] is None else f", w1 = {cert['w1']:.6g}"
+        print(f"{system.name}: {cert['form']} form {'VERIFIED' if cert['verified'] else 'not verified'}; "
+              f"c1 = {cert['c1']:.4g}, c2 = {cert['c2']:.6g}{w1}, w2 = {cert['w2']:.6g}")
         print(f"  neural ROA {a['neural_roa']:.4g} ({100 * a['neural_coverage']:.1f}% of the safe DOA {a['true_doa']:.4g}), "
-              f"quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}%); "
-              f"{cert['times']['total_s']:.1f} s; wrote {out}")
-    return 0 if cert["verified"] else 1
+              f"quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}%), "
+              f"certified region {a['certified_roa']:.4g} ({100 * a['certified_coverage']:.1f}%"
+              + (f", with {cert['growth']['grown_cells']} grown cells" if "growth" in cert else "")
+              + f"); {cert['times']['total_s']:.1f} s; wrote {out}")
+    return 0 if cert["verified"] or "growth" in cert else 1
+
+
+def _cmd_member(args) -> int:
+    import numpy as np
+
+    from .region import load_region
+
+    region = load_region(args.certificate)
+    try:
+        x = np.load(args.points)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"points file {args.points!r} could not be read ({exc})") from None
+    inside, part = region.contains(x)
+    if args.json:
+        print(json.dumps({"certificate": args.certificate, "points": len(x), "inside": inside.tolist(),
+                          "part": part}))
+    else:
+        for p, i, k in zip(x.tolist(), inside, part):
+            print(f"{p}: {'inside (' + k + ')' if i else 'outside'}")
+        print(f"{int(inside.sum())} of {len(x)} points in the certified region")
+    return 0
 
 
 def _cmd_check(args) -> int:
     from .check import check_certificate
 
-    report = check_certificate(args.certificate, depth=args.depth)
+    report = check_certificate(args.certificate, depth=args.depth, budget=args.budget)
     if args.json:
         print(json.dumps(report))
     else:
@@ -242,16 +285,23 @@ def _cmd_export(args) -> int:
 
     system = _box(load_system(args.system), args.box)
     mlp, P = _network_and_P(system, args.weights)
-    conds = conditions(system, functions(system, mlp, P, crown=False), args.c2, args.w1, args.w2,
+    w1 = _w1(args)
+    conds = conditions(system, functions(system, mlp, P, crown=False), args.c2, w1, args.w2,
                        args.eps, args.shell_from)
     formats = ("smt2", "vnnlib") if args.format == "all" else (args.format,)
-    levels = f"c2 = {args.c2!r}, w1 = {args.w1!r}, w2 = {args.w2!r}, eps = {args.eps!r}" + (
+    levels = f"c2 = {args.c2!r}, " + (f"w1 = {w1!r}, " if w1 is not None else "") + (
+        f"w2 = {args.w2!r}, eps = {args.eps!r}") + (
         f", shell of (c) from {args.shell_from!r}" if args.shell_from is not None else "")
-    files = export(conds, args.out, formats, title=f"{system.name}: conditions (a), (b), (c)",
+    what = "condition (s) (shell form)" if w1 is None else "conditions (a), (b), (c)"
+    files = export(conds, args.out, formats, title=f"{system.name}: {what}",
                    system=system.name, model=args.weights, levels=levels, dtype=args.dtype)
     for f in files:
         print(f)
     return 0
+
+
+FORM_HELP = ("certificate form: shell (default; ours: one condition (s), region {W_N <= w2} ∪ {V_P <= c2}) "
+             "or paper (the Proposition's (a), (b), (c))")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -308,9 +358,10 @@ def build_parser() -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=text)
         sp.add_argument("system", help="registered name or path/to/file.py:NAME")
         sp.add_argument("--weights", required=True, help="model file (.npz; its P is used if it has one)")
+        sp.add_argument("--form", choices=["shell", "paper"], default="shell", help=FORM_HELP)
         if name == "verify":
             sp.add_argument("--c2", type=float, required=True)
-            sp.add_argument("--w1", type=float, required=True)
+            sp.add_argument("--w1", type=float, help="the paper form's inner level (--form paper only)")
             sp.add_argument("--w2", type=float, required=True)
         else:
             sp.add_argument("--c2", type=float, help="default: the certified quadratic c2")
@@ -327,10 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("export", help="conditions (a), (b), (c) as SMT2 (dReal) and VNN-LIB + ONNX (alpha-beta-CROWN)")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
     sp.add_argument("--weights", required=True, help="model file (.npz; its P is used if it has one)")
+    sp.add_argument("--form", choices=["shell", "paper"], default="shell", help=FORM_HELP)
     sp.add_argument("--c2", type=float, required=True)
-    sp.add_argument("--w1", type=float, required=True)
+    sp.add_argument("--w1", type=float, help="the paper form's inner level (--form paper only)")
     sp.add_argument("--w2", type=float, required=True)
-    sp.add_argument("--eps", type=float, default=1e-6, help="(c): W_N(f(x)) - W_N(x) <= -eps; 0: strict < 0")
+    sp.add_argument("--eps", type=float, default=1e-6, help="(c), (s): W_N(f(x)) - W_N(x) <= -eps; 0: strict < 0")
     sp.add_argument("--shell-from", type=float, help="start the shell of (c) at this level instead of w1")
     sp.add_argument("--format", choices=["smt2", "vnnlib", "all"], default="all")
     sp.add_argument("--dtype", choices=["float32", "float64"], default="float32", help="of the ONNX model")
@@ -347,15 +399,27 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--eps", type=float, default=1e-6)
     sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
     sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
+    sp.add_argument("--form", choices=["shell", "paper"], default="shell", help=FORM_HELP)
+    sp.add_argument("--no-grow", action="store_true",
+                    help="no verified backward reachability: certify the core region only")
+    sp.add_argument("--cells", type=int, help=f"grid cells of the growth, in all (default {Growth().cells})")
+    sp.add_argument("--steps", type=int, help=f"most steps a grown cell may take to reach the region (default {Growth().steps})")
     sp.add_argument("--time-budget", type=float, default=600.0, help="seconds per search (default 600)")
     sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                     help="where boxes are bounded (auto: CUDA when present)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_certify)
 
+    sp = sub.add_parser("member", help="which points lie in a certificate's certified region")
+    sp.add_argument("certificate")
+    sp.add_argument("points", help="POINTS.npy: an array of shape (k, n)")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(run=_cmd_member)
+
     sp = sub.add_parser("check", help="re-validate a certificate independently of the branch and bound")
     sp.add_argument("certificate")
-    sp.add_argument("--depth", type=int, default=6, help="bisections allowed per leaf (default 6)")
+    sp.add_argument("--depth", type=int, default=16, help="bisections allowed per leaf or cell, one coordinate at a time (default 16)")
+    sp.add_argument("--budget", type=int, default=2048, help="sub-boxes allowed per leaf or cell (default 2048)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_check)
 

@@ -257,7 +257,8 @@ def vnnlib(cond: Condition, names: list[str]) -> str:
 README = """# {title}
 
 Exported by `safedoa export` ({system}, model {model}). Each file asks for a counterexample
-of one condition of the neural certificate (paper Section IX-B): `unsat` / `safe` means the
+of one condition of the neural certificate (the Proposition's (a), (b), (c) of paper Section
+IX-B, or (s) of safedoa's shell form): `unsat` / `safe` means the
 condition holds; a `sat` answer names a point to re-check with `safedoa verify`.
 
 | condition | SMT2 (dReal) | VNN-LIB (alpha-beta-CROWN) |
@@ -271,8 +272,8 @@ ONNX model `model.onnx` ({dtype}): input X (1 x {n}) = ({states}); output Y (1 x
 
 Run them:
 
-    dreal --precision 1e-4 --model a.smt2            # and b.smt2, c.smt2
-    python abcrown.py --config abcrown.yaml --vnnlib_path a.vnnlib   # from alpha-beta-CROWN's complete_verifier/
+    dreal --precision 1e-4 --model {first}.smt2            # and each NAME.smt2 above
+    python abcrown.py --config abcrown.yaml --vnnlib_path {first}.vnnlib   # from alpha-beta-CROWN's complete_verifier/
 
 `abcrown.yaml` selects the input-split branch and bound that alpha-beta-CROWN uses for
 low-dimensional inputs. Strict inequalities are written non-strict in VNN-LIB (a point on the
@@ -286,7 +287,7 @@ model:
   onnx_path: model.onnx
   input_shape: [1, {n}]
 specification:
-  vnnlib_path: a.vnnlib
+  vnnlib_path: {first}.vnnlib
 solver:
   bound_prop_method: crown
 bab:
@@ -313,12 +314,12 @@ def export(conditions: dict, out, formats=("smt2", "vnnlib"), title="safedoa exp
         model_ = onnx_model(conds[0].functions, names, conds[0].lo.size, dtype)
         files |= {f"{k}.vnnlib": vnnlib(c, names).encode() for k, c in conditions.items()}
         files["model.onnx"] = model_.SerializeToString()
-        files["abcrown.yaml"] = ABCROWN_YAML.format(n=conds[0].lo.size).encode()
+        files["abcrown.yaml"] = ABCROWN_YAML.format(n=conds[0].lo.size, first=next(iter(conditions))).encode()
     first = next(iter(conds[0].functions.values()))
     rows = "\n".join(f"| {c.name} | `{k}.smt2` | `{k}.vnnlib` |" for k, c in conditions.items())
     outs = "\n".join(f"- Y_{k} = {conds[0].functions[nm].name or nm}" for k, nm in enumerate(names))
     files["README.md"] = README.format(title=title, system=system, model=model, rows=rows, levels=levels,
-                                       dtype=dtype, n=conds[0].lo.size, m=len(names), outputs=outs,
+                                       dtype=dtype, n=conds[0].lo.size, m=len(names), outputs=outs, first=next(iter(conditions)),
                                        states=", ".join(map(str, first.states))).encode()
     written = []
     for name, data in files.items():

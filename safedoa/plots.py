@@ -80,9 +80,11 @@ def slice_doa(system: System, dims=(0, 1), res: int = 201):
     return [A[:, 0], B[0]], sim.in_doa.numpy().reshape(A.shape)
 
 
-def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int = 201, doa=None):
+def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int = 201, doa=None, cells=None):
     """Phase-plane panel of a certificate: obstacles, true safe DOA (black), quadratic ROA
-    {V_P <= c2} (dashed red), neural ROA {W_N <= w2} (blue) and {W_N <= w1} (thin blue)."""
+    {V_P <= c2} (dashed red), neural ROA {W_N <= w2} (blue), {W_N <= w1} (thin blue, paper
+    form only: w1 None skips it) and the certified region with its grown cells (`cells`, a
+    `grow.Cells`; green)."""
     A, B, pts = _mesh(system, dims, res)
     axes = [A[:, 0], B[0]]
     with torch.no_grad():
@@ -91,10 +93,16 @@ def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int
     draw_obstacles(ax, system, dims, res)
     axes_doa, inside = doa if doa is not None else slice_doa(system, dims, res)
     draw_region(ax, axes_doa, inside, label="true safe DOA", fill="0.85", **TRUE_DOA)
+    neural = Wv <= w2 if w2 is not None and np.isfinite(w2) else np.zeros(A.shape, bool)
+    if cells is not None:
+        grown = cells.contains(pts).reshape(A.shape) | neural | (V <= c2)
+        draw_region(ax, axes, grown, label="grown region (verified reachability)", fill="#b7e4b0",
+                    colors="g", linewidths=1.2)
     draw_region(ax, axes, V <= c2, label=f"quadratic ROA ($V_P \\leq {c2:.4g}$)", colors="r", linestyles="--")
-    if w2 is not None and np.isfinite(w2):
-        draw_region(ax, axes, Wv <= w2, label=f"neural ROA ($W_N \\leq {w2:.4g}$)", colors="b", linewidths=1.8)
-        draw_region(ax, axes, Wv <= w1, colors="b", linewidths=0.6, linestyles=":")
+    if neural.any():
+        draw_region(ax, axes, neural, label=f"neural ROA ($W_N \\leq {w2:.4g}$)", colors="b", linewidths=1.8)
+        if w1 is not None:
+            draw_region(ax, axes, Wv <= w1, colors="b", linewidths=0.6, linestyles=":")
     label_axes(ax, system, dims)
     if system.n > 2:
         ax.set_title("slice through the origin", fontsize=9)
@@ -119,21 +127,19 @@ def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 60, level=None):
 def certificate_figure(cert, grid: int = 201):
     """The paper-style figure of a certificate (CERT.json path or dict): W_N surface, and the
     phase plane(s) with obstacles, true safe DOA, quadratic and neural ROAs."""
-    import dataclasses
     import json
     from pathlib import Path
 
     import matplotlib.pyplot as plt
 
     from .network import load_model
-    from .systems import load_system
+    from .region import load_region
 
+    region = load_region(cert)
     if not isinstance(cert, dict):
         cert = json.loads(Path(cert).read_text())
-    system = load_system(cert.get("system_spec", cert["system"]))
-    system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
+    system, P = region.system, region.P
     mlp = load_model(cert["model_file"], system.n)
-    P = np.array(cert["P"])
     w2 = cert["w2"] if cert.get("verified") else None
     planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
     fig = plt.figure(figsize=(5.2 * (len(planes) + 1), 4.6))
@@ -141,6 +147,7 @@ def certificate_figure(cert, grid: int = 201):
     draw_surface(ax, system, mlp, planes[0], level=w2)
     ax.set_title(f"$W_N$ ({system.name})", fontsize=10)
     for i, dims in enumerate(planes):
-        draw_certificate(fig.add_subplot(1, len(planes) + 1, i + 2), system, mlp, P, cert["c2"], cert["w1"], w2, dims, grid)
+        draw_certificate(fig.add_subplot(1, len(planes) + 1, i + 2), system, mlp, P, cert["c2"], cert["w1"], w2, dims,
+                         grid, cells=region.cells)
     fig.tight_layout()
     return fig

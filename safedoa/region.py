@@ -1,0 +1,89 @@
+"""The certified region of a certificate file, as a set: which points it contains.
+
+A certificate (CERT.json) certifies the union of
+- the quadratic ROA {V_P(x) <= c2_quadratic} (Section IX-A);
+- the neural ROA {x in X : W_N(x) <= w2}, when its conditions are verified (shell or paper form);
+- the grown cells, when it has them (`safedoa.grow`).
+
+`Region.contains` evaluates V_P and W_N in plain float64 at the points, so that scripts can run
+their own Monte Carlo checks on any certificate (`safedoa member CERT.json POINTS.npy`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+PARTS = ("quadratic", "neural", "grown cell")
+
+
+@dataclass
+class Region:
+    system: object
+    P: np.ndarray
+    c2: float
+    mlp: object = None
+    w2: float = -math.inf
+    cells: object = None  # grow.Cells
+
+    def parts(self, x) -> dict:
+        """Per part, a mask of the points x (k, n) it contains."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != self.system.n:
+            raise ValueError(f"points must be an array of shape (k, {self.system.n}), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("points must be finite")
+        out = {"quadratic": np.einsum("bi,ij,bj->b", x, self.P, x) <= self.c2}
+        inX = np.all((x >= self.system.lo) & (x <= self.system.hi), 1)
+        if self.mlp is not None and math.isfinite(self.w2):
+            with torch.no_grad():
+                out["neural"] = inX & (self.mlp(torch.from_numpy(x)).numpy() <= self.w2)
+        if self.cells is not None:
+            out["grown cell"] = self.cells.contains(x)
+        return out
+
+    def contains(self, x) -> tuple[np.ndarray, list]:
+        """(mask of the points in the region, the first part containing each, or "")."""
+        parts = self.parts(x)
+        inside = np.zeros(len(np.asarray(x)), bool)
+        which = [""] * len(inside)
+        for name, m in parts.items():
+            for i in np.nonzero(m & ~inside)[0]:
+                which[i] = name
+            inside |= m
+        return inside, which
+
+
+def load_region(cert) -> Region:
+    """The region of a certificate (path or dict); the model and cells files are read from
+    beside it (hashes are `safedoa check`'s business)."""
+    from .grow import Cells
+    from .network import load_model
+    from .systems import load_system
+
+    path = None
+    if not isinstance(cert, dict):
+        path = Path(cert)
+        if not path.is_file():
+            raise FileNotFoundError(f"certificate {path} does not exist")
+        try:
+            cert = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"certificate {path} is not valid JSON ({exc})") from None
+    system = load_system(cert.get("system_spec", cert["system"]))
+    system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
+    mlp = load_model(cert["model_file"], system.n) if cert.get("verified") else None
+    cells = None
+    if "growth" in cert:
+        folder = path.parent if path is not None else Path(".")
+        data = np.load(folder / cert["leaves_file"])
+        g = cert["growth"]
+        cells = Cells(system.lo.copy(), system.hi.copy(), tuple(g["shape"]), data["cells_index"],
+                      data["cells_round"], data["cells_steps"])
+    return Region(system, np.array(cert["P"]), cert["c2_quadratic"], mlp,
+                  cert["w2"] if cert.get("verified") else -math.inf, cells)
