@@ -46,7 +46,7 @@ def main(argv=None):
         mlp = train(system, s, seed=args.seed, out=model, progress=False)
         t = mlp.metadata["times"]
         ev = evaluate(system, mlp, s, grid=GRID[min(system.n, 4)])
-        cert, _ = certify(system, mlp, model_file=str(model), grid=GRID[min(system.n, 4)])
+        cert, _ = certify(system, mlp, model_file=str(model), grid=GRID[min(system.n, 4)], form="paper")
         row = {"system": name, "profile": args.profile, "train_s": t["total_s"], "data_s": t["data_s"],
                "epoch_s": sum(t["epochs_s"]) / len(t["epochs_s"]), "residual_mean": ev["residual_mean"],
                "best_iou": ev["best_iou"], "c1": cert["c1"], "c2_quadratic": cert["c2_quadratic"],

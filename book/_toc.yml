@@ -13,6 +13,9 @@ parts:
       - file: notebooks/06-van-der-pol
       - file: notebooks/07-two-machine
       - file: notebooks/08-power-4d
+  - caption: Beyond the paper
+    chapters:
+      - file: notebooks/11-grown-region
   - caption: Verification
     chapters:
       - file: notebooks/09-verification-times

@@ -28,7 +28,7 @@ condition
 
     (s) x in X, W_N(x) <= w2, V_P(x) >= c2  =>  W_N(f(x)) - W_N(x) <= -eps, g(x) < 1, f(x) in X
 
-makes Omega ∪ E a safe ROA: from Omega \ E, W_N drops by eps a step while the state stays in
+makes Omega ∪ E a safe ROA: from Omega - E, W_N drops by eps a step while the state stays in
 Omega, safe and in X, so it reaches E in finitely many steps. (a) and (c) imply (s), so (s) is
 weaker; it needs no w1, no (b) and never lowers c2, and one level search gives
 w2 = inf{W_N(x) : V_P(x) >= c2, the conclusion of (s) fails at x} (`find_shell_level`).
@@ -337,7 +337,8 @@ def _why_not(lv: NeuralLevels) -> str:
 def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float = 1e-6,
             quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
             tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
-            levels_s: float | None = None, form: str = "shell", grow=None) -> tuple[dict, dict]:
+            levels_s: float | None = None, form: str = "shell", grow=None,
+            quadratic=None) -> tuple[dict, dict]:
     """Quadratic certificate, neural levels of `form` ("shell": (s), ours, the default, whose
     region contains the paper form's; "paper": (a), (b), (c) of the Proposition), a final
     verification at the levels found (whose leaf boxes are returned for `check`), optionally
@@ -346,14 +347,18 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     `budget` applies to each neural search, `quad_budget` (default: `budget`) to the
     quadratic one; `levels_s` bounds the paper form's searches together (`find_levels`'
     time_s); a search stopped by its budget still returns a certified level (its lower
-    bound), only further from the optimum than `tol`.
+    bound), only further from the optimum than `tol`. `quadratic`: a quadratic certificate
+    already computed for `system` (`quadratic.quadratic_certificate`), to certify several
+    forms of one network without repeating it.
 
     Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...}; with
     growth also "cells": (index, round, steps))."""
     from .quadratic import quadratic_certificate
 
     t0 = time.perf_counter()
-    q = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
+    if quadratic is None:
+        quadratic = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
+    q = quadratic
     t_q = time.perf_counter()
     lv = find(system, mlp, q.P, q.c2, q.c1, form=form, eps=eps, tol=tol, budget=budget, progress=progress,
               time_s=levels_s)
@@ -392,6 +397,23 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
                      "growth_s": t_g - t_v, "areas_s": time.perf_counter() - t_g,
                      "total_s": time.perf_counter() - t0}
     return cert, leaves
+
+
+def coverage_table(certs: dict) -> str:
+    """A plain-text table of certificates side by side ({label: cert}): levels and the share
+    of the true safe DOA each region covers (no times: the book compares this output)."""
+    rows = [("", "c2", "w1", "w2", "quadratic", "neural", "certified", "grown cells")]
+    fmt = lambda v: "-" if v is None else f"{v:.4f}"  # noqa: E731
+    for label, c in certs.items():
+        a = c["areas"]
+        w = (c["w1"], c["w2"]) if c["verified"] else (None, None)
+        rows.append((label, fmt(c["c2"]), fmt(w[0]), fmt(w[1]), f"{100 * a['quadratic_coverage']:.1f}%",
+                     f"{100 * a['neural_coverage']:.1f}%" if c["verified"] else "-",
+                     f"{100 * a['certified_coverage']:.1f}%",
+                     str(c["growth"]["grown_cells"]) if "growth" in c else "-"))
+    width = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return "\n".join("  ".join(v.ljust(width[i]) if i == 0 else v.rjust(width[i]) for i, v in enumerate(r))
+                     for r in rows)
 
 
 def write_certificate(cert: dict, leaves: dict, out) -> Path:

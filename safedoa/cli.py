@@ -161,7 +161,10 @@ def _cmd_verify(args) -> int:
 
 
 def _w1(args):
-    """--w1 for the paper form; the shell form has none."""
+    """--w1 for the paper form; the shell form has none. Without --form, --w1 picks the
+    paper form (so commands written before the shell form keep their meaning)."""
+    if args.form is None:
+        args.form = "paper" if args.w1 is not None else "shell"
     if args.form == "paper" and args.w1 is None:
         raise ValueError("--form paper needs --w1 (the shell form, the default, needs only --c2 and --w2)")
     if args.form == "shell" and args.w1 is not None:
@@ -358,7 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=text)
         sp.add_argument("system", help="registered name or path/to/file.py:NAME")
         sp.add_argument("--weights", required=True, help="model file (.npz; its P is used if it has one)")
-        sp.add_argument("--form", choices=["shell", "paper"], default="shell", help=FORM_HELP)
+        sp.add_argument("--form", choices=["shell", "paper"], default=None if name == "verify" else "shell",
+                        help=FORM_HELP + ("; default: paper with --w1, else shell" if name == "verify" else ""))
         if name == "verify":
             sp.add_argument("--c2", type=float, required=True)
             sp.add_argument("--w1", type=float, help="the paper form's inner level (--form paper only)")
@@ -378,7 +382,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("export", help="conditions (a), (b), (c) as SMT2 (dReal) and VNN-LIB + ONNX (alpha-beta-CROWN)")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
     sp.add_argument("--weights", required=True, help="model file (.npz; its P is used if it has one)")
-    sp.add_argument("--form", choices=["shell", "paper"], default="shell", help=FORM_HELP)
+    sp.add_argument("--form", choices=["shell", "paper"], default=None,
+                    help=FORM_HELP + "; default: paper with --w1, else shell")
     sp.add_argument("--c2", type=float, required=True)
     sp.add_argument("--w1", type=float, help="the paper form's inner level (--form paper only)")
     sp.add_argument("--w2", type=float, required=True)

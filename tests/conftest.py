@@ -28,3 +28,14 @@ def reference():
     if not (REFERENCE / "van_der_pol.npz").is_file():
         pytest.skip(f"the authors' networks are not at {REFERENCE}")
     return REFERENCE
+
+
+@pytest.fixture(scope="session")
+def vdp_model(tmp_path_factory):
+    """The quick-profile Van der Pol network (seed 0), trained once per session: (MLP, path)."""
+    from safedoa.systems import load_system
+    from safedoa.train import settings_for, train
+
+    vdp = load_system("van_der_pol")
+    path = tmp_path_factory.mktemp("vdp-model") / "m.npz"
+    return train(vdp, settings_for(vdp, "quick"), seed=0, out=path, progress=False), path

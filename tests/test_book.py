@@ -15,9 +15,9 @@ pytestmark = pytest.mark.skipif(not (HTML / "index.html").is_file(),
                                 reason="the book is not built (make book builds it)")
 
 
-def test_ten_chapters_in_the_toc():
+def test_eleven_chapters_in_the_toc():
     toc = (ROOT / "book" / "_toc.yml").read_text()
-    assert len(CHAPTERS) == 10 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
+    assert len(CHAPTERS) == 11 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
 
 
 @pytest.mark.parametrize("chapter", CHAPTERS)

@@ -166,10 +166,10 @@ def test_authors_4d_network_fails_the_decrease(reference):
 
 
 @pytest.fixture(scope="module")
-def vdp_certificate(tmp_path_factory):
+def vdp_certificate(tmp_path_factory, vdp_model):
     d = tmp_path_factory.mktemp("cert")
-    mlp = train(VDP, settings_for(VDP, "quick"), seed=0, out=d / "m.npz", progress=False)
-    cert, leaves = certify(VDP, mlp, model_file=str(d / "m.npz"), grid=101)
+    mlp, model = vdp_model
+    cert, leaves = certify(VDP, mlp, model_file=str(model), grid=101, form="paper")
     path = write_certificate(cert, leaves, d / "vdp.json")
     return path, cert, mlp
 
@@ -262,7 +262,8 @@ def test_cli_verify_and_levels_on_the_authors_network(reference):
     res = json.loads(out.stdout)
     assert res["conditions"]["a"]["status"] == VERIFIED and res["conditions"]["b"]["status"] == FALSIFIED
     assert len(res["conditions"]["b"]["counterexample"]) == 2 and res["time_s"] > 0
-    out = run("levels", "van_der_pol", "--weights", str(reference / "van_der_pol.npz"), "--c2", str(spec["c2"]), "--json")
+    out = run("levels", "van_der_pol", "--weights", str(reference / "van_der_pol.npz"), "--c2", str(spec["c2"]),
+              "--form", "paper", "--json")
     assert out.returncode == 0, out.stderr
     lv = json.loads(out.stdout)
     assert lv["valid"] and lv["w1"] < lv["w2"] and lv["c2"] <= spec["c2"]

@@ -1,0 +1,93 @@
+"""Benchmark: how much each certificate form certifies, and verified growth from it.
+
+For each system: the quadratic ROA; the neural ROA of the paper's form ((a), (b), (c)) and of
+the shell form ((s)); the region grown from the shell form's certified region by verified
+backward reachability; the share of the true safe DOA each covers (grid of --grid points per
+axis, 2-D; Monte Carlo over the box otherwise), and where the time went. One JSON line per
+system, then a table.
+
+    .venv/bin/python benchmarks/growth.py --profile quick|paper [--systems van_der_pol benchmarks/user_systems.py:mine ...]
+        [--cells N] [--steps M] [--boxes B] [--search-s S]
+
+Models are trained once into --out (or reused from there). Run it alone: two torch processes
+on a 2-core machine slow each other down many times over.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import torch
+
+from safedoa import load_system
+from safedoa.certificate import certify
+from safedoa.grow import Growth
+from safedoa.network import load_model
+from safedoa.quadratic import quadratic_certificate
+from safedoa.train import settings_for, train
+from safedoa.verify import Budget
+
+SYSTEMS = ["van_der_pol", "two_machine", "benchmarks/user_systems.py:mine", "power_4d"]
+CELLS = {"quick": {2: 200_000, 3: 100_000, 4: 100_000}, "paper": {2: 1_000_000, 3: 400_000, 4: 400_000}}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", choices=["quick", "paper"], default="quick")
+    ap.add_argument("--systems", nargs="*", default=SYSTEMS)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cells", type=int, help="grid cells of the growth (default: by profile and dimension)")
+    ap.add_argument("--steps", type=int, default=8, help="most steps of a grown cell (default 8)")
+    ap.add_argument("--boxes", type=int, default=50_000_000, help="boxes per neural level search")
+    ap.add_argument("--search-s", type=float, default=600.0, help="seconds per neural level search (a safety net)")
+    ap.add_argument("--grid", type=int, default=401, help="points per axis for the 2-D coverage (default 401)")
+    ap.add_argument("--out", default="benchmarks/out", help="folder for the models and certificates")
+    args = ap.parse_args(argv)
+    print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+          f"{torch.get_num_threads()} threads, profile {args.profile}")
+    rows = []
+    for spec in args.systems:
+        system = load_system(spec)
+        model = Path(args.out) / f"{system.name}-{args.profile}-{args.seed}.npz"
+        start = time.perf_counter()
+        if model.is_file():
+            mlp = load_model(model, system.n)
+        else:
+            mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model, progress=False)
+        train_s = mlp.metadata.get("wall_time_s", time.perf_counter() - start)
+        budget = Budget(time_s=args.search_s, boxes=args.boxes)
+        grid = args.grid if system.n == 2 else 15
+        q = quadratic_certificate(system)
+        common = dict(model_file=str(model.resolve()), grid=grid, budget=budget, quadratic=q)
+        paper, _ = certify(system, mlp, form="paper", **common)
+        cells = args.cells or CELLS[args.profile][min(system.n, 4)]
+        shell, _ = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps), **common)
+        sa, pa, s = shell["areas"], paper["areas"], shell["levels"]["searches"]["s"]
+        row = {"system": system.name, "n": system.n, "profile": args.profile, "train_s": train_s,
+               "quadratic_s": q.times["total_s"], "c2_quadratic": q.c2,
+               "paper_verified": paper["verified"], "paper_w1": paper["w1"], "paper_w2": paper["w2"],
+               "shell_w2": shell["w2"], "shell_search_stopped": s["budget_spent"], "shell_search_boxes": s["boxes"],
+               "shell_best_counterexample_W": s["upper"],
+               "quadratic_coverage": sa["quadratic_coverage"],
+               "paper_coverage": pa["neural_coverage"] if paper["verified"] else 0.0,
+               "shell_coverage": sa["union_coverage"], "grown_coverage": sa["grown_coverage"],
+               "grown_outside_doa": sa["grown_outside_doa"], "cells": shell["growth"]["shape"],
+               "grown_cells": shell["growth"]["grown_cells"], "rounds": shell["growth"]["rounds"],
+               "paper_levels_s": paper["times"]["levels_s"] + paper["times"]["final_verify_s"],
+               "shell_levels_s": shell["times"]["levels_s"] + shell["times"]["final_verify_s"],
+               "growth_s": shell["times"]["growth_s"]}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    keys = ["quadratic_coverage", "paper_coverage", "shell_coverage", "grown_coverage", "quadratic_s",
+            "paper_levels_s", "shell_levels_s", "growth_s"]
+    print(f"{'system':13s}" + "".join(f"{k:>20s}" for k in keys))
+    for r in rows:
+        print(f"{r['system']:13s}" + "".join(f"{r[k]:20.4g}" for k in keys))
+
+
+if __name__ == "__main__":
+    main()

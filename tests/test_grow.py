@@ -1,0 +1,219 @@
+"""The shell form and verified backward reachability: known answers, Monte Carlo, tampering."""
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from safedoa import System
+from safedoa.certificate import certify, check_levels, find_levels, find_shell_level, write_certificate
+from safedoa.check import check_certificate, sha256
+from safedoa.grow import Core, Growth, grow_region
+from safedoa.quadratic import quadratic_certificate
+from safedoa.region import load_region
+from safedoa.systems import load_system
+from safedoa.verify import VERIFIED
+
+VDP = load_system("van_der_pol")
+
+
+def simulate(system, x, steps=3000, radius=1e-3):
+    """Plain numpy simulation (sympy.lambdify of f and g, nothing of the certificate code):
+    (stays safe at every step, converges to the origin)."""
+    f = sp.lambdify(system.states, list(system.f), "numpy")
+    g = [sp.lambdify(system.states, gj, "numpy") for gj in system.g]
+    x = np.array(x, dtype=float).T.copy()
+    safe = np.ones(x.shape[1], bool)
+    for _ in range(steps):
+        for gj in g:
+            safe &= np.asarray(gj(*x)) < 1
+        x = np.array([np.broadcast_to(v, x.shape[1]) for v in f(*x)], dtype=float)
+        if np.all(np.abs(x) < radius):
+            break
+    return safe, np.all(np.abs(x) < radius, 0)
+
+
+def cubic(obstacle=True, n=2):
+    """x+ = (x + x^3)/2 in each coordinate: safe DOA (-1, 1)^n without the obstacle (each |x_i|
+    decreases inside it, 1 is a fixed point); the obstacle removes its shadow."""
+    xs = sp.symbols(f"x1:{n + 1}")
+    g = [1 + sp.Rational(1, 64) - ((xs[0] - sp.Rational(3, 5)) ** 2 + (xs[1] - sp.Rational(3, 5)) ** 2)] if obstacle else []
+    return System(name="cubic", states=xs, f=[(x + x**3) / 2 for x in xs], domain=[(-1.5, 1.5)] * n, g=g)
+
+
+def quad_core(system):
+    q = quadratic_certificate(system)
+    return q, Core(q.P, q.c2)
+
+
+def test_known_answer_the_grown_region_approaches_the_exact_safe_doa():
+    system = cubic(obstacle=False)
+    q, core = quad_core(system)
+    shares = []
+    for cells in (2500, 40000):
+        region = grow_region(system, core, Growth(cells=cells, steps=8))
+        lo, hi = region.cells.boxes()
+        # every cell lies in the exact safe DOA, the open square (-1, 1)^2
+        assert np.all(lo > -1) and np.all(hi < 1)
+        assert region.fixed_point
+        shares.append(region.cells.volume("all") / 4.0)
+    assert shares[0] < shares[1] and shares[1] > 0.9, shares
+
+
+def test_known_answer_with_an_obstacle_is_safe_by_simulation():
+    system = cubic(obstacle=True)
+    q, core = quad_core(system)
+    region = grow_region(system, core, Growth(cells=40000, steps=8))
+    rng = np.random.default_rng(0)
+    lo, hi = region.cells.boxes()
+    x = lo + (hi - lo) * rng.random(lo.shape)
+    safe, conv = simulate(system, x)
+    assert safe.all() and conv.all()
+    # and the region is large: most of the exact safe DOA (simulated on a grid) is covered
+    a = np.linspace(-1.5, 1.5, 301)
+    grid = np.stack(np.meshgrid(a, a, indexing="ij"), -1).reshape(-1, 2)
+    s, c = simulate(system, grid)
+    truth = s & c
+    inside = region.cells.contains(grid) | (np.einsum("bi,ij,bj->b", grid, q.P, grid) <= q.c2)
+    assert not np.any(inside & ~truth)
+    assert (inside & truth).sum() / truth.sum() > 0.85
+
+
+@pytest.fixture(scope="module")
+def grown(tmp_path_factory, vdp_model):
+    mlp, model = vdp_model
+    d = tmp_path_factory.mktemp("grown")
+    cert, leaves = certify(VDP, mlp, model_file=str(model), grid=101, grow=Growth(cells=100_000, steps=8))
+    return write_certificate(cert, leaves, d / "vdp.json"), cert, mlp
+
+
+def test_shell_form_contains_the_paper_form(vdp_model):
+    """(a) and (c) imply (s): the shell level is at least the paper's w2 at the quadratic c2,
+    and (s) verifies at it."""
+    mlp, _ = vdp_model
+    q = quadratic_certificate(VDP)
+    shell = find_shell_level(VDP, mlp, q.P, q.c2)
+    paper = find_levels(VDP, mlp, q.P, q.c2, q.c1)
+    assert paper.valid and shell.w2 >= paper.w2 - 1e-3
+    res = check_levels(VDP, mlp, q.P, q.c2, None, shell.w2)
+    assert list(res) == ["s"] and res["s"].status == VERIFIED
+
+
+def test_grown_certificate_is_checked_and_grows_the_region(grown):
+    path, cert, _ = grown
+    assert cert["form"] == "shell" and cert["verified"] and cert["w1"] is None
+    a = cert["areas"]
+    assert a["grown_coverage"] > a["union_coverage"] + 0.2 and a["grown_coverage"] > 0.9, a
+    assert a["grown_outside_doa"] == 0
+    assert cert["growth"]["fixed_point"] and cert["growth"]["grown_cells"] > 0
+    report = check_certificate(path)
+    assert report["valid"], report
+    assert report["conditions"]["s"]["ok"] and report["cells"]["ok"]
+
+
+def test_monte_carlo_every_kind_of_cell_is_safe_and_converges(grown):
+    """Points sampled in the core cells and in grown cells of every round and step count,
+    simulated by plain numpy: all stay safe and converge."""
+    path, cert, _ = grown
+    cells = load_region(path).cells
+    rng = np.random.default_rng(1)
+    kinds = sorted(set(zip(cells.round.tolist(), cells.steps.tolist())))
+    assert len(kinds) > 5
+    pts = []
+    for r, j in kinds:
+        idx = cells.index[(cells.round == r) & (cells.steps == j)]
+        lo, hi = cells.boxes(rng.choice(idx, size=min(20, len(idx)), replace=False))
+        pts.append(lo + (hi - lo) * rng.random(lo.shape))
+    safe, conv = simulate(VDP, np.concatenate(pts))
+    assert safe.all() and conv.all()
+
+
+def test_member_cli_agrees_with_simulation(grown, tmp_path):
+    path, _, _ = grown
+    rng = np.random.default_rng(2)
+    x = VDP.lo + (VDP.hi - VDP.lo) * rng.random((400, 2))
+    np.save(tmp_path / "p.npy", x)
+    out = subprocess.run([sys.executable, "-m", "safedoa", "member", str(path), str(tmp_path / "p.npy"), "--json"],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    inside = np.array(res["inside"])
+    assert inside.sum() > 50 and set(res["part"]) >= {"grown cell", "neural"}
+    safe, conv = simulate(VDP, x[inside])
+    assert safe.all() and conv.all()
+    np.save(tmp_path / "bad.npy", np.zeros((3, 3)))
+    bad = subprocess.run([sys.executable, "-m", "safedoa", "member", str(path), str(tmp_path / "bad.npy")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "shape (k, 2)" in bad.stderr
+
+
+def _tampered(path, tmp_path, name, cert_change=None, cells_change=None):
+    cert = json.loads(path.read_text())
+    data = dict(np.load(path.with_name(cert["leaves_file"])))
+    if cells_change:
+        cells_change(data)
+    np.savez(tmp_path / f"{name}.leaves.npz", **data)
+    cert = dict(cert, leaves_file=f"{name}.leaves.npz", leaves_sha256=sha256(tmp_path / f"{name}.leaves.npz"))
+    if cert_change:
+        cert = cert_change(cert)
+    (tmp_path / f"{name}.json").write_text(json.dumps(cert))
+    return check_certificate(tmp_path / f"{name}.json")
+
+
+def test_check_rejects_tampered_cells_and_levels(grown, tmp_path):
+    path, _, _ = grown
+    cert = json.loads(path.read_text())
+    data = np.load(path.with_name(cert["leaves_file"]))
+    index, rounds = data["cells_index"], data["cells_round"]
+    shape = tuple(cert["growth"]["shape"])
+    late = int(np.argmax(rounds))  # a cell of the last round
+    assert rounds[late] >= 3
+
+    def moved(d):  # a grown cell moved to the corner of X, outside the safe DOA
+        free = np.setdiff1d(np.arange(20), d["cells_index"])[0]
+        d["cells_index"] = d["cells_index"].copy()
+        d["cells_index"][late] = free
+
+    def early(d):  # a late cell claims the first round
+        d["cells_round"] = d["cells_round"].copy()
+        d["cells_round"][late] = 1
+
+    for name, kw in (("moved", {"cells_change": moved}), ("early", {"cells_change": early}),
+                     ("enlarged", {"cert_change": lambda c: {**c, "growth": {**c["growth"], "shape": [k // 2 for k in shape]}}}),
+                     ("level", {"cert_change": lambda c: {**c, "w2": c["w2"] + 0.1}})):
+        report = _tampered(path, tmp_path, name, **kw)
+        assert not report["valid"], name
+    assert "not re-proved" in _tampered(path, tmp_path, "early2", cells_change=early)["cells"]["reason"]
+    assert not _tampered(path, tmp_path, "level2", cert_change=lambda c: {**c, "w2": c["w2"] + 0.1})["conditions"]["s"]["ok"]
+
+
+def test_check_scales_to_three_dimensions(tmp_path):
+    """A quick 3-D certificate re-validates with bounded memory, in no more time than certify."""
+    code = tmp_path / "three.py"
+    code.write_text(
+        "import sympy as sp\nfrom safedoa import System\nx, y, z = sp.symbols('x y z')\n"
+        "three = System(name='three', states=[x, y, z], f=[0.8 * x + 0.1 * y, -0.1 * x + 0.8 * y + 0.1 * x**2 * y,"
+        " 0.7 * z + 0.1 * x * y], domain=[(-2, 2)] * 3, g=[1 + 0.09 - ((x - 1)**2 + y**2 + z**2) / 0.09], dt=0.1)\n")
+    spec = f"{code}:three"
+    run = lambda *a: subprocess.run([sys.executable, "-m", "safedoa", *a], capture_output=True, text=True)  # noqa: E731
+    out = run("train", spec, "--out", str(tmp_path / "m.npz"), "--set", "collocation=20000", "--set", "epochs=6",
+              "--set", "data=500", "--set", "refine_rounds=1", "--set", "hidden=16,16")
+    assert out.returncode == 0, out.stderr
+    t = time.perf_counter()
+    out = run("certify", spec, "--model", str(tmp_path / "m.npz"), "--out", str(tmp_path / "c.json"),
+              "--cells", "30000", "--json")
+    t_certify = time.perf_counter() - t
+    assert out.returncode == 0, out.stderr
+    t = time.perf_counter()
+    script = ("import resource, json, sys; from safedoa.check import check_certificate; "
+              f"r = check_certificate({str(tmp_path / 'c.json')!r}); "
+              "print(json.dumps({'valid': r['valid'], 'rss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))")
+    chk = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    t_check = time.perf_counter() - t
+    assert chk.returncode == 0, chk.stderr
+    res = json.loads(chk.stdout)
+    assert res["valid"] and res["rss_kb"] < 2 * 1024 * 1024
+    assert t_check <= t_certify, (t_check, t_certify)
