@@ -3,7 +3,8 @@
 For each system: the quadratic ROA; the neural ROA of the paper's form ((a), (b), (c)) and of
 the shell form ((s)); the region grown from the shell form's certified region by verified
 backward reachability; the share of the true safe DOA each covers (grid of --grid points per
-axis, 2-D; Monte Carlo over the box otherwise), and where the time went. One JSON line per
+axis, 2-D; 15 per axis otherwise), where the time went, and the time `safedoa check` takes
+to re-validate the shell certificate beside the time certify took. One JSON line per
 system, then a table.
 
     .venv/bin/python benchmarks/growth.py --profile quick|paper [--systems van_der_pol benchmarks/user_systems.py:mine ...]
@@ -24,7 +25,8 @@ from pathlib import Path
 import torch
 
 from safedoa import load_system
-from safedoa.certificate import certify
+from safedoa.certificate import certify, write_certificate
+from safedoa.check import check_certificate
 from safedoa.grow import Growth
 from safedoa.network import load_model
 from safedoa.quadratic import quadratic_certificate
@@ -65,7 +67,11 @@ def main(argv=None):
         common = dict(model_file=str(model.resolve()), grid=grid, budget=budget, quadratic=q)
         paper, _ = certify(system, mlp, form="paper", **common)
         cells = args.cells or CELLS[args.profile][min(system.n, 4)]
-        shell, _ = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps), **common)
+        shell, leaves = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps), **common)
+        path = write_certificate(shell, leaves, Path(args.out) / f"{system.name}-{args.profile}-{args.seed}.json")
+        start = time.perf_counter()
+        checked = check_certificate(path)
+        check_s = time.perf_counter() - start
         sa, pa, s = shell["areas"], paper["areas"], shell["levels"]["searches"]["s"]
         row = {"system": system.name, "n": system.n, "profile": args.profile, "train_s": train_s,
                "quadratic_s": q.times["total_s"], "c2_quadratic": q.c2,
@@ -79,11 +85,12 @@ def main(argv=None):
                "grown_cells": shell["growth"]["grown_cells"], "rounds": shell["growth"]["rounds"],
                "paper_levels_s": paper["times"]["levels_s"] + paper["times"]["final_verify_s"],
                "shell_levels_s": shell["times"]["levels_s"] + shell["times"]["final_verify_s"],
-               "growth_s": shell["times"]["growth_s"]}
+               "growth_s": shell["times"]["growth_s"], "certify_s": shell["times"]["total_s"],
+               "check_valid": checked["valid"], "check_s": check_s}
         rows.append(row)
         print(json.dumps(row), flush=True)
     keys = ["quadratic_coverage", "paper_coverage", "shell_coverage", "grown_coverage", "quadratic_s",
-            "paper_levels_s", "shell_levels_s", "growth_s"]
+            "paper_levels_s", "shell_levels_s", "growth_s", "certify_s", "check_s"]
     print(f"{'system':13s}" + "".join(f"{k:>20s}" for k in keys))
     for r in rows:
         print(f"{r['system']:13s}" + "".join(f"{r[k]:20.4g}" for k in keys))

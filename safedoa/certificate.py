@@ -220,23 +220,29 @@ def _level(method, cond, fn, lo, hi, rel, ab, budget, progress):
 @dataclass
 class ShellLevel:
     """The shell form's level: (s) holds at c2 (the quadratic certificate's) and w2, so
-    {x in X : W_N <= w2} ∪ {V_P <= c2} is a safe ROA. Always valid: a w2 below min W_N
-    leaves Omega empty and the region is E."""
+    {x in X : W_N <= w2} ∪ {V_P <= c2} is a safe ROA. Any w2 the search certifies is sound,
+    but one at or below W_N(0) (a search stopped by its budget far below the optimum) leaves
+    the origin out of Omega and adds next to nothing to E: `valid` is then False, and the
+    certificate is E alone (with the reason why)."""
 
     c2: float
     w2: float
     eps: float
     search: object  # LevelResult
     time_s: float = 0.0
+    W0: float = 0.0  # W_N(0)
     w1 = None
-    valid = True
+
+    @property
+    def valid(self) -> bool:
+        return self.w2 > self.W0
 
     @property
     def searches(self) -> dict:
         return {"s": self.search}
 
     def summary(self) -> dict:
-        return {"c2": self.c2, "w2": self.w2, "eps": self.eps, "valid": True, "time_s": self.time_s,
+        return {"c2": self.c2, "w2": self.w2, "eps": self.eps, "valid": self.valid, "W0": self.W0, "time_s": self.time_s,
                 "searches": {"s": self.search.summary()}}
 
 
@@ -249,7 +255,7 @@ def find_shell_level(system: System, mlp: MLP, P: np.ndarray, c2: float, eps: fl
     t0 = time.perf_counter()
     cond = condition_s(system, functions(system, mlp, P, crown), c2, eps=eps)
     r = _level(method, cond, "W", 0.0, _top(system, mlp), 0.0, tol, budget, progress)
-    return ShellLevel(c2, r.lower, eps, r, time.perf_counter() - t0)
+    return ShellLevel(c2, r.lower, eps, r, time.perf_counter() - t0, mlp.point(np.zeros(system.n)))
 
 
 def find(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 0.0, form: str = "shell",
@@ -315,8 +321,15 @@ def conclusion_c(system: System, mlp: MLP, x) -> dict:
             "f_in_X": bool(np.all((fx >= system.lo) & (fx <= system.hi)))}
 
 
-def _why_not(lv: NeuralLevels) -> str:
+def _why_not(lv) -> str:
     """Why no neural levels were certified, in words."""
+    if isinstance(lv, ShellLevel):
+        s = lv.search
+        stop = (f"stopped at its budget ({s.stats.total_s:.0f} s, {s.stats.boxes} boxes)" if s.budget_spent
+                else "ended")
+        return (f"the search for w2 (condition (s)) {stop} with w2 = {lv.w2:.6g} certified, not above "
+                f"W_N(0) = {lv.W0:.6g} (best counterexample at W_N = {s.upper:.6g}); only the quadratic ROA "
+                "is certified" + (" (a larger budget may help)" if s.budget_spent else ""))
     a = lv.searches.get("a")
     if a is not None and a.budget_spent and a.gap > 0.1 * max(abs(a.upper), 1e-3):
         return (f"the search for w1 (condition (a)) stopped at its budget ({a.stats.total_s:.0f} s, "

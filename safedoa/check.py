@@ -4,7 +4,7 @@ Nothing here uses `safedoa.bounds`, `safedoa.netbounds`, `safedoa.symbolic`, `sa
 or `safedoa.grow`: the conditions ((a), (b), (c) of Section IX-B, or (s) of the shell form)
 are rebuilt from the recorded levels, and every leaf box recorded by the branch and bound is
 re-proved with a separately written numpy interval arithmetic (lower/upper arrays, every
-operation rounded outward by `np.nextafter`, elementary functions by 4 ulps), by the natural
+operation rounded outward by at least one ulp (`_dn`, `_up`), elementary functions by 4), by the natural
 extension intersected with a mean-value form (interval gradients by the chain rule). A leaf
 the bounds cannot decide is bisected along one coordinate at a time (its widest side), up to
 `depth` times and `budget` sub-boxes per leaf (`prove`), so that memory and time stay bounded
@@ -27,16 +27,21 @@ import sympy as sp
 _INF = np.inf
 
 
+_EPS, _TINY = 2.0**-52, 5e-324  # |a| 2^-52 >= one ulp of a; the smallest subnormal
+
+
 def _dn(a, k=1):
-    for _ in range(k):
-        a = np.nextafter(a, -_INF)
-    return a
+    """a - k (|a| 2^-52 + 2^-1074): |a| 2^-52 is at least one ulp of a, and the rounding of
+    the difference moves it by at most one ulp of a (half the spacing, which at most doubles
+    across a power of two), so the result lies below a by more than half an ulp for k = 1
+    (covering one correctly rounded operation) and by at least k - 1 ulps. (-inf stays;
+    NaN stays NaN, which never proves anything.)"""
+    return a - k * (np.abs(a) * _EPS + _TINY)
 
 
 def _up(a, k=1):
-    for _ in range(k):
-        a = np.nextafter(a, _INF)
-    return a
+    """At least k ulps above a (see `_dn`)."""
+    return a + k * (np.abs(a) * _EPS + _TINY)
 
 
 @dataclass
@@ -62,7 +67,7 @@ class I:
 
     def __mul__(self, o):
         p = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
-        p = np.nan_to_num(p, nan=0.0)
+        p = np.where(np.isnan(p), 0.0, p)  # 0 * inf: the product of 0 and any real is 0
         return I(_dn(p.min(0)), _up(p.max(0)))
 
     def power(self, k: int):
@@ -92,7 +97,7 @@ class I:
 
     def mono(self, fn):
         with np.errstate(invalid="ignore"):
-            return I(_dn(fn(self.lo), 4), _up(fn(self.hi), 4))
+            return I(_dn(fn(self.lo), 5), _up(fn(self.hi), 5))  # 4 ulps at least
 
     def sincos(self, shift):
         # sin(x + shift); extrema at pi/2 + 2 k pi (max) and -pi/2 + 2 k pi (min)
@@ -103,8 +108,8 @@ class I:
         kmax = np.ceil((lo - np.pi / 2) / (2 * np.pi))
         kmin = np.ceil((lo + np.pi / 2) / (2 * np.pi))
         wide = hi - lo >= 2 * np.pi
-        mx = np.where(wide | (np.pi / 2 + 2 * np.pi * kmax <= hi), 1.0, _up(mx, 4))
-        mn = np.where(wide | (-np.pi / 2 + 2 * np.pi * kmin <= hi), -1.0, _dn(mn, 4))
+        mx = np.where(wide | (np.pi / 2 + 2 * np.pi * kmax <= hi), 1.0, _up(mx, 5))
+        mn = np.where(wide | (-np.pi / 2 + 2 * np.pi * kmin <= hi), -1.0, _dn(mn, 5))
         return I(np.maximum(mn, -1), np.minimum(mx, 1))
 
 
@@ -167,7 +172,7 @@ def net_bounds(weights, biases, x: I):
         t = z.mono(np.tanh)
         far = np.maximum(np.abs(z.lo), np.abs(z.hi))
         near = np.where((z.lo < 0) & (z.hi > 0), 0.0, np.minimum(np.abs(z.lo), np.abs(z.hi)))
-        slopes.append(I(np.maximum(_dn(1 - _up(np.tanh(far), 4) ** 2, 4), 0), np.minimum(_up(1 - _dn(np.tanh(near), 4) ** 2, 4), 1)))
+        slopes.append(I(np.maximum(_dn(1 - _up(np.tanh(far), 5) ** 2, 5), 0), np.minimum(_up(1 - _dn(np.tanh(near), 5) ** 2, 5), 1)))
         h = t
     value = I(z.lo[:, 0], z.hi[:, 0])
     g = I(np.broadcast_to(weights[-1][0], slopes[-1].lo.shape).copy(), np.broadcast_to(weights[-1][0], slopes[-1].lo.shape).copy())
@@ -313,17 +318,21 @@ def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = 4096):
 def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 16, budget: int = 2048):
     """Re-prove "premise impossible or conclusion holds" on every box; returns the index
     of the first leaf that could not be re-proved, or None."""
+    cost = lambda lim: {"W": 1, "dW": 2}.get(lim[0], 0)  # noqa: E731  symbolic functions first
+    premise, conclusion = sorted(premise, key=cost), sorted(conclusion, key=cost)
+
     def test(blo, bhi):
-        cache = {}
-        get = lambda name: cache.setdefault(name, checker.bounds(name, blo, bhi))  # noqa: E731
+        """Each function is bounded only on the boxes still undecided when its turn comes."""
         ok = np.zeros(len(blo), bool)
         for name, a, b, strict in premise:
-            ok |= _impossible(get(name), a, b, strict)
-        if not ok.all():
-            hold = np.ones(len(blo), bool)
-            for name, a, b, strict in conclusion:
-                hold &= _holds(get(name), a, b, strict)
-            ok |= hold
+            idx = np.nonzero(~ok)[0]
+            if len(idx):
+                ok[idx] = _impossible(checker.bounds(name, blo[idx], bhi[idx]), a, b, strict)
+        idx = np.nonzero(~ok)[0]
+        for name, a, b, strict in conclusion:
+            if len(idx):
+                idx = idx[_holds(checker.bounds(name, blo[idx], bhi[idx]), a, b, strict)]
+        ok[idx] = True
         return ok
 
     return prove(test, lo, hi, depth, budget)
@@ -341,8 +350,9 @@ def _stack(v: list) -> tuple:
 
 class Reach:
     """Own enclosures of f^j over boxes: the natural extension of each step intersected with
-    the mean-value form of f^j, f^j(c) + J_j (B - c), J_j the interval product of the
-    Jacobian enclosures along the step enclosures."""
+    the mean-value form of that step about the centre of its box, and with the mean-value
+    form of f^j, f^j(c) + J_j (B - c), J_j the interval product of the Jacobian enclosures
+    along the step enclosures."""
 
     def __init__(self, checker: Checker):
         self.c = checker
@@ -368,7 +378,11 @@ class Reach:
             D = [[_eval(e, env, shape) for e in row] for row in self.c.Df]
             J = [[_dot([D[i][k] for k in range(n)], [J[k][q] for k in range(n)]) for q in range(n)] for i in range(n)]
             C = [_eval(fi, {s: C[i] for i, s in enumerate(self.c.states)}, shape) for fi in self.c.f]
-            X = [_meet(F[i], C[i] + _dot(J[i], r)) for i in range(n)]
+            # one step's mean-value form about the centre m of X: f(m) + [Df](X) (X - m)
+            m = [I((v.lo + v.hi) / 2, (v.lo + v.hi) / 2) for v in X]
+            Fm = [_eval(fi, {s: m[i] for i, s in enumerate(self.c.states)}, shape) for fi in self.c.f]
+            dm = [I(_dn(v.lo - w.lo), _up(v.hi - w.lo)) for v, w in zip(X, m)]
+            X = [_meet(_meet(F[i], C[i] + _dot(J[i], r)), Fm[i] + _dot(D[i], dm)) for i in range(n)]
             if j < steps:
                 safe &= self.safe(*_stack(X))
         return _stack(X), safe

@@ -114,6 +114,9 @@ def _cmd_train(args) -> int:
         settings = settings.replace(device=args.device)
     mlp = train(system, settings, seed=args.seed, out=args.out, resume=args.resume, progress=True)
     h = mlp.metadata["history"][-1]
+    m = mlp.metadata
+    print(f"{system.name}: alpha(x) = {m['alpha']:.6g} |x|^2 (mu = {m['mu']:.6g}, alpha_scale = {m['alpha_scale']:.6g}, "
+          f"{'chosen from the data' if m['alpha_scale_auto'] else 'as set'})")
     print(f"{system.name}: wrote {args.out} ({'x'.join(map(str, mlp.hidden))} tanh, "
           f"{settings.epochs} epochs + {settings.refine_rounds} refinement rounds, {mlp.metadata['wall_time_s']:.1f} s; "
           f"last epoch loss {h['loss']:.3e}, residual {h['residual']:.3e}, data {h['data']:.3e})")
@@ -133,7 +136,8 @@ def _cmd_evaluate(args) -> int:
         print(json.dumps(result))
     else:
         print(f"{system.name}: Zubov residual mean {result['residual_mean']:.3e}, max {result['residual_max']:.3e}; "
-              f"data RMSE {result['data_rmse']:.3e}; best IoU {result['best_iou']:.4f} at level {result['best_level']:.3f}")
+              f"data RMSE {result['data_rmse']:.3e}; best IoU {result['best_iou']:.4f} at level {result['best_level']:.3f}; "
+              f"W_N(0) = {result['W0']:.3e}; alpha(x) = {result['alpha']:.6g} |x|^2")
         for lv, v in result["iou"].items():
             print(f"  IoU({{W_N < {lv}}}, true safe DOA) = {v:.4f}")
     return 0
@@ -270,6 +274,9 @@ def _cmd_check(args) -> int:
               + (f" ({report['reason']})" if "reason" in report else ""))
         for k, r in report["conditions"].items():
             print(f"  ({k}) {'ok' if r['ok'] else 'FAILS'}: {r['leaves']} leaves" + (f"; {r['reason']}" if "reason" in r else ""))
+        if "cells" in report:
+            r = report["cells"]
+            print(f"  grown cells {'ok' if r['ok'] else 'FAIL'}: {r['cells']} cells" + (f"; {r['reason']}" if "reason" in r else ""))
     return 0 if report["valid"] else 1
 
 

@@ -42,13 +42,17 @@ from .systems import System
 class Growth:
     """Settings of the growth: `cells` grid cells in all (split over the axes in proportion
     to the sides of X), or `shape` cells per axis; `steps` m, the most steps a cell may take
-    to reach the region; at most `rounds` rounds; `batch` cells bounded at a time."""
+    to reach the region; at most `rounds` rounds; `batch` cells bounded at a time; `pad`, the
+    explicit margin: every enclosure is widened by pad times the side of X before it is
+    tested, so that an independent checker whose rounding differs by ulps (an enclosure
+    ending exactly on a cell's face, say) still finds it inside the same cells."""
 
     cells: int = 400_000
     steps: int = 8
     rounds: int = 200
     batch: int = 32768
     shape: tuple | None = None
+    pad: float = 1e-12  # enclosures widened by pad * (side of X): a margin over the rounding of other checkers
 
     def grid(self, system: System) -> tuple:
         if self.shape is not None:
@@ -154,6 +158,7 @@ class GrownRegion:
     def summary(self) -> dict:
         c = self.cells
         return {"shape": list(c.shape), "lo": c.lo.tolist(), "hi": c.hi.tolist(), "steps": self.settings.steps,
+                "pad": self.settings.pad,
                 "core_cells": int((c.round == 0).sum()), "grown_cells": c.grown(),
                 "grown_volume": c.volume("grown"), "rounds": self.rounds, "added_per_round": self.per_round,
                 "fixed_point": self.fixed_point, "stop": self.stop, "times": self.times}
@@ -325,6 +330,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
     if core.mlp is not None and math.isfinite(core.w2):
         W = NetworkFunction(core.mlp, "W", system.states, crown=False, name="W_N(x)")
     m, B = settings.steps, settings.batch
+    pad = settings.pad * torch.from_numpy(system.hi - system.lo)
     round_of = torch.full((grid.size,), -1, dtype=torch.int32)  # -1: not in the region
     steps_of = torch.zeros(grid.size, dtype=torch.int16)
     # ranges[j] of the cells still candidates: int16 where the grid allows (memory)
@@ -343,6 +349,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
         r1 = torch.zeros_like(r0)
         ok = torch.zeros((flat.shape[0], m), dtype=torch.bool)
         for j, L, U, safe in reach.enclosures(lo, hi, m):
+            L, U = L - pad, U + pad
             i0, i1, inX = grid.ranges(L, U)
             good = safe & inX
             direct = good & (best == 0) & _in_core(core, V, W, L, U)

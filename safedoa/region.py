@@ -80,6 +80,9 @@ def load_region(cert) -> Region:
     mlp = load_model(cert["model_file"], system.n) if cert.get("verified") else None
     cells = None
     if "growth" in cert:
+        if "leaves_file" not in cert:
+            raise ValueError("the certificate's grown cells are in its .leaves.npz: pass the path of the "
+                             "certificate that write_certificate wrote, not the dict certify returned")
         folder = path.parent if path is not None else Path(".")
         data = np.load(folder / cert["leaves_file"])
         g = cert["growth"]

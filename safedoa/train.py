@@ -51,8 +51,12 @@ from .values import CONVERGED, ValueFunctions
 
 @dataclass(frozen=True)
 class Settings:
-    """Training settings (Section VIII). `alpha_scale` 1.0 with mu = 40 / c_max is what the
-    paper authors' training code uses (alpha = mu |x|^2); the paper's text writes dt |x|^2.
+    """Training settings (Section VIII). alpha(x) = mu * alpha_scale |x|^2 with mu = 40 / c_max.
+    `alpha_scale` 1.0 is what the paper authors' training code uses (alpha = mu |x|^2; the
+    paper's text writes dt |x|^2), and `settings_for` keeps it for the paper's systems.
+    "auto" (the default for every other system) chooses it from simulated data
+    (`auto_alpha_scale`): any positive definite alpha gives a Zubov equation with the same
+    DOA, and a scale that spreads W_hat over [0, 1] is one a small tanh network can fit.
 
     Three additions to the paper's training are on by default, because they make the trained
     W_N certifiable far more often and on a larger region (condition (c) fails on tiny positive
@@ -69,7 +73,7 @@ class Settings:
     batch: int = 32
     lambda_d: float = 1.0
     c_max: float = 2000.0
-    alpha_scale: float = 1.0
+    alpha_scale: float | str = "auto"
     data_max_steps: int = 5000
     decrease_weight: float = 0.01
     focus: float = 0.3
@@ -95,7 +99,9 @@ class Settings:
                   "refine_level": 0 < self.refine_level <= 1, "refine_max": self.refine_max >= 0,
                   "refine_copies": self.refine_copies > 0, "refine_jitter": self.refine_jitter >= 0,
                   "refine_weight": self.refine_weight >= 0, "refine_lr": self.refine_lr > 0,
-                  "c_max": self.c_max > 0, "alpha_scale": self.alpha_scale > 0,
+                  "c_max": self.c_max > 0,
+                  "alpha_scale": self.alpha_scale == "auto" or (isinstance(self.alpha_scale, (int, float))
+                                                                and self.alpha_scale > 0),
                   "data_max_steps": self.data_max_steps > 0,
                   "hidden": len(self.hidden) > 0 and all(h > 0 for h in self.hidden),
                   "dtype": self.dtype in ("float32", "float64")}
@@ -146,15 +152,47 @@ PROFILES = {
 }
 
 
+PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the paper's systems
+
+
 def settings_for(system: System, profile: str = "quick") -> Settings:
+    """The profile's settings for `system`: the paper's scale of alpha for the paper's three
+    systems (so that their reproduction is unchanged), the automatic one for any other."""
+    from .systems import REGISTRY
+
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
     table = PROFILES[profile]
-    return table[2] if system.n <= 2 else table[4]
+    s = table[2] if system.n <= 2 else table[4]
+    return s.replace(alpha_scale=PAPER_SCALE) if system.name in REGISTRY else s
+
+
+def auto_alpha_scale(system: System, s: Settings, seed: int = 0, points: int = 2000) -> float:
+    """The alpha_scale a with which the median of W_hat over sampled points whose trajectories
+    converge safely is 1/2. V is linear in alpha, so a = ln 2 / median(V_1), V_1 the value at
+    alpha_scale 1. The points (min(`points`, data), at least 200) are drawn uniformly in X from
+    a generator of their own, so the rest of training draws the same random numbers."""
+    gen = torch.Generator().manual_seed(10_007 * seed + 1)
+    k = max(200, min(points, s.data))
+    lo, hi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
+    z = lo + (hi - lo) * torch.rand(k, system.n, generator=gen, dtype=torch.float64)
+    sim = ValueFunctions(system, alpha_scale=1.0, mu=s.mu, max_steps=s.data_max_steps).simulate(z)
+    V = sim.V[(sim.outcome == CONVERGED) & (sim.V > 0)]
+    if V.numel() == 0:
+        raise ValueError(f"{system.name}: none of {k} sampled trajectories converges safely in {s.data_max_steps} "
+                         "steps, so no scale of alpha can be chosen from them; set alpha_scale (--set alpha_scale=...)")
+    return float(np.log(2.0) / torch.median(V))
+
+
+def resolve(system: System, s: Settings, seed: int = 0) -> Settings:
+    """The settings with an "auto" alpha_scale replaced by `auto_alpha_scale`'s choice."""
+    return s.replace(alpha_scale=auto_alpha_scale(system, s, seed)) if s.alpha_scale == "auto" else s
 
 
 def value_functions(system: System, s: Settings) -> ValueFunctions:
     """The scaled value functions the network learns (alpha = mu * alpha_scale |x|^2)."""
+    if s.alpha_scale == "auto":
+        raise ValueError("alpha_scale 'auto' is chosen when training starts (train.resolve)")
     return ValueFunctions(system, alpha_scale=s.alpha_scale, mu=s.mu, max_steps=s.data_max_steps)
 
 
@@ -274,7 +312,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     run ends with the same weights as an uninterrupted one. `callback(epoch, history)` is
     called after each epoch's checkpoint (for logging or stopping; an exception from it
     stops training as Ctrl-C does, leaving the checkpoint)."""
-    s = settings
+    s = resolve(system, settings, seed)
     device = torch.device(s.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError("device 'cuda' was asked for but CUDA is not available")
@@ -343,7 +381,8 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     bar.close()
     times["total_s"] = data.time_s + sum(times["epochs_s"])  # epochs of a resumed run included
     meta = {"system": system.name, "settings": dataclasses.asdict(s), "seed": seed, "history": history,
-            "wall_time_s": times["total_s"], "times": times, "mu": s.mu,
+            "wall_time_s": times["total_s"], "times": times, "mu": s.mu, "alpha_scale": s.alpha_scale,
+            "alpha_scale_auto": settings.alpha_scale == "auto", "alpha": s.mu * s.alpha_scale,
             "versions": {"safedoa": _version(), "torch": torch.__version__, "numpy": np.__version__,
                          "python": platform.python_version()},
             "machine": f"{platform.machine()} {os.cpu_count()} cpus, torch threads {torch.get_num_threads()}"}
@@ -373,11 +412,15 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 def evaluate(system: System, mlp: MLP, settings: Settings | None = None, grid: int = 201,
              doa=None, progress: bool = False) -> dict:
     """Zubov residual (mean |r|, max |r|) on a grid over X, the error against the simulated
-    targets W_hat there, and the IoU of {W_N < level} with the true safe DOA for `LEVELS`
-    and for the best level. `doa` (a `values.GridDOA` on the same grid) saves simulating."""
+    targets W_hat there, the IoU of {W_N < level} with the true safe DOA for `LEVELS` and for
+    the best level, and W_N(0). The scale of alpha is the model's (its recorded settings)
+    unless `settings` sets one. `doa` (a `values.GridDOA` on the same grid) saves simulating."""
     from .values import grid_axes, grid_points, safe_doa_grid
 
-    s = settings or Settings.of(mlp.metadata.get("settings")) or settings_for(system)
+    recorded = Settings.of(mlp.metadata.get("settings"))  # the scale of alpha the model was trained with
+    if settings is None or settings.alpha_scale == "auto":
+        settings = recorded or settings or settings_for(system)
+    s = resolve(system, settings, mlp.metadata.get("seed", 0))
     t0 = time.perf_counter()
     x = torch.from_numpy(grid_points(grid_axes(system, grid)))
     vf = value_functions(system, s)
@@ -396,6 +439,7 @@ def evaluate(system: System, mlp: MLP, settings: Settings | None = None, grid: i
     return {"system": system.name, "grid": grid, "residual_mean": float(r.mean()), "residual_max": float(r.max()),
             "data_rmse": float(np.sqrt(np.mean((w - w_hat) ** 2))), "data_max": float(np.max(np.abs(w - w_hat))),
             "iou": ious, "best_level": float(sweep[k]), "best_iou": float(scores[k]),
+            "W0": float(mlp.point(np.zeros(system.n))), "alpha": s.mu * s.alpha_scale,
             "true_doa_area": doa.area, "time_s": time.perf_counter() - t0}
 
 

@@ -11,7 +11,7 @@ from safedoa.values import ValueFunctions, safe_doa_grid
 
 VDP = load_system("van_der_pol")
 TINY = Settings(hidden=(8, 8), collocation=512, data=64, epochs=3, batch=64, refine_rounds=2, refine_sample=4000,
-                refine_copies=3)
+                refine_copies=3, alpha_scale=1.0)
 
 
 def test_losses_match_a_direct_evaluation():

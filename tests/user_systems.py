@@ -1,0 +1,19 @@
+"""User systems of our own, none from the paper, for tests/test_user_systems.py (and
+`safedoa ... tests/user_systems.py:NAME` from the command line)."""
+import sympy as sp
+from safedoa import System
+
+x, y, z = sp.symbols("x y z")
+r2 = x**2 + y**2
+c, s = sp.cos(sp.Rational(1, 2)), sp.sin(sp.Rational(1, 2))
+# a map with no time step: |f(x)| = |x| (1 + |x|^2) / 2, turned by 0.5 rad; safe DOA the unit disc minus an obstacle's shadow
+fast = System(name="fast_map", states=[x, y], f=[(1 + r2) / 2 * (c * x - s * y), (1 + r2) / 2 * (s * x + c * y)],
+              domain=[(-1.5, 1.5)] * 2, g=[1 + sp.Rational(3, 20) - ((x - sp.Rational(1, 2))**2 + (y - sp.Rational(3, 10))**2) / sp.Rational(3, 20)])
+# a slowly sampled softening Duffing oscillator (saddles at x = +-1), Euler step 0.02
+dt = sp.Rational(1, 50)
+slow = System(name="slow_duffing", states=[x, y], f=[x + dt * y, y + dt * (-x - y / 2 + x**3)],
+              domain=[(-2, 2)] * 2, g=[1 + sp.Rational(1, 10) - ((x - sp.Rational(2, 5))**2 + (y - sp.Rational(2, 5))**2) / sp.Rational(1, 10)], dt=0.02)
+# a 3-D map: each coordinate (x + x^3) / 2, coupled by a small rotation in (x, y); a ball obstacle
+three = System(name="three_map", states=[x, y, z],
+               f=[(x + x**3) / 2 + y / 10, (y + y**3) / 2 - x / 10, (z + z**3) / 2],
+               domain=[(-1.5, 1.5)] * 3, g=[1 + sp.Rational(1, 5) - ((x - sp.Rational(1, 2))**2 + y**2 + (z - sp.Rational(1, 2))**2) / sp.Rational(1, 5)])
