@@ -34,7 +34,7 @@ from safedoa.train import settings_for, train
 from safedoa.verify import Budget
 
 SYSTEMS = ["van_der_pol", "two_machine", "benchmarks/user_systems.py:mine", "power_4d"]
-CELLS = {"quick": {2: 200_000, 3: 100_000, 4: 100_000}, "paper": {2: 1_000_000, 3: 400_000, 4: 400_000}}
+CELLS = {"quick": {2: 400_000, 3: 100_000, 4: 100_000}, "paper": {2: 1_000_000, 3: 400_000, 4: 400_000}}
 
 
 def main(argv=None):
@@ -68,6 +68,7 @@ def main(argv=None):
         paper, _ = certify(system, mlp, form="paper", **common)
         cells = args.cells or CELLS[args.profile][min(system.n, 4)]
         shell, leaves = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps), **common)
+        shell["system_spec"] = spec
         path = write_certificate(shell, leaves, Path(args.out) / f"{system.name}-{args.profile}-{args.seed}.json")
         start = time.perf_counter()
         checked = check_certificate(path)
