@@ -55,8 +55,13 @@ def test_known_answer_the_grown_region_approaches_the_exact_safe_doa():
     for cells in (2500, 40000):
         region = grow_region(system, core, Growth(cells=cells, steps=8))
         lo, hi = region.cells.boxes()
-        # every cell lies in the exact safe DOA, the open square (-1, 1)^2
+        # every cell lies in the exact safe DOA, the open square (-1, 1)^2 ...
         assert np.all(lo > -1) and np.all(hi < 1)
+        # ... and every grid cell that does, joins: the largest union of cells inside it
+        from safedoa.grow import grid_edges
+        e = grid_edges(-1.5, 1.5, region.cells.shape[0])
+        inside = int(np.sum((e[:-1] > -1) & (e[1:] < 1)))
+        assert len(region.cells.index) == inside**2
         assert region.fixed_point
         shares.append(region.cells.volume("all") / 4.0)
     assert shares[0] < shares[1] and shares[1] > 0.9, shares
