@@ -127,19 +127,12 @@ def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 60, level=None):
 def certificate_figure(cert, grid: int = 201):
     """The paper-style figure of a certificate (CERT.json path or dict): W_N surface, and the
     phase plane(s) with obstacles, true safe DOA, quadratic and neural ROAs."""
-    import json
-    from pathlib import Path
-
     import matplotlib.pyplot as plt
 
-    from .network import load_model
     from .region import load_region
 
     region = load_region(cert)
-    if not isinstance(cert, dict):
-        cert = json.loads(Path(cert).read_text())
-    system, P = region.system, region.P
-    mlp = load_model(cert["model_file"], system.n)
+    cert, system, P, mlp = region.cert, region.system, region.P, region.mlp
     w2 = cert["w2"] if cert.get("verified") else None
     planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
     fig = plt.figure(figsize=(5.2 * (len(planes) + 1), 4.6))

@@ -30,6 +30,7 @@ class Region:
     mlp: object = None
     w2: float = -math.inf
     cells: object = None  # grow.Cells
+    cert: dict | None = None  # the certificate it was loaded from
 
     def parts(self, x) -> dict:
         """Per part, a mask of the points x (k, n) it contains."""
@@ -61,7 +62,8 @@ class Region:
 
 def load_region(cert) -> Region:
     """The region of a certificate (path or dict); the model and cells files are read from
-    beside it (hashes are `safedoa check`'s business)."""
+    beside it (hashes are `safedoa check`'s business). The network is loaded in any case (a
+    figure draws it); it bounds the region only when the certificate is verified."""
     from .grow import Cells
     from .network import load_model
     from .systems import load_system
@@ -77,7 +79,7 @@ def load_region(cert) -> Region:
             raise ValueError(f"certificate {path} is not valid JSON ({exc})") from None
     system = load_system(cert.get("system_spec", cert["system"]))
     system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
-    mlp = load_model(cert["model_file"], system.n) if cert.get("verified") else None
+    mlp = load_model(cert["model_file"], system.n)
     cells = None
     if "growth" in cert:
         if "leaves_file" not in cert:
@@ -89,4 +91,4 @@ def load_region(cert) -> Region:
         cells = Cells(system.lo.copy(), system.hi.copy(), tuple(g["shape"]), data["cells_index"],
                       data["cells_round"], data["cells_steps"])
     return Region(system, np.array(cert["P"]), cert["c2_quadratic"], mlp,
-                  cert["w2"] if cert.get("verified") else -math.inf, cells)
+                  cert["w2"] if cert.get("verified") else -math.inf, cells, cert)
