@@ -307,6 +307,15 @@ def _cmd_export(args) -> int:
                    system=system.name, model=args.weights, levels=levels, dtype=args.dtype)
     for f in files:
         print(f)
+    if args.dtype == "float32" and "vnnlib" in formats:
+        from .export import float32_margins
+
+        for k, m in float32_margins(conds).items():
+            if not m["float32_error"] < m["margin"]:
+                print(f"warning: {k}: the float32 rounding error of {m['function']} "
+                      f"({m['float32_error']:.2g}, at {m['points']} sampled points) is not below the "
+                      f"condition's smallest sampled margin ({m['margin']:.2g}); a float32 verdict proves "
+                      "little there: export in float64 (the default)", file=sys.stderr)
     return 0
 
 
@@ -397,7 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--eps", type=float, default=1e-6, help="(c), (s): W_N(f(x)) - W_N(x) <= -eps; 0: strict < 0")
     sp.add_argument("--shell-from", type=float, help="start the shell of (c) at this level instead of w1")
     sp.add_argument("--format", choices=["smt2", "vnnlib", "all"], default="all")
-    sp.add_argument("--dtype", choices=["float32", "float64"], default="float32", help="of the ONNX model")
+    sp.add_argument("--dtype", choices=["float32", "float64"], default="float64",
+                    help="of the ONNX model (float32 warns where its rounding reaches the margins)")
     sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
     sp.add_argument("--out", required=True, help="folder to write (created if missing)")
     sp.set_defaults(run=_cmd_export)

@@ -3,8 +3,10 @@
 dReal decides "exists x in the box: premise(x) and not conclusion(x)" delta-completely:
 `unsat` is exact (the condition holds: `verified`); `delta-sat` returns a box where a
 delta-weakening of the formula holds, which may or may not hold a counterexample. Points of
-that box are re-checked by plain float64 evaluation (`Condition.violates`): a confirmed point
-gives `falsified`, none gives `unknown`. The formula is built with the terms of
+that box are re-checked by plain float64 evaluation (`Condition.violates`); since a genuine
+counterexample often lies just beside the box (within 1e-4 to 1e-2 of it), `near_box` then
+looks around it by gradient ascent on the violation, as the engine's falsifier does, from
+boxes grown step by step. A confirmed point gives `falsified`, none gives `unknown`. The formula is built with the terms of
 `safedoa.export` (the same walker that writes the SMT2 files), so the two agree.
 
 PyPI's `dreal` wheel needs IBEX's shared library libibex.so, which no registry here provides:
@@ -17,6 +19,7 @@ import multiprocessing as mp
 import time
 
 import numpy as np
+import torch
 
 from .export import _CMP, ScalarNetwork, _holds, _violations, function_term
 from .verify import FALSIFIED, UNKNOWN, VERIFIED, Condition, Result, Stats
@@ -114,11 +117,37 @@ def verify_dreal(cond: Condition, delta: float = 1e-4, time_s: float = 600.0, jo
         return Result(UNKNOWN, name, reason=f"time budget spent ({time_s:g} s)", stats=stats)
     if answer is None:
         return Result(VERIFIED, name, reason=f"dReal: unsat at delta {delta:g}", stats=stats)
-    lo, hi = np.array(answer).T
-    gen = np.random.default_rng(0)
-    for p in [(lo + hi) / 2, lo, hi, *gen.uniform(lo, hi, (61, lo.size))]:
-        p = [float(v) for v in p]
-        if all(math.isfinite(v) for v in p) and cond.violates(p):
-            return Result(FALSIFIED, name, counterexample=p, values=cond.point_values(p), stats=stats)
-    return Result(UNKNOWN, name, reason=f"dReal: delta-sat box {answer}, no point of it re-checks as a "
-                  "counterexample", stats=stats)
+    p = near_box(cond, *np.array(answer, dtype=float).T)
+    if p is not None:
+        return Result(FALSIFIED, name, counterexample=p, values=cond.point_values(p), stats=stats)
+    return Result(UNKNOWN, name, reason=f"dReal: delta-sat box {answer}, no point of it or near it re-checks "
+                  "as a counterexample", stats=stats)
+
+
+RADII = (0.0, 1e-4, 1e-3, 1e-2, 3e-2)  # how far around a delta-sat box `near_box` looks, per unit of X's sides
+
+
+def near_box(cond: Condition, lo, hi, radii=RADII, starts: int = 64, steps: int = 30, seed: int = 0):
+    """A counterexample of `cond` in or near the box [lo, hi] (a dReal delta-sat box), or None.
+
+    For each radius r of `radii` in turn, the box grown by r times the sides of the
+    condition's box (and clipped to it): its centre, random points and, from
+    them, `steps` of projected gradient ascent on the violation (`verify._ascend`). Every
+    candidate is re-checked by plain float64 evaluation; the first confirmed one is returned."""
+    from .verify import _ascend
+
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    side = cond.hi - cond.lo
+    gen = np.random.default_rng(seed)
+    for r in radii:
+        blo, bhi = np.maximum(lo - r * side, cond.lo), np.minimum(hi + r * side, cond.hi)
+        if np.any(blo > bhi):
+            continue
+        x0 = np.vstack([(blo + bhi) / 2, gen.uniform(blo, bhi, (starts - 1, lo.size))])
+        tlo, thi = (torch.from_numpy(np.broadcast_to(v, x0.shape).copy()) for v in (blo, bhi))
+        x = _ascend(cond, torch.from_numpy(x0), tlo, thi, steps)
+        for p in np.vstack([x0, x.numpy()]):
+            p = [float(v) for v in p]
+            if all(math.isfinite(v) for v in p) and cond.violates(p):
+                return p
+    return None

@@ -10,13 +10,19 @@ so `unsat` (dReal) or `safe`/`unsat` (alpha-beta-CROWN) means the condition hold
 conclusion is negated limit by limit: not(lo <= h <= hi) is h < lo or h > hi (for a strict
 limit, h <= lo or h >= hi).
 
-- SMT2 (`dreal FILE.smt2`): every function is written out as one term (dReal's SMT2 parser
-  has no `let`); numbers are the shortest decimals that read back as the same float64.
+- SMT2 (`dreal FILE.smt2`): every function is written out as one term (no `let`, though
+  dReal's parser accepts it: one term per function keeps the file readable by the small
+  parser below); numbers are the shortest decimals that read back as the same float64.
 - ONNX + VNN-LIB: one ONNX model maps X (1 x n) to Y (1 x m), the functions the conditions
   use (`outputs`: W_N(f(x)) - W_N(x), W_N(x), g_j(x), V_P(x), f_i(x), the order of the
   authors' specifications); one VNN-LIB property per condition. VNN-LIB has only <= and >=:
   a strict h > hi is written h >= hi, which asks for more (a point with h = hi counts as a
-  counterexample too), so "no counterexample" stays sound.
+  counterexample too), so "no counterexample" stays sound. The model is float64 by default:
+  float32 rounding of W_N(f(x)) - W_N(x) reaches about 1e-6, the size of the certificates'
+  smallest margins (`float32_margins` measures both, and `safedoa export` warns).
+- One alpha-beta-CROWN configuration per property, `abcrown_NAME.yaml`, with absolute paths
+  (so it runs from any directory), `double_fp` for a float64 model, and the incomplete stage
+  off for a property that is an OR of ANDs (which that stage refuses).
 
 `parse_sexpr`, `smt2_counterexample` and `vnnlib_counterexample` read the files back (a
 small parser, used by the tests) and say whether a point satisfies the exported formula.
@@ -27,6 +33,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from .bounds import SymbolicFunction
 from .fileio import atomic_write
@@ -208,7 +215,7 @@ class _OnnxGraph:
         """W_N of the 1 x 1 tensors `inputs`, concatenated to a row (MatMul, Add, Tanh)."""
         h = self.node("Concat", *inputs, axis=1)
         for k, (W, b) in enumerate(zip(mlp.weights, mlp.biases)):
-            h = self.add(self.node("MatMul", h, self.tensor(W.T)), self.tensor(b[None, :]))
+            h = self.add(self.node("MatMul", h, self.tensor(W.T)), self.tensor(b))  # 1-D bias, as auto_LiRPA needs
             if k < len(mlp.weights) - 1:
                 h = self.tanh(h)
         return h
@@ -235,21 +242,118 @@ def onnx_model(functions: dict, names: list[str], n: int, dtype="float32"):
 
 # ---- VNN-LIB ------------------------------------------------------------------------------
 
-def vnnlib(cond: Condition, names: list[str]) -> str:
-    """The counterexample search for `cond` as a VNN-LIB property over X and Y = names."""
+def _vnnlib_clauses(cond: Condition, names: list[str]) -> tuple[list[str], list[str]]:
+    """(premise comparisons, one comparison per way the conclusion fails) over Y = names."""
     y = {name: f"Y_{k}" for k, name in enumerate(names)}
     op = {"<": "<=", "<=": "<=", ">": ">=", ">=": ">="}  # VNN-LIB: non-strict only (see module doc)
+    prem = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.premise for o, c in _holds(lim)]
+    fails = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.conclusion for o, c in _violations(lim)]
+    return prem, fails
+
+
+def or_of_ands(cond: Condition) -> bool:
+    """Whether the VNN-LIB property of `cond` is an OR of several ANDs of more than one output
+    constraint, which alpha-beta-CROWN's incomplete stage refuses ("for each property in OR,
+    only one clause supported so far")."""
+    prem, fails = _vnnlib_clauses(cond, outputs([cond]))
+    return len(fails) > 1 and len(prem) > 0
+
+
+def vnnlib(cond: Condition, names: list[str]) -> str:
+    """The counterexample search for `cond` as a VNN-LIB property over X and Y = names."""
     n = cond.lo.size
-    lines = [f"; safedoa export of {cond.name}", "; outputs: " + ", ".join(f"{y[k]} = {k}" for k in names),
+    lines = [f"; safedoa export of {cond.name}", "; outputs: " + ", ".join(f"Y_{k} = {nm}" for k, nm in enumerate(names)),
              "; the property holds when no X satisfies every assertion (unsat / safe)."]
     lines += [f"(declare-const X_{i} Real)" for i in range(n)]
     lines += [f"(declare-const Y_{k} Real)" for k in range(len(names))]
     for i in range(n):
         lines += [f"(assert (>= X_{i} {_decimal(cond.lo[i])}))", f"(assert (<= X_{i} {_decimal(cond.hi[i])}))"]
-    prem = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.premise for o, c in _holds(lim)]
-    fails = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.conclusion for o, c in _violations(lim)]
+    prem, fails = _vnnlib_clauses(cond, names)
     lines.append("(assert (or " + " ".join(f"(and {' '.join(prem + [f])})" for f in fails) + "))")
     return "\n".join(lines) + "\n"
+
+
+# ---- float32 rounding against the margins ----------------------------------------------
+
+class NumpyOps(ScalarNetwork):
+    """`symbolic.evaluate` arithmetic on numpy arrays of one dtype, in the order the ONNX
+    graph computes (every constant rounded to that dtype first)."""
+
+    def __init__(self, dtype):
+        self.t = np.dtype(dtype).type
+
+    def const(self, value, like=None):
+        return self.t(value)
+
+    def add(self, a, b):
+        return a + b
+
+    def sum(self, terms):
+        total = terms[0]
+        for t in terms[1:]:
+            total = total + t
+        return total
+
+    def mul(self, a, b):
+        return a * b
+
+    def pow_int(self, a, k):
+        p = self.t(1.0)
+        for _ in range(abs(k)):
+            p = p * a
+        return p if k >= 0 else self.t(1.0) / p
+
+    def __getattr__(self, name):  # sqrt, sin, cos, tan, exp, log, tanh, atan, abs
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(np, {"atan": "arctan"}.get(name, name))
+
+
+def float32_margins(conditions: dict, points: int = 4096, seed: int = 0, descend: int = 256) -> dict:
+    """For each condition, the limit of its conclusion whose float32 rounding error comes
+    closest to its margin: {"function", "float32_error", "margin", "points"}. The error of a
+    function is the largest |float32 - float64| at `points` uniform points of the box, in the
+    order of the ONNX graph (`NumpyOps`); the margin is the limit's smallest slack where the
+    premise holds, over those points and over `descend` more found by gradient steps from the
+    tightest of them towards a violation (`verify._ascend`). Both are estimates (the true
+    smallest margin can only be smaller); a float32 verdict proves little where the error is
+    not well below the margin."""
+    from .verify import _ascend
+
+    out = {}
+    gen = np.random.default_rng(seed)
+    for key, cond in conditions.items():
+        x = gen.uniform(cond.lo, cond.hi, (points, cond.lo.size))
+        err = {}
+        for name in cond._used():
+            exact = function_term(cond.functions[name], list(x.T), NumpyOps(np.float64))
+            rounded = function_term(cond.functions[name], list(x.T.astype(np.float32)), NumpyOps(np.float32))
+            err[name] = float(np.nanmax(np.abs(np.asarray(rounded, np.float64) - np.asarray(exact, np.float64))))
+
+        def slacks(pts):
+            with torch.no_grad():
+                v = {name: cond.functions[name](pts) for name in cond._used()}
+            prem = torch.ones(pts.shape[0], dtype=torch.bool)
+            for lim in cond.premise:
+                prem &= lim.holds(v[lim.fn])
+            return prem, [lim.slack(v[lim.fn], v[lim.fn]) for lim in cond.conclusion]
+
+        pts = torch.from_numpy(x)
+        prem, sl = slacks(pts)
+        tight = torch.where(prem, torch.stack(sl).min(0).values, torch.inf)
+        start = pts[torch.argsort(tight)[:descend]]
+        lo, hi = (torch.from_numpy(np.broadcast_to(v, start.shape).copy()) for v in (cond.lo, cond.hi))
+        pts = torch.cat([pts, _ascend(cond, start, lo, hi, steps=30)])
+        prem, sl = slacks(pts)
+        worst = None
+        for lim, slack in zip(cond.conclusion, sl):
+            keep = prem & (slack >= 0)
+            margin = float(slack[keep].min()) if bool(keep.any()) else math.inf
+            entry = {"function": lim.fn, "float32_error": err[lim.fn], "margin": margin, "points": points + descend}
+            if worst is None or entry["float32_error"] * worst["margin"] > worst["float32_error"] * margin:
+                worst = entry
+        out[key] = worst
+    return out
 
 
 # ---- files -----------------------------------------------------------------------------
@@ -261,8 +365,8 @@ of one condition of the neural certificate (the Proposition's (a), (b), (c) of p
 IX-B, or (s) of safedoa's shell form): `unsat` / `safe` means the
 condition holds; a `sat` answer names a point to re-check with `safedoa verify`.
 
-| condition | SMT2 (dReal) | VNN-LIB (alpha-beta-CROWN) |
-|---|---|---|
+| condition | SMT2 (dReal) | VNN-LIB (alpha-beta-CROWN) | alpha-beta-CROWN configuration |
+|---|---|---|---|
 {rows}
 
 Levels: {levels}.
@@ -270,24 +374,30 @@ Levels: {levels}.
 ONNX model `model.onnx` ({dtype}): input X (1 x {n}) = ({states}); output Y (1 x {m}):
 {outputs}
 
-Run them:
+Run them from any directory (the paths below and in the configurations are absolute; after
+moving this folder, export again). Tried with dReal 4.21.6.2 and alpha-beta-CROWN of January
+2025 (auto_LiRPA 0.6.0), on the CPU:
 
-    dreal --precision 1e-4 --model {first}.smt2            # and each NAME.smt2 above
-    python abcrown.py --config abcrown.yaml --vnnlib_path {first}.vnnlib   # from alpha-beta-CROWN's complete_verifier/
+{commands}
 
-`abcrown.yaml` selects the input-split branch and bound that alpha-beta-CROWN uses for
-low-dimensional inputs. Strict inequalities are written non-strict in VNN-LIB (a point on the
-boundary counts as a counterexample, so `safe` stays sound).
+Each `abcrown_NAME.yaml` selects the input-split branch and bound that alpha-beta-CROWN uses
+for low-dimensional inputs{dtype_note}. A property that is an OR of ANDs (several ways to fail,
+each with a premise) runs with `enable_incomplete_verification: false`, since that stage
+refuses it. Strict inequalities are written non-strict in VNN-LIB (a point on the boundary
+counts as a counterexample, so `safe` stays sound).
 """
 
-ABCROWN_YAML = """general:
+ABCROWN_YAML = """# alpha-beta-CROWN configuration for {name} (safedoa export); paths are absolute
+general:
   device: cpu
   complete_verifier: bab
+  double_fp: {double}
+  enable_incomplete_verification: {incomplete}
 model:
-  onnx_path: model.onnx
+  onnx_path: {onnx}
   input_shape: [1, {n}]
 specification:
-  vnnlib_path: {first}.vnnlib
+  vnnlib_path: {vnnlib}
 solver:
   bound_prop_method: crown
 bab:
@@ -299,27 +409,42 @@ bab:
 """
 
 
+def abcrown_yaml(name: str, cond: Condition, folder: Path, dtype: str) -> str:
+    """The alpha-beta-CROWN configuration of one exported property (absolute paths)."""
+    folder = Path(folder).resolve()
+    return ABCROWN_YAML.format(name=name, double=str(np.dtype(dtype) == np.float64).lower(),
+                               incomplete=str(not or_of_ands(cond)).lower(), onnx=folder / "model.onnx",
+                               n=cond.lo.size, vnnlib=folder / f"{name}.vnnlib")
+
+
 def export(conditions: dict, out, formats=("smt2", "vnnlib"), title="safedoa export",
-           system="", model="", levels="", dtype="float32") -> list[Path]:
+           system="", model="", levels="", dtype="float64") -> list[Path]:
     """Write `conditions` ({"a": Condition, ...}) to the folder `out`: NAME.smt2,
-    NAME.vnnlib, model.onnx, abcrown.yaml and README.md. Returns the files written."""
-    out = Path(out)
+    NAME.vnnlib and abcrown_NAME.yaml per condition, model.onnx and README.md. Returns the
+    files written."""
+    out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     conds = list(conditions.values())
     names = outputs(conds)
-    files = {}
+    files, commands = {}, []
     if "smt2" in formats:
         files |= {f"{k}.smt2": smt2(c).encode() for k, c in conditions.items()}
+        commands += [f"    dreal --precision 1e-4 --model {out / f'{k}.smt2'}" for k in conditions]
     if "vnnlib" in formats:
-        model_ = onnx_model(conds[0].functions, names, conds[0].lo.size, dtype)
         files |= {f"{k}.vnnlib": vnnlib(c, names).encode() for k, c in conditions.items()}
-        files["model.onnx"] = model_.SerializeToString()
-        files["abcrown.yaml"] = ABCROWN_YAML.format(n=conds[0].lo.size, first=next(iter(conditions))).encode()
+        files |= {f"abcrown_{k}.yaml": abcrown_yaml(k, c, out, dtype).encode() for k, c in conditions.items()}
+        files["model.onnx"] = onnx_model(conds[0].functions, names, conds[0].lo.size, dtype).SerializeToString()
+        commands += [f"    python ABCROWN/complete_verifier/abcrown.py --config {out / f'abcrown_{k}.yaml'}"
+                     for k in conditions]
+        commands.append("\n(ABCROWN: where alpha-beta-CROWN is cloned.)")
     first = next(iter(conds[0].functions.values()))
-    rows = "\n".join(f"| {c.name} | `{k}.smt2` | `{k}.vnnlib` |" for k, c in conditions.items())
+    rows = "\n".join(f"| {c.name} | `{k}.smt2` | `{k}.vnnlib` | `abcrown_{k}.yaml` |" for k, c in conditions.items())
     outs = "\n".join(f"- Y_{k} = {conds[0].functions[nm].name or nm}" for k, nm in enumerate(names))
+    dtype_note = " (`double_fp: true`: the model is float64)" if np.dtype(dtype) == np.float64 else \
+        " (float32: check its rounding against the margins, which `safedoa export` prints)"
     files["README.md"] = README.format(title=title, system=system, model=model, rows=rows, levels=levels,
-                                       dtype=dtype, n=conds[0].lo.size, m=len(names), outputs=outs, first=next(iter(conditions)),
+                                       dtype=dtype, n=conds[0].lo.size, m=len(names), outputs=outs,
+                                       commands="\n".join(commands), dtype_note=dtype_note,
                                        states=", ".join(map(str, first.states))).encode()
     written = []
     for name, data in files.items():

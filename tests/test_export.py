@@ -2,6 +2,7 @@
 import dataclasses
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
@@ -119,13 +120,74 @@ def test_cli_export_writes_every_file_and_refuses_bad_levels(reference, tmp_path
     assert r.returncode == 0, r.stderr
     files = {p.name for p in out.iterdir()}
     assert files == {"a.smt2", "b.smt2", "c.smt2", "a.vnnlib", "b.vnnlib", "c.vnnlib", "model.onnx",
-                     "abcrown.yaml", "README.md"}
+                     "abcrown_a.yaml", "abcrown_b.yaml", "abcrown_c.yaml", "README.md"}
+    assert "double_fp: true" in (out / "abcrown_c.yaml").read_text()  # float64 is the default
     readme = (out / "README.md").read_text()
     assert "dreal --precision" in readme and "abcrown.py" in readme and "Y_1 = W_N(x)" in readme
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     r = subprocess.run(base + ["--w1", "0.5", "--w2", "0.4", "--out", str(out)], capture_output=True, text=True)
     assert r.returncode == 2 and "w1 < w2" in r.stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing overwritten
+
+
+def test_onnx_biases_are_vectors_as_auto_lirpa_needs(reference):
+    _, _, fns, conds = _authors(reference, "van_der_pol")
+    model = onnx_model(fns, outputs(conds.values()), 2, "float64")
+    inits = {t.name: t for t in model.graph.initializer}
+    made_by = {o: n for n in model.graph.node for o in n.output}
+    biases = [i for n in model.graph.node if n.op_type == "Add" for i in n.input
+              if i in inits and any(made_by.get(j) is not None and made_by[j].op_type == "MatMul" for j in n.input)]
+    assert len(biases) == 3 * 3  # three layers, in W_N(x), and in W_N(f(x)) - W_N(x) twice
+    assert all(len(inits[b].dims) == 1 for b in biases)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_abcrown_configurations_run_from_anywhere(reference, dtype, tmp_path, monkeypatch):
+    import yaml
+
+    from safedoa.export import or_of_ands
+
+    _, _, _, conds = _authors(reference, "van_der_pol")
+    monkeypatch.chdir(tmp_path)
+    export(conds, "out", dtype=dtype)  # a relative folder: the files still name absolute paths
+    out = tmp_path / "out"
+    for k, cond in conds.items():
+        cfg = yaml.safe_load((out / f"abcrown_{k}.yaml").read_text())
+        assert cfg["general"]["double_fp"] is (dtype == "float64")
+        # (c) is an OR of ANDs (several ways to fail, each with the shell's premise); (a) is one AND
+        assert cfg["general"]["enable_incomplete_verification"] is (not or_of_ands(cond))
+        assert or_of_ands(cond) is (k == "c")
+        for path in (cfg["model"]["onnx_path"], cfg["specification"]["vnnlib_path"]):
+            assert Path(path).is_absolute() and Path(path).is_file()
+    # the README's commands name files that exist, whatever the directory they run from
+    readme = (out / "README.md").read_text()
+    cmds = [ln.split() for ln in readme.splitlines() if ln.strip().startswith(("dreal ", "python "))]
+    assert len(cmds) == 2 * len(conds)
+    for cmd in cmds:
+        named = [w for w in cmd if w.startswith("/")]
+        assert named and all(Path(w).is_file() for w in named), cmd
+    monkeypatch.chdir("/")
+    assert all(Path(w).is_file() for cmd in cmds for w in cmd if w.startswith("/"))
+
+
+def test_float32_export_warns_where_its_rounding_reaches_the_margins(reference, tmp_path):
+    from safedoa.export import float32_margins
+
+    spec = AUTHOR_SPECS["two_machine"]
+    sys_, _, fns, _ = _authors(reference, "two_machine")
+    m = float32_margins(conditions(sys_, fns, spec["c2"], None, spec["w2"], eps=0.0))["s"]
+    assert m["function"] == "dW" and 1e-8 < m["float32_error"] < 1e-5 < m["margin"] < 1e-2
+    # with eps = that margin less 1e-7, the decrease has a margin of about 1e-7: below float32's rounding
+    tight = m["margin"] - 1e-7
+    assert float32_margins(conditions(sys_, fns, spec["c2"], None, spec["w2"], eps=tight))["s"]["margin"] < 2e-7
+    base = [sys.executable, "-m", "safedoa", "export", "two_machine", "--weights", str(reference / "two_machine.npz"),
+            "--c2", str(spec["c2"]), "--w2", str(spec["w2"]), "--box=" + ",".join(str(v) for lim in spec["box"] for v in lim)]
+    runs = {(eps, dtype): subprocess.run(base + ["--eps", repr(eps), "--dtype", dtype, "--out", str(tmp_path / f"{eps}{dtype}")],
+                                         capture_output=True, text=True)
+            for eps in (0.0, tight) for dtype in ("float32", "float64")}
+    assert all(r.returncode == 0 for r in runs.values()), [r.stderr for r in runs.values()]
+    warned = {k: "warning: s: the float32 rounding error of dW" in r.stderr for k, r in runs.items()}
+    assert warned == {(0.0, "float32"): False, (0.0, "float64"): False, (tight, "float32"): True, (tight, "float64"): False}
 
 
 def test_unbalanced_or_unknown_input_is_refused():
@@ -151,6 +213,24 @@ def _tiny_mlp():
 
     rng = np.random.default_rng(0)
     return MLP((rng.normal(size=(4, 2)), rng.normal(size=(1, 4))), (rng.normal(size=4), np.zeros(1)))
+
+
+def test_a_delta_sat_box_beside_a_counterexample_becomes_falsified(reference):
+    """dReal's delta-sat boxes often miss the counterexample by 1e-4 to 1e-2 (issue 15): the
+    backend looks near the box. A fake box next to the engine's counterexample stands in
+    for dReal's answer, where dReal is not installed."""
+    _, _, _, conds = _authors(reference, "van_der_pol")
+    cond = conds["c"]
+    r = verify(cond, Budget(time_s=120))
+    assert r.status == FALSIFIED
+    x = np.array(r.counterexample)
+    side = cond.hi - cond.lo
+    lo, hi = x + 4e-3 * side, x + 5e-3 * side  # beside it, not containing it
+    gen = np.random.default_rng(3)
+    assert not any(cond.violates(list(p)) for p in gen.uniform(lo, hi, (200, x.size)))  # no point of the box re-checks
+    p = dreal_backend.near_box(cond, lo, hi)
+    assert p is not None and cond.violates(p)
+    assert dreal_backend.near_box(conds["a"], lo, hi) is None  # (a) holds at the authors' levels: nothing to find
 
 
 @pytest.mark.skipif(not DREAL_OK, reason=DREAL_WHY)
