@@ -323,11 +323,16 @@ FORM_HELP = ("certificate form: shell (default; ours: one condition (s), region 
              "or paper (the Proposition's (a), (b), (c))")
 
 
+THREADS_HELP = ("torch threads: N, or auto (default, or SAFEDOA_THREADS): one per core free when the "
+                "command starts, so that a busy core does not stall every parallel operation")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
     p = argparse.ArgumentParser(prog="safedoa", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"safedoa {__version__}")
+    p.add_argument("--threads", default=None, help=THREADS_HELP)
     sub = p.add_subparsers(dest="command", required=True)
 
     sp = sub.add_parser("systems", help="list the registered systems")
@@ -450,12 +455,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", required=True, help="FIG.png or FIG.pdf")
     sp.add_argument("--grid", type=int, default=301, help="points per axis of the figure's grid")
     sp.set_defaults(run=_cmd_plot)
+    for sp in sub.choices.values():  # --threads after the command too
+        sp.add_argument("--threads", default=argparse.SUPPRESS, help=THREADS_HELP)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .threads import use
+
     args = build_parser().parse_args(argv)
     try:
+        use(args.threads)
         return args.run(args)
     except (InvalidSystem, VerificationError, ModelFileError, ValueError, FileNotFoundError) as exc:
         print(f"safedoa {args.command}: error: {exc}", file=sys.stderr)
