@@ -2,15 +2,18 @@
 
 Runs `safedoa levels van_der_pol --weights ../shared/reference/van_der_pol.npz --c2 11.14`
 (process start included) alone and beside 1 and 2 busy-looping Python processes, for the
-default environment and for each `--env NAME=VALUE` variant, and prints the times and the
-slowdowns against the first load.
+default environment (`--threads auto`: one thread per core free at the start) and for each
+`--env NAME=VALUE` variant, and prints the median of `--repeat` runs and the slowdowns
+against the first load. Before the thread fix the default was torch's, one thread per core:
+`--env SAFEDOA_THREADS=2` on 2 cores.
 
-    .venv/bin/python benchmarks/contention.py [--env OMP_NUM_THREADS=1] [--env OMP_WAIT_POLICY=PASSIVE]
+    .venv/bin/python benchmarks/contention.py [--env SAFEDOA_THREADS=2] [--env OMP_WAIT_POLICY=PASSIVE]
 """
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -36,12 +39,13 @@ def main(argv=None):
     ap.add_argument("--weights", default=str(ROOT.parent / "shared" / "reference" / "van_der_pol.npz"))
     ap.add_argument("--busy", type=int, nargs="*", default=[0, 1, 2])
     ap.add_argument("--env", action="append", default=[], metavar="NAME=VALUE", help="a variant (repeatable)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per cell; the median is printed")
     args = ap.parse_args(argv)
     cmd = [sys.executable, "-m", "safedoa", "levels", "van_der_pol", "--weights", args.weights, "--c2", "11.14", "--json"]
     variants = [("default", {})] + [(e, dict([e.split("=", 1)])) for e in args.env]
     for name, extra in variants:
         env = os.environ | extra
-        times = {b: timed(cmd, env, b) for b in args.busy}
+        times = {b: statistics.median(timed(cmd, env, b) for _ in range(args.repeat)) for b in args.busy}
         base = times[args.busy[0]]
         print(f"{name:28s}" + "".join(f"  busy {b}: {t:6.1f} s ({t / base:4.1f}x)" for b, t in times.items()), flush=True)
 

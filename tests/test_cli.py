@@ -3,6 +3,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def run(*args):
     return subprocess.run([sys.executable, "-m", "safedoa", *args], capture_output=True, text=True)
@@ -48,3 +50,25 @@ def test_quadratic_json_and_user_system(user_system_file):
 def test_quadratic_bad_method():
     out = run("quadratic", "van_der_pol", "--method", "newton")
     assert out.returncode == 2 and "invalid choice: 'newton'" in out.stderr
+
+
+def test_threads_follow_the_free_cores_and_bad_counts_are_refused():
+    import subprocess as sp
+    import sys as _sys
+    import time as _time
+
+    from safedoa.threads import cores, free_cores, threads
+
+    assert threads(3) == 3 and 1 <= threads("auto") <= len(cores())
+    for bad in (0, -1, "two"):
+        with pytest.raises(ValueError, match="threads must be a positive integer or 'auto'"):
+            threads(bad)
+    hog = sp.Popen([_sys.executable, "-c", "while True: pass"])
+    try:
+        _time.sleep(0.3)
+        assert free_cores(0.2) < len(cores()) - 0.5  # the busy core is not counted as free
+    finally:
+        hog.kill()
+        hog.wait()
+    r = sp.run([_sys.executable, "-m", "safedoa", "--threads", "0", "systems"], capture_output=True, text=True)
+    assert r.returncode == 2 and "threads must be a positive integer" in r.stderr
