@@ -171,13 +171,17 @@ class Result:
 
 @dataclass(frozen=True)
 class Budget:
-    """Limits of one search: wall time, boxes processed, boxes bounded per batch (a level
+    """Limits of one search: boxes processed, wall time, boxes bounded per batch (a level
     search must bound every box whose level is below the optimum anyway, so large batches
     cost little extra and save queue work), how many open boxes per batch gradient ascent
     starts from (0: sampling only), and the torch device of the boxes ("cuda" where present;
-    counterexamples are re-checked on the CPU in plain float64 either way)."""
+    counterexamples are re-checked on the CPU in plain float64 either way).
 
-    time_s: float = 600.0
+    The box count is what bounds a search by default, so that a result is the same on a busy
+    machine as on an idle one; `time_s` (none by default) is a user's safety net, and a
+    search it stops says so ("time budget spent")."""
+
+    time_s: float = math.inf
     boxes: int = 50_000_000
     batch: int = 65536
     ascent: int = 256  # boxes per batch from whose centre gradient ascent looks for a counterexample

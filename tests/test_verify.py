@@ -196,3 +196,27 @@ def test_cuda_is_refused_clearly_without_a_gpu_and_agrees_with_the_cpu_with_one(
     assert cpu.status == gpu.status == VERIFIED and gpu.leaf_boxes[0].shape[1] == 2
     lv = level_search(cond([], [Limit("s", hi=1.3)], r=x**2 + y**2, s=x + y), "r", cap=2.0, budget=Budget(device="cuda"))
     assert lv.lower == pytest.approx(0.845, rel=2e-3)  # (1.3 / sqrt 2)^2
+
+
+def test_chapter_8_searches_give_the_same_numbers_with_a_clock_1000_times_fast(reference, monkeypatch):
+    """What the book prints is bounded by counts, never by the clock: chapter 8's searches
+    (the 4-D quadratic level, the shell level of W_N, here on the authors' network, with
+    smaller box budgets) give the same numbers when time.perf_counter runs 1000 times fast
+    (a machine 1000 times busier), where any limit in seconds would stop them early."""
+    import time
+
+    from safedoa.certificate import find_shell_level
+    from safedoa.network import load_model
+
+    sys_ = load_system("power_4d")
+    mlp = load_model(reference / "power_4d.npz", 4)
+
+    def searches():
+        q = quadratic_certificate(sys_, budget=Budget(boxes=20_000))
+        s = find_shell_level(sys_, mlp, q.P, q.c2, tol=0.01, budget=Budget(boxes=10_000))
+        return q.c2, q.c2_upper, s.w2, s.search.summary()["boxes"]
+
+    real = searches()
+    start, clock = time.perf_counter(), time.perf_counter
+    monkeypatch.setattr(time, "perf_counter", lambda: start + 1000 * (clock() - start))
+    assert searches() == real
