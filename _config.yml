@@ -18,6 +18,10 @@ sphinx:
     - sphinx-mathjax-offline
   config:
     html_show_copyright: false
+    html_static_path: ["_static"]
+    html_css_files: ["wrap.css"]
+    # the certificates and figures the example chapters write (report.downloads), beside the pages
+    html_extra_path: ["downloads"]
     mathjax3_config:
       tex:
         macros:

@@ -20,6 +20,9 @@ parts:
     chapters:
       - file: notebooks/09-verification-times
       - file: notebooks/10-authors-networks
+  - caption: Results
+    chapters:
+      - file: notebooks/12-results
   - caption: Back matter
     chapters:
       - file: references

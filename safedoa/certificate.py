@@ -412,23 +412,6 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     return cert, leaves
 
 
-def coverage_table(certs: dict) -> str:
-    """A plain-text table of certificates side by side ({label: cert}): levels and the share
-    of the true safe DOA each region covers (no times: the book compares this output)."""
-    rows = [("", "c2", "w1", "w2", "quadratic", "neural", "certified", "grown cells")]
-    fmt = lambda v: "-" if v is None else f"{v:.4f}"  # noqa: E731
-    for label, c in certs.items():
-        a = c["areas"]
-        w = (c["w1"], c["w2"]) if c["verified"] else (None, None)
-        rows.append((label, fmt(c["c2"]), fmt(w[0]), fmt(w[1]), f"{100 * a['quadratic_coverage']:.1f}%",
-                     f"{100 * a['neural_coverage']:.1f}%" if c["verified"] else "-",
-                     f"{100 * a['certified_coverage']:.1f}%",
-                     str(c["growth"]["grown_cells"]) if "growth" in c else "-"))
-    width = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(v.ljust(width[i]) if i == 0 else v.rjust(width[i]) for i, v in enumerate(r))
-                     for r in rows)
-
-
 def write_certificate(cert: dict, leaves: dict, out) -> Path:
     """CERT.json plus its leaf boxes (and grown cells: index, round, steps) in
     CERT.leaves.npz (hash recorded in the JSON); both written to temporary files and

@@ -8,16 +8,30 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 HTML = ROOT / "book" / "_build" / "html"
 CHAPTERS = sorted(p.stem for p in (ROOT / "notebooks").glob("*.md"))
-# chapters that draw figures; the last two print tables
-WITH_FIGURES = [c for c in CHAPTERS if c[:2] not in ("09", "10")]
+# chapters that draw figures (9, 10 and 12 show tables)
+WITH_FIGURES = [c for c in CHAPTERS if c[:2] not in ("09", "10", "12")]
 
 pytestmark = pytest.mark.skipif(not (HTML / "index.html").is_file(),
                                 reason="the book is not built (make book builds it)")
 
 
-def test_eleven_chapters_in_the_toc():
+def test_twelve_chapters_in_the_toc():
     toc = (ROOT / "book" / "_toc.yml").read_text()
-    assert len(CHAPTERS) == 11 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
+    assert len(CHAPTERS) == 12 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
+
+
+def test_results_page_is_linked_and_has_a_row_per_example():
+    assert 'href="notebooks/12-results.html"' in (HTML / "index.html").read_text()
+    html = (HTML / "notebooks" / "12-results.html").read_text()
+    assert all(name in html for name in ("van_der_pol", "two_machine", "power_4d"))
+
+
+@pytest.mark.parametrize("chapter", ["06-van-der-pol", "07-two-machine", "08-power-4d"])
+def test_example_chapters_link_their_certificate_and_figure(chapter):
+    html = (HTML / "notebooks" / f"{chapter}.html").read_text()
+    links = re.findall(r'<a href="\.\./([^"]+\.(?:json|png))" download>', html)
+    assert {Path(l).suffix for l in links} == {".json", ".png"}
+    assert all((HTML / l).is_file() for l in links)
 
 
 @pytest.mark.parametrize("chapter", CHAPTERS)
@@ -86,3 +100,58 @@ def test_a_killed_runs_staged_notebook_is_removed_and_never_rendered(tmp_path):
     assert mod.run([], "quick", {}, out=tmp_path) == {}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["01-safe-doa.ipynb"]
     assert '"**/.*.ipynb"' in (ROOT / "_config.yml").read_text()
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+# measured in the page itself, after its style sheets: elements wider than their box, tables,
+# and images with neither a caption nor an alt text of their own (myst-nb's default alt is the
+# image's file name)
+PROBE = """<script>
+(function () {
+  const wide = [];
+  document.querySelectorAll("div.cell_input, div.cell_input pre, div.cell_output, div.cell_output pre, "
+                            + "div.cell_output div.output").forEach(function (e) {
+    if (e.scrollWidth > e.clientWidth + 1) wide.push(e.className + " " + e.scrollWidth + ">" + e.clientWidth);
+  });
+  const bare = [].filter.call(document.querySelectorAll("div.cell_output img"), function (i) {
+    return !i.closest("figure") && (!i.alt || /\\.(png|jpe?g|svg)$/.test(i.alt));
+  }).length;
+  const tables = document.querySelectorAll("div.cell_output table").length;
+  const pre = document.createElement("pre");
+  pre.id = "safedoa-probe";
+  pre.textContent = JSON.stringify({wide: wide, bare: bare, tables: tables});
+  document.body.appendChild(pre);
+})();
+</script>"""
+
+
+def _probe(page: Path) -> dict:
+    import json
+    import subprocess
+    import tempfile
+
+    probe = page.with_name(f".probe-{page.name}")
+    probe.write_text(page.read_text().replace("</body>", PROBE + "</body>"))
+    try:
+        out = subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                              "--no-first-run", "--disable-background-networking", "--disable-component-update",
+                              "--disable-sync", f"--user-data-dir={tempfile.mkdtemp()}", "--window-size=1280,2000",
+                              "--dump-dom", probe.as_uri()], capture_output=True, text=True, timeout=120).stdout
+    finally:
+        probe.unlink()
+    import html as _html
+
+    m = re.search(r'<pre id="safedoa-probe">(.*?)</pre>', out, re.S)
+    assert m, f"the probe did not run on {page.name}"
+    return json.loads(_html.unescape(m.group(1)))
+
+
+@pytest.mark.skipif(not CHROMIUM, reason="no chromium installed")
+@pytest.mark.parametrize("chapter", CHAPTERS)
+def test_no_page_scrolls_sideways_at_1280_px(chapter):
+    seen = _probe(HTML / "notebooks" / f"{chapter}.html")
+    assert seen["wide"] == [], f"{chapter}: wider than the page: {seen['wide'][:5]}"
+    if chapter[:2] in ("06", "07", "08", "09", "12"):  # results are HTML tables, not printed lines
+        assert seen["tables"] >= 1
+    if chapter[:2] in ("06", "07", "08", "11"):  # the certificate figures have captions
+        assert seen["bare"] == 0, f"{chapter}: {seen['bare']} figures without a caption"

@@ -35,10 +35,8 @@ def test_the_scale_is_chosen_for_user_systems_and_kept_for_the_papers():
         Settings(alpha_scale=-1.0)
 
 
-# Regression floors of the best IoU in the quick profile, measured with the automatic scale
-# (fast 0.843, slow 0.707, 3-D 0.631; with the paper's scale 0.423 and 0.597); the target of
-# 0.85 is not reached yet on the last two.
-FLOOR = {"fast": 0.8, "slow": 0.65, "three": 0.55}
+# The best IoU in the quick profile must reach the target, 0.85, on each
+FLOOR = {"fast": 0.85, "slow": 0.85, "three": 0.85}
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=["map without dt", "slow Euler", "3-D"])

@@ -1,0 +1,134 @@
+"""Results as tables: pandas DataFrames, which the book renders as HTML tables.
+
+`results` puts certificates side by side with the paper's published values (levels, areas,
+coverage: numbers that depend on counts only, so the book compares them); `times` gives where
+their time went (which depends on the machine, so the book does not compare it); `glance`
+gathers the certificates a build wrote into one row per system.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+PAPER = "paper (published)"
+
+
+def _pct(v):
+    return None if v is None else round(100 * float(v), 1)
+
+
+def _r(v, digits=4):
+    return None if v is None else round(float(v), digits)
+
+
+def _matrix(P):
+    return "[" + ", ".join("[" + ", ".join(f"{v:.4g}" for v in row) + "]" for row in np.asarray(P)) + "]"
+
+
+def results(certs: dict, published: dict | None = None) -> pd.DataFrame:
+    """One column per certificate ({label: cert}) and one for `published` (the paper's
+    values, `safedoa.paper.PUBLISHED[system]`), one row per quantity."""
+    cols = {}
+    for label, c in certs.items():
+        a, ok = c["areas"], c["verified"]
+        cols[label] = {
+            "P": _matrix(c["P"]) if len(c["P"]) <= 2 else f"{len(c['P'])} x {len(c['P'])}",
+            "c1": _r(c["c1"]), "c2, quadratic": _r(c["c2_quadratic"]),
+            "c2, neural certificate": _r(c["c2"]) if ok else None,
+            "w1": _r(c["w1"]) if ok and c["w1"] is not None else None, "w2": _r(c["w2"]) if ok else None,
+            "true safe DOA [area]": _r(a["true_doa"]),
+            "quadratic ROA [% of safe DOA]": _pct(a["quadratic_coverage"]),
+            "neural ROA [% of safe DOA]": _pct(a["neural_coverage"]) if ok else None,
+            "certified region [% of safe DOA]": _pct(a["certified_coverage"]),
+            "grown cells": c["growth"]["grown_cells"] if "growth" in c else None,
+        }
+    if published is not None:
+        cols[PAPER] = {"P": _matrix(published["P"]) if "P" in published else None,
+                       "c1": published.get("c1"), "c2, quadratic": published.get("c2")}
+    table = pd.DataFrame(cols)
+    table.index.name = "quantity"
+    return table.astype(object).where(table.notna(), "-")
+
+
+def times(certs: dict, training: dict | None = None) -> pd.DataFrame:
+    """Seconds per stage of each certificate ({label: cert}), plus training seconds
+    ({label: s}) where given."""
+    cols = {label: {k.removesuffix("_s").replace("_", " ") + " [s]": round(v, 2) for k, v in c["times"].items()}
+            for label, c in certs.items()}
+    for label, s in (training or {}).items():
+        cols.setdefault(label, {})["training [s]"] = round(s, 1)
+    table = pd.DataFrame(cols)
+    table.index.name = "stage"
+    return table.astype(object).where(table.notna(), "-")
+
+
+def _training_s(cert: dict, folder: Path):
+    from .network import load_model
+
+    path = Path(cert.get("model_file") or "")
+    if not path.is_file():
+        path = folder / path.name
+    try:
+        return load_model(path).metadata.get("wall_time_s")
+    except Exception:  # a model file gone or unreadable: the table says "-"
+        return None
+
+
+def glance(folder, profile: str = "quick") -> tuple[pd.DataFrame, pd.DataFrame]:
+    """From the certificates a build wrote under `folder` (SYSTEM-PROFILE.json, ours, and
+    SYSTEM-PROFILE-paper.json, the paper's form): (results, times), one row per system, the
+    paper's published c2 and Table I beside ours."""
+    from .paper import PUBLISHED, TABLE_I
+
+    folder = Path(folder)
+    rows, trows = {}, {}
+    for path in sorted(folder.glob(f"*-{profile}.json")):
+        c = json.loads(path.read_text())
+        name = c["system"]
+        paper_path = path.with_name(f"{path.stem}-paper.json")
+        p = json.loads(paper_path.read_text()) if paper_path.is_file() else None
+        a = c["areas"]
+        rows[name] = {
+            "quadratic ROA [%]": _pct(a["quadratic_coverage"]),
+            "neural ROA, paper form [%]": _pct(p["areas"]["neural_coverage"]) if p and p["verified"] else None,
+            "neural ROA, shell form [%]": _pct(a["neural_coverage"]) if c["verified"] else None,
+            "certified, grown [%]": _pct(a["certified_coverage"]),
+            "c2": _r(c["c2_quadratic"]), "paper: c2": PUBLISHED.get(name, {}).get("c2"),
+            "w1, paper form": _r(p["w1"]) if p and p["verified"] else None,
+            "w2, paper form": _r(p["w2"]) if p and p["verified"] else None,
+            "w2, shell form": _r(c["w2"]) if c["verified"] else None,
+        }
+        t = c["times"]
+        train_s = _training_s(c, folder)
+        trows[name] = {"training [s]": None if train_s is None else round(train_s, 1),
+                       "levels + verification, shell [s]": round(t.get("levels_s", 0) + t.get("final_verify_s", 0), 2),
+                       "levels + verification, paper form [s]": round(p["times"].get("levels_s", 0)
+                                                                      + p["times"].get("final_verify_s", 0), 2) if p else None,
+                       "growth [s]": round(t["growth_s"], 2) if "growth_s" in t else None}
+        for tool, s in TABLE_I.get(name, {}).items():
+            trows[name][f"paper: {tool} [s]"] = s
+    out = []
+    for r in (rows, trows):
+        df = pd.DataFrame(r).T
+        df.index.name = "system"
+        out.append(df.astype(object).where(df.notna(), "-"))
+    return tuple(out)
+
+
+def downloads(paths, folder="../downloads"):
+    """Copy `paths` (a certificate JSON, a figure) into `folder`, which the book's HTML build
+    copies beside its pages (`html_extra_path`), and return links to them for a notebook."""
+    import shutil
+
+    from IPython.display import HTML
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    links = []
+    for p in map(Path, paths):
+        shutil.copyfile(p, folder / p.name)
+        links.append(f'<a href="../{p.name}" download>{p.name}</a>')
+    return HTML("Download: " + " &middot; ".join(links))
