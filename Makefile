@@ -9,7 +9,7 @@ STAMP   := $(VENV)/.installed
 CHROMIUM ?= $(shell command -v chromium || command -v chromium-browser)
 SHOT    := book/_build/html/van-der-pol.png
 
-.PHONY: env notebooks html screenshot book test lock clean
+.PHONY: env notebooks sweep html screenshot book test lock clean
 
 env: $(STAMP)
 
@@ -24,8 +24,13 @@ $(STAMP): pyproject.toml constraints.txt
 notebooks: env
 	$(PY) tools/run_notebooks.py --profile $(PROFILE)
 
+# A small papermill sweep on a local Dask cluster, linked from the book's index
+# (book/downloads/ is copied beside the pages).
+sweep: env
+	$(PY) -m safedoa sweep notebooks/01-safe-doa.md -p grid 41,81 -p samples 100 --profile $(PROFILE) --out book/downloads/sweep
+
 # Render the executed notebooks as HTML (book/_build/html/index.html).
-html: notebooks
+html: notebooks sweep
 	$(VENV)/bin/jupyter-book build book --config _config.yml --path-output book --warningiserror --keep-going
 
 # A headless Chromium screenshot of the Van der Pol page, kept in the build output
@@ -51,4 +56,4 @@ lock: env
 	mv constraints.txt.new constraints.txt
 
 clean:
-	rm -rf book/notebooks book/_build
+	rm -rf book/notebooks book/_build book/downloads

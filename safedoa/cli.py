@@ -289,6 +289,24 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .sweep import split_values, sweep
+
+    grid = {}
+    for name, values in args.p:
+        if name in grid:
+            raise ValueError(f"parameter {name} given twice")
+        grid[name] = split_values(values)
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {args.workers}")
+    df = sweep(args.notebook, grid, args.out, args.profile, args.workers, args.scheduler)
+    ok = int((df.status == "ok").sum())
+    print(f"{ok} of {len(df)} runs ok; table: {args.out}/runs.csv, {args.out}/runs.html; figure: {args.out}/runs.png")
+    for _, r in df[df.status != "ok"].iterrows():
+        print(f"failed: {', '.join(f'{n}={r[n]}' for n, _ in args.p)}: {r.error}", file=sys.stderr)
+    return 0 if ok == len(df) else 1
+
+
 def _cmd_export(args) -> int:
     from .certificate import conditions, functions
     from .export import export
@@ -399,6 +417,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help="where boxes are bounded (auto: CUDA when present)")
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(run=fn)
+
+    sp = sub.add_parser("sweep", help="papermill runs of a notebook over a grid of parameters, on Dask workers")
+    sp.add_argument("notebook", help="a notebook (notebooks/NAME.md or .ipynb)")
+    sp.add_argument("-p", nargs=2, action="append", default=[], metavar=("NAME", "V1,V2,..."),
+                    help="a parameter and its values (repeatable; the runs are every combination)")
+    sp.add_argument("--profile", choices=["quick", "paper"], default="quick")
+    sp.add_argument("--out", required=True, help="folder of the runs and the table (reruns skip finished runs)")
+    sp.add_argument("--workers", type=int, help="local Dask workers (default 2, at most the cores)")
+    sp.add_argument("--scheduler", help="address of an existing Dask scheduler (instead of a local cluster)")
+    sp.set_defaults(run=_cmd_sweep)
 
     sp = sub.add_parser("export", help="conditions (a), (b), (c) as SMT2 (dReal) and VNN-LIB + ONNX (alpha-beta-CROWN)")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
