@@ -141,7 +141,7 @@ def _probe(page: Path) -> dict:
         probe.unlink()
     import html as _html
 
-    m = re.search(r'<pre id="safedoa-probe">(.*?)</pre>', out, re.S)
+    m = re.search(r'<pre id="safedoa-probe"[^>]*>(.*?)</pre>', out, re.S)
     assert m, f"the probe did not run on {page.name}"
     return json.loads(_html.unescape(m.group(1)))
 
@@ -155,3 +155,12 @@ def test_no_page_scrolls_sideways_at_1280_px(chapter):
         assert seen["tables"] >= 1
     if chapter[:2] in ("06", "07", "08", "11"):  # the certificate figures have captions
         assert seen["bare"] == 0, f"{chapter}: {seen['bare']} figures without a caption"
+
+
+@pytest.mark.skipif(not CHROMIUM, reason="no chromium installed")
+def test_the_probe_sees_a_line_wider_than_the_page(tmp_path):
+    page = tmp_path / "wide.html"
+    page.write_text('<html><body><div class="cell_output" style="width: 600px; overflow: auto"><pre>'
+                    + "x" * 400 + '</pre></div><div class="cell_output"><img src="a.png" alt="a.png"></div></body></html>')
+    seen = _probe(page)
+    assert seen["wide"] and seen["bare"] == 1 and seen["tables"] == 0
