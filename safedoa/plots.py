@@ -48,6 +48,11 @@ def draw_obstacles(ax, system: System, dims=(0, 1), res: int = 400):
     g = system.g_torch(torch.from_numpy(pts)).numpy().reshape(A.shape)
     ax.contourf(A, B, g, levels=[1, np.inf], colors=["0.6"], alpha=0.8)
     ax.contour(A, B, g, levels=[1], **OBSTACLE)
+    if (g >= 1).any():  # a legend entry, as contour sets carry none of their own
+        from matplotlib.patches import Rectangle
+
+        ax.add_patch(Rectangle((A.min(), B.min()), 0, 0, facecolor="0.6", alpha=0.8, edgecolor="0.3",
+                               label="obstacle (g >= 1)"))
     return ax
 
 

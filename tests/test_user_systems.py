@@ -63,9 +63,7 @@ def test_user_system_trains_and_certifies(spec, tmp_path):
                            budget=Budget(boxes=300_000))
     cert["system_spec"] = spec
     path = write_certificate(cert, leaves, tmp_path / "c.json")
-    # in 3-D the search for w2 does not get above W_N(0) within the budget (measured: w2 = -5.8 after
-    # 311677 boxes); the cells grown from the quadratic ROA alone certify most of the DOA there
-    assert cert["verified"] == (system.n == 2), cert.get("reason")
+    assert cert["verified"], cert.get("reason")
     assert cert["areas"]["certified_coverage"] > cert["areas"]["quadratic_coverage"] + 0.2
     assert cert["areas"]["grown_outside_doa"] == 0
     assert run("check", str(path)).returncode == 0
