@@ -77,6 +77,19 @@ def _training_s(cert: dict, folder: Path):
         return None
 
 
+def certificates(folder, profile: str = "quick") -> list[tuple[dict, dict | None]]:
+    """The certificates the example chapters wrote under `folder`: (ours, the paper form's or
+    None) for each SYSTEM-PROFILE.json beside its SYSTEM-PROFILE-paper.json."""
+    folder = Path(folder)
+    out = []
+    for path in sorted(folder.glob(f"*-{profile}.json")):
+        if path.stem.endswith(f"-{profile}-paper"):  # profile "paper": X-paper-paper.json is the paper form's
+            continue
+        paper = path.with_name(f"{path.stem}-paper.json")
+        out.append((json.loads(path.read_text()), json.loads(paper.read_text()) if paper.is_file() else None))
+    return out
+
+
 def glance(folder, profile: str = "quick") -> tuple[pd.DataFrame, pd.DataFrame]:
     """From the certificates a build wrote under `folder` (SYSTEM-PROFILE.json, ours, and
     SYSTEM-PROFILE-paper.json, the paper's form): (results, times), one row per system, the
@@ -85,11 +98,8 @@ def glance(folder, profile: str = "quick") -> tuple[pd.DataFrame, pd.DataFrame]:
 
     folder = Path(folder)
     rows, trows = {}, {}
-    for path in sorted(folder.glob(f"*-{profile}.json")):
-        c = json.loads(path.read_text())
+    for c, p in certificates(folder, profile):
         name = c["system"]
-        paper_path = path.with_name(f"{path.stem}-paper.json")
-        p = json.loads(paper_path.read_text()) if paper_path.is_file() else None
         a = c["areas"]
         rows[name] = {
             "quadratic ROA [%]": _pct(a["quadratic_coverage"]),

@@ -105,12 +105,12 @@ def key(notebook, params: dict, profile: str, version: str) -> str:
 
 def _numbers(folder: Path, profile: str) -> dict:
     """The certificate's numbers from a run's folder (empty if the notebook wrote none)."""
-    certs = sorted(p for p in folder.glob(f"*-{profile}.json"))
-    if not certs:
+    from .report import certificates
+
+    found = certificates(folder, profile)
+    if not found:
         return {}
-    c = json.loads(certs[0].read_text())
-    paper = certs[0].with_name(f"{certs[0].stem}-paper.json")
-    p = json.loads(paper.read_text()) if paper.is_file() else None
+    c, p = found[0]
     a, t = c.get("areas", {}), c.get("times", {})
     out = {"system": c.get("system"), "c2": c.get("c2"), "w1": p["w1"] if p and p.get("verified") else c.get("w1"),
            "w2": c.get("w2") if c.get("verified") else None, "verified": c.get("verified"),

@@ -52,3 +52,16 @@ def test_a_failing_run_is_recorded_while_the_others_complete(tmp_path):
     assert "no_such_system" in df.loc["no_such_system", "error"]
     failed = next(p for p in out.glob(f"*/{RESULT}") if json.loads(p.read_text())["status"] == "failed")
     assert (failed.parent / "01-safe-doa.failed.ipynb").is_file() and not (failed.parent / "01-safe-doa.ipynb").exists()
+
+
+def test_certificate_files_are_paired_with_their_paper_form_in_either_profile(tmp_path):
+    from safedoa.report import certificates
+
+    for profile in ("quick", "paper"):
+        d = tmp_path / profile
+        d.mkdir()
+        (d / f"vdp-{profile}.json").write_text(json.dumps({"system": "vdp", "form": "shell"}))
+        (d / f"vdp-{profile}-paper.json").write_text(json.dumps({"system": "vdp", "form": "paper"}))
+        (d / f"vdp-{profile}-grown.json").write_text(json.dumps({"system": "vdp", "form": "shell"}))
+        (ours, paper), = certificates(d, profile)
+        assert ours["form"] == "shell" and paper["form"] == "paper"
