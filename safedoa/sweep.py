@@ -76,10 +76,10 @@ def code_version() -> str:
     return h.hexdigest()[:16]
 
 
-def plan(notebook, grid: dict, profile: str = "quick") -> list[dict]:
+def plan(notebook, grid: dict, profile: str = "quick", declared: dict | None = None) -> list[dict]:
     """Every combination of `grid` ({name: [values]}), after refusing a name the notebook
-    does not declare (before anything runs)."""
-    declared = parameters_of(notebook)
+    does not declare (before anything runs); `declared`: its parameters, if already read."""
+    declared = parameters_of(notebook) if declared is None else declared
     unknown = sorted(set(grid) - set(declared))
     if unknown:
         raise ValueError(f"{Path(notebook).name} has no parameter {', '.join(unknown)} "
@@ -246,8 +246,9 @@ def sweep(notebook, grid: dict, out, profile: str = "quick", workers: int | None
     from tqdm import tqdm
 
     notebook = Path(notebook).resolve()
-    combos = plan(notebook, grid, profile)
-    artifacts = "artifacts" in parameters_of(notebook)
+    declared = parameters_of(notebook)  # read once: it converts and inspects the notebook
+    combos = plan(notebook, grid, profile, declared)
+    artifacts = "artifacts" in declared
     names = list(grid)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
