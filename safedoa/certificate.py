@@ -399,7 +399,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
         from .grow import Core, grow_region
 
         core = Core(q.P, q.c2, mlp if cert["verified"] else None, w2)
-        region = grow_region(system, core, grow, progress=progress)
+        region = grow_region(system, core, grow, progress=progress, cluster=budget.cluster)
         cert["growth"] = region.summary()
         cells = region.cells
         leaves["cells"] = region.arrays()

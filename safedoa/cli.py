@@ -64,8 +64,10 @@ def _cmd_quadratic(args) -> int:
 
 
 def _budget(args):
-    """The search budget of a command: --time-budget seconds, on --device (auto: CUDA if
-    torch sees a CUDA device, else the CPU)."""
+    """The search budget of a command: --max-boxes per search, --time-budget seconds as a
+    safety net (none by default), on --device (auto: CUDA if torch sees a CUDA device, else
+    the CPU), split over a Dask cluster with --workers or --scheduler (kept in args.cluster,
+    closed by `main`)."""
     import torch
 
     from .verify import Budget
@@ -73,7 +75,32 @@ def _budget(args):
     device = args.device
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
-    return Budget(time_s=args.time_budget, device=device)
+    if args.max_boxes < 1:
+        raise ValueError(f"--max-boxes must be positive, got {args.max_boxes}")
+    if args.workers is not None or args.scheduler:
+        from .distributed import Cluster
+
+        if getattr(args, "cluster", None) is None:
+            args.cluster = Cluster.start(args.workers, args.scheduler, args.pieces)
+    return Budget(time_s=args.time_budget if args.time_budget is not None else float("inf"),
+                  boxes=args.max_boxes, device=device, cluster=getattr(args, "cluster", None))
+
+
+def _search_options(sp, per: str = "per search"):
+    """--max-boxes, --time-budget, --device and the cluster options of a command that searches."""
+    from .verify import Budget
+
+    sp.add_argument("--max-boxes", type=int, default=Budget().boxes,
+                    help=f"boxes {per} (default {Budget().boxes}): the count that bounds a search, so that "
+                         "its result does not depend on the machine's speed")
+    sp.add_argument("--time-budget", type=float, default=None,
+                    help=f"seconds {per}, a safety net (default: none); a search it stops says so")
+    sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                    help="where boxes are bounded (auto: CUDA when present)")
+    sp.add_argument("--workers", type=int, help="split each search over a local Dask cluster of N workers")
+    sp.add_argument("--scheduler", help="split each search over the Dask cluster at this address")
+    sp.add_argument("--pieces", type=int, default=16,
+                    help="pieces of the box, one task each, on a cluster (default 16; the box limit bounds each)")
 
 
 def _box(system, spec):
@@ -369,9 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="direct level search (default) or the paper's bisection with restarts")
     sp.add_argument("--eps", type=float, default=1e-4, help="V_P(f(x)) - V_P(x) <= -eps (default 1e-4)")
     sp.add_argument("--rel-tol", type=float, default=1e-3, help="relative gap at which the search stops")
-    sp.add_argument("--time-budget", type=float, default=600.0, help="seconds (default 600)")
-    sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
-                    help="where boxes are bounded (auto: CUDA when present)")
+    _search_options(sp, "per search")
     sp.add_argument("--confirm", action="store_true", help="verify again from scratch at the found c2")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     sp.set_defaults(run=_cmd_quadratic)
@@ -412,9 +437,7 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
         sp.add_argument("--eps", type=float, default=1e-6, help="(c): W_N(f(x)) - W_N(x) <= -eps (default 1e-6)")
         sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
-        sp.add_argument("--time-budget", type=float, default=600.0, help="seconds per search (default 600)")
-        sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
-                        help="where boxes are bounded (auto: CUDA when present)")
+        _search_options(sp, "per search" if name == "levels" else "per condition")
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(run=fn)
 
@@ -459,9 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="no verified backward reachability: certify the core region only")
     sp.add_argument("--cells", type=int, help=f"grid cells of the growth, in all (default {Growth().cells})")
     sp.add_argument("--steps", type=int, help=f"most steps a grown cell may take to reach the region (default {Growth().steps})")
-    sp.add_argument("--time-budget", type=float, default=600.0, help="seconds per search (default 600)")
-    sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
-                    help="where boxes are bounded (auto: CUDA when present)")
+    _search_options(sp)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_certify)
 
@@ -501,3 +522,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"safedoa {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if getattr(args, "cluster", None) is not None:
+            args.cluster.close()

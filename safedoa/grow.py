@@ -316,33 +316,33 @@ def _in_core(core: Core, V, W, L, U) -> torch.Tensor:
     return ok
 
 
-def grow_region(system: System, core: Core, settings: Growth = Growth(), progress: bool = False) -> GrownRegion:
-    """Grow the certified core over a grid of cells by verified backward reachability (see the
-    module docstring). Deterministic: bounded by counts (cells, steps, rounds), not by time."""
+def _functions(system: System, core: Core):
     from .netbounds import NetworkFunction
     from .quadratic import quadratic_form
 
-    t0 = time.perf_counter()
-    grid = _Grid(system, settings.grid(system))
-    reach = Reach(system)
     V = SymbolicFunction(quadratic_form(np.asarray(core.P), system.states), system.states, "V_P")
     W = None
     if core.mlp is not None and math.isfinite(core.w2):
         W = NetworkFunction(core.mlp, "W", system.states, crown=False, name="W_N(x)")
+    return V, W
+
+
+def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, bar=None):
+    """The bounding stage on the cells start..stop-1 (flat indices): the cells inside the
+    core; the cells whose enclosure [f^j](B) reaches the core directly, with their j; and the
+    candidates left, with the cell ranges their enclosures meet and which j are usable
+    (safe so far and inside X)."""
+    grid, reach = _Grid(system, settings.grid(system)), Reach(system)
+    V, W = _functions(system, core)
     m, B = settings.steps, settings.batch
     pad = settings.pad * torch.from_numpy(system.hi - system.lo)
-    round_of = torch.full((grid.size,), -1, dtype=torch.int32)  # -1: not in the region
-    steps_of = torch.zeros(grid.size, dtype=torch.int16)
-    # ranges[j] of the cells still candidates: int16 where the grid allows (memory)
-    itype = torch.int16 if max(grid.shape) < 2**15 else torch.int32
-    cand, R0, R1, usable = [], [], [], []
-    bar = tqdm(total=grid.size, desc="growth: cells bounded", unit="cell", disable=not progress)
-    first = []  # cells reaching the core directly: (flat, j)
-    for s in range(0, grid.size, B):
-        flat = torch.arange(s, min(s + B, grid.size))
+    itype = torch.int16 if max(grid.shape) < 2**15 else torch.int32  # memory
+    inner, first, cand, R0, R1, usable = [], [], [], [], [], []
+    for s in range(start, stop, B):
+        flat = torch.arange(s, min(s + B, stop))
         lo, hi = grid.boxes(flat)
         inside = _in_core(core, V, W, lo, hi)
-        round_of[flat[inside]] = 0
+        inner.append(flat[inside])
         flat, lo, hi = flat[~inside], lo[~inside], hi[~inside]
         best = torch.zeros(flat.shape[0], dtype=torch.int16)
         r0 = torch.zeros((flat.shape[0], m, system.n), dtype=itype)
@@ -359,16 +359,49 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
         first.append((flat[hit], best[hit]))
         alive = ~hit & ok.any(1)
         cand.append(flat[alive]); R0.append(r0[alive]); R1.append(r1[alive]); usable.append(ok[alive])
-        bar.update(int(flat.shape[0] + inside.sum()))
-    bar.close()
+        if bar is not None:
+            bar.update(int(flat.shape[0] + inside.sum()))
+    return (torch.cat(inner), torch.cat([f for f, _ in first]), torch.cat([j for _, j in first]),
+            torch.cat(cand), torch.cat(R0), torch.cat(R1), torch.cat(usable))
+
+
+def _bound_task(system, core, settings, start, stop, threads):
+    torch.set_num_threads(threads)
+    return _bound(system, core, settings, start, stop)
+
+
+def grow_region(system: System, core: Core, settings: Growth = Growth(), progress: bool = False,
+                cluster=None) -> GrownRegion:
+    """Grow the certified core over a grid of cells by verified backward reachability (see the
+    module docstring). Deterministic: bounded by counts (cells, steps, rounds), not by time.
+    With a `cluster` (`safedoa.distributed.Cluster`), the bounding stage (every cell's
+    enclosures, most of the work) runs on its Dask workers in `cluster.pieces` ranges of
+    cells; the rounds, table lookups on the grid, run here. The result is the same."""
+    t0 = time.perf_counter()
+    grid = _Grid(system, settings.grid(system))
+    m, B = settings.steps, settings.batch
+    round_of = torch.full((grid.size,), -1, dtype=torch.int32)  # -1: not in the region
+    steps_of = torch.zeros(grid.size, dtype=torch.int16)
+    if cluster is None:
+        with tqdm(total=grid.size, desc="growth: cells bounded", unit="cell", disable=not progress) as bar:
+            parts = [_bound(system, core, settings, 0, grid.size, bar)]
+    else:
+        from distributed import as_completed
+
+        cuts = np.linspace(0, grid.size, min(cluster.pieces, grid.size) + 1).astype(int)
+        futures = [cluster.client.submit(_bound_task, system, core, settings, int(a), int(b), cluster.threads,
+                                         pure=False) for a, b in zip(cuts[:-1], cuts[1:])]
+        with tqdm(total=len(futures), desc="growth: cell ranges bounded", unit="range", disable=not progress) as bar:
+            for _ in as_completed(futures):
+                bar.update(1)
+        parts = [f.result() for f in futures]
+    inner, fflat, fj, cand, R0, R1, usable = (torch.cat(t) for t in zip(*parts))
+    round_of[inner] = 0
     t_bound = time.perf_counter()
     per_round = []
-    for flat, j in first:
-        round_of[flat], steps_of[flat] = 1, j
-    n_first = sum(int(f.shape[0]) for f, _ in first)
-    if n_first:
-        per_round.append(n_first)
-    cand, R0, R1, usable = torch.cat(cand), torch.cat(R0), torch.cat(R1), torch.cat(usable)
+    round_of[fflat], steps_of[fflat] = 1, fj
+    if fflat.numel():
+        per_round.append(int(fflat.numel()))
     r, fixed, stop = len(per_round), False, ""
     while True:
         if r >= settings.rounds:

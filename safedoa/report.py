@@ -2,8 +2,9 @@
 
 `results` puts certificates side by side with the paper's published values (levels, areas,
 coverage: numbers that depend on counts only, so the book compares them); `times` gives where
-their time went (which depends on the machine, so the book does not compare it); `glance`
-gathers the certificates a build wrote into one row per system.
+their time went (which depends on the machine, so the book does not compare it); `checks` the
+final verification per condition and the independent check; `glance` gathers the
+certificates a build wrote into one row per system.
 """
 from __future__ import annotations
 
@@ -63,6 +64,69 @@ def times(certs: dict, training: dict | None = None) -> pd.DataFrame:
     table = pd.DataFrame(cols)
     table.index.name = "stage"
     return table.astype(object).where(table.notna(), "-")
+
+
+def checks(paths: dict) -> pd.DataFrame:
+    """Per certificate file ({label: CERT.json}) and condition: the final verification's
+    status, leaves and smallest margin, and whether `safedoa check` (`check.check_certificate`,
+    an independent re-validation from the recorded leaves and cells) accepts it."""
+    from .check import check_certificate
+
+    rows = {}
+    for label, path in paths.items():
+        cert, checked = json.loads(Path(path).read_text()), check_certificate(path)
+        verdict = "valid" if checked["valid"] else "INVALID"
+        for k, r in cert["conditions"].items():
+            margin = "-" if r["min_margin"] is None else f"{r['min_margin']:.2e}"  # None: no box needed it
+            rows[f"{label}: ({k})"] = {"status": r["status"], "leaves": r["leaves"],
+                                       "smallest margin": margin, "safedoa check": verdict}
+        if "cells" in checked:
+            rows[f"{label}: grown cells"] = {"status": "re-proved" if checked["cells"]["ok"] else "failed",
+                                             "leaves": checked["cells"]["cells"], "smallest margin": "-",
+                                             "safedoa check": verdict}
+    table = pd.DataFrame(rows).T
+    table.index.name = "condition"
+    return table
+
+
+def verification_times(system, mlp, bisection: bool = True, export_to=None, tools: dict | None = None,
+                       dreal_delta: float = 1e-4, tool_time_s: float = 600.0) -> dict:
+    """One row of Table I for `system` and its network: seconds of the quadratic certificate,
+    of the neural levels by our direct search (and by the paper's bisection), and of checking
+    (a), (b), (c) at the levels found, by our engine and by each installed tool of `tools`
+    ({name: (installed, why)}: dReal's Python binding, and the command lines of
+    `external.TOOLS`, run on the files exported to `export_to`)."""
+    from . import dreal_backend, external
+    from .certificate import check_levels, conditions, find_levels, functions
+    from .export import export
+    from .quadratic import quadratic_certificate
+
+    tools = tools or {}
+    q = quadratic_certificate(system)
+    direct = find_levels(system, mlp, q.P, q.c2, q.c1)
+    row = {"quadratic c2 [s]": q.times["total_s"], "levels, direct [s]": direct.time_s, "w2, direct": direct.w2}
+    if bisection:
+        bis = find_levels(system, mlp, q.P, q.c2, q.c1, method="bisection")
+        row |= {"levels, bisection [s]": bis.time_s, "w2, bisection": bis.w2}
+    if not direct.valid:
+        return row
+    res = check_levels(system, mlp, q.P, direct.c2, direct.w1, direct.w2)
+    row["check a-c, ours [s]"] = sum(r.stats.total_s for r in res.values())
+    conds = conditions(system, functions(system, mlp, q.P, crown=False), direct.c2, direct.w1, direct.w2)
+    if tools.get("dReal (Python)", (False,))[0]:
+        dr = {k: dreal_backend.verify_dreal(c, dreal_delta, tool_time_s) for k, c in conds.items()}
+        row["check a-c, dReal [s]"] = sum(r.stats.total_s for r in dr.values())
+        row["dReal says"] = ", ".join(f"{k} {r.status}" for k, r in dr.items())
+    if export_to is None:
+        return row
+    folder = export(conds, export_to)[0].parent
+    for tool in external.TOOLS:
+        if tools.get(tool, (False,))[0]:
+            name = (lambda k: f"abcrown_{k}.yaml") if tool == "alpha-beta-CROWN" else (lambda k: f"{k}.smt2")
+            runs = {k: external.run(tool, folder / name(k), tool_time_s, dreal_delta) for k in conds}
+            row[f"check a-c, {tool} CLI [s]"] = sum(r["seconds"] for r in runs.values())
+            row[f"{tool} CLI says"] = ", ".join(f"{k} {r['status']}" for k, r in runs.items())
+    return row
 
 
 def _training_s(cert: dict, folder: Path):

@@ -221,23 +221,6 @@ def _write_outputs(out: Path, results: list[dict], names: list[str]):
     return df
 
 
-def client_for(workers: int | None = None, scheduler: str | None = None):
-    """(client, threads per worker): the cluster at `scheduler`, or a local one of `workers`
-    single-threaded processes (default: 2, at most the cores)."""
-    from distributed import Client, LocalCluster
-
-    from .threads import cores
-
-    if scheduler:
-        client = Client(scheduler)
-        info = client.scheduler_info()["workers"]
-        per = min((w.get("nthreads", 1) for w in info.values()), default=1)
-        return client, max(1, per)
-    n = workers or min(2, len(cores()))
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
-    return Client(cluster), max(1, len(cores()) // n)
-
-
 def sweep(notebook, grid: dict, out, profile: str = "quick", workers: int | None = None,
           scheduler: str | None = None, progress: bool = True):
     """Run the sweep (see the module docstring); returns the table (pandas DataFrame), also
@@ -266,7 +249,10 @@ def sweep(notebook, grid: dict, out, profile: str = "quick", workers: int | None
     bar = tqdm(total=len(combos), initial=len(results), desc="sweep", unit="run", disable=not progress)
     failed = 0
     if todo:
-        client, threads = client_for(workers, scheduler)
+        from .distributed import Cluster
+
+        cluster = Cluster.start(workers, scheduler)
+        client, threads = cluster.client, cluster.threads
         try:
             futures = [client.submit(execute, str(notebook), p, profile, str(f), k, threads, artifacts, pure=False)
                        for p, f, k in todo]
@@ -279,8 +265,6 @@ def sweep(notebook, grid: dict, out, profile: str = "quick", workers: int | None
                                 failed=failed, elapsed=f"{time.perf_counter() - t0:.0f}s")
                 _write_outputs(out, [results[run_name(p)] for p in combos if run_name(p) in results], names)
         finally:
-            client.close()
-            if not scheduler and getattr(client, "cluster", None) is not None:
-                client.cluster.close()
+            cluster.close()
     bar.close()
     return _write_outputs(out, [results[run_name(p)] for p in combos], names)

@@ -311,7 +311,8 @@ def checkpoint_path(out: Path) -> Path:
 
 
 def train(system: System, settings: Settings, seed: int = 0, out: str | Path | None = None,
-          resume: bool = False, progress: bool = True, callback=None) -> MLP:
+          resume: bool = False, progress: bool = True, callback=None,
+          before_refinement: str | Path | None = None) -> MLP:
     """Train W_N: `epochs` epochs at `lr`, then `refine_rounds` refinement epochs
     (`counterexamples`) with a fresh Adam at `refine_lr`; return it as an `MLP` whose metadata
     records the run (the counterexamples each round found, in its history). The epochs before
@@ -323,7 +324,9 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     from the checkpoint's last completed epoch (same settings and seed required); a resumed
     run ends with the same weights as an uninterrupted one. `callback(epoch, history)` is
     called after each epoch's checkpoint (for logging or stopping; an exception from it
-    stops training as Ctrl-C does, leaving the checkpoint)."""
+    stops training as Ctrl-C does, leaving the checkpoint). `before_refinement`: a model file
+    to which the network is also saved as it is after the `epochs` epochs, as training with
+    `refine_rounds=0` would save it (written when the refinement rounds start)."""
     s = resolve(system, settings, seed)
     device = torch.device(s.device)
     if device.type == "cuda" and not torch.cuda.is_available():
@@ -390,19 +393,27 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
                                 "settings": dataclasses.asdict(s), "system": system.name}, fh))
         if callback is not None:
             callback(epoch + 1, history)
+        if before_refinement is not None and epoch + 1 == s.epochs and s.refine_rounds > 0:
+            plain = copy.deepcopy(times) | {"total_s": data.time_s + sum(times["epochs_s"])}
+            MLP.from_module(net, _metadata(system, s.replace(refine_rounds=0), settings, seed, history, plain)
+                            ).save(before_refinement)
     bar.close()
     times["total_s"] = data.time_s + sum(times["epochs_s"])  # epochs of a resumed run included
-    meta = {"system": system.name, "settings": dataclasses.asdict(s), "seed": seed, "history": history,
+    mlp = MLP.from_module(net, _metadata(system, s, settings, seed, history, times))
+    if out is not None:
+        mlp.save(out)
+        ckpt.unlink(missing_ok=True)
+    return mlp
+
+
+def _metadata(system: System, s: Settings, settings: Settings, seed: int, history: list, times: dict) -> dict:
+    """What a model file records of its training: `s` the resolved settings, `settings` as given."""
+    return {"system": system.name, "settings": dataclasses.asdict(s), "seed": seed, "history": list(history),
             "wall_time_s": times["total_s"], "times": times, "mu": s.mu, "alpha_scale": s.alpha_scale,
             "alpha_scale_auto": settings.alpha_scale == "auto", "alpha": s.mu * s.alpha_scale,
             "versions": {"safedoa": _version(), "torch": torch.__version__, "numpy": np.__version__,
                          "python": platform.python_version()},
             "machine": f"{platform.machine()} {os.cpu_count()} cpus, torch threads {torch.get_num_threads()}"}
-    mlp = MLP.from_module(net, meta)
-    if out is not None:
-        mlp.save(out)
-        ckpt.unlink(missing_ok=True)
-    return mlp
 
 
 def _version():
@@ -458,13 +469,21 @@ def evaluate(system: System, mlp: MLP, settings: Settings | None = None, grid: i
 def cached_model(system: System, settings: Settings, seed: int = 0, folder="artifacts",
                  progress: bool = False) -> tuple[MLP, Path]:
     """Train once and reuse: the model for (system, settings, seed) under `folder`, named by
-    a hash of all three, trained if it is not there yet. Returns (network, file)."""
-    import hashlib
-
-    key = json.dumps({"system": system.name, "settings": dataclasses.asdict(settings), "seed": seed}, sort_keys=True)
-    path = Path(folder) / f"{system.name}-{hashlib.sha256(key.encode()).hexdigest()[:12]}.npz"
+    a hash of all three, trained if it is not there yet. Returns (network, file). Training
+    with refinement rounds also stores the network before them, under the name of
+    `refine_rounds=0` (the same network: `train`), so that asking for it trains nothing."""
+    path = _cache_path(system, settings, seed, folder)
     if path.is_file():
         from .network import load_model
 
         return load_model(path, system.n), path
-    return train(system, settings, seed=seed, out=path, progress=progress), path
+    plain = _cache_path(system, settings.replace(refine_rounds=0), seed, folder) if settings.refine_rounds else None
+    return train(system, settings, seed=seed, out=path, progress=progress,
+                 before_refinement=plain if plain is not None and not plain.is_file() else None), path
+
+
+def _cache_path(system: System, settings: Settings, seed: int, folder) -> Path:
+    import hashlib
+
+    key = json.dumps({"system": system.name, "settings": dataclasses.asdict(settings), "seed": seed}, sort_keys=True)
+    return Path(folder) / f"{system.name}-{hashlib.sha256(key.encode()).hexdigest()[:12]}.npz"

@@ -158,6 +158,7 @@ class Result:
     reason: str = ""
     stats: Stats = field(default_factory=Stats)
     leaf_boxes: tuple | None = None  # (lo, hi, kind) arrays; kind 0 premise impossible, 1 conclusion holds
+    pieces: list | None = None  # on a cluster: per piece of the root box, its work (`safedoa.distributed`)
 
     def summary(self) -> dict:
         out = {"status": self.status, "condition": self.condition, "leaves": self.leaves,
@@ -174,8 +175,10 @@ class Budget:
     """Limits of one search: boxes processed, wall time, boxes bounded per batch (a level
     search must bound every box whose level is below the optimum anyway, so large batches
     cost little extra and save queue work), how many open boxes per batch gradient ascent
-    starts from (0: sampling only), and the torch device of the boxes ("cuda" where present;
-    counterexamples are re-checked on the CPU in plain float64 either way).
+    starts from (0: sampling only), the torch device of the boxes ("cuda" where present;
+    counterexamples are re-checked on the CPU in plain float64 either way), and the Dask
+    cluster the search is split over (`safedoa.distributed.Cluster`; none: in this process;
+    the box limit then bounds each piece of the root box).
 
     The box count is what bounds a search by default, so that a result is the same on a busy
     machine as on an idle one; `time_s` (none by default) is a user's safety net, and a
@@ -186,6 +189,7 @@ class Budget:
     batch: int = 65536
     ascent: int = 256  # boxes per batch from whose centre gradient ascent looks for a counterexample
     device: str = "cpu"  # where boxes are bounded: "cpu" or "cuda"
+    cluster: object = field(default=None, compare=False)  # a safedoa.distributed.Cluster, or None
 
 
 def _bounds(cond: Condition, lo, hi, names=None):
@@ -374,7 +378,13 @@ def _confirm(cond, pts, limit: int = 64):
 def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
            record_leaves: bool = True, seed: int = 0) -> Result:
     """Branch and bound on one condition: `verified`, `falsified` (with a re-checked
-    counterexample) or `unknown` (budget spent, with the number of boxes left open)."""
+    counterexample) or `unknown` (budget spent, with the number of boxes left open).
+    With `budget.cluster`, pieces of the root box are verified on the cluster's Dask
+    workers (`safedoa.distributed`)."""
+    if budget.cluster is not None:
+        from .distributed import verify as distributed_verify
+        return distributed_verify(cond, budget=budget, progress=progress,
+                                  record_leaves=record_leaves, seed=seed)
     t0 = time.perf_counter()
     stats = Stats()
     lo, hi, scale = _root(cond, budget.device)
@@ -454,6 +464,7 @@ class LevelResult:
     min_margin: float = math.inf
     leaf_boxes: tuple | None = None
     budget_spent: bool = False  # stopped by its budget, not by the tolerance
+    pieces: list | None = None  # on a cluster: per piece of the root box, its work (`safedoa.distributed`)
 
     @property
     def gap(self):
@@ -474,16 +485,27 @@ def _below(v: float) -> float:
 
 def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
                  budget: Budget = Budget(), progress: bool = False, seed: int = 0,
-                 record_leaves: bool = True, abs_tol: float = 0.0) -> LevelResult:
+                 record_leaves: bool = True, abs_tol: float = 0.0, shared=None) -> LevelResult:
     """Best-first branch and bound for c* = min(cap, inf{fn(x): premise(x), conclusion fails}).
 
     Boxes are processed in order of their lower bound of `fn`; the smallest lower bound of
     the open boxes is a certified lower bound of c*, the best counterexample an upper one.
     Stops when (upper - lower) <= max(rel_tol * |upper|, abs_tol), when no box is left, or
     at the budget.
+
+    With `budget.cluster` the root box is cut into pieces searched on the cluster's Dask
+    workers (`safedoa.distributed`). `shared` (used there) is an upper bound found elsewhere, with `get()`
+    and `offer(value, point)`: boxes whose lower bound reaches it are pruned too (sound: every
+    failing point in them has fn >= it), while `upper` and `counterexample` stay this
+    search's own.
     """
     if fn not in cond.functions:
         raise VerificationError(f"{cond.name}: level function {fn!r} is unknown")
+    if budget.cluster is not None:
+        from .distributed import level_search as distributed_level_search
+        return distributed_level_search(cond, fn, cap, rel_tol=rel_tol, budget=budget,
+                                        progress=progress, seed=seed, record_leaves=record_leaves,
+                                        abs_tol=abs_tol)
     t0 = time.perf_counter()
     stats = Stats()
     lo, hi, scale = _root(cond, budget.device)
@@ -497,7 +519,10 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     search = cond.with_premise(Limit(fn))  # so that fn is bounded with the rest
     bar = tqdm(desc=f"level of {fn}", unit="batch", disable=not progress)
 
+    own = upper  # this search's own upper bound (backed by `best`); `upper` may be lower, shared
     while lo.shape[0]:
+        if shared is not None:
+            upper = min(own, shared.get())
         lower = min(float(key.min()), upper)
         if upper - lower <= max(rel_tol * abs(upper), abs_tol, 1e-12):
             break
@@ -536,6 +561,9 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
             p = _confirm(cond, pts[bad][torch.argsort(v[fn][bad])], limit=16)  # lowest fn first
             if p is not None and cond.functions[fn].point(p) < upper:
                 upper, best = cond.functions[fn].point(p), p
+                own = upper
+                if shared is not None:
+                    shared.offer(own, p)
         stats.search_s += time.perf_counter() - t
         t = time.perf_counter()
         keep = bkey < upper
@@ -553,7 +581,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     lower = _below(raw)
     record(lo, hi, 0)  # every open box has fn >= raw > lower: premise impossible at `lower`
     stats.total_s = time.perf_counter() - t0
-    return LevelResult(fn, lower, upper, best, capped=best is None, stats=stats, iterations=it,
+    return LevelResult(fn, lower, own, best, capped=best is None, stats=stats, iterations=it,
                        leaves=leaves.count, min_margin=min_margin, leaf_boxes=leaves.arrays(),
                        budget_spent=spent)
 

@@ -30,12 +30,17 @@ def reference():
     return REFERENCE
 
 
+BOOK_ARTIFACTS = ROOT / "book" / "artifacts"  # the models the book's build trained (`make test` builds it first)
+
+
 @pytest.fixture(scope="session")
 def vdp_model(tmp_path_factory):
-    """The quick-profile Van der Pol network (seed 0), trained once per session: (MLP, path)."""
+    """The quick-profile Van der Pol network (seed 0): (MLP, path). The one the book's build
+    trained for the same system, settings and seed where there is one (`train.cached_model`,
+    whose file name is a hash of the three), else trained once per session."""
     from safedoa.systems import load_system
-    from safedoa.train import settings_for, train
+    from safedoa.train import cached_model, settings_for
 
     vdp = load_system("van_der_pol")
-    path = tmp_path_factory.mktemp("vdp-model") / "m.npz"
-    return train(vdp, settings_for(vdp, "quick"), seed=0, out=path, progress=False), path
+    folder = BOOK_ARTIFACTS if BOOK_ARTIFACTS.is_dir() else tmp_path_factory.mktemp("vdp-model")
+    return cached_model(vdp, settings_for(vdp, "quick"), 0, folder)

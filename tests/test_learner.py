@@ -128,13 +128,18 @@ def test_quick_training_improves_agreement_with_the_true_doa():
     assert after["residual_mean"] < before["residual_mean"]
 
 
-def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c():
+def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c(tmp_path):
     """The refinement rounds train on the points where W_N breaks the conclusion of (c): on a
     fresh sample, fewer such points remain than in the same network before them (the
-    epochs before refinement draw the same random numbers, so `refine_rounds=0` is that network)."""
+    epochs before refinement draw the same random numbers, so `refine_rounds=0` is that
+    network, and the snapshot `before_refinement` that training writes is it too)."""
     s = settings_for(VDP, "quick").replace(collocation=20_000, epochs=8, refine_rounds=3, refine_sample=50_000)
     before = train(VDP, s.replace(refine_rounds=0), seed=0, progress=False)
-    after = train(VDP, s, seed=0, progress=False)
+    after = train(VDP, s, seed=0, progress=False, before_refinement=tmp_path / "plain.npz")
+    snapshot = load_model(tmp_path / "plain.npz", 2)
+    assert all(np.array_equal(a, b) for a, b in zip(snapshot.weights + snapshot.biases, before.weights + before.biases))
+    assert snapshot.metadata["settings"] == before.metadata["settings"]
+    assert snapshot.metadata["history"] == before.metadata["history"]
     rounds = after.metadata["history"][s.epochs:]
     assert len(rounds) == 3 and all(r["counterexamples_decrease"] > 0 for r in rounds[:1])
     counts = [counterexamples(VDP, m.module(torch.float32), s, torch.Generator().manual_seed(9))[2] for m in (before, after)]

@@ -1,0 +1,123 @@
+"""Branch and bound on a 2-worker Dask local cluster: the same certified levels as in this
+process (to the searches' tolerance), leaves that partition X and that `check` accepts, the
+growth's cells unchanged, and a lost worker's pieces redone rather than dropped."""
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from safedoa.certificate import certify, write_certificate
+from safedoa.check import check_certificate, partition_error
+from safedoa.distributed import Cluster, pieces
+from safedoa.grow import Growth
+from safedoa.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition
+from safedoa.systems import load_system
+from safedoa.verify import FALSIFIED, VERIFIED, Budget, Limit, level_search, verify
+
+VDP = load_system("van_der_pol")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with Cluster.start(workers=2, pieces=8) as c:
+        yield c
+
+
+def _quadratic(system):
+    P = lyapunov_matrix(system.A)
+    c1, _ = best_c1(system, P)
+    return quadratic_condition(system, P, c1, 1e-4), c2_max(P, system.lo, system.hi)
+
+
+def test_pieces_partition_the_box():
+    lo, hi = np.array([-1.0, 0.0, 2.0]), np.array([1.0, 4.0, 3.0])
+    for k in (1, 2, 5, 8):
+        p = pieces(lo, hi, k)
+        assert len(p) == k
+        assert partition_error(np.array([a for a, _ in p]), np.array([b for _, b in p]), lo, hi) is None
+
+
+def test_a_level_search_on_two_workers_agrees_with_the_in_process_one(cluster):
+    cond, cap = _quadratic(VDP)
+    here = level_search(cond, "V", cap, rel_tol=1e-3)
+    there = level_search(cond, "V", cap, rel_tol=1e-3, budget=Budget(cluster=cluster))
+    assert abs(there.lower - here.lower) <= 1e-3 * here.upper, (there.lower, here.lower)
+    assert cond.violates(there.counterexample)
+    assert there.lower < there.upper == cond.functions["V"].point(there.counterexample)
+    lo, hi, kind = there.leaf_boxes
+    assert partition_error(lo, hi, VDP.lo, VDP.hi) is None
+    assert len(there.pieces) == 8 and sum(p["boxes"] for p in there.pieces) == there.stats.boxes
+    assert {p["worker"] for p in there.pieces} <= set(cluster.client.scheduler_info()["workers"])
+
+
+def test_verify_on_two_workers_finds_the_counterexample_above_the_level(cluster):
+    cond, cap = _quadratic(VDP)
+    here = level_search(cond, "V", cap, rel_tol=1e-3, record_leaves=False)
+    budget = Budget(cluster=cluster)
+    below = verify(cond.with_premise(Limit("V", hi=here.lower)), budget)
+    assert below.status == VERIFIED
+    assert partition_error(*below.leaf_boxes[:2], VDP.lo, VDP.hi) is None
+    above = verify(cond.with_premise(Limit("V", hi=1.05 * here.upper)), budget)
+    assert above.status == FALSIFIED and cond.violates(above.counterexample)
+
+
+def test_a_certificate_on_two_workers_is_checked_and_matches(tmp_path, vdp_model, cluster):
+    mlp, model = vdp_model
+    common = dict(model_file=str(model), grid=101, grow=Growth(cells=40_000, steps=8))
+    here, _ = certify(VDP, mlp, **common)
+    cert, leaves = certify(VDP, mlp, budget=Budget(cluster=cluster), **common)
+    assert cert["verified"] and here["verified"]
+    assert abs(cert["c2"] - here["c2"]) <= 1e-3 * here["c2"] and abs(cert["w2"] - here["w2"]) <= 1e-3
+    if cert["c2"] == here["c2"] and cert["w2"] == here["w2"]:  # same core: the same cells
+        assert cert["growth"]["grown_cells"] == here["growth"]["grown_cells"]
+    report = check_certificate(write_certificate(cert, leaves, tmp_path / "vdp.json"))
+    assert report["valid"], report
+
+
+def test_a_lost_worker_has_its_pieces_redone(cluster):
+    """Kill one worker's process while the pieces run: Dask recomputes its pieces on the
+    worker that is left (and on the one its nanny restarts), and the answer is the same."""
+    system = load_system("two_machine")
+    cond, cap = _quadratic(system)
+    budget = Budget(boxes=150_000, cluster=cluster)
+    ref = level_search(cond, "V", cap, rel_tol=1e-6, budget=budget, record_leaves=False)
+    client = cluster.client
+    out = {}
+    run = threading.Thread(target=lambda: out.update(r=level_search(cond, "V", cap, rel_tol=1e-6, budget=budget)))
+    run.start()
+    victim, deadline = None, time.monotonic() + 60
+    while victim is None and time.monotonic() < deadline:
+        busy = [w for w, tasks in client.processing().items() if tasks]
+        victim = busy[0] if busy else None
+        time.sleep(0.05)
+    assert victim is not None, "no piece started"
+    time.sleep(0.3)
+    pid = client.run(os.getpid, workers=[victim])[victim]
+    os.kill(pid, signal.SIGKILL)  # its nanny starts a new worker; the scheduler reassigns its pieces
+    run.join(300)
+    r = out["r"]
+    assert victim not in client.scheduler_info()["workers"]  # it did die
+    assert abs(r.lower - ref.lower) <= 1e-3 * ref.upper, (r.lower, ref.lower)
+    assert len(r.pieces) == 8 and partition_error(*r.leaf_boxes[:2], system.lo, system.hi) is None
+    assert r.counterexample is None or cond.violates(r.counterexample)
+
+
+def test_the_command_line_splits_a_search_over_workers_and_refuses_bad_counts():
+    import json
+    import subprocess
+    import sys
+
+    def quadratic(*extra):
+        return subprocess.run([sys.executable, "-m", "safedoa", "quadratic", "van_der_pol", "--json", *extra],
+                              capture_output=True, text=True)
+
+    here, there = quadratic(), quadratic("--workers", "2", "--pieces", "4")
+    assert here.returncode == 0 and there.returncode == 0, there.stderr
+    a, b = json.loads(here.stdout), json.loads(there.stdout)
+    assert abs(a["c2"] - b["c2"]) <= 1e-3 * a["c2_upper"]
+    for bad in (("--workers", "0"), ("--pieces", "0", "--workers", "1"), ("--max-boxes", "0")):
+        r = quadratic(*bad)
+        assert r.returncode == 2 and "must be positive" in r.stderr, (bad, r.stderr)
