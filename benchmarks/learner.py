@@ -5,10 +5,12 @@ For each system and scale (every other setting as `settings_for` gives it, quick
 default): training time, the Zubov residual (mean |r|), the data RMSE, the best IoU of
 {W_N < level} with the true safe DOA and W_N(0) (`evaluate`), then `certify` with the shell
 form and the growth (box budget 300000 per search, a count, so the numbers do not depend on
-the machine's load): whether (s) holds, the neural ROA's and the certified region's share of
-the true safe DOA, and its time. The quadratic certificate is computed once per system.
+the machine's load; `CELLS` grid cells, the default steps `grow.default_steps`): whether (s)
+holds, the neural ROA's and the certified region's share of the true safe DOA, and its time.
+The quadratic certificate is computed once per system.
 
     .venv/bin/python benchmarks/learner.py [--profile quick] [--systems van_der_pol tests/user_systems.py:fast ...]
+        [--scales auto paper]
 
 Run it alone: two torch processes on a 2-core machine slow each other down.
 """
@@ -27,7 +29,7 @@ from safedoa.verify import Budget
 SYSTEMS = ["van_der_pol", "two_machine", "power_4d", "tests/user_systems.py:fast",
            "tests/user_systems.py:slow", "tests/user_systems.py:three"]
 GRID = {2: 201, 3: 25, 4: 15}
-CELLS = {2: 400_000, 3: 100_000, 4: 100_000}
+CELLS = {2: 400_000, 3: 400_000, 4: 100_000}  # 3-D: 74 cells per axis (100000: 46, 89.5% of three_map)
 
 
 def main(argv=None):
@@ -35,6 +37,7 @@ def main(argv=None):
     ap.add_argument("--profile", choices=["quick", "paper"], default="quick")
     ap.add_argument("--systems", nargs="*", default=SYSTEMS)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scales", nargs="*", default=["auto", "paper"], choices=["auto", "paper"])
     args = ap.parse_args(argv)
     head = ("system", "scale", "alpha", "train s", "residual", "data RMSE", "best IoU", "W_N(0)", "(s)",
             "neural %", "certified %", "certify s")
@@ -43,7 +46,7 @@ def main(argv=None):
         system = load_system(spec)
         quad = quadratic_certificate(system)
         grid = GRID[min(max(system.n, 2), 4)]
-        for scale in ("auto", PAPER_SCALE):
+        for scale in ("auto" if k == "auto" else PAPER_SCALE for k in args.scales):
             s = settings_for(system, args.profile).replace(alpha_scale=scale)
             t0 = time.perf_counter()
             mlp = train(system, s, seed=args.seed)

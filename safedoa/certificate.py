@@ -405,11 +405,44 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
         leaves["cells"] = region.arrays()
     t_g = time.perf_counter()
     grid = grid or (401 if system.n <= 2 else 15)
+    cert["request"] = _request(grid, eps, quad_eps, tol, budget, levels_s, grow and grow.resolved(system))
     cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, cells=cells)
     cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
                      "growth_s": t_g - t_v, "areas_s": time.perf_counter() - t_g,
                      "total_s": time.perf_counter() - t0}
     return cert, leaves
+
+
+def _request(grid, eps, quad_eps, tol, budget, levels_s, grow) -> dict:
+    """What a certificate was asked for (beside its system, form and model), as JSON."""
+    import dataclasses
+
+    return {"grid": grid, "eps": eps, "quad_eps": quad_eps, "tol": tol, "levels_s": levels_s,
+            "budget": {"boxes": budget.boxes, "time_s": budget.time_s, "batch": budget.batch, "ascent": budget.ascent},
+            "grow": None if grow is None else dataclasses.asdict(grow) | {"shape": grow.shape and list(grow.shape)}}
+
+
+def reusable(path, system: System, model_file, form: str = "shell", eps: float = 1e-6, quad_eps: float = 1e-4,
+             grid: int | None = None, budget: Budget = Budget(), tol: float = 1e-3, levels_s: float | None = None,
+             grow=None) -> dict | None:
+    """The certificate at `path` if `certify` made it for this system and form from this very
+    model file (its sha256) with these settings, else None: so that a chapter can use the
+    certificate another chapter computed in the same way instead of computing it again."""
+    import hashlib
+    import json
+
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        cert = json.loads(path.read_text())
+    except ValueError:
+        return None
+    grid = grid or (401 if system.n <= 2 else 15)
+    want = json.loads(json.dumps(_request(grid, eps, quad_eps, tol, budget, levels_s, grow and grow.resolved(system))))
+    same = (cert.get("system") == system.name and cert.get("form") == form and cert.get("request") == want
+            and cert.get("model_sha256") == hashlib.sha256(Path(model_file).read_bytes()).hexdigest())
+    return cert if same else None
 
 
 def write_certificate(cert: dict, leaves: dict, out) -> Path:

@@ -100,23 +100,29 @@ def pieces(lo, hi, k: int) -> list[tuple[np.ndarray, np.ndarray]]:
 class SharedUpper:
     """The best upper bound of a distributed level search and its counterexample, in a
     `distributed.Variable` (value, point). `offer` keeps the smaller of the two; a race may
-    briefly keep the larger one, which only prunes less: each piece offers its own again."""
+    briefly keep the larger one, which only prunes less: each piece offers its own again.
+    `get` asks the scheduler at most every `every` seconds (a round trip each) and otherwise
+    returns the value it last saw, or its own offer if that is lower."""
 
-    def __init__(self, name: str):
+    def __init__(self, name: str, every: float = 0.25):
         from distributed import Variable
 
-        self.var = Variable(name)
+        self.var, self.every = Variable(name), every
+        self.seen, self.when = math.inf, -math.inf
 
     def get(self) -> float:
-        return float(self.var.get()[0])
+        if time.monotonic() - self.when >= self.every:
+            self.seen, self.when = min(self.seen, float(self.var.get()[0])), time.monotonic()
+        return self.seen
 
     def best(self) -> tuple[float, list | None]:
         value, point = self.var.get()
         return float(value), point
 
     def offer(self, value: float, point):
-        if value < self.get():
+        if value < float(self.var.get()[0]):
             self.var.set((float(value), list(point)))
+        self.seen = min(self.seen, float(value))
 
 
 def _piece(cond: Condition, lo, hi) -> Condition:

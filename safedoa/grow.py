@@ -26,6 +26,7 @@ one by one with its own interval arithmetic.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -42,13 +43,14 @@ from .systems import System
 class Growth:
     """Settings of the growth: `cells` grid cells in all (split over the axes in proportion
     to the sides of X), or `shape` cells per axis; `steps` m, the most steps a cell may take
-    to reach the region; at most `rounds` rounds; `batch` cells bounded at a time; `pad`, the
+    to reach the region (default: `default_steps`, from the system's time step); at most
+    `rounds` rounds; `batch` cells bounded at a time; `pad`, the
     explicit margin: every enclosure is widened by pad times the side of X before it is
     tested, so that an independent checker whose rounding differs by ulps (an enclosure
     ending exactly on a cell's face, say) still finds it inside the same cells."""
 
     cells: int = 400_000
-    steps: int = 8
+    steps: int | None = None
     rounds: int = 200
     batch: int = 32768
     shape: tuple | None = None
@@ -66,8 +68,24 @@ class Growth:
         return tuple(max(1, int(round(s / h))) for s in side)
 
     def __post_init__(self):
-        if self.steps < 1 or self.rounds < 0 or self.batch < 1:
+        if (self.steps is not None and self.steps < 1) or self.rounds < 0 or self.batch < 1:
             raise ValueError(f"growth: steps >= 1, rounds >= 0 and batch >= 1 needed, got {self}")
+
+    def resolved(self, system: System) -> "Growth":
+        """These settings with `steps` set (`default_steps` where it is None)."""
+        return self if self.steps is not None else dataclasses.replace(self, steps=default_steps(system))
+
+
+def default_steps(system: System, time: float = 0.8, least: int = 8) -> int:
+    """m = max(8, ceil(0.8 / dt)): the steps of a cell cover 0.8 time units of a sampled
+    flow, so that a finely sampled system (dt = 0.02: m = 40) reaches as far per round as the
+    paper's (dt = 0.1 and 0.05: m = 8 and 16); 8 for a map without dt. Near the boundary of
+    the DOA trajectories are slow, and a cell there must reach already marked cells within m
+    steps. Measured on tests/user_systems.py:slow (dt = 0.02, quick network, 400000 cells):
+    m = 8, 24, 48 certify 88.0%, 95.9%, 97.3% of its safe DOA."""
+    if not system.dt:
+        return least
+    return max(least, math.ceil(time / system.dt - 1e-9))
 
 
 @dataclass
@@ -378,6 +396,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
     enclosures, most of the work) runs on its Dask workers in `cluster.pieces` ranges of
     cells; the rounds, table lookups on the grid, run here. The result is the same."""
     t0 = time.perf_counter()
+    settings = settings.resolved(system)
     grid = _Grid(system, settings.grid(system))
     m, B = settings.steps, settings.batch
     round_of = torch.full((grid.size,), -1, dtype=torch.int32)  # -1: not in the region

@@ -153,8 +153,7 @@ def test_no_page_scrolls_sideways_at_1280_px(chapter):
     assert seen["wide"] == [], f"{chapter}: wider than the page: {seen['wide'][:5]}"
     if chapter[:2] in ("06", "07", "08", "09", "12"):  # results are HTML tables, not printed lines
         assert seen["tables"] >= 1
-    if chapter[:2] in ("06", "07", "08", "11"):  # the certificate figures have captions
-        assert seen["bare"] == 0, f"{chapter}: {seen['bare']} figures without a caption"
+    assert seen["bare"] == 0, f"{chapter}: {seen['bare']} figures without a caption or an alt text"
 
 
 @pytest.mark.skipif(not CHROMIUM, reason="no chromium installed")

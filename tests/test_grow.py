@@ -220,3 +220,17 @@ def test_check_scales_to_three_dimensions(tmp_path):
     assert chk.returncode == 0, chk.stderr
     res = json.loads(chk.stdout)
     assert res["valid"] and res["rss_kb"] < 2 * 1024 * 1024, res
+
+
+def test_the_default_steps_cover_the_same_time_whatever_the_time_step():
+    from pathlib import Path
+
+    from safedoa.grow import default_steps
+
+    users = Path(__file__).parent / "user_systems.py"
+    slow, fast = load_system(f"{users}:slow"), load_system(f"{users}:fast")
+    assert [default_steps(s) for s in (VDP, load_system("two_machine"), load_system("power_4d"), slow, fast)] \
+        == [8, 8, 16, 40, 8]  # dt 0.1, 0.1, 0.05, 0.02, none
+    assert Growth(cells=100).resolved(slow).steps == 40 and Growth(cells=100, steps=3).resolved(slow).steps == 3
+    with pytest.raises(ValueError, match="steps"):
+        Growth(steps=0)

@@ -116,11 +116,11 @@ def test_reference_networks_load(reference):
         assert m.hidden == hidden and np.isfinite(m.point(np.zeros(n)))
 
 
-def test_quick_training_improves_agreement_with_the_true_doa():
+def test_quick_training_improves_agreement_with_the_true_doa(vdp_model):
     s = settings_for(VDP, "quick")
     doa = safe_doa_grid(ValueFunctions(VDP), 101)
     untrained = MLP.from_module(make_network(2, s.hidden, torch.float64, torch.Generator().manual_seed(0)))
-    trained = train(VDP, s, seed=0, progress=False)
+    trained, _ = vdp_model  # train(VDP, s, seed=0), shared with the other tests and the book
     before = evaluate(VDP, untrained, s, grid=101, doa=doa)
     after = evaluate(VDP, trained, s, grid=101, doa=doa)
     assert after["best_iou"] > before["best_iou"] + 0.3

@@ -15,7 +15,7 @@ on W workers, plus the serial part. It assumes the pieces' work stays as measure
 many workers the pieces start together, before any of them has found a counterexample to
 share, so they prune less than they did one after another: the projection is optimistic.
 
-    .venv/bin/python benchmarks/distributed.py [--pieces 64] [--boxes 50000000] [--threads 1]
+    .venv/bin/python benchmarks/scaling.py [--pieces 64] [--boxes 50000000] [--threads 1]
 
 Run it alone: it times the machine's cores.
 """
