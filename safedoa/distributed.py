@@ -115,10 +115,6 @@ class SharedUpper:
             self.seen, self.when = min(self.seen, float(self.var.get()[0])), time.monotonic()
         return self.seen
 
-    def best(self) -> tuple[float, list | None]:
-        value, point = self.var.get()
-        return float(value), point
-
     def offer(self, value: float, point):
         if value < float(self.var.get()[0]):
             self.var.set((float(value), list(point)))

@@ -494,10 +494,10 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     at the budget.
 
     With `budget.cluster` the root box is cut into pieces searched on the cluster's Dask
-    workers (`safedoa.distributed`). `shared` (used there) is an upper bound found elsewhere, with `get()`
-    and `offer(value, point)`: boxes whose lower bound reaches it are pruned too (sound: every
-    failing point in them has fn >= it), while `upper` and `counterexample` stay this
-    search's own.
+    workers (`safedoa.distributed`). `shared` (used there) is an upper bound found elsewhere,
+    with `get()` and `offer(value, point)`: boxes whose lower bound reaches it are pruned too
+    (sound: every failing point in them has fn >= it), while `upper` and `counterexample`
+    stay this search's own.
     """
     if fn not in cond.functions:
         raise VerificationError(f"{cond.name}: level function {fn!r} is unknown")

@@ -142,7 +142,7 @@ def test_authors_networks_at_their_levels(reference, name, expect):
     path = reference / f"{name}.npz"
     mlp, P = load_model(path, sys_.n), np.load(path)["P"]
     res = check_levels(sys_, mlp, P, spec["c2"], spec["a"], spec["w2"], eps=0.0, shell_from=spec["b"],
-                       budget=Budget(time_s=120))
+                       budget=Budget(boxes=10_000_000))
     assert {k: r.status for k, r in res.items()} == expect
     V = lambda x: float(np.asarray(x) @ P @ np.asarray(x))  # noqa: E731
     xb = res["b"].counterexample  # V_P <= c2 but W_N > w2, by plain evaluation
@@ -159,7 +159,7 @@ def test_authors_4d_network_fails_the_decrease(reference):
     mlp, P = load_model(path, 4), np.load(path)["P"]
     fns = functions(sys_, mlp, P)
     from safedoa.certificate import condition_c
-    r = verify(condition_c(sys_, fns, spec["b"], spec["w2"], eps=0.0), Budget(time_s=120))
+    r = verify(condition_c(sys_, fns, spec["b"], spec["w2"], eps=0.0), Budget(boxes=10_000_000))
     assert r.status == FALSIFIED
     x = r.counterexample
     assert mlp.point(sys_.evaluate_point(x)) - mlp.point(x) >= 0

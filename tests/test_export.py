@@ -56,7 +56,7 @@ def test_engine_counterexample_satisfies_the_exported_negation(reference, name, 
     sys_, _, fns, conds = _authors(reference, name)
     export(conds, tmp_path, dtype="float64")
     model = onnx_model(fns, outputs(conds.values()), sys_.n, "float64")
-    r = verify(conds["c"], Budget(time_s=120))
+    r = verify(conds["c"], Budget(boxes=10_000_000))
     assert r.status == FALSIFIED  # as the audit of the authors' networks found
     x = np.array(r.counterexample)
     assert smt2_counterexample((tmp_path / "c.smt2").read_text(), x)
@@ -221,7 +221,7 @@ def test_a_delta_sat_box_beside_a_counterexample_becomes_falsified(reference):
     for dReal's answer, where dReal is not installed."""
     _, _, _, conds = _authors(reference, "van_der_pol")
     cond = conds["c"]
-    r = verify(cond, Budget(time_s=120))
+    r = verify(cond, Budget(boxes=10_000_000))
     assert r.status == FALSIFIED
     x = np.array(r.counterexample)
     side = cond.hi - cond.lo
