@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -45,6 +46,7 @@ class Cluster:
     pieces: int = 16
     threads: int = 1
     owned: bool = field(default=False, repr=False)  # a local cluster we started: closed by close()
+    environ: dict | None = field(default=None, repr=False)  # this process's environment before it
 
     @classmethod
     def start(cls, workers: int | None = None, scheduler: str | None = None, pieces: int = 16) -> "Cluster":
@@ -64,20 +66,32 @@ class Cluster:
         if workers is not None and workers < 1:
             raise ValueError(f"workers must be positive, got {workers}")
         n = workers or min(2, len(cores()))
-        local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
-        return cls(Client(local), pieces, max(1, len(cores()) // n), owned=True)
+        saved = dict(os.environ)  # a LocalCluster sets OMP_NUM_THREADS=1 (and more) in this process
+        try:
+            local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        finally:
+            _restore(saved)
+        return cls(Client(local), pieces, max(1, len(cores()) // n), owned=True, environ=saved)
 
     def close(self):
         cluster = getattr(self.client, "cluster", None)
         self.client.close()
         if self.owned and cluster is not None:
             cluster.close()
+        if self.environ is not None:  # as it was before the cluster (a restarted worker sets it again)
+            _restore(self.environ)
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _restore(environ: dict):
+    for k in set(os.environ) - set(environ):
+        del os.environ[k]
+    os.environ.update(environ)
 
 
 def pieces(lo, hi, k: int) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -121,3 +121,12 @@ def test_the_command_line_splits_a_search_over_workers_and_refuses_bad_counts():
     for bad in (("--workers", "0"), ("--pieces", "0", "--workers", "1"), ("--max-boxes", "0")):
         r = quadratic(*bad)
         assert r.returncode == 2 and "must be positive" in r.stderr, (bad, r.stderr)
+
+
+def test_a_local_cluster_leaves_this_process_environment_alone():
+    """distributed's LocalCluster sets OMP_NUM_THREADS=1 (and more) in the process that starts
+    it; later kernels and subprocesses (nbval's) would then run torch on one thread."""
+    before = dict(os.environ)
+    with Cluster.start(workers=1):
+        assert dict(os.environ) == before
+    assert dict(os.environ) == before
