@@ -1,4 +1,6 @@
 """The Zubov learner (Section VIII): losses, targets, determinism, files, resume, quality."""
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -138,8 +140,9 @@ def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c(tmp_pat
     after = train(VDP, s, seed=0, progress=False, before_refinement=tmp_path / "plain.npz")
     snapshot = load_model(tmp_path / "plain.npz", 2)
     assert all(np.array_equal(a, b) for a, b in zip(snapshot.weights + snapshot.biases, before.weights + before.biases))
-    assert snapshot.metadata["settings"] == before.metadata["settings"]
-    assert snapshot.metadata["history"] == before.metadata["history"]
+    as_saved = lambda m: json.loads(json.dumps(m))  # noqa: E731  (a model file keeps lists, not tuples)
+    assert as_saved(snapshot.metadata["settings"]) == as_saved(before.metadata["settings"])
+    assert as_saved(snapshot.metadata["history"]) == as_saved(before.metadata["history"])
     rounds = after.metadata["history"][s.epochs:]
     assert len(rounds) == 3 and all(r["counterexamples_decrease"] > 0 for r in rounds[:1])
     counts = [counterexamples(VDP, m.module(torch.float32), s, torch.Generator().manual_seed(9))[2] for m in (before, after)]
