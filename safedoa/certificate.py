@@ -36,6 +36,8 @@ w2 = inf{W_N(x) : V_P(x) >= c2, the conclusion of (s) fails at x} (`find_shell_l
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +46,7 @@ import numpy as np
 import torch
 
 from .bounds import SymbolicFunction
-from .fileio import atomic_write
+from .fileio import atomic_write, code_version
 from .netbounds import NetworkFunction
 from .network import MLP
 from .quadratic import quadratic_form
@@ -289,6 +291,8 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
 
     if doa is None:
         doa = safe_doa_grid(ValueFunctions(system), grid)
+    if doa.system != system.name or doa.grid != grid:
+        raise ValueError(f"the true safe DOA given is {doa.system}'s on a grid of {doa.grid}, not {system.name}'s on {grid}")
     x = grid_points(grid_axes(system, grid))
     with torch.no_grad():
         W = mlp(torch.from_numpy(x)).numpy()
@@ -351,7 +355,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
             quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
             tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
             levels_s: float | None = None, form: str = "shell", grow=None,
-            quadratic=None) -> tuple[dict, dict]:
+            quadratic=None, doa=None) -> tuple[dict, dict]:
     """Quadratic certificate, neural levels of `form` ("shell": (s), ours, the default, whose
     region contains the paper form's; "paper": (a), (b), (c) of the Proposition), a final
     verification at the levels found (whose leaf boxes are returned for `check`), optionally
@@ -362,13 +366,15 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     time_s); a search stopped by its budget still returns a certified level (its lower
     bound), only further from the optimum than `tol`. `quadratic`: a quadratic certificate
     already computed for `system` (`quadratic.quadratic_certificate`), to certify several
-    forms of one network without repeating it.
+    forms of one network without repeating it. `doa`: the true safe DOA on `grid`
+    (`values.GridDOA`, e.g. `values.cached_safe_doa`), where it is simulated already.
 
     Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...}; with
     growth also "cells": (index, round, steps))."""
     from .quadratic import quadratic_certificate
 
     t0 = time.perf_counter()
+    given = quadratic = quadratic_of(quadratic)
     if quadratic is None:
         quadratic = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
     q = quadratic
@@ -405,53 +411,78 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
         leaves["cells"] = region.arrays()
     t_g = time.perf_counter()
     grid = grid or (401 if system.n <= 2 else 15)
-    cert["request"] = _request(grid, eps, quad_eps, tol, budget, levels_s, grow and grow.resolved(system))
-    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, cells=cells)
+    cert["request"] = _request(system, form=form, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
+                               quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given)
+    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, doa=doa, cells=cells)
     cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
                      "growth_s": t_g - t_v, "areas_s": time.perf_counter() - t_g,
                      "total_s": time.perf_counter() - t0}
     return cert, leaves
 
 
-def _request(grid, eps, quad_eps, tol, budget, levels_s, grow) -> dict:
-    """What a certificate was asked for (beside its system, form and model), as JSON."""
+def quadratic_of(quadratic):
+    """A `QuadraticCertificate` as given to `certify`: itself, or the one a certificate (its
+    JSON dict) records."""
+    from .quadratic import QuadraticCertificate
+
+    return QuadraticCertificate.of(quadratic["quadratic"]) if isinstance(quadratic, dict) else quadratic
+
+
+def _request(system: System, **options) -> dict:
+    """What a certificate is asked for (beside its system and model), as JSON: `certify`'s
+    options with its defaults, the quadratic certificate given (its levels) or how one is
+    computed, and the library's code version."""
     import dataclasses
+    import inspect
 
-    return {"grid": grid, "eps": eps, "quad_eps": quad_eps, "tol": tol, "levels_s": levels_s,
-            "budget": {"boxes": budget.boxes, "time_s": budget.time_s, "batch": budget.batch, "ascent": budget.ascent},
-            "grow": None if grow is None else dataclasses.asdict(grow) | {"shape": grow.shape and list(grow.shape)}}
+    o = {k: p.default for k, p in inspect.signature(certify).parameters.items()
+         if p.default is not inspect.Parameter.empty} | options
+    budget = lambda b: {"boxes": b.boxes, "time_s": b.time_s, "batch": b.batch, "ascent": b.ascent}  # noqa: E731
+    q, grow = quadratic_of(o["quadratic"]), o["grow"] and o["grow"].resolved(system)
+    request = {"form": o["form"], "grid": o["grid"] or (401 if system.n <= 2 else 15), "eps": o["eps"],
+               "tol": o["tol"], "levels_s": o["levels_s"], "budget": budget(o["budget"]),
+               "quadratic": ({"eps": o["quad_eps"], "budget": budget(o["quad_budget"] or o["budget"])} if q is None
+                             else {"given": {"c1": q.c1, "c2": q.c2, "P": np.asarray(q.P).tolist()}}),
+               "grow": None if grow is None else dataclasses.asdict(grow) | {"shape": grow.shape and list(grow.shape)},
+               "code": code_version()}
+    return json.loads(json.dumps(request))
 
 
-def reusable(path, system: System, model_file, form: str = "shell", eps: float = 1e-6, quad_eps: float = 1e-4,
-             grid: int | None = None, budget: Budget = Budget(), tol: float = 1e-3, levels_s: float | None = None,
-             grow=None) -> dict | None:
-    """The certificate at `path` if `certify` made it for this system and form from this very
-    model file (its sha256) with these settings, else None: so that a chapter can use the
-    certificate another chapter computed in the same way instead of computing it again."""
-    import hashlib
-    import json
-
+def reusable(path, system: System, model_file, **options) -> dict | None:
+    """The certificate at `path` if `certify` made it for `system` from this very model file
+    (its sha256) with these options (`certify`'s keywords) and this version of the library,
+    else None."""
     path = Path(path)
-    if not path.is_file():
-        return None
     try:
         cert = json.loads(path.read_text())
-    except ValueError:
+    except (OSError, ValueError):  # none there, or unreadable: compute it
         return None
-    grid = grid or (401 if system.n <= 2 else 15)
-    want = json.loads(json.dumps(_request(grid, eps, quad_eps, tol, budget, levels_s, grow and grow.resolved(system))))
-    same = (cert.get("system") == system.name and cert.get("form") == form and cert.get("request") == want
+    options = {k: v for k, v in options.items() if k not in ("progress", "doa")}  # not what is computed
+    same = (cert.get("system") == system.name and cert.get("request") == _request(system, **options)
             and cert.get("model_sha256") == hashlib.sha256(Path(model_file).read_bytes()).hexdigest())
     return cert if same else None
+
+
+def certified(out, system: System, mlp: MLP, model_file, **options) -> tuple[dict, Path]:
+    """(certificate, its file): the one at `out` where it is `reusable` (made from this model
+    file with these options by this code), else `certify(system, mlp, model_file, **options)`
+    written to `out`. The book's chapters certify through it, so that a chapter executed again
+    (nbval, a reader's rerun) reads what its first run computed, and a chapter certifying a
+    network as another did uses that certificate. `quadratic` may be a certificate (its
+    dict), whose quadratic part is then reused."""
+    cert = reusable(out, system, model_file, **options)
+    if cert is not None:
+        return cert, Path(out)
+    options["quadratic"] = quadratic_of(options.get("quadratic"))
+    cert, leaves = certify(system, mlp, model_file=str(Path(model_file).resolve()), **options)
+    return cert, write_certificate(cert, leaves, out)
 
 
 def write_certificate(cert: dict, leaves: dict, out) -> Path:
     """CERT.json plus its leaf boxes (and grown cells: index, round, steps) in
     CERT.leaves.npz (hash recorded in the JSON); both written to temporary files and
     renamed, the leaves first."""
-    import hashlib
     import io
-    import json
 
     out = Path(out)
     cert = dict(cert)

@@ -1,10 +1,13 @@
-"""Atomic file writes: write to a temporary file in the same folder, then rename.
+"""Files: atomic writes, and the code version that cached results are keyed by.
 
-An interrupted or failed write leaves the previous file (if any) untouched and no partial
-file behind. The new file gets the usual permissions (0666 minus the umask).
+An atomic write goes to a temporary file in the same folder, then is renamed: an interrupted
+or failed write leaves the previous file (if any) untouched and no partial file behind. The
+new file gets the usual permissions (0666 minus the umask).
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -26,3 +29,32 @@ def atomic_write(path, write) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def code_version(notebooks: bool = False) -> str:
+    """A hash of the library's source (and of the notebooks', with `notebooks`): what a
+    cached model, certificate or sweep run was made by, so that a change to the code makes
+    them again instead of reusing them."""
+    lib = Path(__file__).parent
+    files = [*lib.glob("*.py"), *((lib.parent / "notebooks").glob("*.md") if notebooks else ())]
+    h = hashlib.sha256()
+    for p in sorted(files):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cached_json(path, key: dict, compute) -> dict:
+    """`compute()` (a JSON-ready dict), stored at `path` beside `key` (what it was computed
+    from, code version included); read back instead of computed again while `key` is the
+    same. An unreadable or mismatched file is recomputed and replaced (atomically)."""
+    path, key = Path(path), json.loads(json.dumps(key))
+    try:
+        stored = json.loads(path.read_text())
+        if stored.get("key") == key:
+            return stored["value"]
+    except (OSError, ValueError, AttributeError, KeyError):
+        pass
+    value = compute()
+    atomic_write(path, lambda fh: fh.write(json.dumps({"key": key, "value": value}, indent=1).encode()))
+    return value

@@ -129,9 +129,10 @@ def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 60, level=None):
     return ax
 
 
-def certificate_figure(cert, grid: int = 201):
+def certificate_figure(cert, grid: int = 201, doa=None):
     """The paper-style figure of a certificate (CERT.json path or dict): W_N surface, and the
-    phase plane(s) with obstacles, true safe DOA, quadratic and neural ROAs."""
+    phase plane(s) with obstacles, true safe DOA, quadratic and neural ROAs. `doa`: the true
+    safe DOA of a 2-D system on `grid` (`values.GridDOA`), where it is simulated already."""
     import matplotlib.pyplot as plt
 
     from .region import load_region
@@ -146,6 +147,6 @@ def certificate_figure(cert, grid: int = 201):
     ax.set_title(f"$W_N$ ({system.name})", fontsize=10)
     for i, dims in enumerate(planes):
         draw_certificate(fig.add_subplot(1, len(planes) + 1, i + 2), system, mlp, P, cert["c2"], cert["w1"], w2, dims,
-                         grid, cells=region.cells)
+                         grid, doa=None if doa is None or system.n != 2 else (doa.axes, doa.inside), cells=region.cells)
     fig.tight_layout()
     return fig

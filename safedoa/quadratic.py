@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import scipy.linalg
@@ -116,6 +116,12 @@ class QuadraticCertificate:
     counterexample: list | None
     times: dict = field(default_factory=dict)
     boxes: int = 0
+
+    @classmethod
+    def of(cls, summary: dict) -> "QuadraticCertificate":
+        """The certificate a `summary` (as a certificate file records it) describes."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in summary.items() if k in names} | {"P": np.asarray(summary["P"], dtype=float)})
 
     def summary(self) -> dict:
         return {"system": self.system, "P": self.P.tolist(), "c1": self.c1, "c2_max": self.c2_max,

@@ -89,30 +89,30 @@ def checks(paths: dict) -> pd.DataFrame:
     return table
 
 
-def verification_times(system, mlp, bisection: bool = True, export_to=None, tools: dict | None = None,
-                       dreal_delta: float = 1e-4, tool_time_s: float = 600.0) -> dict:
-    """One row of Table I for `system` and its network: seconds of the quadratic certificate,
-    of the neural levels by our direct search (and by the paper's bisection), and of checking
-    (a), (b), (c) at the levels found, by our engine and by each installed tool of `tools`
-    ({name: (installed, why)}: dReal's Python binding, and the command lines of
-    `external.TOOLS`, run on the files exported to `export_to`)."""
+def verification_times(system, mlp, cert: dict, bisection: bool = True, export_to=None,
+                       tools: dict | None = None, dreal_delta: float = 1e-4, tool_time_s: float = 600.0) -> dict:
+    """One row of Table I for `system`, its network and its paper-form certificate `cert`
+    (`certify(..., form="paper")`, as the example chapters write it): the seconds that
+    certificate recorded for the quadratic c2, the neural levels by our direct search and
+    checking (a), (b), (c) at them; with `bisection`, the seconds of finding the levels by
+    the paper's bisection with restarts; and the seconds of checking (a)-(c) at the levels by
+    each installed tool of `tools` ({name: (installed, why)}: dReal's Python binding, and
+    the command lines of `external.TOOLS`, run on the files exported to `export_to`)."""
     from . import dreal_backend, external
-    from .certificate import check_levels, conditions, find_levels, functions
+    from .certificate import conditions, find_levels, functions
     from .export import export
-    from .quadratic import quadratic_certificate
 
     tools = tools or {}
-    q = quadratic_certificate(system)
-    direct = find_levels(system, mlp, q.P, q.c2, q.c1)
-    row = {"quadratic c2 [s]": q.times["total_s"], "levels, direct [s]": direct.time_s, "w2, direct": direct.w2}
+    P = np.asarray(cert["P"])
+    row = {"quadratic c2 [s]": cert["quadratic"]["time_s"], "levels, direct [s]": cert["times"]["levels_s"],
+           "w2, direct": cert["w2"] if cert["verified"] else None}
     if bisection:
-        bis = find_levels(system, mlp, q.P, q.c2, q.c1, method="bisection")
+        bis = find_levels(system, mlp, P, cert["c2_quadratic"], cert["c1"], eps=cert["eps"], method="bisection")
         row |= {"levels, bisection [s]": bis.time_s, "w2, bisection": bis.w2}
-    if not direct.valid:
+    if not cert["verified"]:
         return row
-    res = check_levels(system, mlp, q.P, direct.c2, direct.w1, direct.w2)
-    row["check a-c, ours [s]"] = sum(r.stats.total_s for r in res.values())
-    conds = conditions(system, functions(system, mlp, q.P, crown=False), direct.c2, direct.w1, direct.w2)
+    row["check a-c, ours [s]"] = cert["times"]["final_verify_s"]
+    conds = conditions(system, functions(system, mlp, P, crown=False), cert["c2"], cert["w1"], cert["w2"])
     if tools.get("dReal (Python)", (False,))[0]:
         dr = {k: dreal_backend.verify_dreal(c, dreal_delta, tool_time_s) for k, c in conds.items()}
         row["check a-c, dReal [s]"] = sum(r.stats.total_s for r in dr.values())

@@ -23,7 +23,7 @@ import time
 import traceback
 from pathlib import Path
 
-from .fileio import atomic_write
+from .fileio import atomic_write, code_version
 
 RESULT = "result.json"
 
@@ -64,16 +64,6 @@ def parameters_of(notebook) -> dict:
         staged = Path(tmp) / "inspect.ipynb"
         jupytext.write(jupytext.read(notebook), staged, fmt="ipynb")
         return {k: v.get("default") for k, v in pm.inspect_notebook(str(staged)).items()}
-
-
-def code_version() -> str:
-    """A hash of the library's source and the notebooks' (what a run's result depends on)."""
-    root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for p in sorted([*Path(__file__).parent.glob("*.py"), *(root / "notebooks").glob("*.md")]):
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()[:16]
 
 
 def plan(notebook, grid: dict, profile: str = "quick", declared: dict | None = None) -> list[dict]:
@@ -235,7 +225,7 @@ def sweep(notebook, grid: dict, out, profile: str = "quick", workers: int | None
     names = list(grid)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    version = code_version()
+    version = code_version(notebooks=True)
     results, todo = {}, []
     for params in combos:
         folder = out / run_name(params)

@@ -224,12 +224,15 @@ def zubov_residual(net, x, fx, xi):
 
 
 def loss_terms(net, x, fx, xi, z, w_hat, s: Settings):
-    """(total, residual, data, origin, decrease) losses of a batch."""
-    w, wf = net(x)[:, 0], net(fx)[:, 0]
+    """(total, residual, data, origin, decrease) losses of a batch. The network runs once, on
+    x, f(x), the data points and the origin stacked (a tiny network's step costs what its
+    number of operations costs, not its batch size)."""
+    k, m = x.shape[0], z.shape[0]
+    out = net(torch.cat([x, fx, z, torch.zeros(1, x.shape[1], dtype=x.dtype, device=x.device)]))[:, 0]
+    w, wf, wz, zero = out[:k], out[k:2 * k], out[2 * k:2 * k + m], out[-1] ** 2
     res = (w - wf - xi * (1 - wf)).pow(2).mean()
     dec = torch.relu((wf - w) / xi.clamp(min=1e-12) + s.decrease_margin * (1 - wf)).pow(2).mean()
-    dat = (net(z)[:, 0] - w_hat).pow(2).mean() if z.shape[0] else torch.zeros((), dtype=x.dtype)
-    zero = net(torch.zeros(1, x.shape[1], dtype=x.dtype, device=x.device))[0, 0] ** 2
+    dat = (wz - w_hat).pow(2).mean() if m else torch.zeros((), dtype=x.dtype, device=x.device)
     return res + s.lambda_d * dat + zero + s.decrease_weight * dec, res, dat, zero, dec
 
 
@@ -335,7 +338,8 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     gen = torch.Generator().manual_seed(seed)
     data = make_dataset(system, s, gen)
     net = make_network(system.n, s.hidden, dt, gen).to(device)
-    adam = lambda epoch: torch.optim.Adam(net.parameters(), lr=s.lr if epoch < s.epochs else s.refine_lr)  # noqa: E731
+    adam = lambda epoch: torch.optim.Adam(net.parameters(), lr=s.lr if epoch < s.epochs else s.refine_lr,  # noqa: E731
+                                          foreach=True)
     opt = adam(0)
     history, start, times = [], 0, {"data_s": data.time_s, "epochs_s": []}
     added = {k: getattr(data, k)[:0] for k in POINTS}  # the refinement rounds' points so far
@@ -373,7 +377,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         n_batches = (n_points + s.batch - 1) // s.batch
         perm = torch.randperm(n_points, generator=gen)
         zperm = torch.randint(0, max(z.shape[0], 1), (n_batches, min(s.batch, z.shape[0])), generator=gen)
-        sums = np.zeros(5)
+        sums = torch.zeros(5, dtype=torch.float64)
         for b in range(n_batches):
             idx = perm[b * s.batch:(b + 1) * s.batch].to(device)
             zi = zperm[b].to(device)
@@ -381,8 +385,8 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
             opt.zero_grad()
             terms[0].backward()
             opt.step()
-            sums += [float(t.detach()) for t in terms]
-        mean = sums / n_batches
+            sums += torch.stack(terms).detach().to("cpu", torch.float64)
+        mean = (sums / n_batches).tolist()
         history.append({"epoch": epoch + 1, "loss": mean[0], "residual": mean[1], "data": mean[2], "origin": mean[3],
                         "decrease": mean[4]} | {f"counterexamples_{k}": v for k, v in found.items()})
         times["epochs_s"].append(time.perf_counter() - te)
@@ -469,7 +473,8 @@ def evaluate(system: System, mlp: MLP, settings: Settings | None = None, grid: i
 def cached_model(system: System, settings: Settings, seed: int = 0, folder="artifacts",
                  progress: bool = False) -> tuple[MLP, Path]:
     """Train once and reuse: the model for (system, settings, seed) under `folder`, named by
-    a hash of all three, trained if it is not there yet. Returns (network, file). Training
+    a hash of the three and of the library's code (`fileio.code_version`), trained if it is
+    not there yet. Returns (network, file). Training
     with refinement rounds also stores the network before them, under the name of
     `refine_rounds=0` (the same network: `train`), so that asking for it trains nothing."""
     path = _cache_path(system, settings, seed, folder)
@@ -485,5 +490,8 @@ def cached_model(system: System, settings: Settings, seed: int = 0, folder="arti
 def _cache_path(system: System, settings: Settings, seed: int, folder) -> Path:
     import hashlib
 
-    key = json.dumps({"system": system.name, "settings": dataclasses.asdict(settings), "seed": seed}, sort_keys=True)
+    from .fileio import code_version
+
+    key = json.dumps({"system": system.name, "settings": dataclasses.asdict(settings), "seed": seed,
+                      "code": code_version()}, sort_keys=True)
     return Path(folder) / f"{system.name}-{hashlib.sha256(key.encode()).hexdigest()[:12]}.npz"

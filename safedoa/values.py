@@ -20,6 +20,7 @@ w <- xi + (1 - xi) w(f(.)) converges to it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import scipy.linalg
@@ -279,6 +280,33 @@ def safe_doa_grid(values: ValueFunctions, grid: int, chunk: int = 200_000,
     return GridDOA(system=system.name, grid=int(grid), axes=axes,
                    inside=(outcome == CONVERGED).reshape(shape), V=V.reshape(shape),
                    counts=counts, volume=system.volume)
+
+
+def cached_safe_doa(system: System, grid: int, folder, progress: bool = False) -> GridDOA:
+    """`safe_doa_grid(ValueFunctions(system), grid)`, kept in `folder` as
+    SYSTEM-doa-GRID-HASH.npz (HASH: of the system's definition and the library's code) and
+    read back from there: the chapters of the book count areas and draw the true safe DOA on
+    the same grid several times."""
+    import hashlib
+    import io
+    import json
+
+    from .fileio import atomic_write, code_version
+
+    definition = json.dumps([system.name, [str(e) for e in system.f], [str(e) for e in system.g],
+                             system.domain, code_version()])
+    path = Path(folder) / f"{system.name}-doa-{int(grid)}-{hashlib.sha256(definition.encode()).hexdigest()[:12]}.npz"
+    try:
+        with np.load(path) as z:
+            return GridDOA(system=system.name, grid=int(grid), axes=list(z["axes"]), inside=z["inside"], V=z["V"],
+                           counts=json.loads(str(z["counts"])), volume=system.volume)
+    except (OSError, ValueError, KeyError):  # not there yet, or unreadable: simulate
+        pass
+    doa = safe_doa_grid(ValueFunctions(system), grid, progress=progress)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, axes=np.array(doa.axes), inside=doa.inside, V=doa.V, counts=json.dumps(doa.counts))
+    atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+    return doa
 
 
 @dataclass(frozen=True)

@@ -1,3 +1,4 @@
+import os
 import sys
 from pathlib import Path
 
@@ -5,6 +6,12 @@ import pytest
 import sympy as sp
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# torch on one thread, here and in nbval's kernels (which inherit it), as the book's build runs
+# its kernels (tools/run_notebooks.py): what a chapter prints does not depend on the number of
+# cores, and the test files run one per core (pytest -n auto, pyproject.toml)
+os.environ["OMP_NUM_THREADS"] = "1"
+
 REFERENCE = ROOT.parent / "shared" / "reference"
 
 
@@ -30,17 +37,40 @@ def reference():
     return REFERENCE
 
 
-BOOK_ARTIFACTS = ROOT / "book" / "artifacts"  # the models the book's build trained (`make test` builds it first)
+BOOK_ARTIFACTS = ROOT / "book" / "artifacts"  # what the book's build made (`make test` builds it first)
 
 
 @pytest.fixture(scope="session")
-def vdp_model(tmp_path_factory):
-    """The quick-profile Van der Pol network (seed 0): (MLP, path). The one the book's build
-    trained for the same system, settings and seed where there is one (`train.cached_model`,
-    whose file name is a hash of the three), else trained once per session."""
+def artifacts(tmp_path_factory):
+    """Where the tests keep the models and certificates the book makes too: the book's
+    artifacts folder where it is there, so that the tests read what the build computed (keyed
+    by how it was made and by the code, `train.cached_model`, `certificate.certified`), else
+    a folder of this session."""
+    return BOOK_ARTIFACTS if BOOK_ARTIFACTS.is_dir() else tmp_path_factory.mktemp("artifacts")
+
+
+@pytest.fixture(scope="session")
+def vdp_model(artifacts):
+    """The quick-profile Van der Pol network (seed 0) of chapters 4 and 6: (MLP, path)."""
     from safedoa.systems import load_system
     from safedoa.train import cached_model, settings_for
 
     vdp = load_system("van_der_pol")
-    folder = BOOK_ARTIFACTS if BOOK_ARTIFACTS.is_dir() else tmp_path_factory.mktemp("vdp-model")
-    return cached_model(vdp, settings_for(vdp, "quick"), 0, folder)
+    return cached_model(vdp, settings_for(vdp, "quick"), 0, artifacts)
+
+
+@pytest.fixture(scope="session")
+def vdp_certificates(artifacts, vdp_model):
+    """Chapter 6's certificates of that network, made as it makes them (grid 201): {"paper":
+    (cert, path), "shell": (cert, path)}, the shell form with 400000 cells of growth."""
+    from safedoa.certificate import certified
+    from safedoa.grow import Growth
+    from safedoa.systems import load_system
+    from safedoa.values import cached_safe_doa
+
+    vdp, (mlp, model) = load_system("van_der_pol"), vdp_model
+    doa = cached_safe_doa(vdp, 201, artifacts)
+    paper = certified(artifacts / "van_der_pol-quick-paper.json", vdp, mlp, model, grid=201, form="paper", doa=doa)
+    shell = certified(artifacts / "van_der_pol-quick.json", vdp, mlp, model, grid=201, quadratic=paper[0],
+                      grow=Growth(cells=400_000), doa=doa)
+    return {"paper": paper, "shell": shell}

@@ -86,15 +86,28 @@ def test_chapters_link_their_citations_to_the_references_page():
     assert html.count('href="../references.html#') >= 4
 
 
-def test_a_killed_runs_staged_notebook_is_removed_and_never_rendered(tmp_path):
-    """A run killed by a signal leaves its staged .NAME.tmp.ipynb behind: the next run removes
-    it, and the book's configuration excludes such files (one broke a build with
-    --warningiserror)."""
+def run_notebooks():
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("run_notebooks", ROOT / "tools" / "run_notebooks.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    return mod
+
+
+def test_chapters_run_after_the_chapters_they_read_from():
+    """The build runs chapters side by side, each after those whose artifacts it reads: the
+    names must be chapters, earlier in the book (the order they are submitted in)."""
+    after = run_notebooks().AFTER
+    assert set(after) <= set(CHAPTERS)
+    assert all(set(deps) <= set(CHAPTERS) and all(d < c for d in deps) for c, deps in after.items())
+
+
+def test_a_killed_runs_staged_notebook_is_removed_and_never_rendered(tmp_path):
+    """A run killed by a signal leaves its staged .NAME.tmp.ipynb behind: the next run removes
+    it, and the book's configuration excludes such files (one broke a build with
+    --warningiserror)."""
+    mod = run_notebooks()
     (tmp_path / ".01-safe-doa.tmp.ipynb").write_text("{}")
     (tmp_path / "01-safe-doa.ipynb").write_text("{}")  # a finished page stays
     assert mod.run([], "quick", {}, out=tmp_path) == {}

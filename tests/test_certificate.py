@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from safedoa.certificate import check_levels, certify, conclusion_c, find_levels, functions, write_certificate
+from safedoa.certificate import check_levels, certify, conclusion_c, find_levels, functions
 from safedoa.check import check_certificate
 from safedoa.netbounds import NetworkFunction
 from safedoa.network import MLP, load_model
@@ -166,12 +166,34 @@ def test_authors_4d_network_fails_the_decrease(reference):
 
 
 @pytest.fixture(scope="module")
-def vdp_certificate(tmp_path_factory, vdp_model):
-    d = tmp_path_factory.mktemp("cert")
-    mlp, model = vdp_model
-    cert, leaves = certify(VDP, mlp, model_file=str(model), grid=101, form="paper")
-    path = write_certificate(cert, leaves, d / "vdp.json")
-    return path, cert, mlp
+def vdp_certificate(vdp_certificates, vdp_model):
+    """Chapter 6's paper-form certificate of the quick Van der Pol network."""
+    cert, path = vdp_certificates["paper"]
+    return path, cert, vdp_model[0]
+
+
+def test_a_certificate_is_reused_only_when_made_the_same_way(vdp_certificate, vdp_model, tmp_path, monkeypatch):
+    """`certified` reads a certificate back only where this model file, these options and
+    this code made it; anything else is computed again."""
+    import safedoa.certificate as C
+    import safedoa.fileio
+
+    path, cert, mlp = vdp_certificate
+    model = vdp_model[1]
+    monkeypatch.setattr(C, "certify", lambda *a, **k: pytest.fail("computed again"))
+    again, where = C.certified(path, VDP, mlp, model, grid=201, form="paper")
+    assert where == path and again == json.loads(path.read_text())
+    assert C.reusable(path, VDP, model, grid=101, form="paper") is None  # other options
+    assert C.reusable(path, VDP, model, grid=201) is None  # the other form
+    assert C.reusable(path, VDP, model, grid=201, form="paper", budget=Budget(boxes=1000)) is None
+    other = tmp_path / "other.npz"
+    MLP(mlp.weights, tuple(b + 1e-9 for b in mlp.biases), metadata=mlp.metadata).save(other)
+    assert C.reusable(path, VDP, other, grid=201, form="paper") is None  # another network
+    (tmp_path / "bad.json").write_text("{not json")
+    assert C.reusable(tmp_path / "bad.json", VDP, model, grid=201, form="paper") is None
+    monkeypatch.setattr(safedoa.fileio, "code_version", lambda notebooks=False: "changed")
+    monkeypatch.setattr(C, "code_version", safedoa.fileio.code_version)
+    assert C.reusable(path, VDP, model, grid=201, form="paper") is None  # other code
 
 
 def test_certified_roa_is_safe_and_attractive(vdp_certificate):

@@ -8,7 +8,6 @@ import pytest
 import sympy as sp
 
 from safedoa import System
-from safedoa.certificate import certify, check_levels, find_levels, find_shell_level, write_certificate
 from safedoa.check import check_certificate, sha256
 from safedoa.grow import Core, Growth, grow_region
 from safedoa.quadratic import quadratic_certificate
@@ -87,23 +86,20 @@ def test_known_answer_with_an_obstacle_is_safe_by_simulation():
 
 
 @pytest.fixture(scope="module")
-def grown(tmp_path_factory, vdp_model):
-    mlp, model = vdp_model
-    d = tmp_path_factory.mktemp("grown")
-    cert, leaves = certify(VDP, mlp, model_file=str(model), grid=101, grow=Growth(cells=100_000, steps=8))
-    return write_certificate(cert, leaves, d / "vdp.json"), cert, mlp
+def grown(vdp_certificates):
+    """Chapter 6's shell-form certificate of the quick Van der Pol network, with its growth."""
+    cert, path = vdp_certificates["shell"]
+    return path, cert, None
 
 
-def test_shell_form_contains_the_paper_form(vdp_model):
-    """(a) and (c) imply (s): the shell level is at least the paper's w2 at the quadratic c2,
-    and (s) verifies at it."""
-    mlp, _ = vdp_model
-    q = quadratic_certificate(VDP)
-    shell = find_shell_level(VDP, mlp, q.P, q.c2)
-    paper = find_levels(VDP, mlp, q.P, q.c2, q.c1)
-    assert paper.valid and shell.w2 >= paper.w2 - 1e-3
-    res = check_levels(VDP, mlp, q.P, q.c2, None, shell.w2)
-    assert list(res) == ["s"] and res["s"].status == VERIFIED
+def test_shell_form_contains_the_paper_form(vdp_certificates):
+    """(a) and (c) imply (s), and (s) asks less at a larger c2: the shell level at the
+    quadratic c2 is at least the paper form's w2 (at the c2 it may have lowered), and (s) is
+    verified at it."""
+    (paper, _), (shell, _) = vdp_certificates["paper"], vdp_certificates["shell"]
+    assert paper["verified"] and shell["verified"] and shell["c2"] == paper["c2_quadratic"] >= paper["c2"]
+    assert shell["w2"] >= paper["w2"] - 1e-3
+    assert list(shell["conditions"]) == ["s"] and shell["conditions"]["s"]["status"] == VERIFIED
 
 
 def test_grown_certificate_is_checked_and_grows_the_region(grown):

@@ -130,3 +130,24 @@ def test_bad_parameters():
         safe_doa_grid(ValueFunctions(s), 1)
     with pytest.raises(ValueError, match="initial states must be finite"):
         ValueFunctions(s).simulate(torch.tensor([[np.nan, 0.0]], dtype=torch.float64))
+
+
+def test_the_cached_safe_doa_is_the_simulated_one_and_is_read_back(tmp_path, monkeypatch):
+    import safedoa.values as values
+    from safedoa.values import cached_safe_doa
+
+    vdp = load_system("van_der_pol")
+    fresh = safe_doa_grid(ValueFunctions(vdp), 41)
+    first = cached_safe_doa(vdp, 41, tmp_path)
+    (path,) = tmp_path.glob("van_der_pol-doa-41-*.npz")
+    monkeypatch.setattr(values, "safe_doa_grid", lambda *a, **k: pytest.fail("simulated again"))
+    again = cached_safe_doa(vdp, 41, tmp_path)
+    for doa in (first, again):
+        assert np.array_equal(doa.inside, fresh.inside) and np.array_equal(doa.V, fresh.V)
+        assert doa.area == fresh.area and doa.counts == fresh.counts
+    path.write_bytes(b"not an npz")  # a corrupt file is simulated again, not read
+    monkeypatch.undo()
+    assert np.array_equal(cached_safe_doa(vdp, 41, tmp_path).inside, fresh.inside)
+    other = System(name="van_der_pol", states=vdp.states, f=[e * 0.99 for e in vdp.f], domain=vdp.domain, g=vdp.g)
+    cached_safe_doa(other, 41, tmp_path)  # same name, other dynamics: a file of its own
+    assert len(list(tmp_path.glob("van_der_pol-doa-41-*.npz"))) == 2

@@ -6,12 +6,20 @@ An output is written to a temporary file and renamed only when the notebook ran 
 end, so an interrupted or failed run never leaves a half-written notebook in the book; a
 failed run is kept in book/failed/NAME.ipynb for inspection (outside the pages and tests).
 
-    python tools/run_notebooks.py --profile quick [--only 02-value-functions] [-p grid 101]
+The chapters run `--jobs` at a time (default: one per core) on a local Dask cluster, a
+chapter after those it reads from (`AFTER`: the network chapter 4 trains, the certificates
+chapters 6 and 7 write), so that nothing is computed twice; any chapter still computes what
+it needs when run alone (`--only`). Every kernel runs torch on one thread (OMP_NUM_THREADS=1,
+as nbval's kernels do, tests/conftest.py), so that what the book prints does not depend on
+the machine's number of cores.
+
+    python tools/run_notebooks.py --profile quick [--only 02-value-functions] [-p grid 101] [--jobs 2]
 """
 from __future__ import annotations
 
 import argparse
 import ast
+import os
 import sys
 import time
 from pathlib import Path
@@ -24,39 +32,81 @@ ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ROOT / "notebooks"
 OUT = ROOT / "book" / "notebooks"
 FAILED = ROOT / "book" / "failed"
+# what each chapter reads that another chapter makes (book/artifacts): it runs after them
+AFTER = {"05-verified-roas": ["04-neural-solution"], "06-van-der-pol": ["04-neural-solution"],
+         "09-verification-times": ["06-van-der-pol", "07-two-machine"],
+         "11-grown-region": ["06-van-der-pol"],
+         "12-results": ["06-van-der-pol", "07-two-machine", "08-power-4d", "11-grown-region"]}
 
 
-def run(names, profile: str, overrides: dict, out: Path = OUT) -> dict:
+KERNEL_THREADS = "1"
+
+
+def execute(src: Path, profile: str, overrides: dict, out: Path) -> float:
+    """Run one notebook into out/NAME.ipynb (staged, renamed when it ran to the end), its
+    kernel on `KERNEL_THREADS` torch threads; its seconds."""
+    os.environ["OMP_NUM_THREADS"] = KERNEL_THREADS  # the kernel inherits it
+    staged, target = out / f".{src.stem}.tmp.ipynb", out / f"{src.stem}.ipynb"
+    jupytext.write(jupytext.read(src), staged, fmt="ipynb")
+    start = time.perf_counter()
+    try:
+        pm.execute_notebook(str(staged), str(staged), parameters={"profile": profile, **overrides},
+                            cwd=str(out), progress_bar=False, kernel_name="python3")
+    except BaseException:
+        FAILED.mkdir(parents=True, exist_ok=True)
+        staged.replace(FAILED / f"{src.stem}.ipynb")
+        raise
+    staged.replace(target)
+    (FAILED / f"{src.stem}.ipynb").unlink(missing_ok=True)
+    return time.perf_counter() - start
+
+
+def run(names, profile: str, overrides: dict, out: Path = OUT, jobs: int = 1) -> dict:
+    """Execute `names` (notebook sources), `jobs` at a time; {stem: seconds}."""
     out.mkdir(parents=True, exist_ok=True)
     for stale in out.glob(".*.tmp.ipynb"):  # staged by a run that was killed (SIGKILL, SIGTERM)
         stale.unlink()
-    times = {}
-    for src in tqdm(names, desc=f"notebooks ({profile})", unit="nb"):
-        nb = jupytext.read(src)
-        staged = out / f".{src.stem}.tmp.ipynb"
-        target = out / f"{src.stem}.ipynb"
-        jupytext.write(nb, staged, fmt="ipynb")
-        start = time.perf_counter()
-        try:
-            pm.execute_notebook(str(staged), str(staged), parameters={"profile": profile, **overrides},
-                                cwd=str(out), progress_bar=False, kernel_name="python3")
-        except BaseException:
-            FAILED.mkdir(parents=True, exist_ok=True)
-            staged.replace(FAILED / f"{src.stem}.ipynb")
-            raise
-        staged.replace(target)
-        (FAILED / f"{src.stem}.ipynb").unlink(missing_ok=True)
-        times[src.stem] = time.perf_counter() - start
-    return times
+    names = list(names)
+    if jobs <= 1 or len(names) <= 1:
+        return {src.stem: execute(src, profile, overrides, out)
+                for src in tqdm(names, desc=f"notebooks ({profile})", unit="nb")}
+    from distributed import as_completed
+
+    from safedoa.distributed import Cluster
+
+    cluster = Cluster.start(workers=jobs)
+    try:
+        futures, times = {}, {}
+        for src in names:  # in order: a chapter's AFTER come before it, or are not run
+            deps = [futures[d] for d in AFTER.get(src.stem, []) if d in futures]
+            futures[src.stem] = cluster.client.submit(_after, src, profile, overrides, out, deps,
+                                                      key=f"notebook-{src.stem}", pure=False)
+        bar = tqdm(total=len(names), desc=f"notebooks ({profile}, {jobs} at a time)", unit="nb")
+        for fut in as_completed(list(futures.values())):
+            stem, seconds = fut.result()  # a failed chapter raises here; its dependants do not run
+            times[stem] = seconds
+            bar.update(1)
+            bar.set_postfix_str(stem)
+        bar.close()
+    finally:
+        cluster.close()
+    return {src.stem: times[src.stem] for src in names}
+
+
+def _after(src, profile, overrides, out, deps):  # deps: the results of the chapters it waits for
+    return src.stem, execute(src, profile, overrides, out)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", choices=["quick", "paper"], default="quick")
     ap.add_argument("--only", action="append", default=[], help="notebook stem (repeatable)")
+    ap.add_argument("--jobs", type=int, default=None,
+                    help="notebooks run at a time (default: one per core)")
     ap.add_argument("-p", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"),
                     help="parameter override, value parsed as a Python literal when possible")
     args = ap.parse_args(argv)
+    t0 = time.perf_counter()
     overrides = {}
     for name, value in args.p:
         try:
@@ -79,10 +129,16 @@ def main(argv=None) -> int:
         if unknown:
             ap.error(f"{src.name} has no parameter {', '.join(unknown)} "
                      f"(its parameters: {', '.join(declared)})")
-    times = run(names, args.profile, overrides)
+    from safedoa.threads import cores
+
+    jobs = len(cores()) if args.jobs is None else args.jobs
+    if jobs < 1:
+        ap.error(f"--jobs must be positive, got {jobs}")
+    times = run(names, args.profile, overrides, jobs=jobs)
     for stem, t in times.items():
         print(f"{stem:32s} {t:7.1f} s")
-    print(f"{'total':32s} {sum(times.values()):7.1f} s")
+    print(f"{'total':32s} {sum(times.values()):7.1f} s of kernels, {time.perf_counter() - t0:.1f} s wall "
+          f"({jobs} at a time)")
     return 0
 
 
