@@ -33,6 +33,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import math
 import os
 import platform
 import time
@@ -144,11 +145,14 @@ class Settings:
 
 
 # the paper's settings (Section X) and a quick profile for tests and CI, per dimension (n <= 2,
-# n = 3, n >= 4; a 3-D system takes the 2-D sizes, which fit it better than the 4-D ones)
+# n = 3, n >= 4). The quick 2-D networks train on 40000 points with refinement rounds of at
+# most 1000 points in 5 copies each (100000, 2500 and 20 before: 3x fewer steps, and 4x fewer
+# simulated targets, which cost the slow two-machine system 20 s a round).
 PROFILES = {
     "paper": {2: Settings(), 3: Settings(),
               4: Settings(hidden=(50, 50), collocation=1_000_000, data=20_000, c_max=20_000.0)},
-    "quick": {2: Settings(collocation=100_000, data=3000, epochs=20, batch=64, refine_sample=100_000, refine_max=2500),
+    "quick": {2: Settings(collocation=40_000, data=3000, epochs=20, batch=64, refine_sample=100_000, refine_max=1000,
+                          refine_copies=5),
               3: Settings(collocation=100_000, data=3000, epochs=20, batch=64, refine_sample=100_000, refine_max=2500),
               4: Settings(hidden=(50, 50), collocation=30_000, data=1000, epochs=10, batch=128,
                           c_max=20_000.0, data_max_steps=2000, refine_sample=50_000, refine_max=1000)},
@@ -162,9 +166,14 @@ PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the pa
 # scale, costs more than it gives. Measured in the quick profile (tests/user_systems.py, seed
 # 0): best IoU with the true safe DOA, fast map 0.843 -> 0.882 and its neural ROA 61% -> 71%
 # of the safe DOA; slow Euler system 0.707 -> 0.909; the growth certifies the same share.
-# The quick profile's extra epochs (30, not 20) make up for the refinement's.
+# The quick profile's extra epochs (30, not 20) make up for the refinement's, and its batches
+# of 256 at lr 3e-3 (not 64 at 1e-3) take a quarter of the steps: best IoU 0.868, 0.900 and
+# 0.945 on the fast map, the slow Euler system and the 3-D map (batches of 64: 0.882 and
+# 0.909 on the first two), each trained in about a quarter of the time. The paper's systems keep
+# batches of 64, whose two-machine network certifies twice the neural ROA of 256's.
 USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0},
-        "quick": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0, "epochs": 30}}
+        "quick": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0, "epochs": 30,
+                  "collocation": 100_000, "batch": 256, "lr": 3e-3}}
 
 
 def settings_for(system: System, profile: str = "quick") -> Settings:
@@ -309,6 +318,42 @@ def counterexamples(system: System, net: torch.nn.Module, s: Settings, gen: torc
     return jitter(found["decrease"]), jitter(found["unsafe"]), {k: len(v) for k, v in found.items()}
 
 
+class Adam:
+    """Adam (Kingma and Ba; torch.optim.Adam's update and defaults) on the parameters as one
+    flat vector, whose views they become. A tiny network's step costs what its number of
+    operations costs: torch.optim.Adam's per-parameter bookkeeping took 3 of a step's 4 ms
+    on a 2-core CPU, these six operations a tenth of a millisecond."""
+
+    def __init__(self, params, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
+        self.params, self.lr, self.betas, self.eps = list(params), lr, betas, eps
+        self.flat = torch.cat([p.detach().reshape(-1) for p in self.params])
+        at = 0
+        for p in self.params:
+            p.data = self.flat[at:at + p.numel()].view_as(p)
+            at += p.numel()
+        self.t, self.m, self.v = 0, torch.zeros_like(self.flat), torch.zeros_like(self.flat)
+
+    def zero_grad(self):
+        for p in self.params:
+            p.grad = None
+
+    def step(self):
+        g = torch.cat([p.grad.reshape(-1) for p in self.params])
+        (b1, b2), self.t = self.betas, self.t + 1
+        self.m.mul_(b1).add_(g, alpha=1 - b1)
+        self.v.mul_(b2).addcmul_(g, g, value=1 - b2)
+        denom = (self.v.sqrt() / math.sqrt(1 - b2 ** self.t)).add_(self.eps)
+        self.flat.addcdiv_(self.m, denom, value=-self.lr / (1 - b1 ** self.t))
+
+    def state_dict(self) -> dict:
+        return {"t": self.t, "m": self.m.clone(), "v": self.v.clone()}
+
+    def load_state_dict(self, state: dict):
+        self.t = state["t"]
+        self.m.copy_(state["m"])
+        self.v.copy_(state["v"])
+
+
 def checkpoint_path(out: Path) -> Path:
     return out.with_name(out.name + ".ckpt")
 
@@ -338,8 +383,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     gen = torch.Generator().manual_seed(seed)
     data = make_dataset(system, s, gen)
     net = make_network(system.n, s.hidden, dt, gen).to(device)
-    adam = lambda epoch: torch.optim.Adam(net.parameters(), lr=s.lr if epoch < s.epochs else s.refine_lr,  # noqa: E731
-                                          foreach=True)
+    adam = lambda epoch: Adam(net.parameters(), lr=s.lr if epoch < s.epochs else s.refine_lr)  # noqa: E731
     opt = adam(0)
     history, start, times = [], 0, {"data_s": data.time_s, "epochs_s": []}
     added = {k: getattr(data, k)[:0] for k in POINTS}  # the refinement rounds' points so far
@@ -399,15 +443,25 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
             callback(epoch + 1, history)
         if before_refinement is not None and epoch + 1 == s.epochs and s.refine_rounds > 0:
             plain = copy.deepcopy(times) | {"total_s": data.time_s + sum(times["epochs_s"])}
-            MLP.from_module(net, _metadata(system, s.replace(refine_rounds=0), settings, seed, history, plain)
-                            ).save(before_refinement)
+            pinned(MLP.from_module(net, _metadata(system, s.replace(refine_rounds=0), settings, seed, history, plain))
+                   ).save(before_refinement)
     bar.close()
     times["total_s"] = data.time_s + sum(times["epochs_s"])  # epochs of a resumed run included
-    mlp = MLP.from_module(net, _metadata(system, s, settings, seed, history, times))
+    mlp = pinned(MLP.from_module(net, _metadata(system, s, settings, seed, history, times)))
     if out is not None:
         mlp.save(out)
         ckpt.unlink(missing_ok=True)
     return mlp
+
+
+def pinned(mlp: MLP) -> MLP:
+    """`mlp` with W_N(0) subtracted from its last bias, so that W_N(0) = 0 (up to float64
+    rounding) as Zubov's W(0) = 0; the loss's W_N(0)^2 term makes it only nearly so, the less
+    the fewer the steps. A constant shift moves every level of a certificate by that constant
+    and changes no certified region ((a)-(c) and (s) compare W_N with levels, and the decrease
+    is a difference). The metadata records the shift as `origin_shift`."""
+    w0 = mlp.point(np.zeros(mlp.n))
+    return MLP(mlp.weights, (*mlp.biases[:-1], mlp.biases[-1] - w0), mlp.metadata | {"origin_shift": w0})
 
 
 def _metadata(system: System, s: Settings, settings: Settings, seed: int, history: list, times: dict) -> dict:

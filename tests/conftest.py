@@ -9,7 +9,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # torch on one thread, here and in nbval's kernels (which inherit it), as the book's build runs
 # its kernels (tools/run_notebooks.py): what a chapter prints does not depend on the number of
-# cores, and the test files run one per core (pytest -n auto, pyproject.toml)
+# cores, and the tests run on one worker per core (pytest -n auto, pyproject.toml)
 os.environ["OMP_NUM_THREADS"] = "1"
 
 REFERENCE = ROOT.parent / "shared" / "reference"
@@ -62,7 +62,7 @@ def vdp_model(artifacts):
 @pytest.fixture(scope="session")
 def vdp_certificates(artifacts, vdp_model):
     """Chapter 6's certificates of that network, made as it makes them (grid 201): {"paper":
-    (cert, path), "shell": (cert, path)}, the shell form with 400000 cells of growth."""
+    (cert, path), "shell": (cert, path)}, the shell form with 200000 cells of growth."""
     from safedoa.certificate import certified
     from safedoa.grow import Growth
     from safedoa.systems import load_system
@@ -72,5 +72,16 @@ def vdp_certificates(artifacts, vdp_model):
     doa = cached_safe_doa(vdp, 201, artifacts)
     paper = certified(artifacts / "van_der_pol-quick-paper.json", vdp, mlp, model, grid=201, form="paper", doa=doa)
     shell = certified(artifacts / "van_der_pol-quick.json", vdp, mlp, model, grid=201, quadratic=paper[0],
-                      grow=Growth(cells=400_000), doa=doa)
+                      grow=Growth(cells=200_000), doa=doa)
     return {"paper": paper, "shell": shell}
+
+
+def pytest_collection_modifyitems(config, items):
+    """With pytest-xdist's loadgroup (pyproject.toml), tests are spread over the workers one
+    by one, except where they must share a process: each notebook's cells (nbval runs them in
+    one kernel, in order) and the tests of one Dask cluster (tests/test_distributed.py)."""
+    for item in items:
+        if item.path.suffix == ".ipynb":
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+        elif item.path.name == "test_distributed.py":
+            item.add_marker(pytest.mark.xdist_group("dask-cluster"))

@@ -103,6 +103,24 @@ def test_chapters_run_after_the_chapters_they_read_from():
     assert all(set(deps) <= set(CHAPTERS) and all(d < c for d in deps) for c, deps in after.items())
 
 
+def test_two_at_a_time_a_chapter_runs_after_those_it_reads_from(tmp_path):
+    """On the local Dask cluster, "late" waits for "early" (it reads what early wrote) while
+    "free" runs beside them; every page is written, none is left staged."""
+    cell = "```{code-cell} ipython3\n%s\n```\n"
+    text = (ROOT / "notebooks" / "12-results.md").read_text()
+    head = text[:text.index("---", 3) + 4]  # a chapter's front matter: jupytext's format, the kernel
+    params = cell % ":tags: [parameters]\n\nprofile = 'quick'"
+    src = {"early": "import time; time.sleep(3); open('early.txt', 'w').write('made')",
+           "late": "assert open('early.txt').read() == 'made'", "free": "print('free')"}
+    for name, code in src.items():
+        (tmp_path / f"{name}.md").write_text(head + params + cell % code)
+    out = tmp_path / "out"
+    times = run_notebooks().run([tmp_path / f"{n}.md" for n in src], "quick", {}, out=out, jobs=2,
+                                after={"late": ["early"]})
+    assert set(times) == set(src) and sorted(p.name for p in out.glob("*.ipynb")) == ["early.ipynb", "free.ipynb",
+                                                                                    "late.ipynb"]
+
+
 def test_a_killed_runs_staged_notebook_is_removed_and_never_rendered(tmp_path):
     """A run killed by a signal leaves its staged .NAME.tmp.ipynb behind: the next run removes
     it, and the book's configuration excludes such files (one broke a build with

@@ -156,3 +156,24 @@ def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c(tmp_pat
         xi = value_functions(VDP, s).xi(xd)
         assert bool(((wf - w) / xi + s.decrease_margin * (1 - wf) > 0).all() and (w < s.refine_level).all())
         assert bool(((VDP.g_torch(xu) >= 1) | ~VDP.in_box(VDP.f_torch(xu))).all() and (before(xu) < s.refine_level).all())
+
+
+def test_our_adam_is_torchs():
+    """The flat-vector Adam of training takes torch.optim.Adam's steps (same update, same
+    defaults), and its state round-trips through a checkpoint."""
+    from safedoa.train import Adam
+
+    nets = [make_network(2, (7, 5), torch.float64, torch.Generator().manual_seed(0)) for _ in range(2)]
+    ours, theirs = Adam(nets[0].parameters(), lr=1e-2), torch.optim.Adam(nets[1].parameters(), lr=1e-2)
+    x = torch.randn(50, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    for step in range(30):
+        for net, opt in zip(nets, (ours, theirs)):
+            opt.zero_grad()
+            net(x).pow(3).mean().backward()
+            opt.step()
+        if step == 10:  # a resumed optimizer goes on as the original would
+            state = ours.state_dict()
+            ours = Adam(nets[0].parameters(), lr=1e-2)
+            ours.load_state_dict(state)
+    for a, b in zip(nets[0].parameters(), nets[1].parameters()):
+        assert torch.allclose(a, b, rtol=1e-10, atol=1e-12)

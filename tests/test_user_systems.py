@@ -59,7 +59,8 @@ def test_user_system_trains_and_certifies(spec, tmp_path):
     assert abs(ev["W0"]) <= 0.01, ev
     assert ev["best_iou"] >= FLOOR[spec.rsplit(":", 1)[1]], ev
     # a box budget, not a time limit: the same answer on a busy machine
-    cert, leaves = certify(system, mlp, model_file=str(model), grid=grid, grow=Growth(cells=100_000),
+    cells = 100_000 if system.n == 2 else 40_000  # 3-D: 34 cells per axis
+    cert, leaves = certify(system, mlp, model_file=str(model), grid=grid, grow=Growth(cells=cells),
                            budget=Budget(boxes=300_000))
     cert["system_spec"] = spec
     path = write_certificate(cert, leaves, tmp_path / "c.json")

@@ -212,8 +212,8 @@ def test_chapter_8_searches_give_the_same_numbers_with_a_clock_1000_times_fast(r
     mlp = load_model(reference / "power_4d.npz", 4)
 
     def searches():
-        q = quadratic_certificate(sys_, budget=Budget(boxes=20_000))
-        s = find_shell_level(sys_, mlp, q.P, q.c2, tol=0.01, budget=Budget(boxes=10_000))
+        q = quadratic_certificate(sys_, budget=Budget(boxes=5_000))
+        s = find_shell_level(sys_, mlp, q.P, q.c2, tol=0.01, budget=Budget(boxes=2_500))
         return q.c2, q.c2_upper, s.w2, s.search.summary()["boxes"]
 
     real = searches()

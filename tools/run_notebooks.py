@@ -8,7 +8,8 @@ failed run is kept in book/failed/NAME.ipynb for inspection (outside the pages a
 
 The chapters run `--jobs` at a time (default: one per core) on a local Dask cluster, a
 chapter after those it reads from (`AFTER`: the network chapter 4 trains, the certificates
-chapters 6 and 7 write), so that nothing is computed twice; any chapter still computes what
+chapters 6 and 7 write), so that nothing is computed twice, and the chapters others wait for
+first; any chapter still computes what
 it needs when run alone (`--only`). Every kernel runs torch on one thread (OMP_NUM_THREADS=1,
 as nbval's kernels do, tests/conftest.py), so that what the book prints does not depend on
 the machine's number of cores.
@@ -61,8 +62,9 @@ def execute(src: Path, profile: str, overrides: dict, out: Path) -> float:
     return time.perf_counter() - start
 
 
-def run(names, profile: str, overrides: dict, out: Path = OUT, jobs: int = 1) -> dict:
-    """Execute `names` (notebook sources), `jobs` at a time; {stem: seconds}."""
+def run(names, profile: str, overrides: dict, out: Path = OUT, jobs: int = 1, after: dict = AFTER) -> dict:
+    """Execute `names` (notebook sources), `jobs` at a time, each after those `after` names
+    for it; {stem: seconds}."""
     out.mkdir(parents=True, exist_ok=True)
     for stale in out.glob(".*.tmp.ipynb"):  # staged by a run that was killed (SIGKILL, SIGTERM)
         stale.unlink()
@@ -70,31 +72,37 @@ def run(names, profile: str, overrides: dict, out: Path = OUT, jobs: int = 1) ->
     if jobs <= 1 or len(names) <= 1:
         return {src.stem: execute(src, profile, overrides, out)
                 for src in tqdm(names, desc=f"notebooks ({profile})", unit="nb")}
-    from distributed import as_completed
+    from distributed import wait
 
     from safedoa.distributed import Cluster
 
+    stems = {src.stem: src for src in names}
+    first = sorted(stems, key=lambda c: (-len(_waiting_on(c, after)), c))  # a chapter others wait for first
+    times, running = {}, {}
+    bar = tqdm(total=len(names), desc=f"notebooks ({profile}, {jobs} at a time)", unit="nb")
     cluster = Cluster.start(workers=jobs)
     try:
-        futures, times = {}, {}
-        for src in names:  # in order: a chapter's AFTER come before it, or are not run
-            deps = [futures[d] for d in AFTER.get(src.stem, []) if d in futures]
-            futures[src.stem] = cluster.client.submit(_after, src, profile, overrides, out, deps,
-                                                      key=f"notebook-{src.stem}", pure=False)
-        bar = tqdm(total=len(names), desc=f"notebooks ({profile}, {jobs} at a time)", unit="nb")
-        for fut in as_completed(list(futures.values())):
-            stem, seconds = fut.result()  # a failed chapter raises here; its dependants do not run
-            times[stem] = seconds
-            bar.update(1)
-            bar.set_postfix_str(stem)
-        bar.close()
+        while len(times) < len(stems):
+            ready = [c for c in first if c not in times and c not in running
+                     and all(d in times or d not in stems for d in after.get(c, []))]
+            for c in ready[:jobs - len(running)]:
+                running[c] = cluster.client.submit(execute, stems[c], profile, overrides, out, key=f"notebook-{c}",
+                                                   pure=False)
+            finished = wait(list(running.values()), return_when="FIRST_COMPLETED").done
+            for c in [c for c, fut in running.items() if fut in finished]:
+                times[c] = running.pop(c).result()  # a failed chapter raises here; the others are stopped
+                bar.update(1)
+                bar.set_postfix_str(c)
     finally:
+        bar.close()
         cluster.close()
     return {src.stem: times[src.stem] for src in names}
 
 
-def _after(src, profile, overrides, out, deps):  # deps: the results of the chapters it waits for
-    return src.stem, execute(src, profile, overrides, out)
+def _waiting_on(stem: str, after: dict) -> set:
+    """The chapters that wait for `stem`, directly or not: the more, the sooner it starts."""
+    direct = {c for c, deps in after.items() if stem in deps}
+    return direct.union(*(_waiting_on(c, after) for c in direct))
 
 
 def main(argv=None) -> int:
