@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 PAPER = "paper (published)"
+CERTIFICATE = "safedoa-certificate/1"  # the format of a certificate file
 
 
 def _pct(v):
@@ -149,8 +150,11 @@ def certificates(folder, profile: str = "quick") -> list[tuple[dict, dict | None
     for path in sorted(folder.glob(f"*-{profile}.json")):
         if path.stem.endswith(f"-{profile}-paper"):  # profile "paper": X-paper-paper.json is the paper form's
             continue
+        cert = json.loads(path.read_text())
+        if cert.get("format") != CERTIFICATE:  # another file of the folder (a kept table row)
+            continue
         paper = path.with_name(f"{path.stem}-paper.json")
-        out.append((json.loads(path.read_text()), json.loads(paper.read_text()) if paper.is_file() else None))
+        out.append((cert, json.loads(paper.read_text()) if paper.is_file() else None))
     return out
 
 
