@@ -3,7 +3,7 @@
 A system is written once in sympy. Every later stage needs the same expression
 evaluated with a different kind of number: torch tensors for simulation and
 training, intervals for rigorous bounds, dReal terms for export. This module
-walks the expression tree once per call and hands each node to an `ops`
+walks the expression tree once into a list of steps and runs them with an `ops`
 object, so each kind of number only has to say how to add, multiply, raise to
 a power and apply the elementary functions.
 
@@ -63,42 +63,65 @@ def evaluate(expr, env: dict, ops, like=None):
     `expr` is one sympy expression or a list of them (evaluated together: sub-expressions
     shared between them, as between a function and its gradient, are evaluated once).
     `like` is a value used to shape constants (for tensors: a batch of the right size).
+    The tree is walked once per expression (`program`); each call runs its steps, the same
+    operations in the same order as a walk would make them.
     """
-    cache: dict = {}
-
-    def ev(node):
-        if node in cache:
-            return cache[node]
-        if node.is_Symbol:
-            out = env[node]
-        elif node.is_Number or node in (sp.pi, sp.E):
-            out = ops.const(float(node), like)
-        elif isinstance(node, sp.Add):
-            args = [ev(a) for a in node.args]
-            out = args[0]
-            for a in args[1:]:
-                out = ops.add(out, a)
-        elif isinstance(node, sp.Mul):
-            args = [ev(a) for a in node.args]
-            out = args[0]
-            for a in args[1:]:
-                out = ops.mul(out, a)
-        elif isinstance(node, sp.Pow):
-            base, k = ev(node.base), node.exp
-            if k.is_Integer:
-                out = ops.pow_int(base, int(k))
-            elif k == sp.Rational(1, 2):
-                out = ops.sqrt(base)
-            else:  # k == -1/2
-                out = ops.pow_int(ops.sqrt(base), -1)
+    many = isinstance(expr, (list, tuple))
+    steps, outs = program(tuple(expr) if many else (expr,))
+    vals = []
+    for kind, a in steps:
+        if kind == "sym":
+            v = env[a]
+        elif kind == "const":
+            v = ops.const(a, like)
+        elif kind in ("add", "mul"):
+            op, v = getattr(ops, kind), vals[a[0]]
+            for k in a[1:]:
+                v = op(v, vals[k])
+        elif kind == "pow":
+            v = ops.pow_int(vals[a[0]], a[1])
+        elif kind == "sqrt":
+            v = ops.sqrt(vals[a[0]])
+        elif kind == "rsqrt":  # k == -1/2
+            v = ops.pow_int(ops.sqrt(vals[a[0]]), -1)
         else:
-            out = getattr(ops, FUNCTIONS[node.func])(ev(node.args[0]))
-        cache[node] = out
-        return out
+            v = getattr(ops, a[0])(vals[a[1]])
+        vals.append(v)
+    return [vals[k] for k in outs] if many else vals[outs[0]]
 
-    if isinstance(expr, (list, tuple)):
-        return [ev(e) for e in expr]
-    return ev(expr)
+
+_PROGRAMS: dict = {}  # expressions -> their program: a pure function of them, computed once
+
+
+def program(exprs: tuple) -> tuple:
+    """The steps that evaluate `exprs` (post-order, shared sub-expressions once) and the
+    index of each expression's value among them."""
+    if exprs in _PROGRAMS:
+        return _PROGRAMS[exprs]
+    steps, index = [], {}
+
+    def walk(node):
+        if node in index:
+            return index[node]
+        if node.is_Symbol:
+            step = ("sym", node)
+        elif node.is_Number or node in (sp.pi, sp.E):
+            step = ("const", float(node))
+        elif isinstance(node, (sp.Add, sp.Mul)):
+            step = ("add" if isinstance(node, sp.Add) else "mul", tuple(walk(a) for a in node.args))
+        elif isinstance(node, sp.Pow):
+            base, k = walk(node.base), node.exp
+            step = ("pow", (base, int(k))) if k.is_Integer else ("sqrt" if k == sp.Rational(1, 2) else "rsqrt", (base,))
+        else:
+            name = FUNCTIONS[node.func]
+            step = ("fn", (name, walk(node.args[0])))
+        steps.append(step)
+        index[node] = len(steps) - 1
+        return index[node]
+
+    outs = [walk(e) for e in exprs]
+    _PROGRAMS[exprs] = out = (tuple(steps), outs)
+    return out
 
 
 class FloatOps:
