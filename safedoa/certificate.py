@@ -37,6 +37,7 @@ w2 = inf{W_N(x) : V_P(x) >= c2, the conclusion of (s) fails at x} (`find_shell_l
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import time
 from dataclasses import dataclass, field
@@ -420,6 +421,10 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     return cert, leaves
 
 
+_CERTIFY_DEFAULTS = {k: p.default for k, p in inspect.signature(certify).parameters.items()
+                     if p.default is not inspect.Parameter.empty}
+
+
 def quadratic_of(quadratic):
     """A `QuadraticCertificate` as given to `certify`: itself, or the one a certificate (its
     JSON dict) records."""
@@ -433,10 +438,7 @@ def _request(system: System, **options) -> dict:
     options with its defaults, the quadratic certificate given (its levels) or how one is
     computed, and the library's code version."""
     import dataclasses
-    import inspect
-
-    o = {k: p.default for k, p in inspect.signature(certify).parameters.items()
-         if p.default is not inspect.Parameter.empty} | options
+    o = _CERTIFY_DEFAULTS | options
     budget = lambda b: {"boxes": b.boxes, "time_s": b.time_s, "batch": b.batch, "ascent": b.ascent}  # noqa: E731
     q, grow = quadratic_of(o["quadratic"]), o["grow"] and o["grow"].resolved(system)
     request = {"form": o["form"], "grid": o["grid"] or (401 if system.n <= 2 else 15), "eps": o["eps"],

@@ -166,14 +166,15 @@ PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the pa
 # scale, costs more than it gives. Measured in the quick profile (tests/user_systems.py, seed
 # 0): best IoU with the true safe DOA, fast map 0.843 -> 0.882 and its neural ROA 61% -> 71%
 # of the safe DOA; slow Euler system 0.707 -> 0.909; the growth certifies the same share.
-# The quick profile's extra epochs (30, not 20) make up for the refinement's, and its batches
-# of 256 at lr 3e-3 (not 64 at 1e-3) take a quarter of the steps: best IoU 0.868, 0.900 and
-# 0.945 on the fast map, the slow Euler system and the 3-D map (batches of 64: 0.882 and
-# 0.909 on the first two), each trained in about a quarter of the time. The paper's systems keep
-# batches of 64, whose two-machine network certifies twice the neural ROA of 256's.
+# The quick profile's extra epochs (30, not 20) make up for the refinement's. In 2-D its
+# batches of 256 at lr 3e-3 (not 64 at 1e-3) take a quarter of the steps: best IoU 0.868 and
+# 0.900 on the fast map and the slow Euler system (batches of 64: 0.882, 0.909). The 3-D map
+# keeps batches of 64 (with 256: 0.847 on a 25^3 grid, below the 0.85 its test asks), and the
+# paper's systems too, whose two-machine network certifies twice the neural ROA of 256's.
 USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0},
         "quick": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0, "epochs": 30,
-                  "collocation": 100_000, "batch": 256, "lr": 3e-3}}
+                  "collocation": 100_000}}
+USER_QUICK_2D = {"batch": 256, "lr": 3e-3}
 
 
 def settings_for(system: System, profile: str = "quick") -> Settings:
@@ -185,7 +186,9 @@ def settings_for(system: System, profile: str = "quick") -> Settings:
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
     s = PROFILES[profile][min(max(system.n, 2), 4)]
-    return s.replace(alpha_scale=PAPER_SCALE) if system.name in REGISTRY else s.replace(**USER[profile])
+    if system.name in REGISTRY:
+        return s.replace(alpha_scale=PAPER_SCALE)
+    return s.replace(**USER[profile], **(USER_QUICK_2D if profile == "quick" and system.n <= 2 else {}))
 
 
 def auto_alpha_scale(system: System, s: Settings, seed: int = 0, points: int = 2000) -> float:

@@ -135,7 +135,8 @@ def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c(tmp_pat
     fresh sample, fewer such points remain than in the same network before them (the
     epochs before refinement draw the same random numbers, so `refine_rounds=0` is that
     network, and the snapshot `before_refinement` that training writes is it too)."""
-    s = settings_for(VDP, "quick").replace(collocation=20_000, epochs=8, refine_rounds=3, refine_sample=50_000)
+    s = settings_for(VDP, "quick").replace(collocation=20_000, epochs=8, refine_rounds=3, refine_sample=50_000,
+                                           refine_max=2500, refine_copies=20)
     before = train(VDP, s.replace(refine_rounds=0), seed=0, progress=False)
     after = train(VDP, s, seed=0, progress=False, before_refinement=tmp_path / "plain.npz")
     snapshot = load_model(tmp_path / "plain.npz", 2)
@@ -145,7 +146,9 @@ def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c(tmp_pat
     assert as_saved(snapshot.metadata["history"]) == as_saved(before.metadata["history"])
     rounds = after.metadata["history"][s.epochs:]
     assert len(rounds) == 3 and all(r["counterexamples_decrease"] > 0 for r in rounds[:1])
-    counts = [counterexamples(VDP, m.module(torch.float32), s, torch.Generator().manual_seed(9))[2] for m in (before, after)]
+    every = s.replace(refine_max=10**9)  # counted, not capped at refine_max
+    counts = [counterexamples(VDP, m.module(torch.float32), every, torch.Generator().manual_seed(9))[2]
+              for m in (before, after)]
     assert counts[1]["decrease"] < counts[0]["decrease"] / 2, counts
     assert counts[1]["unsafe"] <= counts[0]["unsafe"], counts
     # a round's points are what they claim: below refine_level, and short of the decrease or unsafe

@@ -60,8 +60,10 @@ def test_certificate_files_are_paired_with_their_paper_form_in_either_profile(tm
     for profile in ("quick", "paper"):
         d = tmp_path / profile
         d.mkdir()
-        (d / f"vdp-{profile}.json").write_text(json.dumps({"system": "vdp", "form": "shell"}))
-        (d / f"vdp-{profile}-paper.json").write_text(json.dumps({"system": "vdp", "form": "paper"}))
-        (d / f"vdp-{profile}-grown.json").write_text(json.dumps({"system": "vdp", "form": "shell"}))
+        cert = {"format": "safedoa-certificate/1", "system": "vdp"}
+        (d / f"vdp-{profile}.json").write_text(json.dumps(cert | {"form": "shell"}))
+        (d / f"vdp-{profile}-paper.json").write_text(json.dumps(cert | {"form": "paper"}))
+        (d / f"vdp-{profile}-grown.json").write_text(json.dumps(cert | {"form": "shell"}))
+        (d / f"table-i-vdp-{profile}.json").write_text(json.dumps({"key": {}, "value": {}}))  # not a certificate
         (ours, paper), = certificates(d, profile)
         assert ours["form"] == "shell" and paper["form"] == "paper"
