@@ -383,7 +383,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     lv = find(system, mlp, q.P, q.c2, q.c1, form=form, eps=eps, tol=tol, budget=budget, progress=progress,
               time_s=levels_s)
     t_l = time.perf_counter()
-    cert = {"format": "safedoa-certificate/1", "form": form, "region": FORMS[form], "system": system.name,
+    cert = {"format": FORMAT, "form": form, "region": FORMS[form], "system": system.name,
             "box": [list(b) for b in system.domain], "model_file": model_file,
             "network": {"hidden": list(mlp.hidden), "n": mlp.n},
             "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
@@ -420,6 +420,8 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
                      "total_s": time.perf_counter() - t0}
     return cert, leaves
 
+
+FORMAT = "safedoa-certificate/1"  # what a certificate file's "format" says
 
 _CERTIFY_DEFAULTS = {k: p.default for k, p in inspect.signature(certify).parameters.items()
                      if p.default is not inspect.Parameter.empty}

@@ -15,7 +15,6 @@ import numpy as np
 import pandas as pd
 
 PAPER = "paper (published)"
-CERTIFICATE = "safedoa-certificate/1"  # the format of a certificate file
 
 
 def _pct(v):
@@ -145,13 +144,15 @@ def _training_s(cert: dict, folder: Path):
 def certificates(folder, profile: str = "quick") -> list[tuple[dict, dict | None]]:
     """The certificates the example chapters wrote under `folder`: (ours, the paper form's or
     None) for each SYSTEM-PROFILE.json beside its SYSTEM-PROFILE-paper.json."""
+    from .certificate import FORMAT
+
     folder = Path(folder)
     out = []
     for path in sorted(folder.glob(f"*-{profile}.json")):
         if path.stem.endswith(f"-{profile}-paper"):  # profile "paper": X-paper-paper.json is the paper form's
             continue
         cert = json.loads(path.read_text())
-        if cert.get("format") != CERTIFICATE:  # another file of the folder (a kept table row)
+        if cert.get("format") != FORMAT:  # another file of the folder (a kept table row)
             continue
         paper = path.with_name(f"{path.stem}-paper.json")
         out.append((cert, json.loads(paper.read_text()) if paper.is_file() else None))
