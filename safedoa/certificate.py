@@ -98,12 +98,14 @@ def condition_c(system, fns, w1, w2=None, eps: float = 1e-6) -> Condition:
                      name="(c) w1 <= W_N <= w2 => W_N(f) - W_N <= -eps, g < 1, f in X")
 
 
+S_NAME = "(s) W_N <= w2, V_P >= c2 => W_N(f) - W_N <= -eps, g < 1, f in X"
+
+
 def condition_s(system, fns, c2, w2=None, eps: float = 1e-6) -> Condition:
     """The shell form's one condition. Its premise V_P >= c2 contains V_P > c2 (so verifying
     it proves (s)); it is compact, which is what eps = 0 (strict decrease) needs."""
     prem = [Limit("V", lo=c2)] + ([] if w2 is None else [Limit("W", hi=w2)])
-    return Condition(fns, system.lo, system.hi, prem, decrease(system, eps),
-                     name="(s) W_N <= w2, V_P >= c2 => W_N(f) - W_N <= -eps, g < 1, f in X")
+    return Condition(fns, system.lo, system.hi, prem, decrease(system, eps), name=S_NAME)
 
 
 def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float | None, w2: float,
@@ -358,8 +360,10 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
             levels_s: float | None = None, form: str = "shell", grow=None,
             quadratic=None, doa=None) -> tuple[dict, dict]:
     """Quadratic certificate, neural levels of `form` ("shell": (s), ours, the default, whose
-    region contains the paper form's; "paper": (a), (b), (c) of the Proposition), a final
-    verification at the levels found (whose leaf boxes are returned for `check`), optionally
+    region contains the paper form's; "paper": (a), (b), (c) of the Proposition), their
+    verification at the levels found, whose leaf boxes are returned for `check` (the shell
+    form: the leaves of its level search, which prove (s) at the level it returns; the paper
+    form, and a shell level found by bisection: a final verification at the levels), optionally
     the verified backward-reachable cells grown from the certified region (`grow`, a
     `safedoa.grow.Growth`), and the areas on a grid.
     `budget` applies to each neural search, `quad_budget` (default: `budget`) to the
@@ -391,7 +395,11 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
             "levels": lv.summary()}
     leaves = {}
     if lv.valid:
-        res = check_levels(system, mlp, q.P, lv.c2, lv.w1, lv.w2, eps=eps, budget=budget, progress=progress)
+        # the shell form's search recorded leaves that prove (s) at the w2 it returns; the
+        # paper form's levels come from rounds of three searches, verified together at the end
+        found = lv.search.verification(S_NAME) if form == "shell" else None
+        res = ({"s": found} if found is not None else
+               check_levels(system, mlp, q.P, lv.c2, lv.w1, lv.w2, eps=eps, budget=budget, progress=progress))
         cert["conditions"] = {k: r.summary() for k, r in res.items()}
         leaves = {k: r.leaf_boxes for k, r in res.items() if r.leaf_boxes is not None}
         cert["verified"] = all(r.status == VERIFIED for r in res.values())

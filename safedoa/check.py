@@ -494,6 +494,21 @@ def sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def kept_check(cert_path) -> dict:
+    """`check_certificate(cert_path)`, kept at CERT.check.json and read back while every file
+    it reads (the certificate, its leaves, its model, a user system's file) and the library's
+    code are the same, by their sha256 (`fileio.cached_json`): the book's chapters and their
+    tests read the answer of one check."""
+    from .fileio import cached_json, code_version
+
+    path = Path(cert_path)
+    cert = json.loads(path.read_text())
+    spec = str(cert.get("system_spec", "")).rsplit(":", 1)[0]
+    files = [path, path.with_name(cert.get("leaves_file", "")), Path(cert.get("model_file") or ""), Path(spec)]
+    key = {"files": {str(f): sha256(f) for f in files if f.name and f.is_file()}, "code": code_version()}
+    return cached_json(path.with_name(path.stem + ".check.json"), key, lambda: check_certificate(path))
+
+
 def check_certificate(cert_path, depth: int = 16, budget: int = 2048) -> dict:
     """Re-validate CERT.json: hashes of the model and leaf files, the partition of X by the
     leaves of each condition, each leaf, and each grown cell (`check_cells`). Returns

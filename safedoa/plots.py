@@ -75,28 +75,36 @@ def draw_field(ax, axes, Z: np.ndarray, levels=20, cmap="viridis", label=None):
     return ax
 
 
-def slice_doa(system: System, dims=(0, 1), res: int = 201):
+def slice_doa(system: System, dims=(0, 1), res: int = 201, folder=None):
     """The true safe DOA on the plane of `dims` through the origin, by simulation:
-    (axes, mask of shape (res, res))."""
-    from .values import ValueFunctions
+    (axes, mask of shape (res, res)). With `folder`, kept there and read back
+    (`values.cached_arrays`, keyed as `values.cached_safe_doa` is)."""
+    from .values import ValueFunctions, cache_path, cached_arrays
 
     A, B, pts = _mesh(system, dims, res)
-    sim = ValueFunctions(system).simulate(torch.from_numpy(pts))
-    return [A[:, 0], B[0]], sim.in_doa.numpy().reshape(A.shape)
+
+    def compute():
+        return {"inside": ValueFunctions(system).simulate(torch.from_numpy(pts)).in_doa.numpy().reshape(A.shape)}
+
+    inside = (compute() if folder is None else
+              cached_arrays(cache_path(system, f"slice-{dims[0]}-{dims[1]}-{int(res)}", folder), ("inside",), compute))["inside"]
+    return [A[:, 0], B[0]], inside
 
 
-def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int = 201, doa=None, cells=None):
+def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int = 201, doa=None, cells=None,
+                     folder=None):
     """Phase-plane panel of a certificate: obstacles, true safe DOA (black), quadratic ROA
     {V_P <= c2} (dashed red), neural ROA {W_N <= w2} (blue), {W_N <= w1} (thin blue, paper
     form only: w1 None skips it) and the certified region with its grown cells (`cells`, a
-    `grow.Cells`; green)."""
+    `grow.Cells`; green). `doa`: the true safe DOA on the panel, (axes, mask), where it is
+    simulated already; otherwise `slice_doa(..., folder=folder)`."""
     A, B, pts = _mesh(system, dims, res)
     axes = [A[:, 0], B[0]]
     with torch.no_grad():
         Wv = W(torch.from_numpy(pts)).numpy().reshape(A.shape)
     V = np.einsum("bi,ij,bj->b", pts, P, pts).reshape(A.shape)
     draw_obstacles(ax, system, dims, res)
-    axes_doa, inside = doa if doa is not None else slice_doa(system, dims, res)
+    axes_doa, inside = doa if doa is not None else slice_doa(system, dims, res, folder)
     draw_region(ax, axes_doa, inside, label="true safe DOA", fill="0.85", **TRUE_DOA)
     neural = Wv <= w2 if w2 is not None and np.isfinite(w2) else np.zeros(A.shape, bool)
     if cells is not None:
@@ -129,10 +137,11 @@ def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 60, level=None):
     return ax
 
 
-def certificate_figure(cert, grid: int = 201, doa=None):
+def certificate_figure(cert, grid: int = 201, doa=None, folder=None):
     """The paper-style figure of a certificate (CERT.json path or dict): W_N surface, and the
     phase plane(s) with obstacles, true safe DOA, quadratic and neural ROAs. `doa`: the true
-    safe DOA of a 2-D system on `grid` (`values.GridDOA`), where it is simulated already."""
+    safe DOA of a 2-D system on `grid` (`values.GridDOA`), where it is simulated already;
+    `folder`: where the true safe DOA on the slices of a larger system is kept (`slice_doa`)."""
     import matplotlib.pyplot as plt
 
     from .region import load_region
@@ -147,6 +156,7 @@ def certificate_figure(cert, grid: int = 201, doa=None):
     ax.set_title(f"$W_N$ ({system.name})", fontsize=10)
     for i, dims in enumerate(planes):
         draw_certificate(fig.add_subplot(1, len(planes) + 1, i + 2), system, mlp, P, cert["c2"], cert["w1"], w2, dims,
-                         grid, doa=None if doa is None or system.n != 2 else (doa.axes, doa.inside), cells=region.cells)
+                         grid, doa=None if doa is None or system.n != 2 else (doa.axes, doa.inside), cells=region.cells,
+                         folder=folder)
     fig.tight_layout()
     return fig

@@ -66,15 +66,17 @@ def times(certs: dict, training: dict | None = None) -> pd.DataFrame:
     return table.astype(object).where(table.notna(), "-")
 
 
-def checks(paths: dict) -> pd.DataFrame:
+def checks(paths: dict, keep: bool = False) -> pd.DataFrame:
     """Per certificate file ({label: CERT.json}) and condition: the final verification's
     status, leaves and smallest margin, and whether `safedoa check` (`check.check_certificate`,
-    an independent re-validation from the recorded leaves and cells) accepts it."""
-    from .check import check_certificate
+    an independent re-validation from the recorded leaves and cells) accepts it. `keep`:
+    each check's answer is kept beside its certificate (`check.kept_check`)."""
+    from .check import check_certificate, kept_check
 
     rows = {}
     for label, path in paths.items():
-        cert, checked = json.loads(Path(path).read_text()), check_certificate(path)
+        cert = json.loads(Path(path).read_text())
+        checked = kept_check(path) if keep else check_certificate(path)
         verdict = "valid" if checked["valid"] else "INVALID"
         for k, r in cert["conditions"].items():
             margin = "-" if r["min_margin"] is None else f"{r['min_margin']:.2e}"  # None: no box needed it

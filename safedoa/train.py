@@ -166,15 +166,16 @@ PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the pa
 # scale, costs more than it gives. Measured in the quick profile (tests/user_systems.py, seed
 # 0): best IoU with the true safe DOA, fast map 0.843 -> 0.882 and its neural ROA 61% -> 71%
 # of the safe DOA; slow Euler system 0.707 -> 0.909; the growth certifies the same share.
-# The quick profile's extra epochs (30, not 20) make up for the refinement's. In 2-D its
-# batches of 256 at lr 3e-3 (not 64 at 1e-3) take a quarter of the steps: best IoU 0.868 and
-# 0.900 on the fast map and the slow Euler system (batches of 64: 0.882, 0.909). The 3-D map
-# keeps batches of 64 (with 256: 0.847 on a 25^3 grid, below the 0.85 its test asks), and the
-# paper's systems too, whose two-machine network certifies twice the neural ROA of 256's.
+# The quick profile's extra epochs (30, not 20) make up for the refinement's. Its batches of
+# 256 at lr 3e-3 (not 64 at 1e-3) take a quarter of the steps an epoch: in 2-D best IoU 0.868
+# and 0.900 on the fast map and the slow Euler system (batches of 64: 0.882, 0.909); the 3-D
+# map takes 60 such epochs, half the steps of 30 epochs of 64 (best IoU on a 25^3 grid 0.865,
+# against 0.855; 30 epochs of 256: 0.847). The paper's systems keep batches of 64: the two-machine network
+# trained on 256 certifies half the neural ROA.
 USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0},
         "quick": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0, "epochs": 30,
                   "collocation": 100_000}}
-USER_QUICK_2D = {"batch": 256, "lr": 3e-3}
+USER_QUICK = {2: {"batch": 256, "lr": 3e-3}, 3: {"batch": 256, "lr": 3e-3, "epochs": 60}, 4: {}}
 
 
 def settings_for(system: System, profile: str = "quick") -> Settings:
@@ -188,7 +189,7 @@ def settings_for(system: System, profile: str = "quick") -> Settings:
     s = PROFILES[profile][min(max(system.n, 2), 4)]
     if system.name in REGISTRY:
         return s.replace(alpha_scale=PAPER_SCALE)
-    return s.replace(**USER[profile], **(USER_QUICK_2D if profile == "quick" and system.n <= 2 else {}))
+    return s.replace(**(USER[profile] | (USER_QUICK[min(max(system.n, 2), 4)] if profile == "quick" else {})))
 
 
 def auto_alpha_scale(system: System, s: Settings, seed: int = 0, points: int = 2000) -> float:
@@ -422,13 +423,16 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
             ls = s.replace(decrease_weight=s.refine_weight)
         n_points = x.shape[0]
         n_batches = (n_points + s.batch - 1) // s.batch
-        perm = torch.randperm(n_points, generator=gen)
-        zperm = torch.randint(0, max(z.shape[0], 1), (n_batches, min(s.batch, z.shape[0])), generator=gen)
+        perm = torch.randperm(n_points, generator=gen).to(device)
+        zperm = torch.randint(0, max(z.shape[0], 1), (n_batches, min(s.batch, z.shape[0])), generator=gen).to(device)
+        # each epoch's points gathered once in batch order: a batch is then a view (the same values)
+        px, pfx, pxi = x[perm], fx[perm], xi[perm]
+        pz, pw = z[zperm.reshape(-1)], w_hat[zperm.reshape(-1)]
         sums = torch.zeros(5, dtype=torch.float64)
+        m = zperm.shape[1]
         for b in range(n_batches):
-            idx = perm[b * s.batch:(b + 1) * s.batch].to(device)
-            zi = zperm[b].to(device)
-            terms = loss_terms(net, x[idx], fx[idx], xi[idx], z[zi], w_hat[zi], ls)
+            i, j = b * s.batch, (b + 1) * s.batch
+            terms = loss_terms(net, px[i:j], pfx[i:j], pxi[i:j], pz[b * m:(b + 1) * m], pw[b * m:(b + 1) * m], ls)
             opt.zero_grad()
             terms[0].backward()
             opt.step()

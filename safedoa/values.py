@@ -282,31 +282,52 @@ def safe_doa_grid(values: ValueFunctions, grid: int, chunk: int = 200_000,
                    counts=counts, volume=system.volume)
 
 
-def cached_safe_doa(system: System, grid: int, folder, progress: bool = False) -> GridDOA:
-    """`safe_doa_grid(ValueFunctions(system), grid)`, kept in `folder` as
-    SYSTEM-doa-GRID-HASH.npz (HASH: of the system's definition and the library's code) and
-    read back from there: the chapters of the book count areas and draw the true safe DOA on
-    the same grid several times."""
+def cache_path(system: System, what: str, folder) -> Path:
+    """Where `folder` keeps something simulated for `system`: SYSTEM-WHAT-HASH.npz, HASH of the
+    system's definition and the library's code (so that a change of either simulates again)."""
     import hashlib
-    import io
     import json
 
-    from .fileio import atomic_write, code_version
+    from .fileio import code_version
 
     definition = json.dumps([system.name, [str(e) for e in system.f], [str(e) for e in system.g],
                              system.domain, code_version()])
-    path = Path(folder) / f"{system.name}-doa-{int(grid)}-{hashlib.sha256(definition.encode()).hexdigest()[:12]}.npz"
+    return Path(folder) / f"{system.name}-{what}-{hashlib.sha256(definition.encode()).hexdigest()[:12]}.npz"
+
+
+def cached_arrays(path: Path, keys: tuple, compute) -> dict:
+    """The arrays `keys` saved at `path` (an .npz), or `compute()`'s (a dict of them), saved
+    there atomically; a missing, unreadable or incomplete file is computed again."""
+    import io
+    import zipfile
+
+    from .fileio import atomic_write
+
     try:
         with np.load(path) as z:
-            return GridDOA(system=system.name, grid=int(grid), axes=list(z["axes"]), inside=z["inside"], V=z["V"],
-                           counts=json.loads(str(z["counts"])), volume=system.volume)
-    except (OSError, ValueError, KeyError):  # not there yet, or unreadable: simulate
+            return {k: z[k] for k in keys}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # not there yet, or unreadable
         pass
-    doa = safe_doa_grid(ValueFunctions(system), grid, progress=progress)
+    arrays = compute()
     buf = io.BytesIO()
-    np.savez_compressed(buf, axes=np.array(doa.axes), inside=doa.inside, V=doa.V, counts=json.dumps(doa.counts))
+    np.savez_compressed(buf, **arrays)
     atomic_write(path, lambda fh: fh.write(buf.getvalue()))
-    return doa
+    return arrays
+
+
+def cached_safe_doa(system: System, grid: int, folder, progress: bool = False) -> GridDOA:
+    """`safe_doa_grid(ValueFunctions(system), grid)`, kept in `folder` as
+    SYSTEM-doa-GRID-HASH.npz (`cache_path`) and read back from there: the chapters of the
+    book count areas and draw the true safe DOA on the same grid several times."""
+    import json
+
+    def compute():
+        doa = safe_doa_grid(ValueFunctions(system), grid, progress=progress)
+        return {"axes": np.array(doa.axes), "inside": doa.inside, "V": doa.V, "counts": json.dumps(doa.counts)}
+
+    z = cached_arrays(cache_path(system, f"doa-{int(grid)}", folder), ("axes", "inside", "V", "counts"), compute)
+    return GridDOA(system=system.name, grid=int(grid), axes=list(z["axes"]), inside=z["inside"], V=z["V"],
+                   counts=json.loads(str(z["counts"])), volume=system.volume)
 
 
 @dataclass(frozen=True)

@@ -470,6 +470,15 @@ class LevelResult:
     def gap(self):
         return self.upper - self.lower
 
+    def verification(self, condition: str) -> Result:
+        """The verification of `condition` (the searched one with level_fn <= lower) that the
+        recorded leaves are: verified, each leaf closed as a final `verify` at that level
+        would close it. Without recorded leaves (a bisection, or record_leaves=False): None."""
+        if self.leaf_boxes is None:
+            return None
+        return Result(VERIFIED, condition, self.leaves, self.min_margin, stats=self.stats, leaf_boxes=self.leaf_boxes,
+                      pieces=self.pieces)
+
     def summary(self):
         return {"fn": self.fn, "lower": self.lower, "upper": self.upper, "gap": self.gap,
                 "counterexample": self.counterexample, "capped": self.capped,

@@ -268,6 +268,41 @@ def test_check_accepts_and_rejects_tampering(vdp_certificate, tmp_path):
     assert "does not match" in check_certificate(tmp_path / "h.json")["reason"]
 
 
+def test_the_shell_form_is_verified_by_the_leaves_of_its_level_search(vdp_certificates, vdp_model):
+    """certify keeps the shell form's level search's leaves as its verification (they prove
+    (s) at the level it returns); a verification from scratch at that level agrees, and check
+    accepts the leaves."""
+    from safedoa.check import kept_check
+
+    cert, path = vdp_certificates["shell"]
+    s = cert["conditions"]["s"]
+    assert s["status"] == VERIFIED and s["leaves"] == cert["levels"]["searches"]["s"]["leaves"] > 0
+    fresh = check_levels(VDP, vdp_model[0], np.array(cert["P"]), cert["c2"], None, cert["w2"], eps=cert["eps"])
+    assert fresh["s"].status == VERIFIED
+    assert kept_check(path)["conditions"]["s"]["ok"]
+
+
+def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certificate, tmp_path, monkeypatch):
+    import safedoa.check as check
+
+    path, _, _ = vdp_certificate
+    cert = json.loads(path.read_text())
+    (tmp_path / "k.leaves.npz").write_bytes(path.with_name(cert_leaves(path)).read_bytes())
+    (tmp_path / "k.json").write_text(json.dumps(dict(cert, leaves_file="k.leaves.npz")))
+    first = check.kept_check(tmp_path / "k.json")
+    assert first == json.loads(json.dumps(check_certificate(tmp_path / "k.json"))) and first["valid"]
+    assert (tmp_path / "k.check.json").is_file()
+    real = check.check_certificate
+    monkeypatch.setattr(check, "check_certificate", lambda *a: pytest.fail("checked again"))
+    assert check.kept_check(tmp_path / "k.json") == first  # the same files: read back
+    monkeypatch.setattr(check, "check_certificate", real)
+    data = dict(np.load(tmp_path / "k.leaves.npz"))  # a leaf file changed: checked again, and refused
+    data["c_hi"] = data["c_hi"].copy()
+    data["c_hi"][0, 0] = (data["c_lo"][0, 0] + data["c_hi"][0, 0]) / 2
+    np.savez(tmp_path / "k.leaves.npz", **data)
+    assert not check.kept_check(tmp_path / "k.json")["valid"]
+
+
 def cert_leaves(path):
     return json.loads(path.read_text())["leaves_file"]
 
@@ -300,7 +335,8 @@ def test_cli_certify_a_user_system(user_system_file, tmp_path):
     out = run("train", f"{user_system_file}:mine", "--out", str(model), "--set", "collocation=20000",
               "--set", "epochs=8", "--set", "data=500")
     assert out.returncode == 0, out.stderr
-    out = run("certify", f"{user_system_file}:mine", "--model", str(model), "--out", str(tmp_path / "c.json"), "--json")
+    out = run("certify", f"{user_system_file}:mine", "--model", str(model), "--out", str(tmp_path / "c.json"),
+              "--cells", "40000", "--json")
     assert out.returncode in (0, 1), out.stderr
     cert = json.loads((tmp_path / "c.json").read_text())
     assert cert["system"] == "mine" and cert["c2_quadratic"] > 0 and "areas" in cert

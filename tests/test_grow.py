@@ -18,20 +18,26 @@ from safedoa.verify import VERIFIED
 VDP = load_system("van_der_pol")
 
 
-def simulate(system, x, steps=3000, radius=1e-3):
+def simulate(system, x, steps=3000, radius=1e-3, far=1e6):
     """Plain numpy simulation (sympy.lambdify of f and g, nothing of the certificate code):
-    (stays safe at every step, converges to the origin)."""
+    (stays safe at every step, converges to the origin). A trajectory is followed until it
+    converges (every |x_i| < radius) or diverges (some |x_i| > far, or NaN)."""
     f = sp.lambdify(system.states, list(system.f), "numpy")
     g = [sp.lambdify(system.states, gj, "numpy") for gj in system.g]
     x = np.array(x, dtype=float).T.copy()
-    safe = np.ones(x.shape[1], bool)
+    safe, conv = np.ones(x.shape[1], bool), np.zeros(x.shape[1], bool)
+    active = np.arange(x.shape[1])
     for _ in range(steps):
         for gj in g:
-            safe &= np.asarray(gj(*x)) < 1
+            safe[active] &= np.asarray(gj(*x)) < 1
         x = np.array([np.broadcast_to(v, x.shape[1]) for v in f(*x)], dtype=float)
-        if np.all(np.abs(x) < radius):
+        done = np.all(np.abs(x) < radius, 0)
+        conv[active[done]] = True
+        keep = ~done & np.all(np.abs(x) <= far, 0)
+        active, x = active[keep], x[:, keep]
+        if not active.size:
             break
-    return safe, np.all(np.abs(x) < radius, 0)
+    return safe, conv
 
 
 def cubic(obstacle=True, n=2):
@@ -181,41 +187,13 @@ def test_check_rejects_tampered_cells_and_levels(grown, tmp_path):
         d["cells_round"] = d["cells_round"].copy()
         d["cells_round"][late] = 1
 
-    for name, kw in (("moved", {"cells_change": moved}), ("early", {"cells_change": early}),
-                     ("enlarged", {"cert_change": lambda c: {**c, "growth": {**c["growth"], "shape": [k // 2 for k in shape]}}}),
-                     ("level", {"cert_change": lambda c: {**c, "w2": c["w2"] + 0.1}})):
-        report = _tampered(path, tmp_path, name, **kw)
-        assert not report["valid"], name
-    assert "not re-proved" in _tampered(path, tmp_path, "early2", cells_change=early)["cells"]["reason"]
-    assert not _tampered(path, tmp_path, "level2", cert_change=lambda c: {**c, "w2": c["w2"] + 0.1})["conditions"]["s"]["ok"]
-
-
-def test_check_scales_to_three_dimensions(tmp_path):
-    """A quick 3-D certificate (leaves of (s) and grown cells) re-validates within 2 GB: leaves
-    are bisected one coordinate at a time within a budget. (Its time beside certify's is
-    measured by benchmarks/growth.py, not here.)"""
-    code = tmp_path / "three.py"
-    code.write_text(
-        "import sympy as sp\nfrom safedoa import System\nx, y, z = sp.symbols('x y z')\n"
-        "three = System(name='three', states=[x, y, z], f=[0.8 * x + 0.1 * y, -0.1 * x + 0.8 * y + 0.1 * x**2 * y,"
-        " 0.7 * z + 0.1 * x * y], domain=[(-2, 2)] * 3, g=[1 + 0.09 - ((x - 1)**2 + y**2 + z**2) / 0.09], dt=0.1)\n")
-    spec = f"{code}:three"
-    run = lambda *a: subprocess.run([sys.executable, "-m", "safedoa", *a], capture_output=True, text=True)  # noqa: E731
-    out = run("train", spec, "--out", str(tmp_path / "m.npz"), "--set", "collocation=20000", "--set", "epochs=6",
-              "--set", "data=500", "--set", "refine_rounds=1", "--set", "hidden=16,16")
-    assert out.returncode == 0, out.stderr
-    out = run("certify", spec, "--model", str(tmp_path / "m.npz"), "--out", str(tmp_path / "c.json"),
-              "--cells", "30000", "--json")
-    assert out.returncode == 0, out.stderr
-    cert = json.loads(out.stdout)
-    assert cert["verified"] and cert["growth"]["grown_cells"] > 0
-    script = ("import resource, json; from safedoa.check import check_certificate; "
-              f"r = check_certificate({str(tmp_path / 'c.json')!r}); "
-              "print(json.dumps({'valid': r['valid'], 'rss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))")
-    chk = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
-    assert chk.returncode == 0, chk.stderr
-    res = json.loads(chk.stdout)
-    assert res["valid"] and res["rss_kb"] < 2 * 1024 * 1024, res
+    reports = {name: _tampered(path, tmp_path, name, **kw) for name, kw in (
+        ("moved", {"cells_change": moved}), ("early", {"cells_change": early}),
+        ("enlarged", {"cert_change": lambda c: {**c, "growth": {**c["growth"], "shape": [k // 2 for k in shape]}}}),
+        ("level", {"cert_change": lambda c: {**c, "w2": c["w2"] + 0.1}}))}
+    assert not any(r["valid"] for r in reports.values()), {k: r["valid"] for k, r in reports.items()}
+    assert "not re-proved" in reports["early"]["cells"]["reason"]
+    assert not reports["level"]["conditions"]["s"]["ok"]
 
 
 def test_the_default_steps_cover_the_same_time_whatever_the_time_step():

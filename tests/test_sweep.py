@@ -27,31 +27,29 @@ def test_values_parse_as_literals_and_unknown_parameters_are_refused_before_anyt
     assert not (tmp_path / "out").exists()
 
 
-def test_a_two_worker_sweep_records_every_run_and_a_rerun_skips_them(tmp_path):
+def test_a_two_worker_sweep_records_every_run_and_failure_and_a_rerun_retries_only_the_failed(tmp_path):
+    """Two runs on a 2-worker local cluster, one of them failing (a bad parameter value): both
+    recorded, the failure with its error while the other completes; the same command again
+    skips the finished run and retries the failed one."""
     out = tmp_path / "sweep"
-    r = sweep("-p", "grid", "41,61", "-p", "samples", "50", "--out", str(out))
-    assert r.returncode == 0, r.stderr
-    df = pd.read_csv(out / "runs.csv")
-    assert list(df.grid) == [41, 61] and set(df.status) == {"ok"} and (out / "runs.png").is_file()
-    assert "<table" in (out / "runs.html").read_text()
-    results = sorted(out.glob(f"*/{RESULT}"))
-    assert len(results) == 2 and all((p.parent / "01-safe-doa.ipynb").is_file() for p in results)
-    stamps = [p.stat().st_mtime_ns for p in results]
-    again = sweep("-p", "grid", "41,61", "-p", "samples", "50", "--out", str(out))
-    assert again.returncode == 0 and [p.stat().st_mtime_ns for p in results] == stamps  # both skipped
-    assert pd.read_csv(out / "runs.csv").equals(df)
-
-
-def test_a_failing_run_is_recorded_while_the_others_complete(tmp_path):
-    out = tmp_path / "sweep"
-    r = sweep("-p", "system", "van_der_pol,no_such_system", "-p", "grid", "41", "-p", "samples", "50",
-              "--out", str(out))
+    args = ("-p", "system", "van_der_pol,no_such_system", "-p", "grid", "41", "-p", "samples", "50", "--out", str(out))
+    r = sweep(*args)
     assert r.returncode == 1
-    df = pd.read_csv(out / "runs.csv").set_index("system")
-    assert df.loc["van_der_pol", "status"] == "ok" and df.loc["no_such_system", "status"] == "failed"
-    assert "no_such_system" in df.loc["no_such_system", "error"]
-    failed = next(p for p in out.glob(f"*/{RESULT}") if json.loads(p.read_text())["status"] == "failed")
-    assert (failed.parent / "01-safe-doa.failed.ipynb").is_file() and not (failed.parent / "01-safe-doa.ipynb").exists()
+    df = pd.read_csv(out / "runs.csv")
+    assert list(df.system) == ["van_der_pol", "no_such_system"] and list(df.grid) == [41, 41]
+    assert list(df.status) == ["ok", "failed"] and "no_such_system" in df.error[1]
+    assert (out / "runs.png").is_file() and "<table" in (out / "runs.html").read_text()
+    results = {json.loads(p.read_text())["status"]: p for p in out.glob(f"*/{RESULT}")}
+    assert set(results) == {"ok", "failed"}
+    assert (results["ok"].parent / "01-safe-doa.ipynb").is_file()
+    failed = results["failed"].parent
+    assert (failed / "01-safe-doa.failed.ipynb").is_file() and not (failed / "01-safe-doa.ipynb").exists()
+    stamps = {k: p.stat().st_mtime_ns for k, p in results.items()}
+    again = sweep(*args)
+    assert again.returncode == 1
+    assert results["ok"].stat().st_mtime_ns == stamps["ok"]  # finished: skipped
+    assert results["failed"].stat().st_mtime_ns != stamps["failed"]  # failed: run again
+    assert pd.read_csv(out / "runs.csv")[["system", "grid", "status"]].equals(df[["system", "grid", "status"]])
 
 
 def test_certificate_files_are_paired_with_their_paper_form_in_either_profile(tmp_path):

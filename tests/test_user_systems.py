@@ -1,5 +1,6 @@
 """The learner on systems it was not tuned for (quick profile): the scale of alpha chosen from
 the data, W_N(0) about 0, a good fit of the safe DOA, and a certificate that check accepts."""
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +10,7 @@ import pytest
 
 from safedoa.systems import load_system
 from safedoa.train import PAPER_SCALE, Settings, auto_alpha_scale, evaluate, settings_for
+from safedoa.values import ValueFunctions, safe_doa_grid
 
 HERE = Path(__file__).parent
 SPECS = [f"{HERE / 'user_systems.py'}:{name}" for name in ("fast", "slow", "three")]
@@ -25,7 +27,7 @@ def test_the_scale_is_chosen_for_user_systems_and_kept_for_the_papers():
     a = auto_alpha_scale(fast, s)
     assert a > 10  # the map converges in tens of steps: the paper's scale leaves W_hat near 0 on the DOA
     # the rule: the median of W_hat = 1 - exp(-a V_1) over safely converging samples is 1/2
-    from safedoa.values import CONVERGED, ValueFunctions
+    from safedoa.values import CONVERGED
     import torch
     z = torch.from_numpy(fast.lo + (fast.hi - fast.lo) * np.random.default_rng(0).random((2000, 2)))
     sim = ValueFunctions(fast, alpha_scale=a, mu=s.mu).simulate(z)
@@ -54,17 +56,26 @@ def test_user_system_trains_and_certifies(spec, tmp_path):
     mlp = load_model(model, system.n)
     assert mlp.metadata["alpha_scale_auto"] and mlp.metadata["alpha_scale"] > 0
     grid = 101 if system.n == 2 else 25
-    ev = evaluate(system, mlp, grid=grid)
+    doa = safe_doa_grid(ValueFunctions(system), grid)  # simulated once, for the IoU and the areas
+    ev = evaluate(system, mlp, grid=grid, doa=doa)
     assert ev["alpha"] == pytest.approx(mlp.metadata["alpha"])  # evaluate reads the scale from the model
     assert abs(ev["W0"]) <= 0.01, ev
     assert ev["best_iou"] >= FLOOR[spec.rsplit(":", 1)[1]], ev
     # a box budget, not a time limit: the same answer on a busy machine
-    cells = 100_000 if system.n == 2 else 40_000  # 3-D: 34 cells per axis
-    cert, leaves = certify(system, mlp, model_file=str(model), grid=grid, grow=Growth(cells=cells),
-                           budget=Budget(boxes=300_000))
+    # 40000 cells: 200 per axis in 2-D, 34 in 3-D (benchmarks/learner.py grows on 400000)
+    cert, leaves = certify(system, mlp, model_file=str(model), grid=grid, grow=Growth(cells=40_000),
+                           budget=Budget(boxes=300_000), doa=doa)
     cert["system_spec"] = spec
     path = write_certificate(cert, leaves, tmp_path / "c.json")
     assert cert["verified"], cert.get("reason")
     assert cert["areas"]["certified_coverage"] > cert["areas"]["quadratic_coverage"] + 0.2
-    assert cert["areas"]["grown_outside_doa"] == 0
-    assert run("check", str(path)).returncode == 0
+    assert cert["areas"]["grown_outside_doa"] == 0 and cert["growth"]["grown_cells"] > 0
+    # check re-validates it (the leaves of (s), bisected one coordinate at a time within a
+    # budget, and the grown cells) in a process of its own, within 2 GB in 3-D too
+    script = ("import resource, json; from safedoa.check import check_certificate; "
+              f"r = check_certificate({str(path)!r}); "
+              "print(json.dumps({'valid': r['valid'], 'rss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))")
+    chk = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert chk.returncode == 0, chk.stderr
+    res = json.loads(chk.stdout)
+    assert res["valid"] and res["rss_kb"] < 2 * 1024 * 1024, res

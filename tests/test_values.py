@@ -145,9 +145,18 @@ def test_the_cached_safe_doa_is_the_simulated_one_and_is_read_back(tmp_path, mon
     for doa in (first, again):
         assert np.array_equal(doa.inside, fresh.inside) and np.array_equal(doa.V, fresh.V)
         assert doa.area == fresh.area and doa.counts == fresh.counts
-    path.write_bytes(b"not an npz")  # a corrupt file is simulated again, not read
+    whole = path.read_bytes()
+    for corrupt in (b"not an npz", whole[: len(whole) // 2]):  # simulated again, not read
+        path.write_bytes(corrupt)
+        monkeypatch.undo()
+        assert np.array_equal(cached_safe_doa(vdp, 41, tmp_path).inside, fresh.inside)
+    # the figures' slices of the true safe DOA are kept the same way
+    from safedoa.plots import slice_doa
+    axes, inside = slice_doa(vdp, (0, 1), 41, tmp_path)
+    assert np.array_equal(inside, fresh.inside) and np.allclose(axes[0], fresh.axes[0])
+    monkeypatch.setattr(ValueFunctions, "simulate", lambda *a, **k: pytest.fail("simulated again"))
+    assert np.array_equal(slice_doa(vdp, (0, 1), 41, tmp_path)[1], inside)
     monkeypatch.undo()
-    assert np.array_equal(cached_safe_doa(vdp, 41, tmp_path).inside, fresh.inside)
     other = System(name="van_der_pol", states=vdp.states, f=[e * 0.99 for e in vdp.f], domain=vdp.domain, g=vdp.g)
     cached_safe_doa(other, 41, tmp_path)  # same name, other dynamics: a file of its own
     assert len(list(tmp_path.glob("van_der_pol-doa-41-*.npz"))) == 2
