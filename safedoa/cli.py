@@ -481,7 +481,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-grow", action="store_true",
                     help="no verified backward reachability: certify the core region only")
     sp.add_argument("--cells", type=int, help=f"grid cells of the growth, in all (default {Growth().cells})")
-    sp.add_argument("--steps", type=int, help="most steps a grown cell may take to reach the region (default max(8, ceil(0.8 / dt)))")
+    sp.add_argument("--steps", type=int, help="most steps a grown cell may take to reach the region (default max(8, ceil(1.2 / dt)))")
     _search_options(sp)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_certify)

@@ -76,13 +76,15 @@ class Growth:
         return self if self.steps is not None else dataclasses.replace(self, steps=default_steps(system))
 
 
-def default_steps(system: System, time: float = 0.8, least: int = 8) -> int:
-    """m = max(8, ceil(0.8 / dt)): the steps of a cell cover 0.8 time units of a sampled
-    flow, so that a finely sampled system (dt = 0.02: m = 40) reaches as far per round as the
-    paper's (dt = 0.1 and 0.05: m = 8 and 16); 8 for a map without dt. Near the boundary of
+def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
+    """m = max(8, ceil(1.2 / dt)): the steps of a cell cover 1.2 time units of a sampled
+    flow, so that a finely sampled system (dt = 0.02: m = 60) reaches as far per round as the
+    paper's (dt = 0.1 and 0.05: m = 12 and 24); 8 for a map without dt. Near the boundary of
     the DOA trajectories are slow, and a cell there must reach already marked cells within m
-    steps. Measured on tests/user_systems.py:slow (dt = 0.02, quick network, 400000 cells):
-    m = 8, 24, 48 certify 88.0%, 95.9%, 97.3% of its safe DOA."""
+    steps. Measured on the quick networks: tests/user_systems.py:slow (dt = 0.02, 400000
+    cells) m = 8, 24, 40, 48, 60 certify 88.0%, 95.9%, 97.0%, 97.3%, 97.6% of its safe DOA
+    (60 in fewer rounds than 40, and less time); Van der Pol and two-machine (200000 cells)
+    m = 8: 93.6% and 96.5%, m = 12: 95.1% and 97.6%, in 1.5 and 1.2 times the time."""
     if not system.dt:
         return least
     return max(least, math.ceil(time / system.dt - 1e-9))

@@ -151,12 +151,13 @@ class ValueFunctions:
         done = (cur * cur).sum(1) <= r2
         self._settle(cur, idx, done, V, outcome, steps, tail, 0, P)
         idx, cur = idx[~done], cur[~done]
+        Vc = V[idx]  # the sums of the trajectories still running, in the order of idx
         for k in range(self.max_steps):
             if idx.numel() == 0:
                 break
             ga = self.gamma_alpha(cur)
             unsafe = ~torch.isfinite(ga)
-            V[idx] += ga
+            Vc = Vc + ga
             nxt = self.system.f_torch(cur)
             bad = ~torch.isfinite(nxt).all(1) & ~unsafe
             if bad.any():
@@ -170,15 +171,19 @@ class ValueFunctions:
             converged = ~unsafe & ~diverged & (norm2 <= r2)
             stalled = (~unsafe & ~diverged & (norm2 > 1e6 * r2)
                        & ((nxt - cur).abs().amax(1) < self.stall_step))
+            out = unsafe | diverged | stalled
+            if not (out | converged).any():  # nothing decided at this step: no bookkeeping
+                cur = nxt
+                continue
             outcome[idx[unsafe]] = UNSAFE
             outcome[idx[diverged]] = DIVERGED
             outcome[idx[stalled]] = STALLED
-            out = unsafe | diverged | stalled
+            V[idx[converged]] = Vc[converged]
             V[idx[out]] = torch.inf
             steps[idx[out]] = k
             self._settle(nxt, idx, converged, V, outcome, steps, tail, k + 1, P)
             keep = ~(out | converged)
-            idx, cur = idx[keep], nxt[keep]
+            idx, cur, Vc = idx[keep], nxt[keep], Vc[keep]
         outcome[idx] = UNDECIDED
         V[idx] = torch.inf
         steps[idx] = self.max_steps
