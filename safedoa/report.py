@@ -67,8 +67,8 @@ def times(certs: dict, training: dict | None = None) -> pd.DataFrame:
 
 
 def checks(paths: dict, keep: bool = False) -> pd.DataFrame:
-    """Per certificate file ({label: CERT.json}) and condition: the final verification's
-    status, leaves and smallest margin, and whether `safedoa check` (`check.check_certificate`,
+    """Per certificate file ({label: CERT.json}) and condition: its verification's status
+    (the shell form's: the leaves of its level search), leaves and smallest margin, and whether `safedoa check` (`check.check_certificate`,
     an independent re-validation from the recorded leaves and cells) accepts it. `keep`:
     each check's answer is kept beside its certificate (`check.kept_check`)."""
     from .check import check_certificate, kept_check
