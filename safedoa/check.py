@@ -503,9 +503,10 @@ def kept_check(cert_path) -> dict:
 
     path = Path(cert_path)
     cert = json.loads(path.read_text())
-    spec = str(cert.get("system_spec", "")).rsplit(":", 1)[0]
-    files = [path, path.with_name(cert.get("leaves_file", "")), Path(cert.get("model_file") or ""), Path(spec)]
-    key = {"files": {str(f): sha256(f) for f in files if f.name and f.is_file()}, "code": code_version()}
+    leaves = cert.get("leaves_file")
+    names = [cert.get("model_file"), str(cert.get("system_spec", "")).rsplit(":", 1)[0]]
+    files = [path, *([path.with_name(leaves)] if leaves else []), *(Path(f) for f in names if f)]
+    key = {"files": {str(f): sha256(f) for f in files if f.is_file()}, "code": code_version()}
     return cached_json(path.with_name(path.stem + ".check.json"), key, lambda: check_certificate(path))
 
 

@@ -301,6 +301,10 @@ def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certifi
     data["c_hi"][0, 0] = (data["c_lo"][0, 0] + data["c_hi"][0, 0]) / 2
     np.savez(tmp_path / "k.leaves.npz", **data)
     assert not check.kept_check(tmp_path / "k.json")["valid"]
+    # a certificate that claims nothing (no levels verified, no growth, no leaves) is kept too
+    (tmp_path / "n.json").write_text(json.dumps({"format": cert["format"], "verified": False}))
+    assert check.kept_check(tmp_path / "n.json") == check_certificate(tmp_path / "n.json")
+    assert not check.kept_check(tmp_path / "n.json")["valid"]
 
 
 def cert_leaves(path):
