@@ -52,6 +52,7 @@ class Cluster:
     def start(cls, workers: int | None = None, scheduler: str | None = None, pieces: int = 16) -> "Cluster":
         """The cluster at `scheduler`, or a local one of `workers` single-threaded worker
         processes (default: 2, at most the cores), each task using its share of the cores."""
+        import dask
         from distributed import Client, LocalCluster
 
         from .threads import cores
@@ -68,7 +69,12 @@ class Cluster:
         n = workers or min(2, len(cores()))
         saved = dict(os.environ)  # a LocalCluster sets OMP_NUM_THREADS=1 (and more) in this process
         try:
-            local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+            # Dask's nannies set MALLOC_TRIM_THRESHOLD_=65536 in their workers (and so in the
+            # kernels a worker starts): glibc then hands memory back at every large free, and
+            # the allocation-heavy torch work here ran 3.4x slower (the growth of 50000 cells
+            # of Van der Pol: 17.4 s, 9.3 s of it in the kernel, against 5.1 s). Unset it.
+            with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+                local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
         finally:
             _restore(saved)
         return cls(Client(local), pieces, max(1, len(cores()) // n), owned=True, environ=saved)

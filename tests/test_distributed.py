@@ -127,6 +127,8 @@ def test_a_local_cluster_leaves_this_process_environment_alone():
     """distributed's LocalCluster sets OMP_NUM_THREADS=1 (and more) in the process that starts
     it; later kernels and subprocesses (nbval's) would then run torch on one thread."""
     before = dict(os.environ)
-    with Cluster.start(workers=1):
+    with Cluster.start(workers=1) as cluster:
         assert dict(os.environ) == before
+        # nor do its workers trim memory at every free (Dask's default, 3.4x slower here)
+        assert set(cluster.client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == {None}
     assert dict(os.environ) == before
