@@ -58,3 +58,23 @@ def cached_json(path, key: dict, compute) -> dict:
     value = compute()
     atomic_write(path, lambda fh: fh.write(json.dumps({"key": key, "value": value}, indent=1).encode()))
     return value
+
+
+def cached_arrays(path: Path, keys: tuple, compute) -> dict:
+    """The arrays `keys` saved at `path` (an .npz), or `compute()`'s (a dict of them), saved
+    there atomically; a missing, unreadable or incomplete file is computed again."""
+    import io
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with np.load(path) as z:
+            return {k: z[k] for k in keys}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # not there yet, or unreadable
+        pass
+    arrays = compute()
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write(path, lambda fh: fh.write(buf.getvalue()))
+    return arrays

@@ -78,8 +78,9 @@ def draw_field(ax, axes, Z: np.ndarray, levels=20, cmap="viridis", label=None):
 def slice_doa(system: System, dims=(0, 1), res: int = 201, folder=None):
     """The true safe DOA on the plane of `dims` through the origin, by simulation:
     (axes, mask of shape (res, res)). With `folder`, kept there and read back
-    (`values.cached_arrays`, keyed as `values.cached_safe_doa` is)."""
-    from .values import ValueFunctions, cache_path, cached_arrays
+    (`fileio.cached_arrays`, keyed as `values.cached_safe_doa` is)."""
+    from .fileio import cached_arrays
+    from .values import ValueFunctions, cache_path
 
     A, B, pts = _mesh(system, dims, res)
 

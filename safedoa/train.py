@@ -170,8 +170,8 @@ PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the pa
 # 256 at lr 3e-3 (not 64 at 1e-3) take a quarter of the steps an epoch: in 2-D best IoU 0.868
 # and 0.900 on the fast map and the slow Euler system (batches of 64: 0.882, 0.909); the 3-D
 # map takes 60 such epochs, half the steps of 30 epochs of 64 (best IoU on a 25^3 grid 0.865,
-# against 0.855; 30 epochs of 256: 0.847). The paper's systems keep batches of 64: the two-machine network
-# trained on 256 certifies half the neural ROA.
+# against 0.855; 30 epochs of 256: 0.847). The paper's systems keep batches of 64: the
+# two-machine network trained on 256 certifies half the neural ROA.
 USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0},
         "quick": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0, "epochs": 30,
                   "collocation": 100_000}}

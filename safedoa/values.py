@@ -300,26 +300,6 @@ def cache_path(system: System, what: str, folder) -> Path:
     return Path(folder) / f"{system.name}-{what}-{hashlib.sha256(definition.encode()).hexdigest()[:12]}.npz"
 
 
-def cached_arrays(path: Path, keys: tuple, compute) -> dict:
-    """The arrays `keys` saved at `path` (an .npz), or `compute()`'s (a dict of them), saved
-    there atomically; a missing, unreadable or incomplete file is computed again."""
-    import io
-    import zipfile
-
-    from .fileio import atomic_write
-
-    try:
-        with np.load(path) as z:
-            return {k: z[k] for k in keys}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # not there yet, or unreadable
-        pass
-    arrays = compute()
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    atomic_write(path, lambda fh: fh.write(buf.getvalue()))
-    return arrays
-
-
 def cached_safe_doa(system: System, grid: int, folder, progress: bool = False) -> GridDOA:
     """`safe_doa_grid(ValueFunctions(system), grid)`, kept in `folder` as
     SYSTEM-doa-GRID-HASH.npz (`cache_path`) and read back from there: the chapters of the
@@ -329,6 +309,8 @@ def cached_safe_doa(system: System, grid: int, folder, progress: bool = False) -
     def compute():
         doa = safe_doa_grid(ValueFunctions(system), grid, progress=progress)
         return {"axes": np.array(doa.axes), "inside": doa.inside, "V": doa.V, "counts": json.dumps(doa.counts)}
+
+    from .fileio import cached_arrays
 
     z = cached_arrays(cache_path(system, f"doa-{int(grid)}", folder), ("axes", "inside", "V", "counts"), compute)
     return GridDOA(system=system.name, grid=int(grid), axes=list(z["axes"]), inside=z["inside"], V=z["V"],
