@@ -68,7 +68,11 @@ class I:
     def __mul__(self, o):
         p = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
         p = np.where(np.isnan(p), 0.0, p)  # 0 * inf: the product of 0 and any real is 0
-        return I(_dn(p.min(0)), _up(p.max(0)))
+        lo, hi = _dn(p.min(0)), _up(p.max(0))
+        undefined = np.isnan(np.stack([self.lo, self.hi, o.lo, o.hi])).any(0)  # NaN in, NaN out (never proves)
+        if undefined.any():
+            lo, hi = np.where(undefined, np.nan, lo), np.where(undefined, np.nan, hi)
+        return I(lo, hi)
 
     def power(self, k: int):
         if k < 0:
@@ -113,41 +117,57 @@ class I:
         return I(np.maximum(mn, -1), np.minimum(mx, 1))
 
 
+_COMPILED: dict = {}  # sympy expression -> its interval function (`_compile`), a pure function of it
+
+
 def _eval(expr, env, shape):
-    """Interval value of a sympy expression (own tree walk)."""
+    """Interval value of a sympy expression (its tree compiled once by `_compile`)."""
+    fn = _COMPILED.get(expr)
+    if fn is None:
+        fn = _COMPILED[expr] = _compile(expr)
+    return fn(env, shape)
+
+
+def _compile(expr):
+    """The function (env, shape) -> interval of `expr`: the tree walked once into nested
+    functions (own walk), constants rounded outward once."""
     if expr.is_Symbol:
-        return env[expr]
+        return lambda env, shape: env[expr]
     if expr.is_Number or expr in (sp.pi, sp.E):
-        return I.const(float(expr), shape)
-    args = [_eval(a, env, shape) for a in expr.args] if not isinstance(expr, sp.Pow) else None
-    if isinstance(expr, sp.Add):
-        out = args[0]
-        for a in args[1:]:
-            out = out + a
-        return out
-    if isinstance(expr, sp.Mul):
-        out = args[0]
-        for a in args[1:]:
-            out = out * a
-        return out
+        c = np.float64(float(expr))
+        lo, hi = _dn(c), _up(c)
+        return lambda env, shape: I(np.full(shape, lo), np.full(shape, hi))
     if isinstance(expr, sp.Pow):
-        base, k = _eval(expr.base, env, shape), expr.exp
+        base, k = _compile(expr.base), expr.exp
         if k.is_Integer:
-            return base.power(int(k))
+            k = int(k)
+            return lambda env, shape: base(env, shape).power(k)
         if k == sp.Rational(1, 2):
-            return base.mono(np.sqrt)
+            return lambda env, shape: base(env, shape).mono(np.sqrt)
         if k == -sp.Rational(1, 2):
-            return base.mono(np.sqrt).recip()
+            return lambda env, shape: base(env, shape).mono(np.sqrt).recip()
+        raise ValueError(f"check: no interval extension for the power {expr}")
+    args = [_compile(a) for a in expr.args]
+    if isinstance(expr, (sp.Add, sp.Mul)):
+        add = isinstance(expr, sp.Add)
+
+        def fold(env, shape):
+            out = args[0](env, shape)
+            for a in args[1:]:
+                out = out + a(env, shape) if add else out * a(env, shape)
+            return out
+        return fold
     name = expr.func.__name__
+    if name not in ("exp", "log", "tanh", "atan", "sqrt", "sin", "cos", "Abs") or len(args) != 1:
+        raise ValueError(f"check: no interval extension for {name} in {expr}")
+    arg = args[0]
     if name in ("exp", "log", "tanh", "atan", "sqrt"):
-        return args[0].mono(getattr(np, {"atan": "arctan"}.get(name, name)))
-    if name == "sin":
-        return args[0].sincos(0.0)
-    if name == "cos":
-        return args[0].sincos(np.pi / 2)
-    if name == "Abs":
-        return args[0].abs()
-    raise ValueError(f"check: no interval extension for {name} in {expr}")
+        fn = getattr(np, {"atan": "arctan"}.get(name, name))
+        return lambda env, shape: arg(env, shape).mono(fn)
+    if name in ("sin", "cos"):
+        shift = 0.0 if name == "sin" else np.pi / 2
+        return lambda env, shape: arg(env, shape).sincos(shift)
+    return lambda env, shape: arg(env, shape).abs()
 
 
 def _affine(x: I, W, b=None):
@@ -252,38 +272,50 @@ def _impossible(iv, lo, hi, strict):
 
 
 def partition_error(lo, hi, root_lo, root_hi, max_depth: int = 200) -> str | None:
-    """None if the boxes (lo, hi) partition [root_lo, root_hi] exactly, else what is wrong."""
+    """None if the boxes (lo, hi) partition [root_lo, root_hi] exactly, else what is wrong.
+    Descends from X one level at a time, all nodes of a level at once: a node is a leaf
+    exactly (and then holds no other leaf), or is halved along its first coordinate whose
+    midpoint separates all the leaves inside it, and each half holds a leaf."""
     if np.any(lo < root_lo) or np.any(hi > root_hi) or np.any(lo >= hi):
         return "a leaf box lies outside X or is empty"
-    nodes = [(root_lo.copy(), root_hi.copy(), np.arange(len(lo)))]
+    box = lambda k: f"{nlo[k].tolist()} .. {nhi[k].tolist()}"  # noqa: E731
+    nlo, nhi = root_lo[None].astype(float), root_hi[None].astype(float)
+    leaf, node = np.arange(len(lo)), np.zeros(len(lo), np.int64)  # leaves still open, their node
     for _ in range(max_depth * len(root_lo)):
-        if not nodes:
+        if len(nlo) == 0:
             return None
-        nxt = []
-        for nlo, nhi, idx in nodes:
-            if len(idx) == 0:
-                return f"no leaf covers the box {nlo.tolist()} .. {nhi.tolist()}"
-            exact = np.all(lo[idx] == nlo, 1) & np.all(hi[idx] == nhi, 1)
-            if exact.any():
-                if len(idx) > 1:
-                    return f"leaves overlap in the box {nlo.tolist()} .. {nhi.tolist()}"
-                continue
-            for d in range(len(nlo)):
-                mid = (nlo[d] + nhi[d]) / 2
-                left, right = hi[idx, d] <= mid, lo[idx, d] >= mid
-                if np.all(left | right):
-                    h1, l2 = nhi.copy(), nlo.copy()
-                    h1[d], l2[d] = mid, mid
-                    nxt += [(nlo, h1, idx[left]), (l2, nhi, idx[right])]
-                    break
-            else:
-                return f"leaves inside {nlo.tolist()} .. {nhi.tolist()} are not a bisection of it"
-        nodes = nxt
+        count = np.bincount(node, minlength=len(nlo))
+        if np.any(count == 0):
+            return f"no leaf covers the box {box(int(np.argmin(count)))}"
+        exact = np.all(lo[leaf] == nlo[node], 1) & np.all(hi[leaf] == nhi[node], 1)
+        done = np.zeros(len(nlo), bool)
+        done[node[exact]] = True
+        if np.any(done & (count > 1)):
+            return f"leaves overlap in the box {box(int(np.argmax(done & (count > 1))))}"
+        open_ = ~done[node]
+        leaf, node = leaf[open_], node[open_]
+        mid = (nlo + nhi) / 2
+        apart = (hi[leaf] <= mid[node]) | (lo[leaf] >= mid[node])  # (leaves, n)
+        mixed = np.stack([np.bincount(node, ~apart[:, d], len(nlo)) for d in range(len(root_lo))], 1) > 0
+        split = ~done & ~mixed.all(1)
+        if np.any(~done & mixed.all(1)):
+            return f"leaves inside {box(int(np.argmax(~done & mixed.all(1))))} are not a bisection of it"
+        d = np.argmin(mixed, 1)  # the first coordinate that separates a node's leaves
+        parents = np.nonzero(split)[0]
+        h1, l2 = nhi[parents].copy(), nlo[parents].copy()
+        rows = np.arange(len(parents))
+        h1[rows, d[parents]] = l2[rows, d[parents]] = mid[parents, d[parents]]
+        nlo = np.stack([nlo[parents], l2], 1).reshape(-1, len(root_lo))  # children 2i, 2i + 1
+        nhi = np.stack([h1, nhi[parents]], 1).reshape(-1, len(root_lo))
+        rank = np.cumsum(split) - 1
+        right = lo[leaf, d[node]] >= mid[node, d[node]]
+        node = 2 * rank[node] + right
     return "partition deeper than the check allows"
 
 
 def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = 4096):
-    """Prove `test(lo, hi)` (a boolean per box) on every box, bisecting a box it cannot
+    """Prove `test(lo, hi, own)` (a boolean per box; `own`: the index of the box each one
+    was bisected from) on every box, bisecting a box it cannot
     decide along its widest side relative to its leaf, one coordinate at a time, up to
     `depth` times and `budget` sub-boxes per leaf. Memory stays bounded (depth first, at
     most `chunk` boxes bounded at a time). Returns the index of the first box not proved,
@@ -297,7 +329,7 @@ def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = 4096):
             if len(blo) > chunk:
                 stack.append((blo[chunk:], bhi[chunk:], own[chunk:], dep[chunk:]))
                 blo, bhi, own, dep = blo[:chunk], bhi[:chunk], own[:chunk], dep[:chunk]
-            bad = ~test(blo, bhi)
+            bad = ~test(blo, bhi, own)
             if not bad.any():
                 continue
             blo, bhi, own, dep = blo[bad], bhi[bad], own[bad], dep[bad]
@@ -321,7 +353,7 @@ def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 
     cost = lambda lim: {"W": 1, "dW": 2}.get(lim[0], 0)  # noqa: E731  symbolic functions first
     premise, conclusion = sorted(premise, key=cost), sorted(conclusion, key=cost)
 
-    def test(blo, bhi):
+    def test(blo, bhi, own):
         """Each function is bounded only on the boxes still undecided when its turn comes."""
         ok = np.zeros(len(blo), bool)
         for name, a, b, strict in premise:
@@ -363,16 +395,22 @@ class Reach:
             ok &= self.c.bounds(f"g{j}", lo, hi).hi < 1
         return ok
 
-    def run(self, lo, hi, steps: int):
-        """(X_steps as (lo, hi), whether B and X_1 .. X_(steps-1) are inside S)."""
-        n, shape = lo.shape[1], (len(lo),)
+    def run(self, lo, hi, steps):
+        """(X_j as (lo, hi), whether B and X_1 .. X_(j-1) are inside S) for each box, j its
+        entry of `steps` (an array, or one count for all): the boxes step together, and
+        each leaves when it has made its steps."""
+        n, N = lo.shape[1], len(lo)
+        steps = np.broadcast_to(np.asarray(steps, np.int64), (N,))
+        L, U, ok = lo.copy(), hi.copy(), self.safe(lo, hi)  # the boxes with 0 steps: B itself
         c = (lo + hi) / 2
         r = [I(_dn(lo[:, d] - c[:, d]), _up(hi[:, d] - c[:, d])) for d in range(n)]
-        J = [[I(np.full(shape, float(i == k)), np.full(shape, float(i == k))) for k in range(n)] for i in range(n)]
+        J = [[I(np.full(N, float(i == k)), np.full(N, float(i == k))) for k in range(n)] for i in range(n)]
         C = [I(c[:, d].copy(), c[:, d].copy()) for d in range(n)]
         X = [I(lo[:, d].copy(), hi[:, d].copy()) for d in range(n)]
-        safe = self.safe(lo, hi)
-        for j in range(1, steps + 1):
+        act, safe = np.nonzero(steps > 0)[0], ok[steps > 0]  # the boxes still stepping
+        r, J, C, X = _take(r, act), [_take(row, act) for row in J], _take(C, act), _take(X, act)
+        for j in range(1, int(steps.max(initial=0)) + 1):
+            shape = (len(act),)
             env = {s: X[i] for i, s in enumerate(self.c.states)}
             F = [_eval(fi, env, shape) for fi in self.c.f]
             D = [[_eval(e, env, shape) for e in row] for row in self.c.Df]
@@ -383,9 +421,20 @@ class Reach:
             Fm = [_eval(fi, {s: m[i] for i, s in enumerate(self.c.states)}, shape) for fi in self.c.f]
             dm = [I(_dn(v.lo - w.lo), _up(v.hi - w.lo)) for v, w in zip(X, m)]
             X = [_meet(_meet(F[i], C[i] + _dot(J[i], r)), Fm[i] + _dot(D[i], dm)) for i in range(n)]
-            if j < steps:
-                safe &= self.safe(*_stack(X))
-        return _stack(X), safe
+            Xlo, Xhi = _stack(X)
+            last = steps[act] == j
+            L[act[last]], U[act[last]], ok[act[last]] = Xlo[last], Xhi[last], safe[last]
+            go = np.nonzero(~last)[0]
+            if len(go) == 0:
+                break
+            act, safe = act[go], safe[go] & self.safe(Xlo[go], Xhi[go])
+            r, J, C, X = _take(r, go), [_take(row, go) for row in J], _take(C, go), _take(X, go)
+        return (L, U), ok
+
+
+def _take(v: list, k) -> list:
+    """The rows k of each interval batch in v."""
+    return [I(t.lo[k], t.hi[k]) for t in v]
 
 
 def _dot(a: list, b: list) -> I:
@@ -420,11 +469,11 @@ def _covered(S, edges, L, U):
     return total == np.prod(i1 - i0 + 1, 1)
 
 
-def _reaches(reach: Reach, j: int, S, edges, lo_X, hi_X, core):
-    """The test of a cell with j steps: B and [f^i](B), i < j, in S; [f^j](B) in X and
-    covered by the marked cells (table S) or inside the core."""
-    def test(blo, bhi):
-        (L, U), ok = reach.run(blo, bhi, j)
+def _reaches(reach: Reach, steps, S, edges, lo_X, hi_X, core):
+    """The test of cells with steps j (their entries of `steps`): B and [f^i](B), i < j, in S;
+    [f^j](B) in X and covered by the marked cells (table S) or inside the core."""
+    def test(blo, bhi, own):
+        (L, U), ok = reach.run(blo, bhi, steps[own])
         ok &= np.all((L >= lo_X) & (U <= hi_X) & (L <= U), 1)
         idx = ok.nonzero()[0]
         hit = _covered(S, edges, L[idx], U[idx])
@@ -472,19 +521,15 @@ def check_cells(checker: Checker, cert: dict, index, rounds, steps, has_W: bool,
     marks = np.zeros(shape, bool)
     for r in np.unique(rounds):
         sel = order[rounds[order] == r]
-        if r == 0:
-            groups = [(sel, core)]
-        else:
-            S = _table(marks)
-            groups = [(sel[steps[sel] == j], _reaches(reach, int(j), S, edges, lo_X, hi_X, core))
-                      for j in np.unique(steps[sel])]
-        for part, test in groups:
-            k = prove(test, clo[part], chi[part], depth, budget)
-            if k is not None:
-                i = int(part[k])
-                out["reason"] = (f"cell {int(index[i])} (round {int(rounds[i])}, {int(steps[i])} steps) "
-                                 f"{clo[i].tolist()} .. {chi[i].tolist()} is not re-proved")
-                return out
+        # a round's cells step together, each to its own steps
+        test = (lambda blo, bhi, own: core(blo, bhi)) if r == 0 else \
+            _reaches(reach, steps[sel], _table(marks), edges, lo_X, hi_X, core)
+        k = prove(test, clo[sel], chi[sel], depth, budget)
+        if k is not None:
+            i = int(sel[k])
+            out["reason"] = (f"cell {int(index[i])} (round {int(rounds[i])}, {int(steps[i])} steps) "
+                             f"{clo[i].tolist()} .. {chi[i].tolist()} is not re-proved")
+            return out
         marks[tuple(s[sel] for s in sub)] = True
     out["ok"] = True
     return out

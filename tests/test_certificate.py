@@ -268,6 +268,30 @@ def test_check_accepts_and_rejects_tampering(vdp_certificate, tmp_path):
     assert "does not match" in check_certificate(tmp_path / "h.json")["reason"]
 
 
+def test_partition_error_names_gaps_overlaps_and_boxes_that_are_no_bisection():
+    """check's partition test (all nodes of a level at once) accepts the leaves of a bisection
+    of X, in any order, and names what is wrong with leaves that are not one."""
+    from safedoa.check import partition_error
+
+    root_lo, root_hi = np.array([-1.0, 0.0, 2.0]), np.array([1.0, 4.0, 3.0])
+    boxes, rng = [(root_lo, root_hi)], np.random.default_rng(0)
+    for _ in range(60):  # bisect random leaves along random coordinates
+        lo, hi = boxes.pop(int(rng.integers(len(boxes))))
+        d, mid = int(rng.integers(3)), (lo + hi) / 2
+        h1, l2 = hi.copy(), lo.copy()
+        h1[d] = l2[d] = mid[d]
+        boxes += [(lo, h1), (l2, hi)]
+    lo, hi = np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes])
+    order = rng.permutation(len(lo))
+    assert partition_error(lo[order], hi[order], root_lo, root_hi) is None
+    assert "no leaf covers" in partition_error(lo[1:], hi[1:], root_lo, root_hi)
+    assert "overlap" in partition_error(np.vstack([lo, lo[:1]]), np.vstack([hi, hi[:1]]), root_lo, root_hi)
+    thirds = np.array([[-1.0, 0, 2], [-1 / 3, 0, 2]]), np.array([[-1 / 3, 4, 3], [1.0, 4, 3]])
+    assert "not a bisection" in partition_error(*thirds, root_lo, root_hi)
+    assert "outside X" in partition_error(lo - 1, hi, root_lo, root_hi)
+    assert partition_error(root_lo[None], root_hi[None], root_lo, root_hi) is None
+
+
 def test_the_shell_form_is_verified_by_the_leaves_of_its_level_search(vdp_certificates, vdp_model):
     """certify keeps the shell form's level search's leaves as its verification (they prove
     (s) at the level it returns); a verification from scratch at that level agrees, and check
