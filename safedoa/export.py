@@ -29,6 +29,7 @@ small parser, used by the tests) and say whether a point satisfies the exported 
 """
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -508,7 +509,8 @@ def eval_term(t, env: dict):
     raise ValueError(f"unknown operation {head!r}")
 
 
-def _script(text: str, kinds: set):
+@functools.lru_cache(maxsize=16)  # a script is read back at many points: parsed once
+def _script(text: str, kinds: frozenset):
     cmds = parse_sexpr(text)
     declared = [c[1] for c in cmds if c[0] in kinds]
     asserts = [c[1] for c in cmds if c[0] == "assert"]
@@ -517,14 +519,14 @@ def _script(text: str, kinds: set):
 
 def smt2_counterexample(text: str, x) -> bool:
     """Does the point x satisfy every assertion of the SMT2 script (is it a counterexample)?"""
-    declared, asserts = _script(text, {"declare-fun", "declare-const"})
+    declared, asserts = _script(text, frozenset({"declare-fun", "declare-const"}))
     env = dict(zip(declared, map(float, x)))
     return all(eval_term(a, env) for a in asserts)
 
 
 def vnnlib_counterexample(text: str, x, y) -> bool:
     """Do the input x and the model's output y satisfy every assertion of the property?"""
-    declared, asserts = _script(text, {"declare-const"})
+    declared, asserts = _script(text, frozenset({"declare-const"}))
     env = {f"X_{i}": float(v) for i, v in enumerate(x)} | {f"Y_{k}": float(v) for k, v in enumerate(y)}
     missing = [d for d in declared if d not in env]
     if missing:

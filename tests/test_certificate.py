@@ -2,13 +2,12 @@
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
 
+from command import run  # safedoa ARGS in this process (tests/command.py)
 from safedoa.certificate import check_levels, certify, conclusion_c, find_levels, functions
 from safedoa.check import check_certificate
 from safedoa.netbounds import NetworkFunction
@@ -333,10 +332,6 @@ def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certifi
 
 def cert_leaves(path):
     return json.loads(path.read_text())["leaves_file"]
-
-
-def run(*args):
-    return subprocess.run([sys.executable, "-m", "safedoa", *args], capture_output=True, text=True)
 
 
 def test_cli_verify_and_levels_on_the_authors_network(reference):

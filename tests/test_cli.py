@@ -5,13 +5,11 @@ import sys
 
 import pytest
 
-
-def run(*args):
-    return subprocess.run([sys.executable, "-m", "safedoa", *args], capture_output=True, text=True)
+from command import run  # safedoa ARGS in this process (tests/command.py)
 
 
 def test_systems_lists_the_paper_systems():
-    out = run("systems")
+    out = subprocess.run([sys.executable, "-m", "safedoa", "systems"], capture_output=True, text=True)  # the entry point
     assert out.returncode == 0
     for name in ("van_der_pol", "two_machine", "power_4d"):
         assert name in out.stdout
@@ -70,5 +68,5 @@ def test_threads_follow_the_free_cores_and_bad_counts_are_refused():
     finally:
         hog.kill()
         hog.wait()
-    r = sp.run([_sys.executable, "-m", "safedoa", "--threads", "0", "systems"], capture_output=True, text=True)
+    r = run("--threads", "0", "systems")
     assert r.returncode == 2 and "threads must be a positive integer" in r.stderr

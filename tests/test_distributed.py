@@ -107,12 +107,11 @@ def test_a_lost_worker_has_its_pieces_redone(cluster):
 
 def test_the_command_line_splits_a_search_over_workers_and_refuses_bad_counts():
     import json
-    import subprocess
-    import sys
+
+    from command import run  # safedoa ARGS in this process (tests/command.py)
 
     def quadratic(*extra):
-        return subprocess.run([sys.executable, "-m", "safedoa", "quadratic", "van_der_pol", "--json", *extra],
-                              capture_output=True, text=True)
+        return run("quadratic", "van_der_pol", "--json", *extra)
 
     here, there = quadratic(), quadratic("--workers", "2", "--pieces", "4")
     assert here.returncode == 0 and there.returncode == 0, there.stderr

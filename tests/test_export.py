@@ -1,7 +1,5 @@
 """Exports for dReal (SMT2) and alpha-beta-CROWN (VNN-LIB + ONNX), and the dReal backend."""
 import dataclasses
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +7,7 @@ import onnxruntime as ort
 import pytest
 import torch
 
+from command import run  # safedoa ARGS in this process (tests/command.py)
 from safedoa import dreal_backend
 from safedoa.certificate import conditions, functions
 from safedoa.export import export, onnx_model, outputs, parse_sexpr, smt2_counterexample, vnnlib_counterexample
@@ -112,11 +111,9 @@ def test_exports_at_the_authors_levels_reproduce_their_properties(reference, nam
 
 def test_cli_export_writes_every_file_and_refuses_bad_levels(reference, tmp_path):
     spec = AUTHOR_SPECS["van_der_pol"]
-    base = [sys.executable, "-m", "safedoa", "export", "van_der_pol", "--weights",
-            str(reference / "van_der_pol.npz"), "--c2", str(spec["c2"])]
+    base = ["export", "van_der_pol", "--weights", reference / "van_der_pol.npz", "--c2", spec["c2"]]
     out = tmp_path / "vdp"
-    r = subprocess.run(base + ["--w1", str(spec["a"]), "--w2", str(spec["w2"]), "--out", str(out)],
-                       capture_output=True, text=True)
+    r = run(*base, "--w1", spec["a"], "--w2", spec["w2"], "--out", out)
     assert r.returncode == 0, r.stderr
     files = {p.name for p in out.iterdir()}
     assert files == {"a.smt2", "b.smt2", "c.smt2", "a.vnnlib", "b.vnnlib", "c.vnnlib", "model.onnx",
@@ -125,7 +122,7 @@ def test_cli_export_writes_every_file_and_refuses_bad_levels(reference, tmp_path
     readme = (out / "README.md").read_text()
     assert "dreal --precision" in readme and "abcrown.py" in readme and "Y_1 = W_N(x)" in readme
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    r = subprocess.run(base + ["--w1", "0.5", "--w2", "0.4", "--out", str(out)], capture_output=True, text=True)
+    r = run(*base, "--w1", "0.5", "--w2", "0.4", "--out", out)
     assert r.returncode == 2 and "w1 < w2" in r.stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing overwritten
 
@@ -180,10 +177,9 @@ def test_float32_export_warns_where_its_rounding_reaches_the_margins(reference, 
     # with eps = that margin less 1e-7, the decrease has a margin of about 1e-7: below float32's rounding
     tight = m["margin"] - 1e-7
     assert float32_margins(conditions(sys_, fns, spec["c2"], None, spec["w2"], eps=tight))["s"]["margin"] < 2e-7
-    base = [sys.executable, "-m", "safedoa", "export", "two_machine", "--weights", str(reference / "two_machine.npz"),
-            "--c2", str(spec["c2"]), "--w2", str(spec["w2"]), "--box=" + ",".join(str(v) for lim in spec["box"] for v in lim)]
-    runs = {(eps, dtype): subprocess.run(base + ["--eps", repr(eps), "--dtype", dtype, "--out", str(tmp_path / f"{eps}{dtype}")],
-                                         capture_output=True, text=True)
+    base = ["export", "two_machine", "--weights", reference / "two_machine.npz", "--c2", spec["c2"], "--w2", spec["w2"],
+            "--box=" + ",".join(str(v) for lim in spec["box"] for v in lim)]
+    runs = {(eps, dtype): run(*base, "--eps", repr(eps), "--dtype", dtype, "--out", tmp_path / f"{eps}{dtype}")
             for eps in (0.0, tight) for dtype in ("float32", "float64")}
     assert all(r.returncode == 0 for r in runs.values()), [r.stderr for r in runs.values()]
     warned = {k: "warning: s: the float32 rounding error of dW" in r.stderr for k, r in runs.items()}

@@ -1,13 +1,12 @@
 """The shell form and verified backward reachability: known answers, Monte Carlo, tampering."""
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import sympy as sp
 
 from safedoa import System
+from command import run  # safedoa ARGS in this process (tests/command.py)
 from safedoa.check import check_certificate, sha256
 from safedoa.grow import Core, Growth, grow_region
 from safedoa.quadratic import quadratic_certificate
@@ -142,8 +141,7 @@ def test_member_cli_agrees_with_simulation(grown, tmp_path):
     rng = np.random.default_rng(2)
     x = VDP.lo + (VDP.hi - VDP.lo) * rng.random((400, 2))
     np.save(tmp_path / "p.npy", x)
-    out = subprocess.run([sys.executable, "-m", "safedoa", "member", str(path), str(tmp_path / "p.npy"), "--json"],
-                         capture_output=True, text=True)
+    out = run("member", path, tmp_path / "p.npy", "--json")
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
     inside = np.array(res["inside"])
@@ -151,8 +149,7 @@ def test_member_cli_agrees_with_simulation(grown, tmp_path):
     safe, conv = simulate(VDP, x[inside])
     assert safe.all() and conv.all()
     np.save(tmp_path / "bad.npy", np.zeros((3, 3)))
-    bad = subprocess.run([sys.executable, "-m", "safedoa", "member", str(path), str(tmp_path / "bad.npy")],
-                         capture_output=True, text=True)
+    bad = run("member", path, tmp_path / "bad.npy")
     assert bad.returncode == 2 and "shape (k, 2)" in bad.stderr
 
 

@@ -1,13 +1,12 @@
 """Papermill sweeps on a Dask local cluster: every combination run and recorded, failures
 recorded while the others complete, finished runs skipped on a rerun."""
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
+from command import run  # safedoa ARGS in this process (tests/command.py)
 from safedoa.sweep import RESULT, plan, split_values
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,8 +14,7 @@ NOTEBOOK = ROOT / "notebooks" / "01-safe-doa.md"  # small: the safe DOA on a coa
 
 
 def sweep(*args):
-    return subprocess.run([sys.executable, "-m", "safedoa", "sweep", str(NOTEBOOK), *args, "--workers", "2"],
-                          capture_output=True, text=True)
+    return run("sweep", NOTEBOOK, *args, "--workers", "2")
 
 
 def test_values_parse_as_literals_and_unknown_parameters_are_refused_before_anything_runs(tmp_path):

@@ -8,16 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from command import run  # safedoa ARGS in this process (tests/command.py)
 from safedoa.systems import load_system
 from safedoa.train import PAPER_SCALE, Settings, auto_alpha_scale, evaluate, settings_for
 from safedoa.values import ValueFunctions, safe_doa_grid
 
 HERE = Path(__file__).parent
 SPECS = [f"{HERE / 'user_systems.py'}:{name}" for name in ("fast", "slow", "three")]
-
-
-def run(*args):
-    return subprocess.run([sys.executable, "-m", "safedoa", *args], capture_output=True, text=True)
 
 
 def test_the_scale_is_chosen_for_user_systems_and_kept_for_the_papers():
