@@ -16,7 +16,10 @@ env: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -c constraints.txt pip setuptools wheel
-	$(PY) -m pip install --quiet -c constraints.txt --no-build-isolation -e '.[book,test]'
+	$(PY) -m pip install --quiet --no-compile -c constraints.txt --no-build-isolation -e '.[book,test]'
+	@# the bytecode, compiled on every core (pip compiles one file at a time: 90 s of 145 here);
+	@# a file a package ships that does not compile is left to Python, as pip leaves it
+	-$(PY) -m compileall -q -j 0 $(VENV)/lib > /dev/null
 	$(PY) -m pip check
 	touch $@
 
