@@ -244,9 +244,11 @@ def loss_terms(net, x, fx, xi, z, w_hat, s: Settings):
     out = net(torch.cat([x, fx, z, torch.zeros(1, x.shape[1], dtype=x.dtype, device=x.device)]))[:, 0]
     w, wf, wz, zero = out[:k], out[k:2 * k], out[2 * k:2 * k + m], out[-1] ** 2
     res = (w - wf - xi * (1 - wf)).pow(2).mean()
-    dec = torch.relu((wf - w) / xi.clamp(min=1e-12) + s.decrease_margin * (1 - wf)).pow(2).mean()
     dat = (wz - w_hat).pow(2).mean() if m else torch.zeros((), dtype=x.dtype, device=x.device)
-    return res + s.lambda_d * dat + zero + s.decrease_weight * dec, res, dat, zero, dec
+    with torch.set_grad_enabled(bool(s.decrease_weight) and torch.is_grad_enabled()):  # weight 0: recorded only
+        dec = torch.relu((wf - w) / xi.clamp(min=1e-12) + s.decrease_margin * (1 - wf)).pow(2).mean()
+    total = res + s.lambda_d * dat + zero
+    return (total + s.decrease_weight * dec if s.decrease_weight else total), res, dat, zero, dec
 
 
 def make_network(n: int, hidden: tuple, dtype, gen: torch.Generator) -> torch.nn.Sequential:

@@ -76,12 +76,27 @@ def vdp_certificates(artifacts, vdp_model):
     return {"paper": paper, "shell": shell}
 
 
+# The slowest tests (tens of seconds each; `pytest --durations=30` after `make book`), run first
+# in this order, so that the two workers end together rather than one waiting on the other
+LONGEST_FIRST = ["test_user_systems.py::test_user_system_trains_and_certifies[3-D]", "test_distributed.py",
+                 "test_user_systems.py::test_user_system_trains_and_certifies[slow Euler]",
+                 "test_sweep.py::test_a_two_worker_sweep", "test_user_systems.py::test_user_system_trains_and_certifies",
+                 "test_learner.py::test_refinement_rounds", "test_certificate.py::test_cli_"]
+
+
 def pytest_collection_modifyitems(config, items):
     """With pytest-xdist's loadgroup (pyproject.toml), tests are spread over the workers one
-    by one, except where they must share a process: each notebook's cells (nbval runs them in
-    one kernel, in order) and the tests of one Dask cluster (tests/test_distributed.py)."""
+    by one, in the order of `items`, except where they must share a process: each notebook's
+    cells (nbval runs them in one kernel, in order) and the tests of one Dask cluster
+    (tests/test_distributed.py). The `LONGEST_FIRST` go first (the sort is stable: the
+    others, and a notebook's cells, keep their order)."""
     for item in items:
         if item.path.suffix == ".ipynb":
             item.add_marker(pytest.mark.xdist_group(item.path.stem))
         elif item.path.name == "test_distributed.py":
             item.add_marker(pytest.mark.xdist_group("dask-cluster"))
+
+    def rank(item):
+        name = f"{item.path.name}::{item.name}"
+        return next((k for k, p in enumerate(LONGEST_FIRST) if name.startswith(p)), len(LONGEST_FIRST))
+    items.sort(key=rank)
