@@ -224,9 +224,10 @@ def value_functions(system: System, s: Settings) -> ValueFunctions:
 def data_targets(system: System, s: Settings, z: torch.Tensor) -> torch.Tensor:
     """W_hat at the data points (Section VIII): 1 - exp(-mu V), or 1 when the trajectory
     leaves S, diverges, is undecided, or has V > C_max (mu V > 40)."""
-    sim = value_functions(system, s).simulate(z.double())
+    cap = s.mu * s.c_max  # above it the target is 1 however the trajectory ends: it stops there
+    sim = value_functions(system, s).simulate(z.double(), cap=cap)
     V = sim.V
-    ok = (sim.outcome == CONVERGED) & (V <= s.mu * s.c_max)
+    ok = (sim.outcome == CONVERGED) & (V <= cap)
     return torch.where(ok, -torch.expm1(-V), torch.ones_like(V))
 
 

@@ -31,9 +31,10 @@ from tqdm import tqdm
 from .systems import InvalidSystem, System
 
 # Outcome codes of a simulated trajectory.
-CONVERGED, UNSAFE, DIVERGED, STALLED, UNDECIDED = 1, 2, 3, 4, 5
+CONVERGED, UNSAFE, DIVERGED, STALLED, UNDECIDED, CAPPED = 1, 2, 3, 4, 5, 6
 OUTCOMES = {CONVERGED: "converged", UNSAFE: "left the safe set", DIVERGED: "diverged",
-            STALLED: "settled away from the origin", UNDECIDED: "undecided after max_steps"}
+            STALLED: "settled away from the origin", UNDECIDED: "undecided after max_steps",
+            CAPPED: "sum above the cap"}
 
 
 def lyapunov_matrix(A: np.ndarray, Q: np.ndarray | None = None) -> np.ndarray:
@@ -47,8 +48,8 @@ def lyapunov_matrix(A: np.ndarray, Q: np.ndarray | None = None) -> np.ndarray:
 class Simulation:
     """Trajectories from a batch of initial states, summarised.
 
-    V: the truncated sum of gamma * alpha (inf when the trajectory leaves S, diverges or is
-    undecided). W = 1 - exp(-V). outcome: one of the codes in `OUTCOMES`. steps: the step
+    V: the truncated sum of gamma * alpha (inf when the trajectory leaves S, diverges, is
+    undecided or its sum passed the simulation's cap). W = 1 - exp(-V). outcome: one of the codes in `OUTCOMES`. steps: the step
     at which the outcome was decided. tail: an estimate, with a factor 2 of margin, of the
     neglected tail sum_{k >= steps} gamma alpha (x_k) for converged points, from the
     linearisation (sum_k |A^k x|^2 = x^T P x); 0 elsewhere.
@@ -68,7 +69,14 @@ class Simulation:
         return self.outcome == CONVERGED
 
     def counts(self) -> dict:
-        return {name: int((self.outcome == code).sum()) for code, name in OUTCOMES.items()}
+        return outcome_counts(self.outcome)
+
+
+def outcome_counts(outcome) -> dict:
+    """{outcome name: trajectories} (outcome: a tensor or array of codes); CAPPED only where
+    a cap stopped some."""
+    counts = {name: int((outcome == code).sum()) for code, name in OUTCOMES.items()}
+    return {name: k for name, k in counts.items() if k or name != OUTCOMES[CAPPED]}
 
 
 @dataclass(frozen=True)
@@ -132,8 +140,14 @@ class ValueFunctions:
     def beta(self, x: torch.Tensor) -> torch.Tensor:
         return torch.expm1(self.gamma_alpha(x))
 
-    def simulate(self, x: torch.Tensor) -> Simulation:
-        """Simulate every row of x (batch, n) until it converges, leaves S or diverges."""
+    def simulate(self, x: torch.Tensor, cap: float = float("inf")) -> Simulation:
+        """Simulate every row of x (batch, n) until it converges, leaves S or diverges, or,
+        for a caller to whom every V above `cap` is the same (the training targets, 1 above
+        C_max), until its running sum passes `cap`: the sum only grows (gamma alpha >= 0),
+        so V > cap then, and the trajectory stops (outcome CAPPED, V = inf) at the next step
+        that is a multiple of 16 (fewer steps with bookkeeping; an outcome decided before that
+        step stands: any V > cap is the same to the caller). Each row
+        is simulated on its own: the others' outcomes change none of its values."""
         self.system._check_batch(x)
         if not torch.isfinite(x).all():
             raise ValueError("initial states must be finite")
@@ -172,6 +186,10 @@ class ValueFunctions:
             stalled = (~unsafe & ~diverged & (norm2 > 1e6 * r2)
                        & ((nxt - cur).abs().amax(1) < self.stall_step))
             out = unsafe | diverged | stalled
+            if cap < float("inf") and k % 16 == 15:  # every 16 steps: fewer steps with bookkeeping
+                capped = (Vc > cap) & ~(out | converged)
+                outcome[idx[capped]] = CAPPED
+                out = out | capped
             if not (out | converged).any():  # nothing decided at this step: no bookkeeping
                 cur = nxt
                 continue
@@ -281,7 +299,7 @@ def safe_doa_grid(values: ValueFunctions, grid: int, chunk: int = 200_000,
         V[s:s + chunk] = sim.V.numpy()
         outcome[s:s + chunk] = sim.outcome.numpy()
     shape = (int(grid),) * system.n
-    counts = {name: int((outcome == code).sum()) for code, name in OUTCOMES.items()}
+    counts = outcome_counts(outcome)
     return GridDOA(system=system.name, grid=int(grid), axes=axes,
                    inside=(outcome == CONVERGED).reshape(shape), V=V.reshape(shape),
                    counts=counts, volume=system.volume)

@@ -130,6 +130,24 @@ def test_quick_training_improves_agreement_with_the_true_doa(vdp_model):
     assert after["residual_mean"] < before["residual_mean"]
 
 
+def test_targets_stop_simulating_at_the_cap_with_the_same_values():
+    """Above mu V = 40 the target is 1 however the trajectory ends, so data_targets stops
+    there (ValueFunctions.simulate's cap): the targets are those of the full simulation,
+    bit for bit, and on the two-machine system (whose trajectories past the saddle run off
+    for thousands of steps) far fewer steps are simulated."""
+    from safedoa.values import CAPPED, CONVERGED
+
+    tm = load_system("two_machine")
+    s = settings_for(tm, "quick")
+    z = torch.from_numpy(np.random.default_rng(0).uniform(tm.lo, tm.hi, (600, 2)))
+    full, capped = (value_functions(tm, s).simulate(z, cap=c) for c in (float("inf"), s.mu * s.c_max))
+    target = lambda sim: torch.where((sim.outcome == CONVERGED) & (sim.V <= s.mu * s.c_max),  # noqa: E731
+                                     -torch.expm1(-sim.V), torch.ones_like(sim.V))
+    assert torch.equal(target(full), target(capped)) and torch.equal(target(capped), data_targets(tm, s, z))
+    assert (capped.outcome == CAPPED).sum() > 20 and int(capped.steps.sum()) < int(full.steps.sum()) / 2
+    assert "sum above the cap" not in full.counts()  # no cap, no such outcome
+
+
 def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c(tmp_path):
     """The refinement rounds train on the points where W_N breaks the conclusion of (c): on a
     fresh sample, fewer such points remain than in the same network before them (the
