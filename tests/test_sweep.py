@@ -30,7 +30,8 @@ def test_a_two_worker_sweep_records_every_run_and_failure_and_a_rerun_retries_on
     recorded, the failure with its error while the other completes; the same command again
     skips the finished run and retries the failed one."""
     out = tmp_path / "sweep"
-    args = ("-p", "system", "van_der_pol,no_such_system", "-p", "grid", "41", "-p", "samples", "50", "--out", str(out))
+    args = ("-p", "system", "van_der_pol,no_such_system", "-p", "grid", "41", "-p", "samples", "50",
+            "-p", "neighbourhoods", "3", "--out", str(out))
     r = sweep(*args)
     assert r.returncode == 1
     df = pd.read_csv(out / "runs.csv")

@@ -40,6 +40,8 @@ AFTER = {"05-verified-roas": ["04-neural-solution"], "06-van-der-pol": ["04-neur
          "12-results": ["06-van-der-pol", "07-two-machine", "08-power-4d", "11-grown-region"]}
 
 
+# the chapters that take a minute or more in the quick profile (their seconds are printed at the end)
+LONG = {"06-van-der-pol", "07-two-machine", "08-power-4d", "10-authors-networks"}
 KERNEL_THREADS = "1"
 
 
@@ -77,7 +79,8 @@ def run(names, profile: str, overrides: dict, out: Path = OUT, jobs: int = 1, af
     from safedoa.distributed import Cluster
 
     stems = {src.stem: src for src in names}
-    first = sorted(stems, key=lambda c: (-len(_waiting_on(c, after)), c))  # a chapter others wait for first
+    # a chapter others wait for first, then the longest (`LONG`), so that the two runs end together
+    first = sorted(stems, key=lambda c: (-len(_waiting_on(c, after)), c not in LONG, c))
     times, running = {}, {}
     bar = tqdm(total=len(names), desc=f"notebooks ({profile}, {jobs} at a time)", unit="nb")
     cluster = Cluster.start(workers=jobs)
