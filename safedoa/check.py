@@ -51,11 +51,6 @@ class I:
     lo: np.ndarray
     hi: np.ndarray
 
-    @staticmethod
-    def const(c, shape):
-        lo, hi = _dn(np.full(shape, float(c))), _up(np.full(shape, float(c)))
-        return I(lo, hi)
-
     def __add__(self, o):
         return I(_dn(self.lo + o.lo), _up(self.hi + o.hi))
 

@@ -49,10 +49,11 @@ class Simulation:
     """Trajectories from a batch of initial states, summarised.
 
     V: the truncated sum of gamma * alpha (inf when the trajectory leaves S, diverges, is
-    undecided or its sum passed the simulation's cap). W = 1 - exp(-V). outcome: one of the codes in `OUTCOMES`. steps: the step
-    at which the outcome was decided. tail: an estimate, with a factor 2 of margin, of the
-    neglected tail sum_{k >= steps} gamma alpha (x_k) for converged points, from the
-    linearisation (sum_k |A^k x|^2 = x^T P x); 0 elsewhere.
+    undecided or its sum passed the simulation's cap). W = 1 - exp(-V). outcome: one of the
+    codes in `OUTCOMES`. steps: the step at which the outcome was decided. tail: an
+    estimate, with a factor 2 of margin, of the neglected tail sum_{k >= steps} gamma alpha
+    (x_k) for converged points, from the linearisation (sum_k |A^k x|^2 = x^T P x); 0
+    elsewhere.
     """
 
     V: torch.Tensor
@@ -146,8 +147,8 @@ class ValueFunctions:
         C_max), until its running sum passes `cap`: the sum only grows (gamma alpha >= 0),
         so V > cap then, and the trajectory stops (outcome CAPPED, V = inf) at the next step
         that is a multiple of 16 (fewer steps with bookkeeping; an outcome decided before that
-        step stands: any V > cap is the same to the caller). Each row
-        is simulated on its own: the others' outcomes change none of its values."""
+        step stands: any V > cap is the same to the caller). Each row is simulated on its
+        own: the others' outcomes change none of its values."""
         self.system._check_batch(x)
         if not torch.isfinite(x).all():
             raise ValueError("initial states must be finite")
