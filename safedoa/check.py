@@ -292,9 +292,10 @@ def partition_error(lo, hi, root_lo, root_hi, max_depth: int = 200) -> str | Non
         mid = (nlo + nhi) / 2
         apart = (hi[leaf] <= mid[node]) | (lo[leaf] >= mid[node])  # (leaves, n)
         mixed = np.stack([np.bincount(node, ~apart[:, d], len(nlo)) for d in range(len(root_lo))], 1) > 0
-        split = ~done & ~mixed.all(1)
-        if np.any(~done & mixed.all(1)):
-            return f"leaves inside {box(int(np.argmax(~done & mixed.all(1))))} are not a bisection of it"
+        stuck = ~done & mixed.all(1)  # no coordinate separates the node's leaves
+        if np.any(stuck):
+            return f"leaves inside {box(int(np.argmax(stuck)))} are not a bisection of it"
+        split = ~done
         d = np.argmin(mixed, 1)  # the first coordinate that separates a node's leaves
         parents = np.nonzero(split)[0]
         h1, l2 = nhi[parents].copy(), nlo[parents].copy()
@@ -310,9 +311,9 @@ def partition_error(lo, hi, root_lo, root_hi, max_depth: int = 200) -> str | Non
 
 def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = 4096):
     """Prove `test(lo, hi, own)` (a boolean per box; `own`: the index of the box each one
-    was bisected from) on every box, bisecting a box it cannot
-    decide along its widest side relative to its leaf, one coordinate at a time, up to
-    `depth` times and `budget` sub-boxes per leaf. Memory stays bounded (depth first, at
+    was bisected from) on every box, bisecting a box it cannot decide along its widest side
+    relative to its leaf, one coordinate at a time, up to `depth` times and `budget`
+    sub-boxes per leaf. Memory stays bounded (depth first, at
     most `chunk` boxes bounded at a time). Returns the index of the first box not proved,
     or None."""
     spent = np.zeros(len(lo), np.int64)
