@@ -376,14 +376,97 @@ def _stack(v: list) -> tuple:
     return np.stack([t.lo for t in v], 1), np.stack([t.hi for t in v], 1)
 
 
+def _ub(x, n):
+    """Above a sum of at most 2n + 8 non-negative floats computed in floats."""
+    return x * (1 + (2 * n + 8) * _EPS) + _TINY * (2 * n + 8)
+
+
+def _prod(A, B):
+    """fl(A B) and a bound of its error, for stacks of matrices."""
+    k = A.shape[-1]
+    return A @ B, _ub((k + 2) * _EPS * (np.abs(A) @ np.abs(B)), k)
+
+
+def _apply(A, x):
+    y, e = _prod(A, x[..., None])
+    return y[..., 0], e[..., 0]
+
+
+def _cr(lo, hi, n):
+    m = (lo + hi) / 2
+    return m, _ub(np.maximum(hi - m, m - lo), n)
+
+
+def _chain(terms, up):
+    """A sum rounded outward after every addition."""
+    acc = terms[0]
+    for t in terms[1:]:
+        acc = _up(acc + t) if up else _dn(acc + t)
+    return acc
+
+
+@dataclass
+class Taylor:
+    """Own affine enclosures {c + A u + Q s : |u| <= 1, s in [slo, shi]} (first-order Taylor
+    models with the remainder kept in an orthogonal frame, Lohner's QR method): the same
+    mathematics as the growth's, written again over `_eval` and numpy."""
+
+    c: np.ndarray
+    A: np.ndarray
+    Q: np.ndarray
+    slo: np.ndarray
+    shi: np.ndarray
+
+    @classmethod
+    def of_boxes(cls, lo, hi):
+        N, n = lo.shape
+        e = 2 * _EPS * np.maximum(np.abs(lo), np.abs(hi)) + _TINY
+        h = (hi - lo) / 2
+        return cls((lo + hi) / 2, h[:, :, None] * np.eye(n), np.tile(np.eye(n), (N, 1, 1)), -e, e.copy())
+
+    def take(self, k):
+        return Taylor(self.c[k], self.A[k], self.Q[k], self.slo[k], self.shi[k])
+
+    def box(self):
+        n = self.c.shape[1]
+        sm, sr = _cr(self.slo, self.shi, n)
+        y, ey = _apply(self.Q, sm)
+        rad = _ub(np.abs(self.A).sum(-1) + _apply(np.abs(self.Q), sr)[0] + ey, n)
+        lo, hi = _chain([self.c, y, -rad], False), _chain([self.c, y, rad], True)
+        return np.where(np.isnan(lo), -_INF, lo), np.where(np.isnan(hi), _INF, hi)
+
+    def vmax(self, P):
+        """Above x^T P x on the enclosure (P positive semi-definite; its maximum is at a
+        vertex of the u-cube, plus a point of the box enclosure of Q S)."""
+        N, n = self.c.shape
+        v = np.array([[(k >> d & 1) * 2.0 - 1 for d in range(n)] for k in range(2 ** n)])
+        sm, sr = _cr(self.slo, self.shi, n)
+        ym, eym = _apply(self.Q, sm)
+        yr = _ub(_apply(np.abs(self.Q), sr)[0] + eym, n)
+        q = (self.c + ym)[:, None, :] + np.einsum("bij,kj->bki", self.A, v)
+        r = _ub(yr[:, None] + ((n + 2) * _EPS * np.abs(self.A).sum(-1))[:, None]
+                + 2 * _EPS * (np.abs(self.c) + np.abs(ym))[:, None] + 2 * _EPS * np.abs(q), n)
+        Pa = np.abs(P)
+        Pq = q @ P.T
+        out = (q * Pq).sum(-1) + (2 * n + 4) * _EPS * ((np.abs(q) @ Pa.T) * np.abs(q)).sum(-1) \
+            + 2 * ((np.abs(Pq) + (n + 2) * _EPS * (np.abs(q) @ Pa.T)) * r).sum(-1) + ((r @ Pa.T) * r).sum(-1)
+        out = _ub(out, 4 * n).max(1)
+        return np.where(np.isnan(out), _INF, out)
+
+
 class Reach:
     """Own enclosures of f^j over boxes: the natural extension of each step intersected with
-    the mean-value form of that step about the centre of its box, and with the mean-value
+    the mean-value form of that step about the centre of its box, with the mean-value
     form of f^j, f^j(c) + J_j (B - c), J_j the interval product of the Jacobian enclosures
-    along the step enclosures."""
+    along the step enclosures, and with the hull of the affine enclosure (`Taylor`)."""
 
-    def __init__(self, checker: Checker):
+    def __init__(self, checker: Checker, affine: bool = True):
         self.c = checker
+        n = len(checker.states)
+        self.hess = [(i, k, l, sp.diff(fi, checker.states[k], checker.states[l]))
+                     for i, fi in enumerate(checker.f) for k in range(n) for l in range(k, n)]
+        self.hess = [h for h in self.hess if h[3] != 0]
+        self.affine = affine
 
     def safe(self, lo, hi):
         ok = np.ones(len(lo), bool)
@@ -391,13 +474,64 @@ class Reach:
             ok &= self.c.bounds(f"g{j}", lo, hi).hi < 1
         return ok
 
-    def run(self, lo, hi, steps):
-        """(X_j as (lo, hi), whether B and X_1 .. X_(j-1) are inside S) for each box, j its
+    def taylor_step(self, t: Taylor, Xlo, Xhi) -> Taylor:
+        n, N = t.c.shape[1], t.c.shape[0]
+        st, shape = self.c.states, (N,)
+        Hlo, Hhi = np.minimum(Xlo, t.c), np.maximum(Xhi, t.c)
+        cenv = {s: I(t.c[:, i], t.c[:, i]) for i, s in enumerate(st)}
+        F = [_eval(fi, cenv, shape) for fi in self.c.f]
+        Flo, Fhi = _stack(F)
+        c1 = (Flo + Fhi) / 2
+        elo, ehi = _dn(Flo - c1), _up(Fhi - c1)
+        D = [[_eval(e, cenv, shape) for e in row] for row in self.c.Df]
+        Dlo = np.stack([np.stack([v.lo for v in row], 1) for row in D], 1)
+        Dhi = np.stack([np.stack([v.hi for v in row], 1) for row in D], 1)
+        M, delta = _cr(Dlo, Dhi, n)
+        d = [I(_dn(Hlo[:, k] - t.c[:, k]), _up(Hhi[:, k] - t.c[:, k])) for k in range(n)]
+        dabs = np.stack([np.maximum(np.abs(v.lo), np.abs(v.hi)) for v in d], 1)
+        R = [I(np.zeros(N), np.zeros(N)) for _ in range(n)]
+        henv = {s: I(Hlo[:, i], Hhi[:, i]) for i, s in enumerate(st)}
+        for i, k, l, e in self.hess:  # 1/2 d^T [D^2 f_i](H) d
+            term = _eval(e, henv, shape) * (d[k].power(2) if k == l else d[k] * d[l])
+            R[i] = R[i] + (I(term.lo / 2, term.hi / 2) if k == l else term)
+        A1, eA = _prod(M, t.A)
+        T, eT = _prod(M, t.Q)
+        sm, sr = _cr(t.slo, t.shi, n)
+        dl, edl = _apply(delta, dabs)
+        lin = _ub(dl + edl + eA.sum(-1), n)
+        Rlo, Rhi = _stack(R)
+        eplo, ephi = _chain([-lin, elo, Rlo], False), _chain([lin, ehi, Rhi], True)
+        Wm = T * sr[:, None, :]
+        order = np.argsort(-np.linalg.norm(Wm, axis=1), axis=1, kind="stable")
+        Wm = np.take_along_axis(Wm, order[:, None, :], 2)
+        Q1 = np.linalg.qr(np.nan_to_num(Wm))[0]
+        Qi = np.swapaxes(Q1, 1, 2)
+        Pm, eP = _prod(Qi, Q1)
+        theta = _ub(_ub(np.abs(np.eye(n) - Pm) + eP, n).sum(-1).max(-1), n)
+        K, eK = _prod(Qi, T)
+        eK = _ub(eK + _prod(np.abs(Qi), eT)[0], n)
+        z, ez = _apply(K, sm)
+        em, er = _cr(eplo, ephi, n)
+        ze, eze = _apply(Qi, em)
+        zr = _ub(_apply(np.abs(K), sr)[0] + _apply(eK, np.abs(sm) + sr)[0] + ez + _apply(np.abs(Qi), er)[0] + eze, n)
+        y, ey = _apply(T, sm)
+        yr = _ub(_apply(np.abs(T), sr)[0] + _apply(eT, np.abs(sm) + sr)[0] + ey, n)
+        big = _ub((np.abs(y) + yr + np.abs(em) + er).max(-1), n)
+        qn = _ub(np.abs(Qi).sum(-1).max(-1), n)
+        with np.errstate(invalid="ignore", over="ignore"):
+            neu = np.where(theta < 0.5, _ub(theta / (1 - theta), n) * qn * big * (1 + 8 * _EPS), _INF)
+        zr = _ub(zr + neu[:, None], n)
+        return Taylor(c1, A1, Q1, _chain([z, ze, -zr], False), _chain([z, ze, zr], True))
+
+    def run(self, lo, hi, steps, P=None):
+        """(X_j as (lo, hi), whether B and X_1 .. X_(j-1) are inside S, and a bound of
+        x^T P x on the affine enclosure of f^j(B), inf without P) for each box, j its
         entry of `steps` (an array, or one count for all): the boxes step together, and
         each leaves when it has made its steps."""
         n, N = lo.shape[1], len(lo)
         steps = np.broadcast_to(np.asarray(steps, np.int64), (N,))
         L, U, ok = lo.copy(), hi.copy(), self.safe(lo, hi)  # the boxes with 0 steps: B itself
+        vmax = np.full(N, _INF)
         c = (lo + hi) / 2
         r = [I(_dn(lo[:, d] - c[:, d]), _up(hi[:, d] - c[:, d])) for d in range(n)]
         J = [[I(np.full(N, float(i == k)), np.full(N, float(i == k))) for k in range(n)] for i in range(n)]
@@ -405,8 +539,10 @@ class Reach:
         X = [I(lo[:, d].copy(), hi[:, d].copy()) for d in range(n)]
         act, safe = np.nonzero(steps > 0)[0], ok[steps > 0]  # the boxes still stepping
         r, J, C, X = _take(r, act), [_take(row, act) for row in J], _take(C, act), _take(X, act)
+        tm = Taylor.of_boxes(lo[act], hi[act]) if self.affine else None
         for j in range(1, int(steps.max(initial=0)) + 1):
             shape = (len(act),)
+            Xlo0, Xhi0 = _stack(X)
             env = {s: X[i] for i, s in enumerate(self.c.states)}
             F = [_eval(fi, env, shape) for fi in self.c.f]
             D = [[_eval(e, env, shape) for e in row] for row in self.c.Df]
@@ -417,15 +553,22 @@ class Reach:
             Fm = [_eval(fi, {s: m[i] for i, s in enumerate(self.c.states)}, shape) for fi in self.c.f]
             dm = [I(_dn(v.lo - w.lo), _up(v.hi - w.lo)) for v, w in zip(X, m)]
             X = [_meet(_meet(F[i], C[i] + _dot(J[i], r)), Fm[i] + _dot(D[i], dm)) for i in range(n)]
+            if tm is not None:
+                tm = self.taylor_step(tm, Xlo0, Xhi0)
+                tlo, thi = tm.box()
+                X = [_meet(X[i], I(tlo[:, i], thi[:, i])) for i in range(n)]
             Xlo, Xhi = _stack(X)
             last = steps[act] == j
             L[act[last]], U[act[last]], ok[act[last]] = Xlo[last], Xhi[last], safe[last]
+            if tm is not None and P is not None and last.any():
+                vmax[act[last]] = tm.take(last).vmax(P)
             go = np.nonzero(~last)[0]
             if len(go) == 0:
                 break
             act, safe = act[go], safe[go] & self.safe(Xlo[go], Xhi[go])
             r, J, C, X = _take(r, go), [_take(row, go) for row in J], _take(C, go), _take(X, go)
-        return (L, U), ok
+            tm = tm.take(go) if tm is not None else None
+        return (L, U), ok, vmax
 
 
 def _take(v: list, k) -> list:
@@ -465,14 +608,15 @@ def _covered(S, edges, L, U):
     return total == np.prod(i1 - i0 + 1, 1)
 
 
-def _reaches(reach: Reach, steps, S, edges, lo_X, hi_X, core):
+def _reaches(reach: Reach, steps, S, edges, lo_X, hi_X, core, P, c2):
     """The test of cells with steps j (their entries of `steps`): B and [f^i](B), i < j, in S;
-    [f^j](B) in X and covered by the marked cells (table S) or inside the core."""
+    [f^j](B) in X and covered by the marked cells (table S) or inside the core (its box, or
+    its affine enclosure inside {V_P <= c2})."""
     def test(blo, bhi, own):
-        (L, U), ok = reach.run(blo, bhi, steps[own])
+        (L, U), ok, vmax = reach.run(blo, bhi, steps[own], P)
         ok &= np.all((L >= lo_X) & (U <= hi_X) & (L <= U), 1)
         idx = ok.nonzero()[0]
-        hit = _covered(S, edges, L[idx], U[idx])
+        hit = _covered(S, edges, L[idx], U[idx]) | (vmax[idx] <= c2)
         rest = idx[~hit]
         if len(rest):
             hit[~hit] = core(L[rest], U[rest])
@@ -512,14 +656,14 @@ def check_cells(checker: Checker, cert: dict, index, rounds, steps, has_W: bool,
             ok[rest] = checker.bounds("W", L[rest], U[rest]).hi <= w2
         return ok
 
-    reach = Reach(checker)
+    reach = Reach(checker, affine=g.get("affine", False))
     order = np.argsort(rounds, kind="stable")
     marks = np.zeros(shape, bool)
     for r in np.unique(rounds):
         sel = order[rounds[order] == r]
         # a round's cells step together, each to its own steps
         test = (lambda blo, bhi, own: core(blo, bhi)) if r == 0 else \
-            _reaches(reach, steps[sel], _table(marks), edges, lo_X, hi_X, core)
+            _reaches(reach, steps[sel], _table(marks), edges, lo_X, hi_X, core, np.array(cert["P"], float), c2)
         k = prove(test, clo[sel], chi[sel], depth, budget)
         if k is not None:
             i = int(sel[k])

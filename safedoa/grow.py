@@ -35,8 +35,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .bounds import INTERVAL, Interval, SymbolicFunction, _ulp, interval_extension
+from .bounds import SymbolicFunction
+from .reach import Reach
 from .systems import System
+
+
+V_MARGIN = 1e-9  # an affine enclosure joins {V_P <= c2} at V_P <= c2 (1 - V_MARGIN): room for the checker's rounding
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,11 @@ class Growth:
     `rounds` rounds; `batch` cells bounded at a time; `pad`, the
     explicit margin: every enclosure is widened by pad times the side of X before it is
     tested, so that an independent checker whose rounding differs by ulps (an enclosure
-    ending exactly on a cell's face, say) still finds it inside the same cells."""
+    ending exactly on a cell's face, say) still finds it inside the same cells.
+    `affine`: carry the affine enclosure (`reach`) beside the box forms; `width_cap`: a cell
+    stops stepping once its enclosure is wider than width_cap times the side of X along an
+    axis; `screen`: only cells whose centre reaches the core in at most `screen` simulated
+    steps, safely, are bounded (0: every cell)."""
 
     cells: int = 400_000
     steps: int | None = None
@@ -55,6 +63,9 @@ class Growth:
     batch: int = 32768
     shape: tuple | None = None
     pad: float = 1e-12  # enclosures widened by pad * (side of X): a margin over the rounding of other checkers
+    affine: bool = True
+    width_cap: float = 0.5
+    screen: int = 5000
 
     def grid(self, system: System) -> tuple:
         if self.shape is not None:
@@ -68,8 +79,10 @@ class Growth:
         return tuple(max(1, int(round(s / h))) for s in side)
 
     def __post_init__(self):
-        if (self.steps is not None and self.steps < 1) or self.rounds < 0 or self.batch < 1:
-            raise ValueError(f"growth: steps >= 1, rounds >= 0 and batch >= 1 needed, got {self}")
+        if (self.steps is not None and self.steps < 1) or self.rounds < 0 or self.batch < 1 \
+                or self.screen < 0 or not self.width_cap > 0:
+            raise ValueError(f"growth: steps >= 1, rounds >= 0, batch >= 1, screen >= 0 and width_cap > 0 "
+                             f"needed, got {self}")
 
     def resolved(self, system: System) -> "Growth":
         """These settings with `steps` set (`default_steps` where it is None)."""
@@ -171,6 +184,7 @@ class GrownRegion:
     fixed_point: bool
     times: dict = field(default_factory=dict)
     stop: str = ""
+    screened: int = 0  # cells never bounded: their centre does not reach the core in simulation
 
     def arrays(self) -> tuple:
         return self.cells.arrays()
@@ -178,94 +192,12 @@ class GrownRegion:
     def summary(self) -> dict:
         c = self.cells
         return {"shape": list(c.shape), "lo": c.lo.tolist(), "hi": c.hi.tolist(), "steps": self.settings.steps,
-                "pad": self.settings.pad,
+                "pad": self.settings.pad, "affine": self.settings.affine, "width_cap": self.settings.width_cap,
+                "screen": self.settings.screen,
                 "core_cells": int((c.round == 0).sum()), "grown_cells": c.grown(),
                 "grown_volume": c.volume("grown"), "rounds": self.rounds, "added_per_round": self.per_round,
-                "fixed_point": self.fixed_point, "stop": self.stop, "times": self.times}
-
-
-# ---- enclosures of f^j over boxes -------------------------------------------------------------
-
-def _iv(lo, hi, d):
-    return Interval(lo[:, d], hi[:, d])
-
-
-def _meet(a: Interval, b: Interval) -> Interval:
-    return Interval(torch.maximum(a.lo, b.lo), torch.minimum(a.hi, b.hi))
-
-
-def _stack(ivs):
-    return torch.stack([v.lo for v in ivs], 1), torch.stack([v.hi for v in ivs], 1)
-
-
-def _matvec(J, r):
-    """Interval matrix (list of rows of Intervals) times interval vector."""
-    out = []
-    for row in J:
-        acc = INTERVAL.mul(row[0], r[0])
-        for a, b in zip(row[1:], r[1:]):
-            acc = INTERVAL.add(acc, INTERVAL.mul(a, b))
-        out.append(acc)
-    return out
-
-
-def _matmul(D, J):
-    n = len(J)
-    return [[_matvec([D[i]], [J[k][c] for k in range(n)])[0] for c in range(n)] for i in range(n)]
-
-
-class Reach:
-    """Outward-rounded enclosures of f^j over batches of boxes, j = 1, 2, ... (see the module
-    docstring), and safety of the enclosures."""
-
-    def __init__(self, system: System):
-        self.system = system
-        self.n = system.n
-        self.jac = [e for row in system.jacobian.tolist() for e in row]
-        self.g = [SymbolicFunction(gj, system.states, f"g{j}") for j, gj in enumerate(system.g)]
-
-    def f_and_Df(self, lo, hi):
-        vals = interval_extension([*self.system.f, *self.jac], self.system.states, lo, hi)
-        F, D = vals[: self.n], vals[self.n:]
-        return F, [D[i * self.n:(i + 1) * self.n] for i in range(self.n)]
-
-    def f(self, lo, hi):
-        return interval_extension(list(self.system.f), self.system.states, lo, hi)
-
-    def safe(self, lo, hi) -> torch.Tensor:
-        """Is every box inside S (all g_j < 1)? (NaN: no.)"""
-        ok = torch.ones(lo.shape[0], dtype=torch.bool)
-        for g in self.g:
-            ok &= g.bounds(lo, hi)[1] < 1
-        return ok
-
-    def enclosures(self, lo, hi, steps: int):
-        """Yield (j, L_j, U_j, safe_before_j) for j = 1..steps: [f^j](B) ⊂ [L_j, U_j] and
-        whether B, [f](B), ..., [f^(j-1)](B) are all inside S."""
-        n = self.n
-        c = (lo + hi) / 2
-        r = [Interval(*_ulp(lo[:, d] - c[:, d], hi[:, d] - c[:, d])) for d in range(n)]
-        one = torch.ones_like(c[:, 0])
-        J = [[Interval(one if i == k else 0 * one, one if i == k else 0 * one, value=float(i == k))
-              for k in range(n)] for i in range(n)]
-        Clo, Chi = c, c  # enclosure of f^j(c)
-        Xlo, Xhi = lo, hi
-        safe = self.safe(lo, hi)
-        for j in range(1, steps + 1):
-            F, D = self.f_and_Df(Xlo, Xhi)
-            m = (Xlo + Xhi) / 2
-            Fm = self.f(m, m)
-            dm = [Interval(*_ulp(Xlo[:, d] - m[:, d], Xhi[:, d] - m[:, d])) for d in range(n)]
-            step_mv = [INTERVAL.add(Fm[i], v) for i, v in enumerate(_matvec(D, dm))]
-            J = _matmul(D, J)
-            C = self.f(Clo, Chi)
-            comp_mv = [INTERVAL.add(C[i], v) for i, v in enumerate(_matvec(J, r))]
-            X = [_meet(_meet(F[i], step_mv[i]), comp_mv[i]) for i in range(n)]
-            Xlo, Xhi = _stack(X)
-            Clo, Chi = _stack(C)
-            yield j, Xlo, Xhi, safe
-            if j < steps:
-                safe = safe & self.safe(Xlo, Xhi)
+                "fixed_point": self.fixed_point, "stop": self.stop, "screened_out": self.screened,
+                "times": self.times}
 
 
 # ---- the grid: coverage by a summed-area table --------------------------------------------------
@@ -347,42 +279,80 @@ def _functions(system: System, core: Core):
     return V, W
 
 
+def _screen(system: System, core: Core, V, W, lo, hi, steps: int) -> torch.Tensor:
+    """Which cells' centres reach the core in plain float64 simulation within `steps` steps,
+    safe all along (g < 1 at every state before)? Only those cells can join: a cell joins
+    only if all its points, its centre among them, are in the safe DOA. A filter, not a
+    proof: a centre it misjudges only costs its cell, which then is never bounded."""
+    x = (lo + hi) / 2
+    idx = torch.arange(x.shape[0])
+    arrived = torch.zeros(x.shape[0], dtype=torch.bool)
+    with torch.no_grad():
+        for _ in range(steps + 1):
+            there = V(x) <= core.c2
+            if W is not None:
+                inX = ((x >= torch.from_numpy(system.lo)) & (x <= torch.from_numpy(system.hi))).all(1)
+                there |= inX & (W(torch.nan_to_num(x)) <= core.w2)
+            arrived[idx[there]] = True
+            go = ~there & (system.g_torch(x) < 1) & torch.isfinite(x).all(1)
+            idx, x = idx[go], x[go]
+            if not idx.numel():
+                break
+            x = system.f_torch(x)
+    return arrived
+
+
 def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, bar=None):
     """The bounding stage on the cells start..stop-1 (flat indices): the cells inside the
     core; the cells whose enclosure [f^j](B) reaches the core directly, with their j; and the
     candidates left, with the cell ranges their enclosures meet and which j are usable
-    (safe so far and inside X)."""
-    grid, reach = _Grid(system, settings.grid(system)), Reach(system)
+    (safe so far and inside X). A cell stops stepping at the first j that reaches the core,
+    once it leaves S, or once its enclosure is wider than `width_cap` times the side of X;
+    with `screen`, only the cells whose centre `_screen` admits are stepped at all."""
+    grid, reach = _Grid(system, settings.grid(system)), Reach(system, affine=settings.affine)
     V, W = _functions(system, core)
+    P = torch.as_tensor(np.asarray(core.P, dtype=np.float64))
     m, B = settings.steps, settings.batch
-    pad = settings.pad * torch.from_numpy(system.hi - system.lo)
+    side = torch.from_numpy(system.hi - system.lo)
+    pad, cap = settings.pad * side, settings.width_cap * side
     itype = torch.int16 if max(grid.shape) < 2**15 else torch.int32  # memory
-    inner, first, cand, R0, R1, usable = [], [], [], [], [], []
+    inner, first, cand, R0, R1, usable, screened = [], [], [], [], [], [], 0
     for s in range(start, stop, B):
         flat = torch.arange(s, min(s + B, stop))
         lo, hi = grid.boxes(flat)
         inside = _in_core(core, V, W, lo, hi)
         inner.append(flat[inside])
-        flat, lo, hi = flat[~inside], lo[~inside], hi[~inside]
+        keep = ~inside
+        if settings.screen:
+            keep[keep.clone()] = _screen(system, core, V, W, lo[keep], hi[keep], settings.screen)
+            screened += int((~inside).sum() - keep.sum())
+        flat, lo, hi = flat[keep], lo[keep], hi[keep]
         best = torch.zeros(flat.shape[0], dtype=torch.int16)
         r0 = torch.zeros((flat.shape[0], m, system.n), dtype=itype)
         r1 = torch.zeros_like(r0)
         ok = torch.zeros((flat.shape[0], m), dtype=torch.bool)
-        for j, L, U, safe in reach.enclosures(lo, hi, m):
+
+        def visit(j, idx, L, U, safe, aff):
             L, U = L - pad, U + pad
             i0, i1, inX = grid.ranges(L, U)
             good = safe & inX
-            direct = good & (best == 0) & _in_core(core, V, W, L, U)
-            best[direct] = j
-            r0[:, j - 1], r1[:, j - 1], ok[:, j - 1] = i0.to(itype), i1.to(itype), good
+            direct = good & _in_core(core, V, W, L, U)
+            if aff is not None:  # the affine form itself inside {V_P <= c2}: tighter than its hull
+                direct |= good & (aff.quadratic_max(P) <= core.c2 * (1 - V_MARGIN))
+            best[idx[direct]] = j
+            r0[idx, j - 1], r1[idx, j - 1], ok[idx, j - 1] = i0.to(itype), i1.to(itype), good
+            return direct | ~((U - L) <= cap).all(1)
+
+        if flat.numel():
+            reach.run(lo, hi, m, visit)
         hit = best > 0
         first.append((flat[hit], best[hit]))
         alive = ~hit & ok.any(1)
         cand.append(flat[alive]); R0.append(r0[alive]); R1.append(r1[alive]); usable.append(ok[alive])
         if bar is not None:
-            bar.update(int(flat.shape[0] + inside.sum()))
+            bar.update(int(keep.numel()))
     return (torch.cat(inner), torch.cat([f for f, _ in first]), torch.cat([j for _, j in first]),
-            torch.cat(cand), torch.cat(R0), torch.cat(R1), torch.cat(usable))
+            torch.cat(cand), torch.cat(R0), torch.cat(R1), torch.cat(usable), screened)
 
 
 def _bound_task(system, core, settings, start, stop, threads):
@@ -416,7 +386,8 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
             for _ in as_completed(futures):
                 bar.update(1)
         parts = [f.result() for f in futures]
-    inner, fflat, fj, cand, R0, R1, usable = (torch.cat(t) for t in zip(*parts))
+    inner, fflat, fj, cand, R0, R1, usable = (torch.cat(t) for t in list(zip(*parts))[:7])
+    screened = sum(p[7] for p in parts)
     round_of[inner] = 0
     t_bound = time.perf_counter()
     per_round = []
@@ -455,4 +426,5 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
                   round_of[member].numpy().astype(np.int32), steps_of[member].numpy().astype(np.int16))
     t_end = time.perf_counter()
     return GrownRegion(cells, settings, r, per_round, fixed,
-                       {"bound_s": t_bound - t0, "rounds_s": t_end - t_bound, "total_s": t_end - t0}, stop)
+                       {"bound_s": t_bound - t0, "rounds_s": t_end - t_bound, "total_s": t_end - t0}, stop,
+                       screened)
