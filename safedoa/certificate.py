@@ -358,7 +358,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
             quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
             tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
             levels_s: float | None = None, form: str = "shell", grow=None,
-            quadratic=None, doa=None) -> tuple[dict, dict]:
+            quadratic=None, doa=None, record: dict | None = None) -> tuple[dict, dict]:
     """Quadratic certificate, neural levels of `form` ("shell": (s), ours, the default, whose
     region contains the paper form's; "paper": (a), (b), (c) of the Proposition), their
     verification at the levels found, whose leaf boxes are returned for `check` (the shell
@@ -374,18 +374,29 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     forms of one network without repeating it. `doa`: the true safe DOA on `grid`
     (`values.GridDOA`, e.g. `values.cached_safe_doa`), where it is simulated already.
 
+    The request (what the certificate records of these options) is built and validated
+    before any work starts. `record`, a dict, receives what each stage has certified as it
+    ends (the quadratic certificate, the levels), so that a caller can keep it when a later
+    stage fails or is interrupted.
+
     Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...}; with
     growth also "cells": (index, round, steps))."""
     from .quadratic import quadratic_certificate
 
     t0 = time.perf_counter()
+    record = {} if record is None else record
     given = quadratic = quadratic_of(quadratic)
+    grid = grid or (401 if system.n <= 2 else 15)
+    request = _request(system, form=form, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
+                       quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given)
     if quadratic is None:
         quadratic = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
     q = quadratic
+    record |= {"request": request, "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary()}
     t_q = time.perf_counter()
     lv = find(system, mlp, q.P, q.c2, q.c1, form=form, eps=eps, tol=tol, budget=budget, progress=progress,
               time_s=levels_s)
+    record |= {"c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "levels": lv.summary()}
     t_l = time.perf_counter()
     cert = {"format": FORMAT, "form": form, "region": FORMS[form], "system": system.name,
             "box": [list(b) for b in system.domain], "model_file": model_file,
@@ -419,9 +430,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
         cells = region.cells
         leaves["cells"] = region.arrays()
     t_g = time.perf_counter()
-    grid = grid or (401 if system.n <= 2 else 15)
-    cert["request"] = _request(system, form=form, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
-                               quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given)
+    cert["request"] = request
     cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, doa=doa, cells=cells)
     cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
                      "growth_s": t_g - t_v, "areas_s": time.perf_counter() - t_g,

@@ -232,27 +232,55 @@ def _cmd_levels(args) -> int:
     return 0 if lv.valid else 1
 
 
+class Stopped(Exception):
+    """A command that failed or was interrupted after doing work, having kept what it did."""
+
+    def __init__(self, message: str, code: int):
+        super().__init__(message)
+        self.code = code
+
+
 def _cmd_certify(args) -> int:
     from pathlib import Path
 
-    from .certificate import certify, write_certificate
+    from .certificate import FORMAT, _request, certify, write_certificate
+    from .fileio import atomic_write
     from .network import load_model
     from .train import settings_for, train
 
     system = _box(load_system(args.system), args.box)
     out = Path(args.out)
+    # everything that can be refused is refused before any work starts
+    if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
+        raise ValueError(f"--out {out} is not a file path")
+    grow = None if args.no_grow else Growth(**({"cells": args.cells} if args.cells else {}),
+                                             **({"steps": args.steps} if args.steps else {}))
+    _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=_budget(args), grow=grow)
     if args.model:
         model = Path(args.model)
         mlp = load_model(model, system.n)
     else:
         model = out.with_name(out.stem + ".model.npz")
         mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model)
-    grow = None if args.no_grow else Growth(**({"cells": args.cells} if args.cells else {}),
-                                             **({"steps": args.steps} if args.steps else {}))
-    cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps, tol=args.tol,
-                           budget=_budget(args), progress=not args.json, form=args.form, grow=grow)
-    cert["system_spec"] = args.system
-    write_certificate(cert, leaves, out)
+    record = {}
+    try:
+        cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps, tol=args.tol,
+                               budget=_budget(args), progress=not args.json, form=args.form, grow=grow,
+                               record=record)
+        cert["system_spec"] = args.system
+        write_certificate(cert, leaves, out)
+        out.with_name(out.stem + ".partial.json").unlink(missing_ok=True)  # an earlier run's, now superseded
+    except (Exception, KeyboardInterrupt) as exc:
+        partial = out.with_name(out.stem + ".partial.json")
+        what = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed ({type(exc).__name__}: {exc})"
+        kept = {"format": FORMAT, "partial": True, "verified": False, "system": system.name,
+                "system_spec": args.system, "box": [list(b) for b in system.domain],
+                "model_file": str(model.resolve()), "error": what, **record}
+        atomic_write(partial, lambda fh: fh.write(json.dumps(kept, indent=1, default=str).encode()))
+        done = [k for k in ("quadratic", "levels") if k in record]
+        raise Stopped(f"certify {what}; kept the model {model}" + (f" and the {' and '.join(done)} in {partial}"
+                                                                      if done else f"; notes in {partial}"),
+                      130 if isinstance(exc, KeyboardInterrupt) else 2) from None
     a = cert["areas"]
     if args.json:
         print(json.dumps({k: cert.get(k) for k in ("system", "form", "c1", "c2", "w1", "w2", "verified", "growth",
@@ -519,6 +547,9 @@ def main(argv: list[str] | None = None) -> int:
     except (InvalidSystem, VerificationError, ModelFileError, ValueError, FileNotFoundError) as exc:
         print(f"safedoa {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except Stopped as exc:
+        print(f"safedoa {args.command}: {exc}", file=sys.stderr)
+        return exc.code
     except KeyboardInterrupt:
         print(f"safedoa {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -53,10 +53,40 @@ class System:
 
     def __post_init__(self):
         object.__setattr__(self, "states", tuple(self.states))
-        object.__setattr__(self, "f", tuple(sp.sympify(e) for e in self.f))
-        object.__setattr__(self, "g", tuple(sp.sympify(e) for e in self.g))
-        object.__setattr__(self, "domain", tuple(tuple(map(float, b)) for b in self.domain))
+        for label in ("f", "g"):
+            try:
+                object.__setattr__(self, label, tuple(sp.sympify(e) for e in getattr(self, label)))
+            except (TypeError, ValueError, sp.SympifyError) as exc:
+                self._fail(f"{label} must be a sequence of sympy expressions ({exc})")
+        # every number is a Python float from here on, however it was written (int, numpy,
+        # sympy Integer, Rational, Float, pi / 3, ...): nothing downstream meets a sympy number
+        try:
+            pairs = [tuple(b) for b in self.domain]
+        except TypeError:
+            self._fail(f"domain must be pairs (lo, hi), one per state, got {self.domain!r}")
+        if any(len(b) != 2 for b in pairs):
+            self._fail(f"domain must be pairs (lo, hi), one per state, got {self.domain!r}")
+        object.__setattr__(self, "domain", tuple(
+            (self._real(lo, f"domain[{i}] lo"), self._real(hi, f"domain[{i}] hi")) for i, (lo, hi) in enumerate(pairs)))
+        if self.dt is not None:
+            dt = self._real(self.dt, "dt")
+            if dt <= 0:
+                self._fail(f"dt must be positive, got {dt}")
+            object.__setattr__(self, "dt", dt)
+        object.__setattr__(self, "name", str(self.name))
+        object.__setattr__(self, "description", str(self.description))
         self._validate()
+
+    def _real(self, value, field: str) -> float:
+        """`value` as a finite Python float, or an error naming `field`."""
+        try:
+            v = float(value) if isinstance(value, (int, float, np.number)) and not isinstance(value, bool) \
+                else float(sp.sympify(value))
+        except (TypeError, ValueError, sp.SympifyError):
+            self._fail(f"{field} must be a real number, got {value!r}")
+        if not np.isfinite(v):
+            self._fail(f"{field} must be finite, got {value!r}")
+        return v
 
     # ---- validation -------------------------------------------------------------------
     def _fail(self, msg):
@@ -72,8 +102,8 @@ class System:
             self._fail("states must be distinct symbols")
         if len(self.f) != n:
             self._fail(f"f has {len(self.f)} components but there are {n} states")
-        if len(self.domain) != n or any(len(b) != 2 for b in self.domain):
-            self._fail(f"domain must be {n} pairs (lo, hi), one per state")
+        if len(self.domain) != n:
+            self._fail(f"domain must be {n} pairs (lo, hi), one per state, got {len(self.domain)}")
         known = set(self.states)
         for label, exprs in (("f", self.f), ("g", self.g)):
             for j, e in enumerate(exprs):
@@ -106,6 +136,7 @@ class System:
                 self._fail(f"g(0) is not finite: {g0}")
             if max(g0) >= 1:
                 self._fail(f"the origin is not strictly safe: g(0) = {max(g0)} >= 1")
+        self._check_finite_on_X()
         A = self.A
         if not np.all(np.isfinite(A)):
             self._fail(f"Df(0) is not finite: {A.tolist()}")
@@ -113,6 +144,28 @@ class System:
             self._fail(
                 f"the linearisation A = Df(0) is not Schur: spectral radius {self.spectral_radius:.6g} >= 1"
             )
+
+    def _check_finite_on_X(self, samples: int = 4096):
+        """f and g must be finite on X: evaluated at its corners (2^n, up to 10 axes), its
+        centre and `samples` points of a fixed Halton-like sequence (a NaN there, from sqrt or
+        log of a negative number, 0 / 0, ..., would poison training and verification)."""
+        n, lo, hi = self.n, self.lo, self.hi
+        primes = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53]
+        k = np.arange(1, samples + 1)
+        u = np.stack([_radical_inverse(k, primes[d % len(primes)]) for d in range(n)], 1)
+        corners = np.array([[(c >> d) & 1 for d in range(n)] for c in range(2 ** min(n, 10))], float)
+        if n > 10:
+            corners = np.hstack([corners, np.zeros((len(corners), n - 10))])
+        pts = lo + np.vstack([corners, np.full((1, n), 0.5), u]) * (hi - lo)
+        x = torch.from_numpy(pts)
+        with torch.no_grad():
+            bad_f = ~torch.isfinite(self.f_torch(x)).all(1)
+            bad_g = torch.isnan(self.g_torch(x))
+        for which, bad in (("f", bad_f), ("g", bad_g)):
+            if bad.any():
+                p = pts[int(bad.nonzero()[0, 0])]
+                self._fail(f"{which} is not {'finite' if which == 'f' else 'defined'} at x = "
+                           f"{np.round(p, 6).tolist()} in X")
 
     # ---- derived data -------------------------------------------------------------------
     @property
@@ -193,6 +246,17 @@ class System:
 
     def __repr__(self):
         return f"System({self.name!r}, n={self.n}, obstacles={len(self.g)}, box={list(self.domain)})"
+
+
+def _radical_inverse(k: np.ndarray, base: int) -> np.ndarray:
+    """The van der Corput sequence in `base` at the integers k (points of [0, 1))."""
+    out, f = np.zeros(len(k)), 1.0 / base
+    k = k.copy()
+    while k.any():
+        out += f * (k % base)
+        k //= base
+        f /= base
+    return out
 
 
 def _safe_float(v) -> float:

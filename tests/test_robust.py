@@ -1,0 +1,108 @@
+"""A user's system as sympy users write it (rationals, pi / 3, numpy scalars), bad input
+refused in one line, and nothing lost when a late stage of `certify` fails."""
+import json
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from command import run  # safedoa ARGS in this process (tests/command.py)
+from safedoa import System
+from safedoa.systems import InvalidSystem
+
+x, y = sp.symbols("x y")
+NUMBERS = [1, 1.0, np.float32(1.0), np.int64(1), sp.Integer(1), sp.Rational(3, 2), sp.Float(1.25), sp.pi / 3]
+
+PENDULUM = '''import sympy as sp
+from safedoa import System
+
+x, y = sp.symbols("x y")
+dt = sp.Rational(1, 10)
+pendulum = System(name="pendulum", states=[x, y],
+                  f=[x + dt * y, y + dt * (-sp.sin(x) - sp.Rational(1, 2) * y)],
+                  domain=[(-sp.pi, sp.pi), (-3, 3)],
+                  g=[1 + sp.Rational(1, 9) - ((x - 1)**2 + (y - 1)**2) / sp.Rational(1, 9)],
+                  dt=dt)
+'''
+
+
+def pendulum(**change):
+    dt = sp.Rational(1, 10)
+    kw = dict(name="pendulum", states=[x, y], f=[x + dt * y, y + dt * (-sp.sin(x) - y / 2)],
+              domain=[(-sp.pi, sp.pi), (-3, 3)], g=[1 + sp.Rational(1, 9) - ((x - 1)**2 + (y - 1)**2) * 9], dt=dt)
+    return System(**(kw | change))
+
+
+@pytest.mark.parametrize("number", NUMBERS, ids=lambda v: type(v).__name__)
+def test_every_number_becomes_a_python_float(number):
+    s = pendulum(dt=number / 10, domain=[(-number, number), (-3 * number, sp.Integer(3))])
+    assert type(s.dt) is float and s.dt == pytest.approx(float(number) / 10)
+    assert all(type(v) is float for b in s.domain for v in b)
+    assert s.domain[0] == (-float(number), float(number))
+    assert s.f[0].has(sp.Rational(1, 10)) or s.f[0].has(sp.Float(0.1))  # f stays exact
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"dt": 0}, "dt must be positive"),
+    ({"dt": -sp.Rational(1, 10)}, "dt must be positive"),
+    ({"dt": sp.Symbol("h")}, "dt must be a real number"),
+    ({"dt": sp.I}, "dt must be a real number"),
+    ({"domain": [(-1, float("nan")), (-1, 1)]}, r"domain\[0\] hi must be finite"),
+    ({"domain": [(0.5, 1), (-1, 1)]}, "the origin is not inside the box X"),
+    ({"domain": [(-1, 1)]}, "domain must be 2 pairs"),
+    ({"domain": [(-1, 1, 2), (-1, 1)]}, "domain must be pairs"),
+    ({"g": [2 - x**2 - y**2]}, "the origin is not strictly safe"),
+    ({"f": [x + y / 10, y + sp.Symbol("z")]}, r"f\[1\] uses symbols \['z'\]"),
+    ({"f": [x + y / 10, y - sp.sqrt(x + 1) + 1]}, "f is not finite at"),
+    ({"f": [x + 1, y]}, "the origin is not an equilibrium"),
+    ({"f": [2 * x, y / 2]}, "not Schur"),
+])
+def test_bad_systems_are_refused_in_one_line_naming_the_problem(change, message):
+    with pytest.raises(InvalidSystem, match=message) as info:
+        pendulum(**change)
+    assert "\n" not in str(info.value)
+
+
+def test_a_system_written_with_sympy_rationals_certifies_and_checks(tmp_path):
+    """The pendulum of a user who writes dt = Rational(1, 10): trained, certified with
+    growth and checked from the command line."""
+    spec = tmp_path / "pend.py"
+    spec.write_text(PENDULUM)
+    out = tmp_path / "pend.json"
+    model = tmp_path / "pend.model.npz"
+    r = run("train", f"{spec}:pendulum", "--out", model, "--set", "collocation=20000", "--set", "epochs=8",
+            "--set", "data=500")
+    assert r.returncode == 0, r.stderr
+    r = run("certify", f"{spec}:pendulum", "--model", model, "--out", out, "--cells", "20000", "--json")
+    assert r.returncode in (0, 1), r.stderr
+    cert = json.loads(out.read_text())
+    assert cert["request"]["grow"]["steps"] == 12 and cert["growth"]["grown_cells"] > 0
+    assert run("check", out).returncode == 0
+
+
+def test_a_late_failure_keeps_the_model_and_the_levels(tmp_path, vdp_model, monkeypatch):
+    """The growth fails after the levels were found: one line, exit 2, no certificate, and a
+    partial record with the quadratic certificate and the levels beside it."""
+    import safedoa.grow
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(safedoa.grow, "grow_region", broken)
+    _, model = vdp_model
+    out = tmp_path / "vdp.json"
+    r = run("certify", "van_der_pol", "--model", model, "--out", out, "--cells", "1000", "--max-boxes", "20000")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "disk on fire" in r.stderr and "kept" in r.stderr
+    assert not out.exists() and not list(tmp_path.glob(".*.tmp"))
+    kept = json.loads((tmp_path / "vdp.partial.json").read_text())
+    assert kept["partial"] and not kept["verified"] and kept["c2_quadratic"] > 11 and kept["w2"] > 0
+    assert kept["request"]["grow"]["cells"] == 1000
+
+
+def test_bad_certify_options_are_refused_before_any_work(tmp_path):
+    r = run("certify", "van_der_pol", "--out", tmp_path, "--no-grow")
+    assert r.returncode == 2 and "is not a file path" in r.stderr
+    r = run("certify", "van_der_pol", "--out", tmp_path / "c.json", "--steps", "-3")
+    assert r.returncode == 2 and "steps >= 1" in r.stderr
+    assert not list(tmp_path.iterdir())  # nothing trained, nothing written
