@@ -286,6 +286,7 @@ def _screen(system: System, core: Core, V, W, lo, hi, steps: int) -> torch.Tenso
     proof: a centre it misjudges only costs its cell, which then is never bounded."""
     x = (lo + hi) / 2
     idx = torch.arange(x.shape[0])
+    far = 1e3 * float(np.max(np.abs(np.concatenate([system.lo, system.hi]))))  # diverged: never arrives
     arrived = torch.zeros(x.shape[0], dtype=torch.bool)
     with torch.no_grad():
         for _ in range(steps + 1):
@@ -294,7 +295,7 @@ def _screen(system: System, core: Core, V, W, lo, hi, steps: int) -> torch.Tenso
                 inX = ((x >= torch.from_numpy(system.lo)) & (x <= torch.from_numpy(system.hi))).all(1)
                 there |= inX & (W(torch.nan_to_num(x)) <= core.w2)
             arrived[idx[there]] = True
-            go = ~there & (system.g_torch(x) < 1) & torch.isfinite(x).all(1)
+            go = ~there & (system.g_torch(x) < 1) & (x.abs() <= far).all(1)
             idx, x = idx[go], x[go]
             if not idx.numel():
                 break

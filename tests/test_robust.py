@@ -91,8 +91,9 @@ def test_a_late_failure_keeps_the_model_and_the_levels(tmp_path, vdp_model, monk
     monkeypatch.setattr(safedoa.grow, "grow_region", broken)
     _, model = vdp_model
     out = tmp_path / "vdp.json"
-    r = run("certify", "van_der_pol", "--model", model, "--out", out, "--cells", "1000", "--max-boxes", "20000")
-    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    r = run("certify", "van_der_pol", "--model", model, "--out", out, "--cells", "1000", "--max-boxes", "20000",
+            "--json")  # no progress bars
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
     assert "disk on fire" in r.stderr and "kept" in r.stderr
     assert not out.exists() and not list(tmp_path.glob(".*.tmp"))
     kept = json.loads((tmp_path / "vdp.partial.json").read_text())

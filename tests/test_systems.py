@@ -70,7 +70,7 @@ def test_hessians_are_symbolic_second_derivatives():
     (dict(domain=[(-1, 1), (-1, 0)]), "origin is not inside the box"),
     (dict(domain=[(1, -1), (-1, 1)]), "domain is empty along x1: lo = 1.0 >= hi = -1.0"),
     (dict(domain=[(-1, 1)]), "domain must be 2 pairs"),
-    (dict(domain=[(-1, float("nan")), (-1, 1)]), "domain bounds must be finite"),
+    (dict(domain=[(-1, float("nan")), (-1, 1)]), "domain[0] hi must be finite"),
     (dict(f=[0.5 * x1]), "f has 1 components but there are 2 states"),
     (dict(f=[0.5 * x1 + sp.Symbol("k") * x2, 0.5 * x2]), "uses symbols ['k'] that are not states"),
     (dict(f=[0.5 * sp.floor(x1), 0.5 * x2]), "operation floor"),
