@@ -11,7 +11,8 @@ the bounds cannot decide is bisected along one coordinate at a time (its widest 
 in any dimension. Before that, the leaves are checked to partition X exactly: descending from
 X, every node is either a recorded leaf or is split in two along a coordinate that separates
 all the leaves inside it. Grown cells are re-validated round by round with own enclosures of
-f^j (`Reach`, `check_cells`).
+f^j (`Reach`, `check_cells`), affine ones included (`Taylor`: the same mathematics as
+`safedoa.reach`, written again).
 """
 from __future__ import annotations
 

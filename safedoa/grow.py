@@ -12,13 +12,15 @@ and [f^j](B) lies in R0 (by a bound of V_P or W_N on the enclosure) or in the ce
 R0 and of rounds before r. By induction on the round, R0 and all added cells form a safe
 ROA. Rounds repeat to a fixed point (or `rounds`).
 
-Enclosures [f^j](B) are outward rounded (`bounds.IntervalOps`) and the intersection of
-- the step-wise natural extension [f]([f^(j-1)](B)), with the mean-value form of one step
-  f(c') + [Df]([f^(j-1)](B)) ([f^(j-1)](B) - c'), c' its centre;
-- the mean-value form of f^j on B: f^j(c) + J_j (B - c), J_j = [Df](X_(j-1)) ... [Df](X_0)
-  (the interval product of the Jacobian enclosures along the enclosures X_i = [f^i](B); the
-  integral form of the mean-value theorem puts Df^j(y) in J_j for every y in B), whose
-  width grows with the product of the Jacobians, not with the wrapping of boxes.
+Enclosures [f^j](B) come from `reach.Reach`: outward rounded, the intersection of two box
+forms (the step-wise natural extension with a one-step mean-value form, and the mean-value
+form of f^j on B) and an affine form (a first-order Taylor model, its remainder in Lohner's
+QR frame). The affine form is also tested against {V_P <= c2} itself (V_P is convex: its
+maximum over the affine set is at a vertex of its cube), which is much tighter than its box
+hull once the dynamics have turned the cell. A cell stops stepping at the first j that
+reaches the core, once it leaves S, or once its enclosure is wider than `width_cap` times the
+side of X; `screen` bounds only the cells whose centre reaches the core in simulation (no
+other cell can join: its centre would have to be in the safe DOA).
 
 Coverage of an enclosure by marked cells is one summed-area table lookup (2^n terms) over
 the grid. Each cell records its round and j, so that `safedoa check` re-validates the cells
