@@ -117,7 +117,10 @@ def test_van_der_pol_area():
 
 def test_nan_dynamics_are_reported():
     x = sp.Symbol("x")
-    s = System(name="logmap", states=[x], f=[x / 2 + sp.log(1 + x) / 10], domain=[(-3, 3)])
+    with pytest.raises(InvalidSystem, match=r"f is not finite at x = \[-3.0\] in X"):  # refused at once
+        System(name="logmap", states=[x], f=[x / 2 + sp.log(1 + x) / 10], domain=[(-3, 3)])
+    # finite on X, NaN outside it: a simulation that leaves X says where
+    s = System(name="logmap", states=[x], f=[x / 2 + sp.log(1 + x) / 10], domain=[(-0.9, 3)])
     with pytest.raises(InvalidSystem, match=r"f is not finite at x = \[-2.0\]"):
         ValueFunctions(s).simulate(torch.tensor([[0.5], [-2.0]], dtype=torch.float64))
 
