@@ -701,9 +701,6 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048) -> dict:
     leaves of each condition, each leaf, and each grown cell (`check_cells`). Returns
     {"valid": bool, "conditions": {...}, "cells": {...}}. `depth` and `budget`: bisections
     and sub-boxes allowed per leaf or cell."""
-    from .network import load_model
-    from .systems import load_system
-
     cert_path = Path(cert_path)
     if not cert_path.is_file():
         raise FileNotFoundError(f"certificate {cert_path} does not exist")
@@ -711,6 +708,18 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048) -> dict:
         cert = json.loads(cert_path.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"certificate {cert_path} is not valid JSON ({exc})") from None
+    if not isinstance(cert, dict):
+        raise ValueError(f"certificate {cert_path} is not a JSON object")
+    try:
+        return _check(cert_path, cert, depth, budget)
+    except KeyError as exc:
+        raise ValueError(f"certificate {cert_path} lacks {exc}: not a safedoa certificate") from None
+
+
+def _check(cert_path: Path, cert: dict, depth: int, budget: int) -> dict:
+    from .network import load_model
+    from .systems import load_system
+
     out = {"certificate": str(cert_path), "conditions": {}, "valid": False}
     verified, growth = bool(cert.get("verified")), "growth" in cert
     if not (verified or growth):

@@ -281,6 +281,9 @@ def _cmd_certify(args) -> int:
         raise Stopped(f"certify {what}; kept the model {model}" + (f" and the {' and '.join(done)} in {partial}"
                                                                       if done else f"; notes in {partial}"),
                       130 if isinstance(exc, KeyboardInterrupt) else 2) from None
+    stop = cert.get("growth", {}).get("stop", "")
+    if stop.startswith("interrupted"):
+        raise Stopped(f"certify {stop}; wrote {out} with them (a certified region, smaller than a full run's)", 130)
     a = cert["areas"]
     if args.json:
         print(json.dumps({k: cert.get(k) for k in ("system", "form", "c1", "c2", "w1", "w2", "verified", "growth",

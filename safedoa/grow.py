@@ -398,32 +398,36 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
     if fflat.numel():
         per_round.append(int(fflat.numel()))
     r, fixed, stop = len(per_round), False, ""
-    while True:
-        if r >= settings.rounds:
-            stop = f"round limit ({settings.rounds}) reached before the fixed point"
-            break
-        S = grid.table(round_of >= 0)
-        added = torch.zeros(cand.shape[0], dtype=torch.int16)
-        for s in range(0, cand.shape[0], 4 * B):
-            sl = slice(s, s + 4 * B)
-            for j in range(m):
-                todo = (added[sl] == 0) & usable[sl, j]
-                if not todo.any():
-                    continue
-                idx = todo.nonzero()[:, 0]
-                cov = grid.covered(S, R0[sl][idx, j], R1[sl][idx, j])
-                added[sl][idx[cov]] = j + 1
-        new = added > 0
-        if not new.any():
-            fixed = True
-            break
-        r += 1
-        round_of[cand[new]], steps_of[cand[new]] = r, added[new]
-        per_round.append(int(new.sum()))
-        keep = ~new
-        cand, R0, R1, usable = cand[keep], R0[keep], R1[keep], usable[keep]
-        if progress:
-            tqdm.write(f"growth round {r}: {per_round[-1]} cells added")
+    try:  # Ctrl-C during the rounds keeps the rounds done: a prefix of the rounds is a safe ROA too
+        while True:
+            if r >= settings.rounds:
+                stop = f"round limit ({settings.rounds}) reached before the fixed point"
+                break
+            S = grid.table(round_of >= 0)
+            added = torch.zeros(cand.shape[0], dtype=torch.int16)
+            for s in range(0, cand.shape[0], 4 * B):
+                sl = slice(s, s + 4 * B)
+                for j in range(m):
+                    todo = (added[sl] == 0) & usable[sl, j]
+                    if not todo.any():
+                        continue
+                    idx = todo.nonzero()[:, 0]
+                    cov = grid.covered(S, R0[sl][idx, j], R1[sl][idx, j])
+                    added[sl][idx[cov]] = j + 1
+            new = added > 0
+            if not new.any():
+                fixed = True
+                break
+            steps_of[cand[new]] = added[new]
+            round_of[cand[new]] = r + 1  # one operation: a round joins whole or not at all
+            r += 1
+            per_round.append(int(new.sum()))
+            keep = ~new
+            cand, R0, R1, usable = cand[keep], R0[keep], R1[keep], usable[keep]
+            if progress:
+                tqdm.write(f"growth round {r}: {per_round[-1]} cells added")
+    except KeyboardInterrupt:
+        stop = f"interrupted after round {r}; the cells of the rounds before are kept"
     member = (round_of >= 0).nonzero()[:, 0]
     cells = Cells(system.lo.copy(), system.hi.copy(), grid.shape, member.numpy().astype(np.int64),
                   round_of[member].numpy().astype(np.int32), steps_of[member].numpy().astype(np.int16))

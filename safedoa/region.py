@@ -11,8 +11,10 @@ their own Monte Carlo checks on any certificate (`safedoa member CERT.json POINT
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,8 +64,9 @@ class Region:
 
 def load_region(cert) -> Region:
     """The region of a certificate (path or dict); the model and cells files are read from
-    beside it (hashes are `safedoa check`'s business). The network is loaded in any case (a
-    figure draws it); it bounds the region only when the certificate is verified."""
+    beside it, the cells only when their sha256 is the certificate's (re-proving them is
+    `safedoa check`'s business). The network is loaded in any case (a figure draws it); it
+    bounds the region only when the certificate is verified."""
     from .grow import Cells
     from .network import load_model
     from .systems import load_system
@@ -77,6 +80,11 @@ def load_region(cert) -> Region:
             cert = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise ValueError(f"certificate {path} is not valid JSON ({exc})") from None
+    if not isinstance(cert, dict):
+        raise ValueError(f"certificate {path} is not a JSON object: not a safedoa certificate")
+    missing = [k for k in ("system", "box", "model_file", "P", "c2_quadratic", "w2") if k not in cert]
+    if missing:
+        raise ValueError(f"certificate {path or ''} lacks {', '.join(missing)}: not a safedoa certificate")
     system = load_system(cert.get("system_spec", cert["system"]))
     system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
     mlp = load_model(cert["model_file"], system.n)
@@ -86,9 +94,17 @@ def load_region(cert) -> Region:
             raise ValueError("the certificate's grown cells are in its .leaves.npz: pass the path of the "
                              "certificate that write_certificate wrote, not the dict certify returned")
         folder = path.parent if path is not None else Path(".")
-        data = np.load(folder / cert["leaves_file"])
+        leaves = folder / cert["leaves_file"]
+        if not leaves.is_file():
+            raise FileNotFoundError(f"the certificate's cells file {leaves} does not exist")
+        if "leaves_sha256" in cert and hashlib.sha256(leaves.read_bytes()).hexdigest() != cert["leaves_sha256"]:
+            raise ValueError(f"the cells file {leaves} does not match the certificate's hash")
+        try:
+            with np.load(leaves, allow_pickle=False) as data:
+                arrays = [np.array(data[k]) for k in ("cells_index", "cells_round", "cells_steps")]
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"the cells file {leaves} could not be read ({type(exc).__name__}: {exc})") from None
         g = cert["growth"]
-        cells = Cells(system.lo.copy(), system.hi.copy(), tuple(g["shape"]), data["cells_index"],
-                      data["cells_round"], data["cells_steps"])
+        cells = Cells(system.lo.copy(), system.hi.copy(), tuple(g["shape"]), *arrays)
     return Region(system, np.array(cert["P"]), cert["c2_quadratic"], mlp,
                   cert["w2"] if cert.get("verified") else -math.inf, cells, cert)

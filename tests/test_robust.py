@@ -107,3 +107,53 @@ def test_bad_certify_options_are_refused_before_any_work(tmp_path):
     r = run("certify", "van_der_pol", "--out", tmp_path / "c.json", "--steps", "-3")
     assert r.returncode == 2 and "steps >= 1" in r.stderr
     assert not list(tmp_path.iterdir())  # nothing trained, nothing written
+
+
+def test_every_command_refuses_corrupt_files_in_one_line(vdp_certificates, vdp_model, tmp_path):
+    """A corrupt certificate, a truncated leaves file and a model of the wrong dimension:
+    each command that reads one says so in one line and exits non-zero."""
+    import shutil
+
+    _, path = vdp_certificates["shell"]
+    cert = json.loads(path.read_text())
+    _, model = vdp_model
+    good = tmp_path / "good"
+    good.mkdir()
+    for f in (path, path.with_name(cert["leaves_file"])):
+        shutil.copy(f, good / f.name)
+    corrupt = tmp_path / "corrupt.json"
+    corrupt.write_text(path.read_text()[: len(path.read_text()) // 2])
+    truncated = good / path.name
+    leaves = good / cert["leaves_file"]
+    leaves.write_bytes(leaves.read_bytes()[:1000])
+    points = tmp_path / "points.npy"
+    np.save(points, np.zeros((3, 2)))
+    wrong = tmp_path / "wrong.npz"
+    shutil.copy(model, wrong)
+    commands = {
+        "check corrupt": ("check", corrupt), "member corrupt": ("member", corrupt, points),
+        "plot corrupt": ("plot", corrupt, "--out", tmp_path / "f.png"),
+        "check truncated leaves": ("check", truncated), "member truncated leaves": ("member", truncated, points),
+        "plot truncated leaves": ("plot", truncated, "--out", tmp_path / "g.png"),
+        "certify wrong model": ("certify", "power_4d", "--model", wrong, "--out", tmp_path / "p.json"),
+        "verify wrong model": ("verify", "power_4d", "--weights", wrong, "--c2", "1", "--w2", "0.5"),
+        "evaluate wrong model": ("evaluate", "power_4d", "--model", wrong, "--grid", "3"),
+    }
+    for name, args in commands.items():
+        r = run(*args)
+        assert r.returncode != 0, name
+        if name == "check truncated leaves":  # a verdict, not an error: INVALID, and why
+            assert "INVALID" in r.stdout and "does not match the certificate's hash" in r.stdout, r.stdout
+            continue
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("safedoa") and "Traceback" not in r.stderr, (name, r.stderr)
+    assert not (tmp_path / "f.png").exists() and not (tmp_path / "p.json").exists()
+
+
+def test_a_certificate_without_its_fields_is_refused(tmp_path):
+    for text in ('{"verified": true, "growth": {}}', "[1, 2]"):
+        bad = tmp_path / "bad.json"
+        bad.write_text(text)
+        for args in (("check", bad), ("member", bad, tmp_path / "p.npy")):
+            r = run(*args)
+            assert r.returncode == 2 and r.stderr.count("\n") == 1 and "not a" in r.stderr, (args, r.stderr)
