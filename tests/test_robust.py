@@ -157,3 +157,67 @@ def test_a_certificate_without_its_fields_is_refused(tmp_path):
         for args in (("check", bad), ("member", bad, tmp_path / "p.npy")):
             r = run(*args)
             assert r.returncode == 2 and r.stderr.count("\n") == 1 and "not a" in r.stderr, (args, r.stderr)
+
+
+def started(cmd, marker: bytes):
+    """A `python -m safedoa` process, once its stderr has shown `marker` (at most 600 s)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "safedoa", *cmd], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    seen, start = b"", time.monotonic()
+    os.set_blocking(p.stderr.fileno(), False)
+    while marker not in seen and p.poll() is None and time.monotonic() - start < 600:
+        seen += p.stderr.read() or b""
+        time.sleep(0.05)
+    assert marker in seen, seen[-2000:]
+    return p
+
+
+GROWING = b"growth: cells bounded"
+
+
+def test_ctrl_c_during_the_growth_keeps_the_levels(vdp_model, tmp_path):
+    import signal
+
+    _, model = vdp_model
+    p = started(["certify", "van_der_pol", "--model", str(model), "--cells", "400000", "--max-boxes", "20000",
+                 "--threads", "1", "--out", str(tmp_path / "c.json")], GROWING)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=600)
+    last = err.decode().strip().splitlines()[-1]
+    assert p.returncode == 130 and "Traceback" not in err.decode(), err[-3000:]
+    assert last.startswith("safedoa certify: certify interrupted; kept the model") and "levels" in last, last
+    kept = json.loads((tmp_path / "c.partial.json").read_text())
+    assert kept["error"] == "interrupted" and kept["w2"] > 0 and not (tmp_path / "c.json").exists()
+
+
+def test_a_certify_killed_during_the_growth_leaves_nothing_half_written(vdp_model, tmp_path):
+    """SIGKILL while the cells are bounded: no certificate, leaves or temporary file is left;
+    the same command run again certifies exactly what an uninterrupted run certifies."""
+    import signal
+
+    _, model = vdp_model
+    args = ["certify", "van_der_pol", "--model", str(model), "--cells", "100000", "--max-boxes", "20000"]
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    p = started([*args, "--threads", "1", "--out", str(killed / "c.json")], GROWING)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert sorted(f.name for f in killed.iterdir()) == [], "a killed certify left files"
+    outs = {}
+    for name in ("again", "whole"):
+        folder = killed if name == "again" else tmp_path
+        r = run(*args, "--out", folder / "c.json", "--json")
+        assert r.returncode == 0, r.stderr
+        cert = json.loads((folder / "c.json").read_text())
+        with np.load(folder / cert["leaves_file"]) as data:
+            arrays = {k: data[k] for k in data.files}
+        outs[name] = (cert, arrays)
+    (a, la), (b, lb) = outs["again"], outs["whole"]
+    same = ("P", "c1", "c2_quadratic", "c2", "w1", "w2", "verified", "request", "areas", "leaves_sha256")
+    assert {k: a[k] for k in same} == {k: b[k] for k in same}  # the rest holds wall-clock times
+    assert a["growth"]["added_per_round"] == b["growth"]["added_per_round"] and a["growth"]["grown_cells"] > 0
+    assert la.keys() == lb.keys() and all(np.array_equal(la[k], lb[k]) for k in la)
