@@ -56,8 +56,9 @@ class Growth:
     ending exactly on a cell's face, say) still finds it inside the same cells.
     `affine`: carry the affine enclosure (`reach`) beside the box forms; `width_cap`: a cell
     stops stepping once its enclosure is wider than width_cap times the side of X along an
-    axis; `screen`: only cells whose centre reaches the core in at most `screen` simulated
-    steps, safely, are bounded (0: every cell)."""
+    axis; `screen`: only cells whose centre reaches the core in at most min(screen,
+    rounds * steps) simulated steps, safely, never more than `steps` steps in a row outside
+    X, are bounded (0: every cell; see `_screen`)."""
 
     cells: int = 400_000
     steps: int | None = None
@@ -281,24 +282,29 @@ def _functions(system: System, core: Core):
     return V, W
 
 
-def _screen(system: System, core: Core, V, W, lo, hi, steps: int) -> torch.Tensor:
+def _screen(system: System, core: Core, V, W, lo, hi, steps: int, hop: int) -> torch.Tensor:
     """Which cells' centres reach the core in plain float64 simulation within `steps` steps,
-    safe all along (g < 1 at every state before)? Only those cells can join: a cell joins
-    only if all its points, its centre among them, are in the safe DOA. A filter, not a
-    proof: a centre it misjudges only costs its cell, which then is never bounded."""
+    safe all along (g < 1 at every state before) and never more than `hop` steps in a row
+    outside X? Only those cells can join: a cell joins only if all its points, its centre
+    among them, are in the safe DOA, and a cell of round r reaches the core in r hops of at
+    most m = `hop` steps, each ending in X (in a cell of an earlier round, or in the core).
+    With steps = rounds * m the screen drops no cell that could join; it is a filter, not a
+    proof either way: a centre it misjudges only costs its cell, which then is never bounded."""
     x = (lo + hi) / 2
     idx = torch.arange(x.shape[0])
-    far = 1e3 * float(np.max(np.abs(np.concatenate([system.lo, system.hi]))))  # diverged: never arrives
+    tlo, thi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
+    out_for = torch.zeros(x.shape[0], dtype=torch.int64)  # consecutive steps outside X
     arrived = torch.zeros(x.shape[0], dtype=torch.bool)
     with torch.no_grad():
         for _ in range(steps + 1):
+            inX = ((x >= tlo) & (x <= thi)).all(1)
             there = V(x) <= core.c2
             if W is not None:
-                inX = ((x >= torch.from_numpy(system.lo)) & (x <= torch.from_numpy(system.hi))).all(1)
                 there |= inX & (W(torch.nan_to_num(x)) <= core.w2)
             arrived[idx[there]] = True
-            go = ~there & (system.g_torch(x) < 1) & (x.abs() <= far).all(1)
-            idx, x = idx[go], x[go]
+            out_for = torch.where(inX, 0, out_for + 1)
+            go = ~there & (system.g_torch(x) < 1) & (out_for <= hop) & torch.isfinite(x).all(1)
+            idx, x, out_for = idx[go], x[go], out_for[go]
             if not idx.numel():
                 break
             x = system.f_torch(x)
@@ -327,7 +333,8 @@ def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, 
         inner.append(flat[inside])
         keep = ~inside
         if settings.screen:
-            keep[keep.clone()] = _screen(system, core, V, W, lo[keep], hi[keep], settings.screen)
+            keep[keep.clone()] = _screen(system, core, V, W, lo[keep], hi[keep],
+                                         min(settings.screen, settings.rounds * m), m)
             screened += int((~inside).sum() - keep.sum())
         flat, lo, hi = flat[keep], lo[keep], hi[keep]
         best = torch.zeros(flat.shape[0], dtype=torch.int16)
