@@ -100,10 +100,18 @@ def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
     steps. Measured on the quick networks: tests/user_systems.py:slow (dt = 0.02, 400000
     cells) m = 8, 24, 40, 48, 60 certify 88.0%, 95.9%, 97.0%, 97.3%, 97.6% of its safe DOA
     (60 in fewer rounds than 40, and less time); Van der Pol and two-machine (200000 cells)
-    m = 8: 93.6% and 96.5%, m = 12: 95.1% and 97.6%, in 1.5 and 1.2 times the time."""
-    if not system.dt:
-        return least
-    return max(least, math.ceil(time / system.dt - 1e-9))
+    m = 8: 93.6% and 96.5%, m = 12: 95.1% and 97.6%, in 1.5 and 1.2 times the time.
+
+    In 3 dimensions and more, cells are coarse beside the core, and a cell must travel until
+    the dynamics have shrunk it, so m is at least 2 tau, tau = 1 / (1 - rho(A)) the time
+    constant of the linearisation in steps (power_4d: rho(A) = 0.9912, m = 229; cells stop
+    earlier when they land, leave S or their enclosure grows past the cap). In 2-D longer
+    horizons add little (Van der Pol, 200000 cells: m = 22 adds 1.4% of cells to m = 12 in
+    1.5 times the time), and the rounds carry the cells there."""
+    m = least if not system.dt else max(least, math.ceil(time / system.dt - 1e-9))
+    if system.n >= 3:
+        m = max(m, math.ceil(2 / (1 - system.spectral_radius)))
+    return m
 
 
 @dataclass

@@ -201,7 +201,7 @@ def test_the_default_steps_cover_the_same_time_whatever_the_time_step():
     users = Path(__file__).parent / "user_systems.py"
     slow, fast = load_system(f"{users}:slow"), load_system(f"{users}:fast")
     assert [default_steps(s) for s in (VDP, load_system("two_machine"), load_system("power_4d"), slow, fast)] \
-        == [12, 12, 24, 60, 8]  # dt 0.1, 0.1, 0.05, 0.02, none
+        == [12, 12, 229, 60, 8]  # dt 0.1, 0.1, 0.05 (4-D: 2 / (1 - rho(A))), 0.02, none
     assert Growth(cells=100).resolved(slow).steps == 60 and Growth(cells=100, steps=3).resolved(slow).steps == 3
     with pytest.raises(ValueError, match="steps"):
         Growth(steps=0)
