@@ -117,12 +117,15 @@ def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
 @dataclass
 class Core:
     """The certified safe ROA the cells grow from: {V_P <= c2} ∪ {x in X : W_N <= w2}
-    (no network, or w2 = -inf: the quadratic ROA alone)."""
+    ∪ {x in X : L(x) <= level} (no network, or w2 = -inf; no Lyapunov candidate L, or
+    level = -inf: the quadratic ROA alone)."""
 
     P: np.ndarray
     c2: float
     mlp: object = None
     w2: float = -math.inf
+    lyapunov: object = None  # a sympy expression L, certified at `level` (`safedoa.lyapunov`)
+    level: float = -math.inf
 
 
 def grid_edges(lo: float, hi: float, k: int) -> np.ndarray:
@@ -264,14 +267,13 @@ class _Grid:
         return total == (i1 - i0 + 1).prod(1)
 
 
-def _in_core(core: Core, V, W, L, U) -> torch.Tensor:
-    """Does each box [L, U] lie in {V_P <= c2} (or, when it lies in X, in {W_N <= w2})?
-    Only boxes whose centre lies in the set are bounded (the others cannot lie in it)."""
+def _in_core(sets, L, U) -> torch.Tensor:
+    """Does each box [L, U] lie in one of the core's sets {fn <= level} (`_functions`; the
+    caller makes sure that the box lies in X)? Only boxes whose centre lies in a set are
+    bounded for it (the others cannot lie in it)."""
     ok = torch.zeros(L.shape[0], dtype=torch.bool)
     c = (L + U) / 2
-    for fn, level in ((V, core.c2), (W, core.w2)):
-        if fn is None:
-            continue
+    for fn, level in sets:
         with torch.no_grad():
             try_ = (~ok & (fn(torch.nan_to_num(c)) <= level) & torch.isfinite(c).all(1)).nonzero()[:, 0]
         if try_.numel():
@@ -279,18 +281,21 @@ def _in_core(core: Core, V, W, L, U) -> torch.Tensor:
     return ok
 
 
-def _functions(system: System, core: Core):
+def _functions(system: System, core: Core) -> list:
+    """The core's sets as (bounded function, level): V_P first (a set of R^n), then W_N and
+    L where certified (sets of X)."""
     from .netbounds import NetworkFunction
     from .quadratic import quadratic_form
 
-    V = SymbolicFunction(quadratic_form(np.asarray(core.P), system.states), system.states, "V_P")
-    W = None
+    sets = [(SymbolicFunction(quadratic_form(np.asarray(core.P), system.states), system.states, "V_P"), core.c2)]
     if core.mlp is not None and math.isfinite(core.w2):
-        W = NetworkFunction(core.mlp, "W", system.states, crown=False, name="W_N(x)")
-    return V, W
+        sets.append((NetworkFunction(core.mlp, "W", system.states, crown=False, name="W_N(x)"), core.w2))
+    if core.lyapunov is not None and math.isfinite(core.level):
+        sets.append((SymbolicFunction(core.lyapunov, system.states, "L"), core.level))
+    return sets
 
 
-def _screen(system: System, core: Core, V, W, lo, hi, steps: int, hop: int) -> torch.Tensor:
+def _screen(system: System, sets, lo, hi, steps: int, hop: int) -> torch.Tensor:
     """Which cells' centres reach the core in plain float64 simulation within `steps` steps,
     safe all along (g < 1 at every state before) and never more than `hop` steps in a row
     outside X? Only those cells can join: a cell joins only if all its points, its centre
@@ -306,9 +311,10 @@ def _screen(system: System, core: Core, V, W, lo, hi, steps: int, hop: int) -> t
     with torch.no_grad():
         for _ in range(steps + 1):
             inX = ((x >= tlo) & (x <= thi)).all(1)
-            there = V(x) <= core.c2
-            if W is not None:
-                there |= inX & (W(torch.nan_to_num(x)) <= core.w2)
+            (V, c2), *rest = sets
+            there = V(x) <= c2
+            for fn, level in rest:
+                there |= inX & (fn(torch.nan_to_num(x)) <= level)
             arrived[idx[there]] = True
             out_for = torch.where(inX, 0, out_for + 1)
             go = ~there & (system.g_torch(x) < 1) & (out_for <= hop) & torch.isfinite(x).all(1)
@@ -327,7 +333,7 @@ def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, 
     once it leaves S, or once its enclosure is wider than `width_cap` times the side of X;
     with `screen`, only the cells whose centre `_screen` admits are stepped at all."""
     grid, reach = _Grid(system, settings.grid(system)), Reach(system, affine=settings.affine)
-    V, W = _functions(system, core)
+    sets = _functions(system, core)
     P = torch.as_tensor(np.asarray(core.P, dtype=np.float64))
     m, B = settings.steps, settings.batch
     side = torch.from_numpy(system.hi - system.lo)
@@ -337,11 +343,11 @@ def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, 
     for s in range(start, stop, B):
         flat = torch.arange(s, min(s + B, stop))
         lo, hi = grid.boxes(flat)
-        inside = _in_core(core, V, W, lo, hi)
+        inside = _in_core(sets, lo, hi)
         inner.append(flat[inside])
         keep = ~inside
         if settings.screen:
-            keep[keep.clone()] = _screen(system, core, V, W, lo[keep], hi[keep],
+            keep[keep.clone()] = _screen(system, sets, lo[keep], hi[keep],
                                          min(settings.screen, settings.rounds * m), m)
             screened += int((~inside).sum() - keep.sum())
         flat, lo, hi = flat[keep], lo[keep], hi[keep]
@@ -354,7 +360,7 @@ def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, 
             L, U = L - pad, U + pad
             i0, i1, inX = grid.ranges(L, U)
             good = safe & inX
-            direct = good & _in_core(core, V, W, L, U)
+            direct = good & _in_core(sets, L, U)
             if aff is not None:  # the affine form itself inside {V_P <= c2}: tighter than its hull
                 direct |= good & (aff.quadratic_max(P) <= core.c2 * (1 - V_MARGIN))
             best[idx[direct]] = j

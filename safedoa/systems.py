@@ -41,6 +41,8 @@ class System:
         g: sympy expressions g_j; S = {x : max_j g_j(x) < 1}. Empty: S = R^n.
         dt: the discretisation step, used as the default scale of alpha(x) = dt |x|^2.
         description: one line for listings.
+        lyapunov: optionally, a sympy expression L in `states`, a Lyapunov candidate whose
+            certified sublevel set serves as a core of the growth (`safedoa.lyapunov`).
     """
 
     name: str
@@ -50,6 +52,7 @@ class System:
     g: Sequence[sp.Expr] = ()
     dt: float | None = None
     description: str = ""
+    lyapunov: sp.Expr | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "states", tuple(self.states))
@@ -73,6 +76,11 @@ class System:
             if dt <= 0:
                 self._fail(f"dt must be positive, got {dt}")
             object.__setattr__(self, "dt", dt)
+        if self.lyapunov is not None:
+            try:
+                object.__setattr__(self, "lyapunov", sp.sympify(self.lyapunov))
+            except (TypeError, ValueError, sp.SympifyError) as exc:
+                self._fail(f"lyapunov must be a sympy expression ({exc})")
         object.__setattr__(self, "name", str(self.name))
         object.__setattr__(self, "description", str(self.description))
         self._validate()
@@ -105,7 +113,7 @@ class System:
         if len(self.domain) != n:
             self._fail(f"domain must be {n} pairs (lo, hi), one per state, got {len(self.domain)}")
         known = set(self.states)
-        for label, exprs in (("f", self.f), ("g", self.g)):
+        for label, exprs in (("f", self.f), ("g", self.g), ("lyapunov", () if self.lyapunov is None else (self.lyapunov,))):
             for j, e in enumerate(exprs):
                 extra = e.free_symbols - known
                 if extra:
@@ -314,6 +322,9 @@ def power_4d(dt: float = 0.05) -> System:
     dt_ = sp.Float(dt)
     R2 = -a1 * sp.sin(x1) - b1 * sp.sin(x1 - x3) - d1 * x2
     R4 = -a2 * sp.sin(x3) - b2 * sp.sin(x3 - x1) - d2 * x4
+    # the swing equations' energy (Chiang, Chapter 5), plus a small damping cross term
+    energy = (x2**2 + x4**2) / 2 + a1 * (1 - sp.cos(x1)) + a2 * (1 - sp.cos(x3)) + b1 * (1 - sp.cos(x1 - x3))
+    L = energy + sp.Rational(1, 10) * (x1 * x2 + x3 * x4) + sp.Rational(1, 20) * (d1 * x1**2 + d2 * x3**2)
     return System(
         name="power_4d",
         states=[x1, x2, x3, x4],
@@ -321,6 +332,7 @@ def power_4d(dt: float = 0.05) -> System:
         domain=[(-3.5, 3.5)] * 4,
         dt=dt,
         description="4-D two-generator bus power system (Section X-C), no obstacle",
+        lyapunov=L,
     )
 
 
