@@ -284,7 +284,7 @@ FORMS = {
 # ---- the whole pipeline ----------------------------------------------------------------
 
 def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, grid: int, doa=None,
-              cells=None) -> dict:
+              cells=None, lyapunov=(None, -np.inf)) -> dict:
     """Areas (volumes) on a grid over X of the neural ROA {W_N <= w2}, the quadratic ROA
     {V_P <= c2}, their union (a certified safe ROA in both forms), the union with the grown
     cells (`cells`, a `grow.Cells`, when given) and the true safe DOA, and the share of the
@@ -304,11 +304,18 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
     cell = doa.cell_volume
     neural, quad = W <= w2, V <= c2
     union = neural | quad
+    L, level = lyapunov
+    if L is not None and np.isfinite(level):
+        with torch.no_grad():
+            energy = SymbolicFunction(L, system.states)(torch.from_numpy(x)).numpy() <= level
+        union = union | energy
     area = lambda m: float(m.sum()) * cell  # noqa: E731
     out = {"grid": grid, "true_doa": doa.area, "neural_roa": area(neural), "quadratic_roa": area(quad),
             "union_roa": area(union), "neural_coverage": area(neural & inside) / doa.area,
             "quadratic_coverage": area(quad & inside) / doa.area, "union_coverage": area(union & inside) / doa.area,
             "neural_outside_doa": int((neural & ~inside).sum()), "quadratic_outside_doa": int((quad & ~inside).sum())}
+    if L is not None and np.isfinite(level):
+        out |= {"lyapunov_roa": area(energy), "lyapunov_coverage": area(energy & inside) / doa.area}
     out["certified_roa"], out["certified_coverage"] = out["union_roa"], out["union_coverage"]
     if cells is not None:
         grown = union | cells.contains(x)
@@ -358,7 +365,8 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
             quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
             tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
             levels_s: float | None = None, form: str = "shell", grow=None,
-            quadratic=None, doa=None, record: dict | None = None) -> tuple[dict, dict]:
+            quadratic=None, doa=None, record: dict | None = None,
+            lyapunov: bool = True) -> tuple[dict, dict]:
     """Quadratic certificate, neural levels of `form` ("shell": (s), ours, the default, whose
     region contains the paper form's; "paper": (a), (b), (c) of the Proposition), their
     verification at the levels found, whose leaf boxes are returned for `check` (the shell
@@ -373,6 +381,9 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     already computed for `system` (`quadratic.quadratic_certificate`), to certify several
     forms of one network without repeating it. `doa`: the true safe DOA on `grid`
     (`values.GridDOA`, e.g. `values.cached_safe_doa`), where it is simulated already.
+
+    `lyapunov`: where the system has a Lyapunov candidate (`System.lyapunov`), certify its
+    largest level in condition (L) (`safedoa.lyapunov`) and grow from that core too.
 
     The request (what the certificate records of these options) is built and validated
     before any work starts. `record`, a dict, receives what each stage has certified as it
@@ -420,24 +431,40 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
         cert["reason"] = _why_not(lv)
     t_v = time.perf_counter()
     w2 = lv.w2 if cert["verified"] else -np.inf
+    L, level = system.lyapunov if lyapunov else None, -np.inf
+    if L is not None:  # the user's Lyapunov candidate, its certified level a core too
+        from .lyapunov import find_lyapunov_level
+
+        top = float(SymbolicFunction(L, system.states).bounds(*(torch.from_numpy(b)[None] for b in (system.lo, system.hi)))[1])
+        import dataclasses
+
+        found = find_lyapunov_level(system, L, q.P, q.c2, top, eps=eps, progress=progress,
+                                    budget=dataclasses.replace(budget, boxes=max(budget.boxes, LYAPUNOV_BOXES)))
+        level = found.level
+        cert["lyapunov"] = found.summary() | {"eps": eps}
+        if found.result is not None and np.isfinite(level):
+            leaves["L"] = found.result.leaf_boxes
+        record |= {"lyapunov": cert["lyapunov"]}
+    t_L = time.perf_counter()
     cells = None
     if grow is not None:
         from .grow import Core, grow_region
 
-        core = Core(q.P, q.c2, mlp if cert["verified"] else None, w2)
+        core = Core(q.P, q.c2, mlp if cert["verified"] else None, w2, L, level)
         region = grow_region(system, core, grow, progress=progress, cluster=budget.cluster)
         cert["growth"] = region.summary()
         cells = region.cells
         leaves["cells"] = region.arrays()
     t_g = time.perf_counter()
     cert["request"] = request
-    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, doa=doa, cells=cells)
+    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, doa=doa, cells=cells, lyapunov=(L, level))
     cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
-                     "growth_s": t_g - t_v, "areas_s": time.perf_counter() - t_g,
+                     "lyapunov_s": t_L - t_v, "growth_s": t_g - t_L, "areas_s": time.perf_counter() - t_g,
                      "total_s": time.perf_counter() - t0}
     return cert, leaves
 
 
+LYAPUNOV_BOXES = 1_000_000  # at least this many boxes per fixed-level proof of (L): a count, never a clock
 FORMAT = "safedoa-certificate/1"  # what a certificate file's "format" says
 
 _CERTIFY_DEFAULTS = {k: p.default for k, p in inspect.signature(certify).parameters.items()
@@ -465,6 +492,7 @@ def _request(system: System, **options) -> dict:
                "quadratic": ({"eps": o["quad_eps"], "budget": budget(o["quad_budget"] or o["budget"])} if q is None
                              else {"given": {"c1": q.c1, "c2": q.c2, "P": np.asarray(q.P).tolist()}}),
                "grow": None if grow is None else dataclasses.asdict(grow) | {"shape": grow.shape and list(grow.shape)},
+               "lyapunov": str(system.lyapunov) if o["lyapunov"] and system.lyapunov is not None else None,
                "code": code_version()}
     return json.loads(json.dumps(request))
 

@@ -200,13 +200,28 @@ def net_bounds(weights, biases, x: I):
 class Checker:
     """The scalar functions of the conditions, with natural + mean-value interval bounds."""
 
-    def __init__(self, states, f, g, P, weights, biases):
+    def __init__(self, states, f, g, P, weights, biases, lyapunov=None, h=None):
         self.states, self.f, self.g = states, list(f), list(g)
         self.W, self.b = weights, biases
         V = sp.expand((sp.Matrix(states).T * sp.Matrix(P.tolist()) * sp.Matrix(states))[0])
         self.sym = {"V": V, **{f"g{j}": gj for j, gj in enumerate(g)}, **{f"f{i}": fi for i, fi in enumerate(f)}}
+        if lyapunov is not None:
+            self.sym["L"] = lyapunov
+            self._step_difference(lyapunov, h)
         self.grad = {k: [sp.diff(e, s) for s in states] for k, e in self.sym.items()}
         self.Df = [[sp.diff(fi, s) for s in states] for fi in f]
+
+    def _step_difference(self, L, h):
+        """L(f(x)) - L(x) = h G(x) + h^2 int_0^1 (1 - t) F^T D^2 L(x + t h F) F dt with
+        F = (f(x) - x) / h and G = grad L . F, in exact rationals (own derivation)."""
+        st = self.states
+        rational = lambda e: e.replace(lambda a: a.is_Float, lambda a: sp.Rational(a))  # noqa: E731
+        h = sp.Rational(h) if h else sp.Integer(1)
+        F = [sp.expand((rational(fi) - x) / h) for fi, x in zip(self.f, st)]
+        self.sym["G"] = sp.expand(sum(sp.diff(L, x) * Fi for x, Fi in zip(st, F)))
+        self.sym["Ldiff"] = L.subs(dict(zip(st, self.f)), simultaneous=True) - L
+        self.step = {"h": float(h), "F": F, "H": [(k, l, sp.diff(L, st[k], st[l])) for k in range(len(st))
+                                                  for l in range(k, len(st)) if sp.diff(L, st[k], st[l]) != 0]}
 
     def _env(self, lo, hi):
         return {s: I(lo[:, i], hi[:, i]) for i, s in enumerate(self.states)}
@@ -223,6 +238,21 @@ class Checker:
         shape = (lo.shape[0],)
         c = (lo + hi) / 2
         env, cenv = self._env(lo, hi), self._env(c, c)
+        if name == "dL":
+            h = I(np.full(shape, _dn(self.step["h"])), np.full(shape, _up(self.step["h"])))
+            out = h * self.bounds("G", lo, hi)
+            if self.step["H"]:
+                fx = [_eval(fi, env, shape) for fi in self.f]
+                ylo = np.minimum(lo, np.stack([v.lo for v in fx], 1))
+                yhi = np.maximum(hi, np.stack([v.hi for v in fx], 1))
+                Fv = [_eval(e, env, shape) for e in self.step["F"]]
+                yenv = self._env(ylo, yhi)
+                q = I(np.zeros(shape), np.zeros(shape))
+                for k, l, e in self.step["H"]:
+                    t = _eval(e, yenv, shape) * (Fv[k].power(2) if k == l else Fv[k] * Fv[l])
+                    q = q + (I(t.lo / 2, t.hi / 2) if k == l else t)
+                out = out + h * h * q
+            return _meet(out, _eval(self.sym["Ldiff"], env, shape))
         if name in self.sym:
             nat = _eval(self.sym[name], env, shape)
             grad = [_eval(d, env, shape) for d in self.grad[name]]
@@ -252,11 +282,18 @@ def conditions(cert: dict, n_g: int, n: int) -> dict:
     box = cert["box"]
     c = [("dW", -_INF, -eps, eps == 0)] + [(f"g{j}", -_INF, 1.0, True) for j in range(n_g)] \
         + [(f"f{i}", box[i][0], box[i][1], False) for i in range(n)]
+    out = {}
+    ly = cert.get("lyapunov")
+    if ly and math.isfinite(ly["level"]):  # (L): a Lyapunov candidate's level, ours
+        cL = [("dL", -_INF, -ly["eps"], ly["eps"] == 0)] + c[1:]
+        out["L"] = ([("V", cert["c2_quadratic"], _INF, False), ("L", -_INF, ly["level"], False)], cL)
+    if not cert.get("verified"):
+        return out
     if cert.get("form", "paper") == "shell":  # (s): the shell form, ours
-        return {"s": ([("V", c2, _INF, False), ("W", -_INF, w2, False)], c)}
-    return {"a": ([("W", -_INF, w1, False)], [("V", -_INF, c2, False)]),
-            "b": ([("V", -_INF, c2, False)], [("W", -_INF, w2, False)]),
-            "c": ([("W", w1, w2, False)], c)}
+        return out | {"s": ([("V", c2, _INF, False), ("W", -_INF, w2, False)], c)}
+    return out | {"a": ([("W", -_INF, w1, False)], [("V", -_INF, c2, False)]),
+                  "b": ([("V", -_INF, c2, False)], [("W", -_INF, w2, False)]),
+                  "c": ([("W", w1, w2, False)], c)}
 
 
 def _holds(iv, lo, hi, strict):
@@ -627,11 +664,12 @@ def _reaches(reach: Reach, steps, S, edges, lo_X, hi_X, core, P, c2):
 
 
 def check_cells(checker: Checker, cert: dict, index, rounds, steps, has_W: bool, depth: int = 16,
-                budget: int = 2048) -> dict:
+                budget: int = 2048, level: float | None = None) -> dict:
     """Re-validate the grown cells in the order of their rounds: a round-0 cell lies in the
     core {V_P <= c2} ∪ {x in X : W_N <= w2}; a cell of round r >= 1 with steps j lies in S,
     so do its enclosures [f^i] for i < j, and [f^j] lies in X and in the core or in cells of
-    rounds < r. Returns {"ok": bool, "cells": count, "reason": ...}."""
+    rounds < r (the core also {x in X : L(x) <= level} with a certified Lyapunov level).
+    Returns {"ok": bool, "cells": count, "reason": ...}."""
     g = cert["growth"]
     shape, box = tuple(g["shape"]), np.array(cert["box"], float)
     lo_X, hi_X = box[:, 0], box[:, 1]
@@ -650,11 +688,12 @@ def check_cells(checker: Checker, cert: dict, index, rounds, steps, has_W: bool,
     chi = np.stack([edges[d][sub[d] + 1] for d in range(len(shape))], 1)
     c2, w2 = cert["c2_quadratic"], cert["w2"]  # the core: {V_P <= c2_quadratic} ∪ {x in X : W_N <= w2}
 
-    def core(L, U):
+    def core(L, U):  # the boxes lie in X (the callers make sure of it)
         ok = checker.bounds("V", L, U).hi <= c2
-        if has_W and not ok.all():
-            rest = ~ok
-            ok[rest] = checker.bounds("W", L[rest], U[rest]).hi <= w2
+        for name, top in (("W", w2 if has_W else None), ("L", level)):
+            if top is not None and not ok.all():
+                rest = ~ok
+                ok[rest] = checker.bounds(name, L[rest], U[rest]).hi <= top
         return ok
 
     reach = Reach(checker, affine=g.get("affine", False))
@@ -722,7 +761,8 @@ def _check(cert_path: Path, cert: dict, depth: int, budget: int) -> dict:
 
     out = {"certificate": str(cert_path), "conditions": {}, "valid": False}
     verified, growth = bool(cert.get("verified")), "growth" in cert
-    if not (verified or growth):
+    ly = cert.get("lyapunov") if cert.get("lyapunov") and math.isfinite(cert["lyapunov"]["level"]) else None
+    if not (verified or growth or ly):
         out["reason"] = "the certificate does not claim verified levels"
         return out
     model = Path(cert["model_file"])
@@ -742,11 +782,15 @@ def _check(cert_path: Path, cert: dict, depth: int, budget: int) -> dict:
     if verified and cert.get("form", "paper") == "paper" and not cert["w1"] < cert["w2"]:
         out["reason"] = "levels do not satisfy w1 < w2"
         return out
-    checker = Checker(system.states, system.f, system.g, np.array(cert["P"]), mlp.weights, mlp.biases)
+    if ly and (system.lyapunov is None or str(system.lyapunov) != ly["expr"]):
+        out["reason"] = "the system's Lyapunov candidate is not the certificate's"
+        return out
+    checker = Checker(system.states, system.f, system.g, np.array(cert["P"]), mlp.weights, mlp.biases,
+                      lyapunov=system.lyapunov if ly else None, h=system.dt)
     root_lo, root_hi = system.lo, system.hi
     data = np.load(leaves_file)
     valid = True
-    for k, (premise, conclusion) in (conditions(cert, len(system.g), system.n).items() if verified else ()):
+    for k, (premise, conclusion) in conditions(cert, len(system.g), system.n).items():
         lo, hi = data[f"{k}_lo"], data[f"{k}_hi"]
         err = partition_error(lo, hi, root_lo, root_hi)
         bad = None if err else check_condition(checker, premise, conclusion, lo, hi, depth, budget)
@@ -759,7 +803,7 @@ def _check(cert_path: Path, cert: dict, depth: int, budget: int) -> dict:
         valid &= ok
     if growth:
         out["cells"] = check_cells(checker, cert, data["cells_index"], data["cells_round"], data["cells_steps"],
-                                   has_W=verified, depth=depth, budget=budget)
+                                   has_W=verified, depth=depth, budget=budget, level=ly["level"] if ly else None)
         valid &= out["cells"]["ok"]
     out["valid"] = bool(valid)
     return out

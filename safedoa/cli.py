@@ -292,6 +292,11 @@ def _cmd_certify(args) -> int:
         w1 = "" if cert["w1"] is None else f", w1 = {cert['w1']:.6g}"
         print(f"{system.name}: {cert['form']} form {'VERIFIED' if cert['verified'] else 'not verified'}; "
               f"c1 = {cert['c1']:.4g}, c2 = {cert['c2']:.6g}{w1}, w2 = {cert['w2']:.6g}")
+        if "lyapunov" in cert:
+            ly = cert["lyapunov"]
+            print(f"  Lyapunov core {{L <= {ly['level']:.6g}}} ({ly['verifications']} proofs, {ly['boxes']} boxes)"
+                  + (f": {100 * a['lyapunov_coverage']:.1f}% of the safe DOA" if "lyapunov_coverage" in a else
+                     ": no level certified"))
         print(f"  neural ROA {a['neural_roa']:.4g} ({100 * a['neural_coverage']:.1f}% of the safe DOA {a['true_doa']:.4g}), "
               f"quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}%), "
               f"certified region {a['certified_roa']:.4g} ({100 * a['certified_coverage']:.1f}%"
