@@ -93,12 +93,13 @@ def slice_doa(system: System, dims=(0, 1), res: int = 201, folder=None):
 
 
 def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int = 201, doa=None, cells=None,
-                     folder=None):
+                     folder=None, lyapunov=(None, -np.inf)):
     """Phase-plane panel of a certificate: obstacles, true safe DOA (black), quadratic ROA
     {V_P <= c2} (dashed red), neural ROA {W_N <= w2} (blue), {W_N <= w1} (thin blue, paper
     form only: w1 None skips it) and the certified region with its grown cells (`cells`, a
-    `grow.Cells`; green). `doa`: the true safe DOA on the panel, (axes, mask), where it is
-    simulated already; otherwise `slice_doa(..., folder=folder)`."""
+    `grow.Cells`; green), and a certified Lyapunov core {L <= level} (`lyapunov`: (L, level);
+    purple). `doa`: the true safe DOA on the panel, (axes, mask), where it is simulated
+    already; otherwise `slice_doa(..., folder=folder)`."""
     A, B, pts = _mesh(system, dims, res)
     axes = [A[:, 0], B[0]]
     with torch.no_grad():
@@ -108,11 +109,20 @@ def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int
     axes_doa, inside = doa if doa is not None else slice_doa(system, dims, res, folder)
     draw_region(ax, axes_doa, inside, label="true safe DOA", fill="0.85", **TRUE_DOA)
     neural = Wv <= w2 if w2 is not None and np.isfinite(w2) else np.zeros(A.shape, bool)
+    L, level = lyapunov
+    core_L = np.zeros(A.shape, bool)
+    if L is not None and np.isfinite(level):
+        from .bounds import SymbolicFunction
+
+        with torch.no_grad():
+            core_L = (SymbolicFunction(L, system.states)(torch.from_numpy(pts)) <= level).numpy().reshape(A.shape)
     if cells is not None:
-        grown = cells.contains(pts).reshape(A.shape) | neural | (V <= c2)
+        grown = cells.contains(pts).reshape(A.shape) | neural | (V <= c2) | core_L
         draw_region(ax, axes, grown, label="grown region (verified reachability)", fill="#b7e4b0",
                     colors="g", linewidths=1.2)
     draw_region(ax, axes, V <= c2, label=f"quadratic ROA ($V_P \\leq {c2:.4g}$)", colors="r", linestyles="--")
+    if core_L.any():
+        draw_region(ax, axes, core_L, label=f"Lyapunov core ($L \\leq {level:.4g}$)", colors="purple", linewidths=1.4)
     if neural.any():
         draw_region(ax, axes, neural, label=f"neural ROA ($W_N \\leq {w2:.4g}$)", colors="b", linewidths=1.8)
         if w1 is not None:
@@ -158,6 +168,6 @@ def certificate_figure(cert, grid: int = 201, doa=None, folder=None):
     for i, dims in enumerate(planes):
         draw_certificate(fig.add_subplot(1, len(planes) + 1, i + 2), system, mlp, P, cert["c2"], cert["w1"], w2, dims,
                          grid, doa=None if doa is None or system.n != 2 else (doa.axes, doa.inside), cells=region.cells,
-                         folder=folder)
+                         folder=folder, lyapunov=(region.lyapunov, region.level))
     fig.tight_layout()
     return fig

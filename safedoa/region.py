@@ -3,6 +3,7 @@
 A certificate (CERT.json) certifies the union of
 - the quadratic ROA {V_P(x) <= c2_quadratic} (Section IX-A);
 - the neural ROA {x in X : W_N(x) <= w2}, when its conditions are verified (shell or paper form);
+- the Lyapunov core {x in X : L(x) <= level}, when it has one (`safedoa.lyapunov`);
 - the grown cells, when it has them (`safedoa.grow`).
 
 `Region.contains` evaluates V_P and W_N in plain float64 at the points, so that scripts can run
@@ -21,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-PARTS = ("quadratic", "neural", "grown cell")
+PARTS = ("quadratic", "neural", "Lyapunov", "grown cell")
 
 
 @dataclass
@@ -33,6 +34,8 @@ class Region:
     w2: float = -math.inf
     cells: object = None  # grow.Cells
     cert: dict | None = None  # the certificate it was loaded from
+    lyapunov: object = None  # the sympy expression L of a certified core {x in X : L <= level}
+    level: float = -math.inf
 
     def parts(self, x) -> dict:
         """Per part, a mask of the points x (k, n) it contains."""
@@ -46,6 +49,12 @@ class Region:
         if self.mlp is not None and math.isfinite(self.w2):
             with torch.no_grad():
                 out["neural"] = inX & (self.mlp(torch.from_numpy(x)).numpy() <= self.w2)
+        if self.lyapunov is not None and math.isfinite(self.level):
+            from .bounds import SymbolicFunction
+
+            L = SymbolicFunction(self.lyapunov, self.system.states)
+            with torch.no_grad():
+                out["Lyapunov"] = inX & (L(torch.from_numpy(x)).numpy() <= self.level)
         if self.cells is not None:
             out["grown cell"] = self.cells.contains(x)
         return out
@@ -106,5 +115,9 @@ def load_region(cert) -> Region:
             raise ValueError(f"the cells file {leaves} could not be read ({type(exc).__name__}: {exc})") from None
         g = cert["growth"]
         cells = Cells(system.lo.copy(), system.hi.copy(), tuple(g["shape"]), *arrays)
+    ly = cert.get("lyapunov")
+    if ly and (system.lyapunov is None or str(system.lyapunov) != ly["expr"]):
+        raise ValueError("the system's Lyapunov candidate is not the certificate's")
     return Region(system, np.array(cert["P"]), cert["c2_quadratic"], mlp,
-                  cert["w2"] if cert.get("verified") else -math.inf, cells, cert)
+                  cert["w2"] if cert.get("verified") else -math.inf, cells, cert,
+                  system.lyapunov if ly else None, ly["level"] if ly else -math.inf)

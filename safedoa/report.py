@@ -43,6 +43,8 @@ def results(certs: dict, published: dict | None = None) -> pd.DataFrame:
             "true safe DOA [area]": _r(a["true_doa"]),
             "quadratic ROA [% of safe DOA]": _pct(a["quadratic_coverage"]),
             "neural ROA [% of safe DOA]": _pct(a["neural_coverage"]) if ok else None,
+            "Lyapunov level l": _r(c["lyapunov"]["level"]) if c.get("lyapunov") else None,
+            "{L <= l} [% of safe DOA]": _pct(a["lyapunov_coverage"]) if "lyapunov_coverage" in a else None,
             "certified region [% of safe DOA]": _pct(a["certified_coverage"]),
             "grown cells": c["growth"]["grown_cells"] if "growth" in c else None,
         }
