@@ -34,7 +34,7 @@ from safedoa.train import settings_for, train
 from safedoa.verify import Budget
 
 SYSTEMS = ["van_der_pol", "two_machine", "benchmarks/user_systems.py:mine", "power_4d"]
-CELLS = {"quick": {2: 400_000, 3: 100_000, 4: 100_000}, "paper": {2: 1_000_000, 3: 400_000, 4: 400_000}}
+CELLS = {"quick": {2: 400_000, 3: 100_000, 4: 160_000}, "paper": {2: 1_000_000, 3: 400_000, 4: 810_000}}
 
 
 def main(argv=None):
@@ -43,7 +43,7 @@ def main(argv=None):
     ap.add_argument("--systems", nargs="*", default=SYSTEMS)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cells", type=int, help="grid cells of the growth (default: by profile and dimension)")
-    ap.add_argument("--steps", type=int, default=8, help="most steps of a grown cell (default 8)")
+    ap.add_argument("--steps", type=int, default=None, help="most steps of a grown cell (default: grow.default_steps)")
     ap.add_argument("--boxes", type=int, default=50_000_000, help="boxes per neural level search")
     ap.add_argument("--search-s", type=float, default=600.0, help="seconds per neural level search (a safety net)")
     ap.add_argument("--grid", type=int, default=401, help="points per axis for the 2-D coverage (default 401)")
@@ -81,6 +81,8 @@ def main(argv=None):
                "shell_best_counterexample_W": s["upper"],
                "quadratic_coverage": sa["quadratic_coverage"],
                "paper_coverage": pa["neural_coverage"] if paper["verified"] else 0.0,
+               "lyapunov_level": shell.get("lyapunov", {}).get("level"),
+               "lyapunov_coverage": sa.get("lyapunov_coverage", 0.0),
                "shell_coverage": sa["union_coverage"], "grown_coverage": sa["grown_coverage"],
                "grown_outside_doa": sa["grown_outside_doa"], "cells": shell["growth"]["shape"],
                "grown_cells": shell["growth"]["grown_cells"], "rounds": shell["growth"]["rounds"],
@@ -90,7 +92,7 @@ def main(argv=None):
                "check_valid": checked["valid"], "check_s": check_s}
         rows.append(row)
         print(json.dumps(row), flush=True)
-    keys = ["quadratic_coverage", "paper_coverage", "shell_coverage", "grown_coverage", "quadratic_s",
+    keys = ["quadratic_coverage", "paper_coverage", "lyapunov_coverage", "shell_coverage", "grown_coverage", "quadratic_s",
             "paper_levels_s", "shell_levels_s", "growth_s", "certify_s", "check_s"]
     print(f"{'system':13s}" + "".join(f"{k:>20s}" for k in keys))
     for r in rows:
