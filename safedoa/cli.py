@@ -282,8 +282,9 @@ def _cmd_certify(args) -> int:
                                                                       if done else f"; notes in {partial}"),
                       130 if isinstance(exc, KeyboardInterrupt) else 2) from None
     stop = cert.get("growth", {}).get("stop", "")
-    if stop.startswith("interrupted"):
-        raise Stopped(f"certify {stop}; wrote {out} with them (a certified region, smaller than a full run's)", 130)
+    if stop.startswith(("interrupted", "failed")):
+        raise Stopped(f"certify: the growth {stop}; wrote {out} with them (a certified region, smaller than a "
+                      "full run's)", 130 if stop.startswith("interrupted") else 2)
     a = cert["areas"]
     if args.json:
         print(json.dumps({k: cert.get(k) for k in ("system", "form", "c1", "c2", "w1", "w2", "verified", "growth",

@@ -419,7 +419,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
     if fflat.numel():
         per_round.append(int(fflat.numel()))
     r, fixed, stop = len(per_round), False, ""
-    try:  # Ctrl-C during the rounds keeps the rounds done: a prefix of the rounds is a safe ROA too
+    try:  # Ctrl-C or a failure during the rounds keeps the rounds done: a prefix of the rounds is a safe ROA too
         while True:
             if r >= settings.rounds:
                 stop = f"round limit ({settings.rounds}) reached before the fixed point"
@@ -449,6 +449,8 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
                 tqdm.write(f"growth round {r}: {per_round[-1]} cells added")
     except KeyboardInterrupt:
         stop = f"interrupted after round {r}; the cells of the rounds before are kept"
+    except Exception as exc:  # noqa: BLE001  (kept, said in `stop`, and the caller exits non-zero)
+        stop = f"failed after round {r} ({type(exc).__name__}: {exc}); the cells of the rounds before are kept"
     member = (round_of >= 0).nonzero()[:, 0]
     cells = Cells(system.lo.copy(), system.hi.copy(), grid.shape, member.numpy().astype(np.int64),
                   round_of[member].numpy().astype(np.int32), steps_of[member].numpy().astype(np.int16))

@@ -138,6 +138,9 @@ def test_every_command_refuses_corrupt_files_in_one_line(vdp_certificates, vdp_m
         "certify wrong model": ("certify", "power_4d", "--model", wrong, "--out", tmp_path / "p.json"),
         "verify wrong model": ("verify", "power_4d", "--weights", wrong, "--c2", "1", "--w2", "0.5"),
         "evaluate wrong model": ("evaluate", "power_4d", "--model", wrong, "--grid", "3"),
+        "levels wrong model": ("levels", "power_4d", "--weights", wrong),
+        "export wrong model": ("export", "power_4d", "--weights", wrong, "--c2", "1", "--w2", "0.5",
+                               "--out", tmp_path / "exp"),
     }
     for name, args in commands.items():
         r = run(*args)
@@ -147,7 +150,7 @@ def test_every_command_refuses_corrupt_files_in_one_line(vdp_certificates, vdp_m
             continue
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("safedoa") and "Traceback" not in r.stderr, (name, r.stderr)
-    assert not (tmp_path / "f.png").exists() and not (tmp_path / "p.json").exists()
+    assert not (tmp_path / "f.png").exists() and not (tmp_path / "p.json").exists() and not (tmp_path / "exp").exists()
 
 
 def test_a_certificate_without_its_fields_is_refused(tmp_path):
@@ -221,3 +224,26 @@ def test_a_certify_killed_during_the_growth_leaves_nothing_half_written(vdp_mode
     assert {k: a[k] for k in same} == {k: b[k] for k in same}  # the rest holds wall-clock times
     assert a["growth"]["added_per_round"] == b["growth"]["added_per_round"] and a["growth"]["grown_cells"] > 0
     assert la.keys() == lb.keys() and all(np.array_equal(la[k], lb[k]) for k in la)
+
+
+def test_a_failure_in_the_growth_rounds_keeps_the_rounds_done(vdp_model, tmp_path, monkeypatch):
+    """The rounds before a failing one are a certified region themselves: written, checked."""
+    import safedoa.grow
+
+    calls, covered = [0], safedoa.grow._Grid.covered
+
+    def failing(self, *args):
+        calls[0] += 1
+        if calls[0] > 40:  # a few rounds in
+            raise MemoryError("out of memory")
+        return covered(self, *args)
+
+    monkeypatch.setattr(safedoa.grow._Grid, "covered", failing)
+    _, model = vdp_model
+    out = tmp_path / "c.json"
+    r = run("certify", "van_der_pol", "--model", model, "--out", out, "--cells", "20000", "--max-boxes", "20000",
+            "--json")
+    assert r.returncode == 2 and "the growth failed after round" in r.stderr and "MemoryError" in r.stderr, r.stderr
+    cert = json.loads(out.read_text())
+    assert cert["growth"]["stop"].startswith("failed after round") and cert["growth"]["grown_cells"] > 0
+    assert run("check", out).returncode == 0
