@@ -372,11 +372,19 @@ def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, 
         hit = best > 0
         first.append((flat[hit], best[hit]))
         alive = ~hit & ok.any(1)
-        cand.append(flat[alive]); R0.append(r0[alive]); R1.append(r1[alive]); usable.append(ok[alive])
+        k = int(ok.any(0).nonzero().max()) + 1 if ok.any() else 1  # the steps any cell of the batch made: memory
+        cand.append(flat[alive]); R0.append(r0[alive, :k]); R1.append(r1[alive, :k]); usable.append(ok[alive, :k])
         if bar is not None:
             bar.update(int(keep.numel()))
     return (torch.cat(inner), torch.cat([f for f, _ in first]), torch.cat([j for _, j in first]),
-            torch.cat(cand), torch.cat(R0), torch.cat(R1), torch.cat(usable), screened)
+            torch.cat(cand), _cat_steps(R0), _cat_steps(R1), _cat_steps(usable), screened)
+
+
+def _cat_steps(parts: list) -> torch.Tensor:
+    """Concatenate per-batch arrays (cells, steps, ...) whose step axes differ, padding with 0
+    (False: unusable)."""
+    k = max(p.shape[1] for p in parts)
+    return torch.cat([torch.nn.functional.pad(p, [0, 0] * (p.dim() - 2) + [0, k - p.shape[1]]) for p in parts])
 
 
 def _bound_task(system, core, settings, start, stop, threads):
@@ -410,7 +418,8 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
             for _ in as_completed(futures):
                 bar.update(1)
         parts = [f.result() for f in futures]
-    inner, fflat, fj, cand, R0, R1, usable = (torch.cat(t) for t in list(zip(*parts))[:7])
+    inner, fflat, fj, cand = (torch.cat(t) for t in list(zip(*parts))[:4])
+    R0, R1, usable = (_cat_steps(list(t)) for t in list(zip(*parts))[4:7])
     screened = sum(p[7] for p in parts)
     round_of[inner] = 0
     t_bound = time.perf_counter()
@@ -428,7 +437,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
             added = torch.zeros(cand.shape[0], dtype=torch.int16)
             for s in range(0, cand.shape[0], 4 * B):
                 sl = slice(s, s + 4 * B)
-                for j in range(m):
+                for j in range(usable.shape[1]):
                     todo = (added[sl] == 0) & usable[sl, j]
                     if not todo.any():
                         continue
