@@ -17,3 +17,10 @@ slow = System(name="slow_duffing", states=[x, y], f=[x + dt * y, y + dt * (-x - 
 three = System(name="three_map", states=[x, y, z],
                f=[(x + x**3) / 2 + y / 10, (y + y**3) / 2 - x / 10, (z + z**3) / 2],
                domain=[(-1.5, 1.5)] * 3, g=[1 + sp.Rational(1, 5) - ((x - sp.Rational(1, 2))**2 + y**2 + (z - sp.Rational(1, 2))**2) / sp.Rational(1, 5)])
+# a 3-D flow, Euler step 0.05: each coordinate x' = -x + x^3 (unstable equilibria at +-1),
+# turned slowly in (x, y); a ball obstacle
+h = sp.Rational(1, 20)
+flow3 = System(name="flow_3d", states=[x, y, z],
+               f=[x + h * (-x + x**3 + y / 2), y + h * (-y + y**3 - x / 2), z + h * (-z + z**3)],
+               domain=[(-1.5, 1.5)] * 3, g=[1 + sp.Rational(1, 10) - ((x - sp.Rational(1, 2))**2 + y**2 + (z + sp.Rational(1, 2))**2) / sp.Rational(1, 10)],
+               dt=h)
