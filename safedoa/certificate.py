@@ -36,6 +36,7 @@ w2 = inf{W_N(x) : V_P(x) >= c2, the conclusion of (s) fails at x} (`find_shell_l
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import inspect
 import json
@@ -63,14 +64,17 @@ def functions(system: System, mlp: MLP, P: np.ndarray, crown: bool | str = True)
     twice in 4-D); with `crown`, its tight stage takes the gradient of the difference
     from the Hessian of W_N on the segment [x, f(x)] (`netbounds.segment_gradient`)."""
     s = system.states
-    out = {"W": NetworkFunction(mlp, "W", s, crown=crown, name="W_N(x)"),
-           "dW": NetworkFunction(mlp, "dW", s, system.f, crown=bool(crown), name="W_N(f(x)) - W_N(x)"),
-           "V": SymbolicFunction(quadratic_form(P, s), s, "V_P(x)")}
-    for j, gj in enumerate(system.g):
-        out[f"g{j}"] = SymbolicFunction(gj, s, f"g{j}(x)")
-    for i, fi in enumerate(system.f):
-        out[f"f{i}"] = SymbolicFunction(fi, s, f"f{i}(x)")
-    return out
+    return {"W": NetworkFunction(mlp, "W", s, crown=crown, name="W_N(x)"),
+            "dW": NetworkFunction(mlp, "dW", s, system.f, crown=bool(crown), name="W_N(f(x)) - W_N(x)"),
+            **symbolic_functions(system, P)}
+
+
+def symbolic_functions(system: System, P: np.ndarray) -> dict:
+    """V_P, every g_j and every f_i as bounded functions, by name."""
+    s = system.states
+    return {"V": SymbolicFunction(quadratic_form(P, s), s, "V_P(x)"),
+            **{f"g{j}": SymbolicFunction(gj, s, f"g{j}(x)") for j, gj in enumerate(system.g)},
+            **{f"f{i}": SymbolicFunction(fi, s, f"f{i}(x)") for i, fi in enumerate(system.f)}}
 
 
 def condition_a(system, fns, c2, w1=None) -> Condition:
@@ -83,10 +87,10 @@ def condition_b(system, fns, c2, w2) -> Condition:
                      name="(b) V_P <= c2 => W_N <= w2")
 
 
-def decrease(system, eps: float = 1e-6) -> list:
+def decrease(system, eps: float = 1e-6, name: str = "dW") -> list:
     """The conclusion of (c) and (s): W_N(f(x)) - W_N(x) <= -eps (eps = 0: strict < 0),
-    every g_j(x) < 1, f(x) in X."""
-    concl = [Limit("dW", hi=-eps, strict=eps == 0)]
+    every g_j(x) < 1, f(x) in X; with `name` "dL", that of (L) (`safedoa.lyapunov`)."""
+    concl = [Limit(name, hi=-eps, strict=eps == 0)]
     concl += [Limit(f"g{j}", hi=1.0, strict=True) for j in range(len(system.g))]
     concl += [Limit(f"f{i}", lo=float(system.lo[i]), hi=float(system.hi[i])) for i in range(system.n)]
     return concl
@@ -305,7 +309,8 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
     neural, quad = W <= w2, V <= c2
     union = neural | quad
     L, level = lyapunov
-    if L is not None and np.isfinite(level):
+    has_L = L is not None and np.isfinite(level)
+    if has_L:
         with torch.no_grad():
             energy = SymbolicFunction(L, system.states)(torch.from_numpy(x)).numpy() <= level
         union = union | energy
@@ -314,7 +319,7 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
             "union_roa": area(union), "neural_coverage": area(neural & inside) / doa.area,
             "quadratic_coverage": area(quad & inside) / doa.area, "union_coverage": area(union & inside) / doa.area,
             "neural_outside_doa": int((neural & ~inside).sum()), "quadratic_outside_doa": int((quad & ~inside).sum())}
-    if L is not None and np.isfinite(level):
+    if has_L:
         out |= {"lyapunov_roa": area(energy), "lyapunov_coverage": area(energy & inside) / doa.area}
     out["certified_roa"], out["certified_coverage"] = out["union_roa"], out["union_coverage"]
     if cells is not None:
@@ -436,8 +441,6 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
         from .lyapunov import find_lyapunov_level
 
         top = float(SymbolicFunction(L, system.states).bounds(*(torch.from_numpy(b)[None] for b in (system.lo, system.hi)))[1])
-        import dataclasses
-
         found = find_lyapunov_level(system, L, q.P, q.c2, top, eps=eps, progress=progress,
                                     budget=dataclasses.replace(budget, boxes=max(budget.boxes, LYAPUNOV_BOXES)))
         level = found.level

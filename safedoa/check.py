@@ -220,8 +220,8 @@ class Checker:
         F = [sp.expand((rational(fi) - x) / h) for fi, x in zip(self.f, st)]
         self.sym["G"] = sp.expand(sum(sp.diff(L, x) * Fi for x, Fi in zip(st, F)))
         self.sym["Ldiff"] = L.subs(dict(zip(st, self.f)), simultaneous=True) - L
-        self.step = {"h": float(h), "F": F, "H": [(k, l, sp.diff(L, st[k], st[l])) for k in range(len(st))
-                                                  for l in range(k, len(st)) if sp.diff(L, st[k], st[l]) != 0]}
+        H = [(k, l, sp.diff(L, st[k], st[l])) for k in range(len(st)) for l in range(k, len(st))]
+        self.step = {"h": float(h), "F": F, "H": [t for t in H if t[2] != 0]}
 
     def _env(self, lo, hi):
         return {s: I(lo[:, i], hi[:, i]) for i, s in enumerate(self.states)}

@@ -262,16 +262,15 @@ def _cmd_certify(args) -> int:
     else:
         model = out.with_name(out.stem + ".model.npz")
         mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model)
-    record = {}
+    record, partial = {}, out.with_name(out.stem + ".partial.json")
     try:
         cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps, tol=args.tol,
                                budget=_budget(args), progress=not args.json, form=args.form, grow=grow,
                                record=record)
         cert["system_spec"] = args.system
         write_certificate(cert, leaves, out)
-        out.with_name(out.stem + ".partial.json").unlink(missing_ok=True)  # an earlier run's, now superseded
+        partial.unlink(missing_ok=True)  # an earlier run's, now superseded
     except (Exception, KeyboardInterrupt) as exc:
-        partial = out.with_name(out.stem + ".partial.json")
         what = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed ({type(exc).__name__}: {exc})"
         kept = {"format": FORMAT, "partial": True, "verified": False, "system": system.name,
                 "system_spec": args.system, "box": [list(b) for b in system.domain],

@@ -308,10 +308,10 @@ def _screen(system: System, sets, lo, hi, steps: int, hop: int) -> torch.Tensor:
     tlo, thi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
     out_for = torch.zeros(x.shape[0], dtype=torch.int64)  # consecutive steps outside X
     arrived = torch.zeros(x.shape[0], dtype=torch.bool)
+    (V, c2), *rest = sets
     with torch.no_grad():
         for _ in range(steps + 1):
             inX = ((x >= tlo) & (x <= thi)).all(1)
-            (V, c2), *rest = sets
             there = V(x) <= c2
             for fn, level in rest:
                 there |= inX & (fn(torch.nan_to_num(x)) <= level)

@@ -92,22 +92,17 @@ class StepDifference:
 
 def lyapunov_functions(system: System, L: sp.Expr, P) -> dict:
     """The functions condition (L) refers to, by name."""
-    from .quadratic import quadratic_form
+    from .certificate import symbolic_functions
 
-    s = system.states
-    out = {"L": SymbolicFunction(L, s, "L(x)"), "dL": StepDifference(L, system),
-           "V": SymbolicFunction(quadratic_form(P, s), s, "V_P(x)")}
-    out |= {f"g{j}": SymbolicFunction(gj, s, f"g{j}(x)") for j, gj in enumerate(system.g)}
-    out |= {f"f{i}": SymbolicFunction(fi, s, f"f{i}(x)") for i, fi in enumerate(system.f)}
-    return out
+    return {"L": SymbolicFunction(L, system.states, "L(x)"), "dL": StepDifference(L, system),
+            **symbolic_functions(system, P)}
 
 
 def condition_L(system: System, fns: dict, c2: float, level: float | None = None, eps: float = 1e-6) -> Condition:
-    concl = [Limit("dL", hi=-eps, strict=eps == 0)]
-    concl += [Limit(f"g{j}", hi=1.0, strict=True) for j in range(len(system.g))]
-    concl += [Limit(f"f{i}", lo=float(system.lo[i]), hi=float(system.hi[i])) for i in range(system.n)]
+    from .certificate import decrease
+
     prem = [Limit("V", lo=c2)] + ([] if level is None else [Limit("L", hi=level)])
-    return Condition(fns, system.lo, system.hi, prem, concl, name=L_NAME)
+    return Condition(fns, system.lo, system.hi, prem, decrease(system, eps, "dL"), name=L_NAME)
 
 
 @dataclass
