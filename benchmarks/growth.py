@@ -8,7 +8,7 @@ to re-validate the shell certificate beside the time certify took. One JSON line
 system, then a table.
 
     .venv/bin/python benchmarks/growth.py --profile quick|paper [--systems van_der_pol benchmarks/user_systems.py:mine ...]
-        [--cells N] [--steps M] [--boxes B] [--search-s S]
+        [--cells N] [--steps M] [--split S] [--samples K] [--boxes B] [--search-s S]
 
 Models are trained once into --out (or reused from there). Run it alone: two torch processes
 on a 2-core machine slow each other down many times over.
@@ -28,12 +28,14 @@ from safedoa import load_system
 from safedoa.certificate import certify, write_certificate
 from safedoa.check import check_certificate
 from safedoa.grow import Growth
+from safedoa.montecarlo import monte_carlo
 from safedoa.network import load_model
 from safedoa.quadratic import quadratic_certificate
+from safedoa.region import load_region
 from safedoa.train import settings_for, train
 from safedoa.verify import Budget
 
-SYSTEMS = ["van_der_pol", "two_machine", "benchmarks/user_systems.py:mine", "power_4d"]
+SYSTEMS = ["van_der_pol", "two_machine", "benchmarks/user_systems.py:mine", "tests/user_systems.py:flow3", "power_4d"]
 CELLS = {"quick": {2: 400_000, 3: 100_000, 4: 160_000}, "paper": {2: 1_000_000, 3: 400_000, 4: 1_679_616}}
 
 
@@ -44,6 +46,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cells", type=int, help="grid cells of the growth (default: by profile and dimension)")
     ap.add_argument("--steps", type=int, default=None, help="most steps of a grown cell (default: grow.default_steps)")
+    ap.add_argument("--split", type=int, default=None, help="splits of border cells (default: grow.default_split)")
+    ap.add_argument("--samples", type=int, default=200_000, help="Monte Carlo points in 3-D and more")
     ap.add_argument("--boxes", type=int, default=50_000_000, help="boxes per neural level search")
     ap.add_argument("--search-s", type=float, default=600.0, help="seconds per neural level search (a safety net)")
     ap.add_argument("--grid", type=int, default=401, help="points per axis for the 2-D coverage (default 401)")
@@ -67,7 +71,7 @@ def main(argv=None):
         common = dict(model_file=str(model.resolve()), grid=grid, budget=budget, quadratic=q)
         paper, _ = certify(system, mlp, form="paper", **common)
         cells = args.cells or CELLS[args.profile][min(system.n, 4)]
-        shell, leaves = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps), **common)
+        shell, leaves = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps, split=args.split), **common)
         shell["system_spec"] = spec
         path = write_certificate(shell, leaves, Path(args.out) / f"{system.name}-{args.profile}-{args.seed}.json")
         start = time.perf_counter()
@@ -90,13 +94,18 @@ def main(argv=None):
                "shell_levels_s": shell["times"]["levels_s"] + shell["times"]["final_verify_s"],
                "growth_s": shell["times"]["growth_s"], "certify_s": shell["times"]["total_s"],
                "check_valid": checked["valid"], "check_s": check_s}
+        if system.n >= 3:
+            mc = monte_carlo(load_region(path), args.samples)
+            row |= {"mc_true_doa_of_X": str(mc["true_doa"]), "mc_certified_of_doa": str(mc["certified_of_doa"]),
+                    "mc_certified_outside_doa": mc["certified_outside_doa"]}
         rows.append(row)
         print(json.dumps(row), flush=True)
     keys = ["quadratic_coverage", "paper_coverage", "lyapunov_coverage", "shell_coverage", "grown_coverage", "quadratic_s",
             "paper_levels_s", "shell_levels_s", "growth_s", "certify_s", "check_s"]
     print(f"{'system':13s}" + "".join(f"{k:>20s}" for k in keys))
     for r in rows:
-        print(f"{r['system']:13s}" + "".join(f"{r[k]:20.4g}" for k in keys))
+        print(f"{r['system']:13s}" + "".join(f"{r[k]:20.4g}" for k in keys)
+              + (f"   Monte Carlo: {r['mc_certified_of_doa']} of the safe DOA" if "mc_certified_of_doa" in r else ""))
 
 
 if __name__ == "__main__":

@@ -396,7 +396,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     stage fails or is interrupted.
 
     Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...}; with
-    growth also "cells": (index, round, steps))."""
+    growth also "cells": (index, round, steps, splits))."""
     from .quadratic import quadratic_certificate
 
     t0 = time.perf_counter()
@@ -531,7 +531,7 @@ def certified(out, system: System, mlp: MLP, model_file, **options) -> tuple[dic
 
 
 def write_certificate(cert: dict, leaves: dict, out) -> Path:
-    """CERT.json plus its leaf boxes (and grown cells: index, round, steps) in
+    """CERT.json plus its leaf boxes (and grown cells: index, round, steps, splits) in
     CERT.leaves.npz (hash recorded in the JSON); both written to temporary files and
     renamed, the leaves first."""
     import io
@@ -542,7 +542,7 @@ def write_certificate(cert: dict, leaves: dict, out) -> Path:
         leaves_path = out.with_name(out.stem + ".leaves.npz")
         arrays = {}
         for k, v in leaves.items():
-            names = ("index", "round", "steps") if k == "cells" else ("lo", "hi", "kind")
+            names = ("index", "round", "steps", "splits") if k == "cells" else ("lo", "hi", "kind")
             arrays |= {f"{k}_{name}": a for name, a in zip(names, v)}
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)

@@ -663,29 +663,59 @@ def _reaches(reach: Reach, steps, S, edges, lo_X, hi_X, core, P, c2):
     return test
 
 
+def _fine_mask(index, shape, s: int, D: int) -> np.ndarray:
+    """The cells `index` of the grid shape * 2^s as a mask of the grid shape * 2^D."""
+    m = np.zeros(int(np.prod(shape)) << (len(shape) * s), bool)
+    m[index] = True
+    m = m.reshape([k << s for k in shape])
+    for d in range(len(shape)):
+        m = m.repeat(2 ** (D - s), axis=d)
+    return m
+
+
 def check_cells(checker: Checker, cert: dict, index, rounds, steps, has_W: bool, depth: int = 16,
-                budget: int = 2048, level: float | None = None) -> dict:
+                budget: int = 2048, level: float | None = None, splits=None) -> dict:
     """Re-validate the grown cells in the order of their rounds: a round-0 cell lies in the
     core {V_P <= c2} ∪ {x in X : W_N <= w2}; a cell of round r >= 1 with steps j lies in S,
     so do its enclosures [f^i] for i < j, and [f^j] lies in X and in the core or in cells of
-    rounds < r (the core also {x in X : L(x) <= level} with a certified Lyapunov level).
+    rounds < r (the core also {x in X : L(x) <= level} with a certified Lyapunov level). A
+    cell split s times (`splits`) is a cell of the grid shape * 2^s; no two cells overlap.
     Returns {"ok": bool, "cells": count, "reason": ...}."""
     g = cert["growth"]
     shape, box = tuple(g["shape"]), np.array(cert["box"], float)
     lo_X, hi_X = box[:, 0], box[:, 1]
+    n = len(shape)
     out = {"ok": False, "cells": int(len(index))}
-    size = int(np.prod(shape))
-    if not (len(index) == len(rounds) == len(steps)) or len(np.unique(index)) != len(index) \
-            or np.any(index < 0) or np.any(index >= size):
-        out["reason"] = "cell indices are not distinct cells of the grid"
+    splits = np.zeros(len(index), np.int64) if splits is None else np.asarray(splits, np.int64)
+    if not (len(index) == len(rounds) == len(steps) == len(splits)) \
+            or np.any(splits < 0) or np.any(splits > g.get("split", 0)):
+        out["reason"] = "cell arrays differ in length, or a cell's splits are out of range"
+        return out
+    D = int(splits.max()) if len(splits) else 0
+    size = np.array([int(np.prod(shape)) << (n * int(t)) for t in splits])
+    if np.any(index < 0) or np.any(index >= size):
+        out["reason"] = "a cell index is not a cell of its grid"
         return out
     if np.any(rounds < 0) or np.any(steps < 0) or np.any(steps > g["steps"]) or np.any((rounds == 0) != (steps == 0)):
         out["reason"] = "a cell's round or steps are out of range"
         return out
-    edges = [_edges(lo_X[d], hi_X[d], shape[d]) for d in range(len(shape))]
-    sub = np.unravel_index(index, shape)
-    clo = np.stack([edges[d][sub[d]] for d in range(len(shape))], 1)
-    chi = np.stack([edges[d][sub[d] + 1] for d in range(len(shape))], 1)
+    fine = [_edges(lo_X[d], hi_X[d], shape[d] << D) for d in range(n)]
+    sub = np.zeros((len(index), n), np.int64)
+    clo, chi = np.zeros((len(index), n)), np.zeros((len(index), n))
+    count = np.zeros([k << D for k in shape], np.int8)
+    for t in np.unique(splits):
+        sel = splits == t
+        sub[sel] = np.stack(np.unravel_index(index[sel], [k << int(t) for k in shape]), 1)
+        e = [_edges(lo_X[d], hi_X[d], shape[d] << int(t)) for d in range(n)]
+        clo[sel] = np.stack([e[d][sub[sel, d]] for d in range(n)], 1)
+        chi[sel] = np.stack([e[d][sub[sel, d] + 1] for d in range(n)], 1)
+        if len(np.unique(index[sel])) != int(sel.sum()):
+            out["reason"] = "a cell is recorded twice"
+            return out
+        count += _fine_mask(index[sel], shape, int(t), D)
+    if count.max(initial=0) > 1:
+        out["reason"] = "cells overlap (a cell recorded beside one of its children)"
+        return out
     c2, w2 = cert["c2_quadratic"], cert["w2"]  # the core: {V_P <= c2_quadratic} ∪ {x in X : W_N <= w2}
 
     def core(L, U):  # the boxes lie in X (the callers make sure of it)
@@ -698,19 +728,20 @@ def check_cells(checker: Checker, cert: dict, index, rounds, steps, has_W: bool,
 
     reach = Reach(checker, affine=g.get("affine", False))
     order = np.argsort(rounds, kind="stable")
-    marks = np.zeros(shape, bool)
+    marks = np.zeros([k << D for k in shape], bool)
     for r in np.unique(rounds):
         sel = order[rounds[order] == r]
         # a round's cells step together, each to its own steps
         test = (lambda blo, bhi, own: core(blo, bhi)) if r == 0 else \
-            _reaches(reach, steps[sel], _table(marks), edges, lo_X, hi_X, core, np.array(cert["P"], float), c2)
+            _reaches(reach, steps[sel], _table(marks), fine, lo_X, hi_X, core, np.array(cert["P"], float), c2)
         k = prove(test, clo[sel], chi[sel], depth, budget)
         if k is not None:
             i = int(sel[k])
-            out["reason"] = (f"cell {int(index[i])} (round {int(rounds[i])}, {int(steps[i])} steps) "
-                             f"{clo[i].tolist()} .. {chi[i].tolist()} is not re-proved")
+            out["reason"] = (f"cell {int(index[i])} (split {int(splits[i])}, round {int(rounds[i])}, "
+                             f"{int(steps[i])} steps) {clo[i].tolist()} .. {chi[i].tolist()} is not re-proved")
             return out
-        marks[tuple(s[sel] for s in sub)] = True
+        for t in np.unique(splits[sel]):
+            marks |= _fine_mask(index[sel[splits[sel] == t]], shape, int(t), D)
     out["ok"] = True
     return out
 
@@ -757,7 +788,7 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048) -> dict:
 
 def _check(cert_path: Path, cert: dict, depth: int, budget: int) -> dict:
     from .network import load_model
-    from .systems import load_system
+    from .systems import certified_system
 
     out = {"certificate": str(cert_path), "conditions": {}, "valid": False}
     verified, growth = bool(cert.get("verified")), "growth" in cert
@@ -774,10 +805,7 @@ def _check(cert_path: Path, cert: dict, depth: int, budget: int) -> dict:
         if sha256(path) != cert[key]:
             out["reason"] = f"{path} does not match the certificate's hash"
             return out
-    import dataclasses
-
-    system = load_system(cert.get("system_spec", cert["system"]))
-    system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
+    system = certified_system(cert)
     mlp = load_model(model, system.n)
     if verified and cert.get("form", "paper") == "paper" and not cert["w1"] < cert["w2"]:
         out["reason"] = "levels do not satisfy w1 < w2"
@@ -803,7 +831,8 @@ def _check(cert_path: Path, cert: dict, depth: int, budget: int) -> dict:
         valid &= ok
     if growth:
         out["cells"] = check_cells(checker, cert, data["cells_index"], data["cells_round"], data["cells_steps"],
-                                   has_W=verified, depth=depth, budget=budget, level=ly["level"] if ly else None)
+                                   has_W=verified, depth=depth, budget=budget, level=ly["level"] if ly else None,
+                                   splits=data["cells_splits"] if "cells_splits" in data else None)
         valid &= out["cells"]["ok"]
     out["valid"] = bool(valid)
     return out

@@ -10,7 +10,7 @@ import json
 import sys
 import time
 
-from .systems import REGISTRY, InvalidSystem, load_system
+from .systems import REGISTRY, InvalidSystem, load_system, with_lyapunov
 from .network import ModelFileError
 from .verify import VerificationError
 from .grow import Growth
@@ -249,12 +249,15 @@ def _cmd_certify(args) -> int:
     from .train import settings_for, train
 
     system = _box(load_system(args.system), args.box)
+    if args.lyapunov:
+        system = with_lyapunov(system, args.lyapunov)
     out = Path(args.out)
     # everything that can be refused is refused before any work starts
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         raise ValueError(f"--out {out} is not a file path")
     grow = None if args.no_grow else Growth(**({"cells": args.cells} if args.cells else {}),
-                                             **({"steps": args.steps} if args.steps else {}))
+                                             **({"steps": args.steps} if args.steps else {}),
+                                             **({"split": args.split} if args.split is not None else {}))
     _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=_budget(args), grow=grow)
     if args.model:
         model = Path(args.model)
@@ -268,6 +271,8 @@ def _cmd_certify(args) -> int:
                                budget=_budget(args), progress=not args.json, form=args.form, grow=grow,
                                record=record)
         cert["system_spec"] = args.system
+        if args.lyapunov and "lyapunov" in cert:
+            cert["lyapunov"]["spec"] = args.lyapunov
         write_certificate(cert, leaves, out)
         partial.unlink(missing_ok=True)  # an earlier run's, now superseded
     except (Exception, KeyboardInterrupt) as exc:
@@ -379,11 +384,21 @@ def _cmd_export(args) -> int:
     w1 = _w1(args)
     conds = conditions(system, functions(system, mlp, P, crown=False), args.c2, w1, args.w2,
                        args.eps, args.shell_from)
+    if args.lyapunov_level is not None:
+        from .lyapunov import condition_L, lyapunov_functions
+
+        if args.lyapunov:
+            system = with_lyapunov(system, args.lyapunov)
+        if system.lyapunov is None:
+            raise ValueError(f"--lyapunov-level: {system.name} has no Lyapunov candidate; give one with --lyapunov")
+        conds["L"] = condition_L(system, lyapunov_functions(system, system.lyapunov, P), args.c2,
+                                 args.lyapunov_level, args.eps)
     formats = ("smt2", "vnnlib") if args.format == "all" else (args.format,)
     levels = f"c2 = {args.c2!r}, " + (f"w1 = {w1!r}, " if w1 is not None else "") + (
         f"w2 = {args.w2!r}, eps = {args.eps!r}") + (
         f", shell of (c) from {args.shell_from!r}" if args.shell_from is not None else "")
-    what = "condition (s) (shell form)" if w1 is None else "conditions (a), (b), (c)"
+    what = ("condition (s) (shell form)" if w1 is None else "conditions (a), (b), (c)") + (
+        f" and (L) at L <= {args.lyapunov_level!r}" if "L" in conds else "")
     files = export(conds, args.out, formats, title=f"{system.name}: {what}",
                    system=system.name, model=args.weights, levels=levels, dtype=args.dtype)
     for f in files:
@@ -497,6 +512,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--w2", type=float, required=True)
     sp.add_argument("--eps", type=float, default=1e-6, help="(c), (s): W_N(f(x)) - W_N(x) <= -eps; 0: strict < 0")
     sp.add_argument("--shell-from", type=float, help="start the shell of (c) at this level instead of w1")
+    sp.add_argument("--lyapunov-level", type=float, help="also condition (L) of a Lyapunov core at this level")
+    sp.add_argument("--lyapunov", metavar="FILE:NAME", help="the Lyapunov candidate of (L) (default: the system's)")
     sp.add_argument("--format", choices=["smt2", "vnnlib", "all"], default="all")
     sp.add_argument("--dtype", choices=["float32", "float64"], default="float64",
                     help="of the ONNX model (float32 warns where its rounding reaches the margins)")
@@ -518,6 +535,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="no verified backward reachability: certify the core region only")
     sp.add_argument("--cells", type=int, help=f"grid cells of the growth, in all (default {Growth().cells})")
     sp.add_argument("--steps", type=int, help="most steps a grown cell may take to reach the region (default max(8, ceil(1.2 / dt)))")
+    sp.add_argument("--lyapunov", metavar="FILE:NAME",
+                    help="a Lyapunov candidate L (a sympy expression in the states, defined as NAME in FILE) "
+                         "whose certified sublevel set is a core of the growth (default: the system's own, if any)")
+    sp.add_argument("--split", type=int, help=f"times the border cells that did not join are split in 2^n children "
+                                              f"and grown again (default 2 in up to 3-D, 0 above)")
     _search_options(sp)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_certify)

@@ -38,11 +38,12 @@ import torch
 
 from .bounds import SymbolicFunction
 from .fileio import atomic_write
+from .lyapunov import StepDifference
 from .netbounds import NetworkFunction
 from .symbolic import evaluate
 from .verify import Condition, Limit
 
-ORDER = ("dW", "Wf", "W", "g", "V", "f")  # output order: the authors' Y0 = dW, Y1 = W, then g, V
+ORDER = ("dW", "Wf", "W", "g", "V", "f", "dL", "L")  # output order: the authors' Y0 = dW, Y1 = W, then g, V
 
 
 def outputs(conditions) -> list[str]:
@@ -110,8 +111,11 @@ def _network_terms(mlp, inputs, ops):
 
 
 def function_term(fn, x, ops):
-    """The scalar function `fn` (SymbolicFunction or NetworkFunction) as a term in the state
-    terms x, in the arithmetic of `ops` (which also provides `network(mlp, inputs)`)."""
+    """The scalar function `fn` (SymbolicFunction, NetworkFunction or the step difference of
+    a Lyapunov candidate, written as L(f(x)) - L(x)) as a term in the state terms x, in the
+    arithmetic of `ops` (which also provides `network(mlp, inputs)`)."""
+    if isinstance(fn, StepDifference):
+        fn = fn.parts["diff"]
     if isinstance(fn, SymbolicFunction):
         return evaluate(fn.expr, dict(zip(fn.states, x)), ops)
     if isinstance(fn, NetworkFunction):
@@ -427,6 +431,7 @@ def export(conditions: dict, out, formats=("smt2", "vnnlib"), title="safedoa exp
     out.mkdir(parents=True, exist_ok=True)
     conds = list(conditions.values())
     names = outputs(conds)
+    functions = {k: fn for c in conds for k, fn in c.functions.items()}
     files, commands = {}, []
     if "smt2" in formats:
         files |= {f"{k}.smt2": smt2(c).encode() for k, c in conditions.items()}
@@ -434,13 +439,13 @@ def export(conditions: dict, out, formats=("smt2", "vnnlib"), title="safedoa exp
     if "vnnlib" in formats:
         files |= {f"{k}.vnnlib": vnnlib(c, names).encode() for k, c in conditions.items()}
         files |= {f"abcrown_{k}.yaml": abcrown_yaml(k, c, out, dtype).encode() for k, c in conditions.items()}
-        files["model.onnx"] = onnx_model(conds[0].functions, names, conds[0].lo.size, dtype).SerializeToString()
+        files["model.onnx"] = onnx_model(functions, names, conds[0].lo.size, dtype).SerializeToString()
         commands += [f"    python ABCROWN/complete_verifier/abcrown.py --config {out / f'abcrown_{k}.yaml'}"
                      for k in conditions]
         commands.append("\n(ABCROWN: where alpha-beta-CROWN is cloned.)")
     first = next(iter(conds[0].functions.values()))
     rows = "\n".join(f"| {c.name} | `{k}.smt2` | `{k}.vnnlib` | `abcrown_{k}.yaml` |" for k, c in conditions.items())
-    outs = "\n".join(f"- Y_{k} = {conds[0].functions[nm].name or nm}" for k, nm in enumerate(names))
+    outs = "\n".join(f"- Y_{k} = {functions[nm].name or nm}" for k, nm in enumerate(names))
     dtype_note = " (`double_fp: true`: the model is float64)" if np.dtype(dtype) == np.float64 else \
         " (float32: check its rounding against the margins, which `safedoa export` prints)"
     files["README.md"] = README.format(title=title, system=system, model=model, rows=rows, levels=levels,

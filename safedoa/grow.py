@@ -58,7 +58,11 @@ class Growth:
     stops stepping once its enclosure is wider than width_cap times the side of X along an
     axis; `screen`: only cells whose centre reaches the core in at most min(screen,
     rounds * steps) simulated steps, safely, never more than `steps` steps in a row outside
-    X, are bounded (0: every cell; see `_screen`)."""
+    X, are bounded (0: every cell; see `_screen`). `split`: after the fixed point on the
+    grid, the cells on the region's border that did not join are split in 2^n children, which
+    are bounded and grown in rounds of their own, up to `split` times (SIVIA-style: the
+    boundary layer of the safe DOA gets fine cells, the interior stays coarse; each split
+    multiplies the cells of the coverage table by 2^n; default: `default_split`)."""
 
     cells: int = 400_000
     steps: int | None = None
@@ -69,6 +73,7 @@ class Growth:
     affine: bool = True
     width_cap: float = 0.5
     screen: int = 5000
+    split: int | None = None
 
     def grid(self, system: System) -> tuple:
         if self.shape is not None:
@@ -83,13 +88,23 @@ class Growth:
 
     def __post_init__(self):
         if (self.steps is not None and self.steps < 1) or self.rounds < 0 or self.batch < 1 \
-                or self.screen < 0 or not self.width_cap > 0:
-            raise ValueError(f"growth: steps >= 1, rounds >= 0, batch >= 1, screen >= 0 and width_cap > 0 "
+                or self.screen < 0 or not self.width_cap > 0 or not (self.split is None or 0 <= self.split <= 6):
+            raise ValueError(f"growth: steps >= 1, rounds >= 0, batch >= 1, screen >= 0, width_cap > 0 and "
+                             f"0 <= split <= 6 "
                              f"needed, got {self}")
 
+    @classmethod
+    def recorded(cls, summary: dict, **changes) -> "Growth":
+        """The settings a certificate's growth ran with (its "growth" summary), with
+        `changes` (for example another `shape`)."""
+        kept = {k: summary[k] for k in ("steps", "pad", "affine", "width_cap", "screen") if k in summary}
+        return cls(**{"shape": tuple(summary["shape"]), "split": summary.get("split", 0), **kept, **changes})
+
     def resolved(self, system: System) -> "Growth":
-        """These settings with `steps` set (`default_steps` where it is None)."""
-        return self if self.steps is not None else dataclasses.replace(self, steps=default_steps(system))
+        """These settings with `steps` and `split` set (`default_steps` and `default_split`
+        where they are None)."""
+        return dataclasses.replace(self, steps=default_steps(system) if self.steps is None else self.steps,
+                                   split=default_split(system) if self.split is None else self.split)
 
 
 def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
@@ -114,6 +129,17 @@ def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
     return m
 
 
+def default_split(system: System) -> int:
+    """2 in up to 3 dimensions, 0 above: a split cell has 2^n children, each bounded again.
+    Measured (quick networks, Monte Carlo over 100000 points): Van der Pol, 400000 cells,
+    split 0, 1, 2: 96.5%, 97.8%, 98.6% of the safe DOA, growth 11, 11, 16 s;
+    tests/user_systems.py:flow3, 100000 cells, split 0, 1, 2: 92.1%, 93.6%, 97.3%. The cells
+    that do not join lie in a layer one cell wide along the DOA's boundary, where
+    trajectories are slow and a cell that straddles the boundary can never join; each split
+    halves that layer."""
+    return 2 if system.n <= 3 else 0
+
+
 @dataclass
 class Core:
     """The certified safe ROA the cells grow from: {V_P <= c2} ∪ {x in X : W_N <= w2}
@@ -135,10 +161,20 @@ def grid_edges(lo: float, hi: float, k: int) -> np.ndarray:
     return e
 
 
+def refine(mask, k: int = 1):
+    """A mask of grid cells (numpy or torch, one axis per state) on the grid split k times:
+    each cell becomes its 2^(n k) children."""
+    for d in range(mask.ndim):
+        mask = mask.repeat(2**k, axis=d) if isinstance(mask, np.ndarray) else mask.repeat_interleave(2**k, dim=d)
+    return mask
+
+
 @dataclass
 class Cells:
-    """Cells of the grid `shape` over the box [lo, hi] that belong to the certified region:
-    flat indices (C order), the round each joined in (0: inside the core) and its steps j."""
+    """Cells over the box [lo, hi] that belong to the certified region: a cell split s times
+    (`splits`) is a cell of the grid shape * 2^s (its parent's 2^n children tile the parent),
+    given by its flat index on that grid (C order), the round it joined in (0: inside the core)
+    and its steps j."""
 
     lo: np.ndarray
     hi: np.ndarray
@@ -146,31 +182,52 @@ class Cells:
     index: np.ndarray
     round: np.ndarray
     steps: np.ndarray
+    splits: np.ndarray | None = None
 
-    def edges(self) -> list:
-        return [grid_edges(a, b, k) for a, b, k in zip(self.lo, self.hi, self.shape)]
+    def __post_init__(self):
+        if self.splits is None:
+            self.splits = np.zeros(len(self.index), np.int8)
 
-    def boxes(self, index=None) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi) of the cells with the given flat indices (default: all recorded)."""
-        index = self.index if index is None else index
-        sub = np.unravel_index(index, self.shape)
-        e = self.edges()
-        lo = np.stack([e[d][sub[d]] for d in range(len(e))], 1)
-        hi = np.stack([e[d][sub[d] + 1] for d in range(len(e))], 1)
+    @property
+    def finest(self) -> int:
+        """The most splits of a recorded cell (0: the grid's own cells only)."""
+        return int(self.splits.max()) if len(self.splits) else 0
+
+    def shape_at(self, s: int = 0) -> tuple:
+        return tuple(k << s for k in self.shape)
+
+    def edges(self, s: int = 0) -> list:
+        return [grid_edges(a, b, k) for a, b, k in zip(self.lo, self.hi, self.shape_at(s))]
+
+    def boxes(self, which=None) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the recorded cells (`which`: positions among them or a mask; default all)."""
+        which = slice(None) if which is None else np.asarray(which)
+        index, splits = self.index[which], self.splits[which]
+        lo, hi = np.empty((len(index), len(self.shape))), np.empty((len(index), len(self.shape)))
+        for s in np.unique(splits):
+            sel, e = splits == s, self.edges(int(s))
+            sub = np.unravel_index(index[sel], self.shape_at(int(s)))
+            lo[sel] = np.stack([e[d][sub[d]] for d in range(len(e))], 1)
+            hi[sel] = np.stack([e[d][sub[d] + 1] for d in range(len(e))], 1)
         return lo, hi
 
-    def mask(self) -> np.ndarray:
-        m = np.zeros(int(np.prod(self.shape)), bool)
-        m[self.index] = True
-        return m.reshape(self.shape)
+    def mask(self, s: int | None = None) -> np.ndarray:
+        """The recorded cells as a mask of the grid split s times (default: `finest`)."""
+        s = self.finest if s is None else s
+        out = np.zeros(self.shape_at(s), bool)
+        for t in np.unique(self.splits):
+            m = np.zeros(int(np.prod(self.shape_at(int(t)))), bool)
+            m[self.index[self.splits == t]] = True
+            out |= refine(m.reshape(self.shape_at(int(t))), s - int(t))
+        return out
 
     def contains(self, x: np.ndarray) -> np.ndarray:
         """For points x (batch, n): does a recorded cell (a closed box) contain the point?"""
         x = np.asarray(x, dtype=np.float64)
         inside = np.all((x >= self.lo) & (x <= self.hi), 1)
-        m, e, out = self.mask(), self.edges(), np.zeros(len(x), bool)
+        m, e, out = self.mask(), self.edges(self.finest), np.zeros(len(x), bool)
         for side in ("right", "left"):  # a point on a shared face: either cell
-            sub = tuple(np.clip(np.searchsorted(e[d], x[:, d], side=side) - 1, 0, self.shape[d] - 1)
+            sub = tuple(np.clip(np.searchsorted(e[d], x[:, d], side=side) - 1, 0, m.shape[d] - 1)
                         for d in range(len(e)))
             out |= m[sub]
         return out & inside
@@ -180,11 +237,11 @@ class Cells:
 
     def volume(self, which="grown") -> float:
         cell = float(np.prod((self.hi - self.lo) / np.array(self.shape)))
-        k = self.grown() if which == "grown" else len(self.index)
-        return k * cell
+        sel = self.round > 0 if which == "grown" else slice(None)
+        return float(np.sum(cell * 2.0 ** (-len(self.shape) * self.splits[sel].astype(np.float64))))
 
     def arrays(self) -> tuple:
-        return self.index, self.round, self.steps
+        return self.index, self.round, self.steps, self.splits
 
 
 @dataclass
@@ -207,7 +264,8 @@ class GrownRegion:
         c = self.cells
         return {"shape": list(c.shape), "lo": c.lo.tolist(), "hi": c.hi.tolist(), "steps": self.settings.steps,
                 "pad": self.settings.pad, "affine": self.settings.affine, "width_cap": self.settings.width_cap,
-                "screen": self.settings.screen,
+                "screen": self.settings.screen, "split": self.settings.split,
+                "cells_per_split": np.bincount(c.splits, minlength=self.settings.split + 1).tolist(),
                 "core_cells": int((c.round == 0).sum()), "grown_cells": c.grown(),
                 "grown_volume": c.volume("grown"), "rounds": self.rounds, "added_per_round": self.per_round,
                 "fixed_point": self.fixed_point, "stop": self.stop, "screened_out": self.screened,
@@ -325,14 +383,15 @@ def _screen(system: System, sets, lo, hi, steps: int, hop: int) -> torch.Tensor:
     return arrived
 
 
-def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, bar=None):
-    """The bounding stage on the cells start..stop-1 (flat indices): the cells inside the
-    core; the cells whose enclosure [f^j](B) reaches the core directly, with their j; and the
-    candidates left, with the cell ranges their enclosures meet and which j are usable
-    (safe so far and inside X). A cell stops stepping at the first j that reaches the core,
-    once it leaves S, or once its enclosure is wider than `width_cap` times the side of X;
-    with `screen`, only the cells whose centre `_screen` admits are stepped at all."""
-    grid, reach = _Grid(system, settings.grid(system)), Reach(system, affine=settings.affine)
+def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: torch.Tensor, bar=None):
+    """The bounding stage on the cells `todo` (flat indices of the grid `shape`): the cells
+    inside the core; the cells whose enclosure [f^j](B) reaches the core directly, with their
+    j; and the candidates left, with the cell ranges their enclosures meet and which j are
+    usable (safe so far and inside X). A cell stops stepping at the first j that reaches the
+    core, once it leaves S, or once its enclosure is wider than `width_cap` times the side of
+    X; with `screen`, only the cells whose centre `_screen` admits are stepped at all."""
+    t0 = time.perf_counter()
+    grid, reach = _Grid(system, shape), Reach(system, affine=settings.affine)
     sets = _functions(system, core)
     P = torch.as_tensor(np.asarray(core.P, dtype=np.float64))
     m, B = settings.steps, settings.batch
@@ -340,8 +399,8 @@ def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, 
     pad, cap = settings.pad * side, settings.width_cap * side
     itype = torch.int16 if max(grid.shape) < 2**15 else torch.int32  # memory
     inner, first, cand, R0, R1, usable, screened = [], [], [], [], [], [], 0
-    for s in range(start, stop, B):
-        flat = torch.arange(s, min(s + B, stop))
+    for s in range(0, todo.numel(), B):
+        flat = todo[s:s + B]
         lo, hi = grid.boxes(flat)
         inside = _in_core(sets, lo, hi)
         inner.append(flat[inside])
@@ -377,7 +436,7 @@ def _bound(system: System, core: Core, settings: Growth, start: int, stop: int, 
         if bar is not None:
             bar.update(int(keep.numel()))
     return (torch.cat(inner), torch.cat([f for f, _ in first]), torch.cat([j for _, j in first]),
-            torch.cat(cand), _cat_steps(R0), _cat_steps(R1), _cat_steps(usable), screened)
+            torch.cat(cand), _cat_steps(R0), _cat_steps(R1), _cat_steps(usable), screened, time.perf_counter() - t0)
 
 
 def _cat_steps(parts: list) -> torch.Tensor:
@@ -387,83 +446,132 @@ def _cat_steps(parts: list) -> torch.Tensor:
     return torch.cat([torch.nn.functional.pad(p, [0, 0] * (p.dim() - 2) + [0, k - p.shape[1]]) for p in parts])
 
 
-def _bound_task(system, core, settings, start, stop, threads):
+def _bound_task(system, core, settings, shape, todo, threads):
     torch.set_num_threads(threads)
-    return _bound(system, core, settings, start, stop)
+    return _bound(system, core, settings, shape, torch.from_numpy(todo))
+
+
+def _border(mask: torch.Tensor) -> torch.Tensor:
+    """The cells outside `mask` that touch it (a face, an edge or a corner)."""
+    near = mask.clone()
+    for d in range(mask.dim()):
+        k, was = mask.shape[d], near.clone()
+        near.narrow(d, 1, k - 1).logical_or_(was.narrow(d, 0, k - 1))
+        near.narrow(d, 0, k - 1).logical_or_(was.narrow(d, 1, k - 1))
+    return near & ~mask
+
+
+def _bound_all(system, core, settings, shape, todo, progress, cluster, s):
+    """`_bound` on the cells `todo` here, or on the cluster's workers in `cluster.pieces`
+    parts; the parts joined."""
+    if cluster is None:
+        with tqdm(total=todo.numel(), desc=f"growth: cells bounded (split {s})", unit="cell",
+                  disable=not progress) as bar:
+            parts = [_bound(system, core, settings, shape, todo, bar)]
+    else:
+        from distributed import as_completed
+
+        pieces = np.array_split(todo.numpy(), min(cluster.pieces, max(1, todo.numel())))
+        futures = [cluster.client.submit(_bound_task, system, core, settings, shape, p, cluster.threads, pure=False)
+                   for p in pieces]
+        with tqdm(total=len(futures), desc=f"growth: cell parts bounded (split {s})", unit="part",
+                  disable=not progress) as bar:
+            for _ in as_completed(futures):
+                bar.update(1)
+        parts = [f.result() for f in futures]
+    joined = [torch.cat(t) for t in list(zip(*parts))[:4]]
+    joined += [_cat_steps(list(t)) for t in list(zip(*parts))[4:7]]
+    return (*joined, sum(p[7] for p in parts), [p[8] for p in parts])
 
 
 def grow_region(system: System, core: Core, settings: Growth = Growth(), progress: bool = False,
                 cluster=None) -> GrownRegion:
     """Grow the certified core over a grid of cells by verified backward reachability (see the
-    module docstring). Deterministic: bounded by counts (cells, steps, rounds), not by time.
+    module docstring), then, `settings.split` times, over the children of the border cells
+    that did not join. Deterministic: bounded by counts (cells, steps, rounds), not by time.
     With a `cluster` (`safedoa.distributed.Cluster`), the bounding stage (every cell's
-    enclosures, most of the work) runs on its Dask workers in `cluster.pieces` ranges of
-    cells; the rounds, table lookups on the grid, run here. The result is the same."""
+    enclosures, most of the work) runs on its Dask workers in `cluster.pieces` parts; the
+    rounds, table lookups on the grid, run here. The result is the same."""
     t0 = time.perf_counter()
     settings = settings.resolved(system)
-    grid = _Grid(system, settings.grid(system))
-    m, B = settings.steps, settings.batch
-    round_of = torch.full((grid.size,), -1, dtype=torch.int32)  # -1: not in the region
-    steps_of = torch.zeros(grid.size, dtype=torch.int16)
-    if cluster is None:
-        with tqdm(total=grid.size, desc="growth: cells bounded", unit="cell", disable=not progress) as bar:
-            parts = [_bound(system, core, settings, 0, grid.size, bar)]
-    else:
-        from distributed import as_completed
-
-        cuts = np.linspace(0, grid.size, min(cluster.pieces, grid.size) + 1).astype(int)
-        futures = [cluster.client.submit(_bound_task, system, core, settings, int(a), int(b), cluster.threads,
-                                         pure=False) for a, b in zip(cuts[:-1], cuts[1:])]
-        with tqdm(total=len(futures), desc="growth: cell ranges bounded", unit="range", disable=not progress) as bar:
-            for _ in as_completed(futures):
-                bar.update(1)
-        parts = [f.result() for f in futures]
-    inner, fflat, fj, cand = (torch.cat(t) for t in list(zip(*parts))[:4])
-    R0, R1, usable = (_cat_steps(list(t)) for t in list(zip(*parts))[4:7])
-    screened = sum(p[7] for p in parts)
-    round_of[inner] = 0
-    t_bound = time.perf_counter()
-    per_round = []
-    round_of[fflat], steps_of[fflat] = 1, fj
-    if fflat.numel():
-        per_round.append(int(fflat.numel()))
-    r, fixed, stop = len(per_round), False, ""
-    try:  # Ctrl-C or a failure during the rounds keeps the rounds done: a prefix of the rounds is a safe ROA too
-        while True:
-            if r >= settings.rounds:
-                stop = f"round limit ({settings.rounds}) reached before the fixed point"
+    base, B = settings.grid(system), settings.batch
+    levels, per_round, times = [], [], {"bound_s": 0.0, "rounds_s": 0.0, "parts_s": []}
+    r, fixed, stop, screened, marked = 0, False, "", 0, None
+    try:  # Ctrl-C or a failure after the first bounding keeps the rounds done: a prefix of them is a safe ROA too
+        for s in range(settings.split + 1):
+            grid = _Grid(system, tuple(k << s for k in base))
+            if s == 0:
+                todo, marked = torch.arange(grid.size), torch.zeros(grid.size, dtype=torch.bool)
+            else:  # the children of the border cells
+                parent = marked.reshape([k << (s - 1) for k in base])
+                todo = refine(_border(parent)).reshape(-1).nonzero()[:, 0]
+                marked = refine(parent).reshape(-1)
+            if not todo.numel():
                 break
-            S = grid.table(round_of >= 0)
-            added = torch.zeros(cand.shape[0], dtype=torch.int16)
-            for s in range(0, cand.shape[0], 4 * B):
-                sl = slice(s, s + 4 * B)
-                for j in range(usable.shape[1]):
-                    todo = (added[sl] == 0) & usable[sl, j]
-                    if not todo.any():
-                        continue
-                    idx = todo.nonzero()[:, 0]
-                    cov = grid.covered(S, R0[sl][idx, j], R1[sl][idx, j])
-                    added[sl][idx[cov]] = j + 1
-            new = added > 0
-            if not new.any():
-                fixed = True
+            tb = time.perf_counter()
+            try:
+                inner, fflat, fj, cand, R0, R1, usable, out, part_s = _bound_all(system, core, settings, grid.shape,
+                                                                                 todo, progress, cluster, s)
+            finally:
+                times["bound_s"] += time.perf_counter() - tb
+            tr = time.perf_counter()
+            screened += out
+            times["parts_s"] += part_s
+            round_of = torch.full((grid.size,), -1, dtype=torch.int32)  # -1: not recorded on this grid
+            steps_of = torch.zeros(grid.size, dtype=torch.int16)
+            levels.append((s, round_of, steps_of))
+            round_of[inner] = 0
+            marked[inner] = True
+            if fflat.numel():
+                steps_of[fflat], round_of[fflat] = fj, r + 1
+                marked[fflat] = True
+                r += 1
+                per_round.append(int(fflat.numel()))
+            fixed = False
+            while True:
+                if r >= settings.rounds:
+                    stop = f"round limit ({settings.rounds}) reached before the fixed point"
+                    break
+                S = grid.table(marked)
+                added = torch.zeros(cand.shape[0], dtype=torch.int16)
+                for a in range(0, cand.shape[0], 4 * B):
+                    sl = slice(a, a + 4 * B)
+                    for j in range(usable.shape[1]):
+                        todo_j = (added[sl] == 0) & usable[sl, j]
+                        if not todo_j.any():
+                            continue
+                        idx = todo_j.nonzero()[:, 0]
+                        cov = grid.covered(S, R0[sl][idx, j], R1[sl][idx, j])
+                        added[sl][idx[cov]] = j + 1
+                new = added > 0
+                if not new.any():
+                    fixed = True
+                    break
+                steps_of[cand[new]] = added[new]
+                round_of[cand[new]] = r + 1  # one operation: a round joins whole or not at all
+                marked[cand[new]] = True
+                r += 1
+                per_round.append(int(new.sum()))
+                keep = ~new
+                cand, R0, R1, usable = cand[keep], R0[keep], R1[keep], usable[keep]
+                if progress:
+                    tqdm.write(f"growth round {r} (split {s}): {per_round[-1]} cells added")
+            times["rounds_s"] += time.perf_counter() - tr
+            if stop:
                 break
-            steps_of[cand[new]] = added[new]
-            round_of[cand[new]] = r + 1  # one operation: a round joins whole or not at all
-            r += 1
-            per_round.append(int(new.sum()))
-            keep = ~new
-            cand, R0, R1, usable = cand[keep], R0[keep], R1[keep], usable[keep]
-            if progress:
-                tqdm.write(f"growth round {r}: {per_round[-1]} cells added")
     except KeyboardInterrupt:
+        if not levels:
+            raise
         stop = f"interrupted after round {r}; the cells of the rounds before are kept"
     except Exception as exc:  # noqa: BLE001  (kept, said in `stop`, and the caller exits non-zero)
+        if not levels:
+            raise
         stop = f"failed after round {r} ({type(exc).__name__}: {exc}); the cells of the rounds before are kept"
-    member = (round_of >= 0).nonzero()[:, 0]
-    cells = Cells(system.lo.copy(), system.hi.copy(), grid.shape, member.numpy().astype(np.int64),
-                  round_of[member].numpy().astype(np.int32), steps_of[member].numpy().astype(np.int16))
-    t_end = time.perf_counter()
-    return GrownRegion(cells, settings, r, per_round, fixed,
-                       {"bound_s": t_bound - t0, "rounds_s": t_end - t_bound, "total_s": t_end - t0}, stop,
-                       screened)
+    parts = []
+    for s, round_of, steps_of in levels:
+        member = (round_of >= 0).nonzero()[:, 0]
+        parts.append((member.numpy().astype(np.int64), round_of[member].numpy().astype(np.int32),
+                      steps_of[member].numpy().astype(np.int16), np.full(member.numel(), s, np.int8)))
+    cells = Cells(system.lo.copy(), system.hi.copy(), base, *(np.concatenate(a) for a in zip(*parts)))
+    times["total_s"] = time.perf_counter() - t0
+    return GrownRegion(cells, settings, r, per_round, fixed, times, stop, screened)

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import sympy as sp
 import torch
 
@@ -315,3 +316,17 @@ class Reach:
                 J = [[Interval(v.lo[go], v.hi[go], v.value) for v in row] for row in J]
                 Clo, Chi, Xlo, Xhi = Clo[go], Chi[go], Xlo[go], Xhi[go]
                 aff = aff.take(go) if aff is not None else None
+
+
+def widths(system: System, lo, hi, steps: int, affine: bool = True) -> np.ndarray:
+    """The median over the boxes [lo, hi] (torch, float64) of the widest side of their
+    enclosure of f^j, for j = 1..steps (NaN once no box steps any more: left S or no
+    longer finite): how fast enclosures wrap, with or without the affine form."""
+    out = np.full(steps, np.nan)
+
+    def visit(j, idx, L, U, safe, aff):
+        out[j - 1] = float((U - L).amax(1).median())
+        return torch.zeros(idx.numel(), dtype=torch.bool)
+
+    Reach(system, affine=affine).run(lo, hi, steps, visit)
+    return out

@@ -11,7 +11,6 @@ their own Monte Carlo checks on any certificate (`safedoa member CERT.json POINT
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import math
@@ -59,6 +58,12 @@ class Region:
             out["grown cell"] = self.cells.contains(x)
         return out
 
+    def core(self):
+        """The certified core the cells grew from, as a `grow.Core`."""
+        from .grow import Core
+
+        return Core(self.P, self.c2, self.mlp, self.w2, self.lyapunov, self.level)
+
     def contains(self, x) -> tuple[np.ndarray, list]:
         """(mask of the points in the region, the first part containing each, or "")."""
         parts = self.parts(x)
@@ -78,7 +83,7 @@ def load_region(cert) -> Region:
     bounds the region only when the certificate is verified."""
     from .grow import Cells
     from .network import load_model
-    from .systems import load_system
+    from .systems import certified_system
 
     path = None
     if not isinstance(cert, dict):
@@ -94,8 +99,7 @@ def load_region(cert) -> Region:
     missing = [k for k in ("system", "box", "model_file", "P", "c2_quadratic", "w2") if k not in cert]
     if missing:
         raise ValueError(f"certificate {path or ''} lacks {', '.join(missing)}: not a safedoa certificate")
-    system = load_system(cert.get("system_spec", cert["system"]))
-    system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
+    system = certified_system(cert)
     mlp = load_model(cert["model_file"], system.n)
     cells = None
     if "growth" in cert:
@@ -111,6 +115,7 @@ def load_region(cert) -> Region:
         try:
             with np.load(leaves, allow_pickle=False) as data:
                 arrays = [np.array(data[k]) for k in ("cells_index", "cells_round", "cells_steps")]
+                arrays.append(np.array(data["cells_splits"]) if "cells_splits" in data else None)
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
             raise ValueError(f"the cells file {leaves} could not be read ({type(exc).__name__}: {exc})") from None
         g = cert["growth"]

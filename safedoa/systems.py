@@ -10,6 +10,7 @@ A Schur (local exponential stability), 0 strictly inside S and inside X.
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 from dataclasses import dataclass
 from functools import cached_property
@@ -339,16 +340,8 @@ def power_4d(dt: float = 0.05) -> System:
 REGISTRY = {"van_der_pol": van_der_pol, "two_machine": two_machine, "power_4d": power_4d}
 
 
-def load_system(spec: str | System) -> System:
-    """A registered name (`van_der_pol`) or a user file `path/to/file.py:NAME`."""
-    if isinstance(spec, System):
-        return spec
-    if spec in REGISTRY:
-        return REGISTRY[spec]()
-    if ":" not in spec:
-        raise InvalidSystem(
-            f"unknown system {spec!r}: use one of {', '.join(REGISTRY)} or path/to/file.py:NAME"
-        )
+def _from_file(spec: str):
+    """The object NAME that the Python file of `path/to/file.py:NAME` defines."""
     path, name = spec.rsplit(":", 1)
     file = Path(path)
     if not file.is_file():
@@ -363,9 +356,42 @@ def load_system(spec: str | System) -> System:
         raise InvalidSystem(f"system file {path!r} failed to load: {type(exc).__name__}: {exc}") from exc
     if not hasattr(module, name):
         raise InvalidSystem(f"system file {path!r} defines no {name!r}")
-    obj = getattr(module, name)
+    return getattr(module, name)
+
+
+def load_system(spec: str | System) -> System:
+    """A registered name (`van_der_pol`) or a user file `path/to/file.py:NAME`."""
+    if isinstance(spec, System):
+        return spec
+    if spec in REGISTRY:
+        return REGISTRY[spec]()
+    if ":" not in spec:
+        raise InvalidSystem(
+            f"unknown system {spec!r}: use one of {', '.join(REGISTRY)} or path/to/file.py:NAME"
+        )
+    obj = _from_file(spec)
     if callable(obj) and not isinstance(obj, System):
         obj = obj()
     if not isinstance(obj, System):
         raise InvalidSystem(f"{spec!r} is a {type(obj).__name__}, not a safedoa.System")
     return obj
+
+
+def with_lyapunov(system: System, spec: str) -> System:
+    """The system with the Lyapunov candidate L that `path/to/file.py:NAME` defines (a sympy
+    expression in the system's states, or a function of the system that returns one)."""
+    if ":" not in spec:
+        raise InvalidSystem(f"a Lyapunov candidate is given as path/to/file.py:NAME, got {spec!r}")
+    L = _from_file(spec)
+    if callable(L) and not isinstance(L, sp.Basic):
+        L = L(system)
+    return dataclasses.replace(system, lyapunov=L)
+
+
+def certified_system(cert: dict) -> System:
+    """The system a certificate is about: its system (`system_spec`, else its name), on the
+    certificate's box, with the Lyapunov candidate it was given apart (`lyapunov.spec`)."""
+    system = load_system(cert.get("system_spec", cert["system"]))
+    system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
+    spec = (cert.get("lyapunov") or {}).get("spec")
+    return with_lyapunov(system, spec) if spec else system

@@ -77,6 +77,22 @@ def test_a_certificate_on_two_workers_is_checked_and_matches(tmp_path, vdp_model
     assert report["valid"], report
 
 
+def test_growth_on_two_workers_gives_the_cells_of_one_process(cluster):
+    """The bounding stage split over the workers, the rounds here: the same cells, rounds,
+    steps and splits, in the same order, as the growth in this process."""
+    from safedoa.grow import Core, grow_region
+    from safedoa.quadratic import quadratic_certificate
+
+    q = quadratic_certificate(VDP)
+    settings = Growth(cells=4_000, steps=8, split=1)
+    here = grow_region(VDP, Core(q.P, q.c2), settings)
+    there = grow_region(VDP, Core(q.P, q.c2), settings, cluster=cluster)
+    assert here.cells.grown() > 0 and here.summary()["cells_per_split"][1] > 0
+    for a, b in zip(here.arrays(), there.arrays()):
+        assert np.array_equal(a, b)
+    assert here.per_round == there.per_round and len(there.times["parts_s"]) == 2 * cluster.pieces
+
+
 def test_a_lost_worker_has_its_pieces_redone(cluster):
     """Kill one worker's process while the pieces run: Dask recomputes its pieces on the
     worker that is left (and on the one its nanny restarts), and the answer is the same."""

@@ -57,7 +57,7 @@ def test_known_answer_the_grown_region_approaches_the_exact_safe_doa():
     q, core = quad_core(system)
     shares = []
     for cells in (2500, 40000):
-        region = grow_region(system, core, Growth(cells=cells, steps=8))
+        region = grow_region(system, core, Growth(cells=cells, steps=8, split=0))
         lo, hi = region.cells.boxes()
         # every cell lies in the exact safe DOA, the open square (-1, 1)^2 ...
         assert np.all(lo > -1) and np.all(hi < 1)
@@ -69,6 +69,39 @@ def test_known_answer_the_grown_region_approaches_the_exact_safe_doa():
         assert region.fixed_point
         shares.append(region.cells.volume("all") / 4.0)
     assert shares[0] < shares[1] and shares[1] > 0.9, shares
+
+
+def test_known_answer_split_cells_fill_the_boundary_layer_and_are_rechecked():
+    """Split twice, the border cells' children fill the exact safe DOA (-1, 1)^2 down to the
+    grid split twice: every cell of it inside the square is in the region, as a cell of one
+    of the three grids. `check_cells` re-proves them, and refuses a child moved to its
+    parent's grid or recorded beside its parent."""
+    from safedoa.check import Checker, check_cells
+    from safedoa.grow import grid_edges
+
+    system = cubic(obstacle=False)
+    q, core = quad_core(system)
+    region = grow_region(system, core, Growth(shape=(49, 49), steps=8, split=2))  # -1 at 8.17 cells: each split adds cells
+    cells = region.cells
+    e = grid_edges(-1.5, 1.5, cells.shape[0] * 4)
+    inside = (e[:-1] > -1) & (e[1:] < 1)
+    assert np.array_equal(cells.mask(), np.outer(inside, inside))
+    assert region.summary()["cells_per_split"][1] > 0 and region.summary()["cells_per_split"][2] > 0
+    assert cells.volume("all") == pytest.approx(inside.sum() ** 2 * (3 / len(inside)) ** 2, rel=1e-12)
+    cert = {"growth": region.summary(), "box": [list(b) for b in system.domain], "c2_quadratic": q.c2,
+            "w2": -np.inf, "P": q.P.tolist()}
+    checker = Checker(system.states, system.f, system.g, q.P, [], [])
+    index, rounds, steps, splits = region.arrays()
+    assert check_cells(checker, cert, index, rounds, steps, has_W=False, splits=splits)["ok"]
+    child = int(np.nonzero(splits == 2)[0][0])
+    coarser = splits.copy()
+    coarser[child] = 1  # the same index on the grid split once: another cell, four times as large
+    assert not check_cells(checker, cert, index, rounds, steps, has_W=False, splits=coarser)["ok"]
+    row, col = np.unravel_index(index[child], cells.shape_at(2))
+    parent = np.ravel_multi_index((row // 2, col // 2), cells.shape_at(1))  # its parent, on the grid split once
+    twice = [np.append(a, v) for a, v in zip((index, rounds, steps, splits), (parent, rounds[child], steps[child], 1))]
+    bad = check_cells(checker, cert, *twice[:3], has_W=False, splits=twice[3])
+    assert not bad["ok"] and "overlap" in bad["reason"]
 
 
 def test_known_answer_with_an_obstacle_is_safe_by_simulation():
@@ -129,8 +162,8 @@ def test_monte_carlo_every_kind_of_cell_is_safe_and_converges(grown):
     assert len(kinds) > 5
     pts = []
     for r, j in kinds:
-        idx = cells.index[(cells.round == r) & (cells.steps == j)]
-        lo, hi = cells.boxes(rng.choice(idx, size=min(20, len(idx)), replace=False))
+        which = np.nonzero((cells.round == r) & (cells.steps == j))[0]
+        lo, hi = cells.boxes(rng.choice(which, size=min(20, len(which)), replace=False))
         pts.append(lo + (hi - lo) * rng.random(lo.shape))
     safe, conv = simulate(VDP, np.concatenate(pts))
     assert safe.all() and conv.all()

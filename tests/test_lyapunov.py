@@ -81,3 +81,52 @@ def test_check_re_proves_the_lyapunov_core_and_refuses_a_raised_level(tmp_path):
     raised.write_text(json.dumps({**cert, "lyapunov": {**cert["lyapunov"], "level": cert["lyapunov"]["level"] + 1}}))
     bad = json.loads(run("check", raised, "--json").stdout)
     assert not bad["valid"] and not bad["conditions"]["L"]["ok"]
+
+
+PENDULUM_FILE = '''
+import sympy as sp
+from safedoa import System
+x, y = sp.symbols("x y")
+dt = sp.Rational(1, 20)
+pendulum = System(name="pendulum", states=[x, y], f=[x + dt * y, y + dt * (-sp.sin(x) - y / 2)],
+                  domain=[(-2, 2), (-2, 2)], dt=dt)
+L = y**2 / 2 + 1 - sp.cos(x) + x * y / 10 + x**2 / 40
+'''
+
+
+def test_a_candidate_given_apart_is_certified_checked_and_exported(tmp_path):
+    """`--lyapunov FILE:NAME`: certify records where L came from, check re-proves (L) with it
+    and refuses it once the file says otherwise, and export writes (L) as formulas that
+    agree with the condition's own re-check."""
+    from safedoa.export import smt2_counterexample
+    from safedoa.lyapunov import condition_L, lyapunov_functions
+    from safedoa.systems import load_system, with_lyapunov
+    from safedoa.values import lyapunov_matrix
+
+    user = tmp_path / "pend.py"
+    user.write_text(PENDULUM_FILE)
+    rng = np.random.default_rng(0)
+    mlp = MLP((rng.normal(size=(8, 2)), rng.normal(size=(1, 8))), (rng.normal(size=8) * 0.3, rng.normal(size=1)))
+    model, out = mlp.save(tmp_path / "m.npz"), tmp_path / "c.json"
+    r = run("certify", f"{user}:pendulum", "--model", model, "--out", out, "--lyapunov", f"{user}:L",
+            "--cells", "2000", "--max-boxes", "20000", "--json")
+    assert r.returncode == 0, r.stderr
+    cert = json.loads(out.read_text())
+    ly = cert["lyapunov"]
+    assert ly["spec"] == f"{user}:L" and ly["level"] > 0.1
+    report = json.loads(run("check", out, "--json").stdout)
+    assert report["valid"] and report["conditions"]["L"]["ok"], report
+    system = with_lyapunov(load_system(f"{user}:pendulum"), f"{user}:L")
+    level = 100.0  # all of X: points near its sides leave it, points on both sides
+    r = run("export", f"{user}:pendulum", "--weights", model, "--c2", repr(cert["c2_quadratic"]), "--w2", "0",
+            "--lyapunov", f"{user}:L", "--lyapunov-level", repr(level), "--format", "smt2", "--out", tmp_path / "x")
+    assert r.returncode == 0, r.stderr
+    cond = condition_L(system, lyapunov_functions(system, system.lyapunov, lyapunov_matrix(system.A)),
+                       cert["c2_quadratic"], level)
+    smt = (tmp_path / "x" / "L.smt2").read_text()
+    pts = np.random.default_rng(1).uniform(system.lo, system.hi, (200, 2))
+    want = [cond.violates(p) for p in pts]
+    assert [smt2_counterexample(smt, p) for p in pts] == want and 0 < sum(want) < len(pts), sum(want)
+    user.write_text(PENDULUM_FILE.replace("x**2 / 40", "x**2 / 20"))  # another candidate under the same name
+    changed = json.loads(run("check", out, "--json").stdout)
+    assert not changed["valid"] and "Lyapunov candidate" in changed["reason"]

@@ -9,7 +9,7 @@ import torch
 from safedoa import System
 from safedoa.check import Checker, Reach as CheckReach, check_cells
 from safedoa.grow import Core, Growth, grow_region
-from safedoa.reach import Affine, Reach
+from safedoa.reach import Affine, Reach, widths
 from safedoa.systems import load_system
 
 CELLS, POINTS = 20, 500  # 10 000 sampled trajectories per system
@@ -66,24 +66,13 @@ def test_enclosures_contain_sampled_trajectories_at_every_step(spec, side, steps
     assert misses == {"meet": 0, "affine": 0, "V": 0, "check": 0}
 
 
-def widths(system, lo, hi, steps, affine):
-    w = {}
-
-    def visit(j, idx, L, U, safe, aff):
-        w[j] = float((U - L).amax(1).median())
-        return torch.zeros(idx.numel(), dtype=torch.bool)
-
-    Reach(system, affine=affine).run(lo, hi, steps, visit)
-    return w
-
-
 def test_the_affine_form_is_tighter_than_the_box_forms_in_4d():
     """power_4d's weakly damped oscillators: the box forms wrap, the affine form less."""
     system = load_system("power_4d")
     lo, hi, _ = sampled_cells(system, 0.35)
     box, aff = widths(system, lo, hi, 50, False), widths(system, lo, hi, 50, True)
-    assert all(aff[j] <= box[j] for j in box)
-    assert aff[50] < 0.9 * box[50], (aff[50], box[50])
+    assert np.all(aff <= box)
+    assert aff[49] < 0.9 * box[49], (aff[49], box[49])
 
 
 def rotation_4d(theta=0.3, rho=0.98):
@@ -106,7 +95,7 @@ def test_known_answer_every_inner_cell_of_a_slow_4d_rotation_joins_and_is_rechec
     cert = {"growth": region.summary(), "box": [list(b) for b in system.domain], "c2_quadratic": c2,
             "w2": -np.inf, "P": P.tolist()}
     checker = Checker(system.states, system.f, system.g, P, [], [])
-    index, rounds, steps = region.arrays()
+    index, rounds, steps, _ = region.arrays()
     assert check_cells(checker, cert, index, rounds, steps, has_W=False)["ok"]
     fewer = steps.copy()
     late = int(np.argmax(np.where(rounds > 0, steps, 0)))

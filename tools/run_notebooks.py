@@ -36,7 +36,7 @@ FAILED = ROOT / "book" / "failed"
 # what each chapter reads that another chapter makes (book/artifacts): it runs after them
 AFTER = {"05-verified-roas": ["04-neural-solution"], "06-van-der-pol": ["04-neural-solution"],
          "09-verification-times": ["06-van-der-pol", "07-two-machine"],
-         "11-grown-region": ["06-van-der-pol"],
+         "11-grown-region": ["06-van-der-pol", "08-power-4d"],
          "12-results": ["06-van-der-pol", "07-two-machine", "08-power-4d", "11-grown-region"]}
 
 
