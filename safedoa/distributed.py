@@ -79,6 +79,25 @@ class Cluster:
             _restore(saved)
         return cls(Client(local), pieces, max(1, len(cores()) // n), owned=True, environ=saved)
 
+    def verify(self, cond: Condition, budget: Budget, **options) -> Result:
+        """`verify.verify` over the pieces of the root box (`verify` below)."""
+        return verify(cond, budget, **options)
+
+    def level_search(self, cond: Condition, fn: str, cap: float, budget: Budget, **options) -> LevelResult:
+        """`verify.level_search` over the pieces of the root box (`level_search` below)."""
+        return level_search(cond, fn, cap, budget, **options)
+
+    def map(self, task, items: list, desc: str = "", progress: bool = False) -> list:
+        """[task(*item) for item in items], each on a worker with `threads` torch threads; in
+        the order of `items`."""
+        from distributed import as_completed
+
+        futures = [self.client.submit(_threaded, task, self.threads, *item, pure=False) for item in items]
+        with tqdm(total=len(futures), desc=desc, unit="part", disable=not progress) as bar:
+            for _ in as_completed(futures):
+                bar.update(1)
+        return [f.result() for f in futures]
+
     def close(self):
         cluster = getattr(self.client, "cluster", None)
         self.client.close()
@@ -143,6 +162,11 @@ class SharedUpper:
 
 def _piece(cond: Condition, lo, hi) -> Condition:
     return Condition(cond.functions, lo, hi, cond.premise, cond.conclusion, cond.name)
+
+
+def _threaded(task, threads: int, *args):
+    torch.set_num_threads(threads)
+    return task(*args)
 
 
 def _on_worker(threads: int):

@@ -446,11 +446,6 @@ def _cat_steps(parts: list) -> torch.Tensor:
     return torch.cat([torch.nn.functional.pad(p, [0, 0] * (p.dim() - 2) + [0, k - p.shape[1]]) for p in parts])
 
 
-def _bound_task(system, core, settings, shape, todo, threads):
-    torch.set_num_threads(threads)
-    return _bound(system, core, settings, shape, torch.from_numpy(todo))
-
-
 def _border(mask: torch.Tensor) -> torch.Tensor:
     """The cells outside `mask` that touch it (a face, an edge or a corner)."""
     near = mask.clone()
@@ -462,23 +457,15 @@ def _border(mask: torch.Tensor) -> torch.Tensor:
 
 
 def _bound_all(system, core, settings, shape, todo, progress, cluster, s):
-    """`_bound` on the cells `todo` here, or on the cluster's workers in `cluster.pieces`
-    parts; the parts joined."""
+    """`_bound` on the cells `todo` here, or in `cluster.pieces` parts with `cluster.map` (on
+    its workers); the parts joined."""
     if cluster is None:
         with tqdm(total=todo.numel(), desc=f"growth: cells bounded (split {s})", unit="cell",
                   disable=not progress) as bar:
             parts = [_bound(system, core, settings, shape, todo, bar)]
     else:
-        from distributed import as_completed
-
-        pieces = np.array_split(todo.numpy(), min(cluster.pieces, max(1, todo.numel())))
-        futures = [cluster.client.submit(_bound_task, system, core, settings, shape, p, cluster.threads, pure=False)
-                   for p in pieces]
-        with tqdm(total=len(futures), desc=f"growth: cell parts bounded (split {s})", unit="part",
-                  disable=not progress) as bar:
-            for _ in as_completed(futures):
-                bar.update(1)
-        parts = [f.result() for f in futures]
+        items = [(system, core, settings, shape, p) for p in torch.tensor_split(todo, min(cluster.pieces, todo.numel()))]
+        parts = cluster.map(_bound, items, f"growth: cell parts bounded (split {s})", progress)
     joined = [torch.cat(t) for t in list(zip(*parts))[:4]]
     joined += [_cat_steps(list(t)) for t in list(zip(*parts))[4:7]]
     return (*joined, sum(p[7] for p in parts), [p[8] for p in parts])
@@ -489,9 +476,10 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
     """Grow the certified core over a grid of cells by verified backward reachability (see the
     module docstring), then, `settings.split` times, over the children of the border cells
     that did not join. Deterministic: bounded by counts (cells, steps, rounds), not by time.
-    With a `cluster` (`safedoa.distributed.Cluster`), the bounding stage (every cell's
-    enclosures, most of the work) runs on its Dask workers in `cluster.pieces` parts; the
-    rounds, table lookups on the grid, run here. The result is the same."""
+    With a `cluster` (`safedoa.distributed.Cluster`, or any object with `pieces` and an
+    ordered `map(task, items, desc, progress)`), the bounding stage (every cell's enclosures,
+    most of the work) runs in `cluster.pieces` parts through its `map`, on its Dask
+    workers; the rounds, table lookups on the grid, run here. The result is the same."""
     t0 = time.perf_counter()
     settings = settings.resolved(system)
     base, B = settings.grid(system), settings.batch

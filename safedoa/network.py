@@ -4,7 +4,7 @@
 
 (tanh after every hidden layer, a linear output). A model file is an `.npz` holding the
 weights as float64 arrays `W0, b0, W1, b1, ..., Wk, bk` (the layout of the paper authors'
-files in ../shared/reference/, which load as they are; their extra `P` is ignored) and,
+files in reference/, which load as they are; their extra `P` is ignored) and,
 optionally, `metadata`: one JSON string (system, settings, seed, versions, history, time).
 Files are written to a temporary name and renamed, so an interrupted save never leaves a
 half-written model.

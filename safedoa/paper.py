@@ -2,7 +2,7 @@
 
 Sources: the text of Section X (P, c2_max, c1, c2), Table I (verification times of the neural
 conditions), and the authors' verification specifications for their networks
-(../shared/reference/README.md: the box X, c2 and the levels a, b, w2 they ask about).
+(reference/README.md: the box X, c2 and the levels a, b, w2 they ask about).
 Nothing here is used to compute a result; notebooks and tests print or compare against it.
 """
 

@@ -177,7 +177,8 @@ class Budget:
     cost little extra and save queue work), how many open boxes per batch gradient ascent
     starts from (0: sampling only), the torch device of the boxes ("cuda" where present;
     counterexamples are re-checked on the CPU in plain float64 either way), and the Dask
-    cluster the search is split over (`safedoa.distributed.Cluster`; none: in this process;
+    cluster the search is split over (an object with `verify` and `level_search` methods such
+    as `safedoa.distributed.Cluster`; none: in this process;
     the box limit then bounds each piece of the root box).
 
     The box count is what bounds a search by default, so that a result is the same on a busy
@@ -382,9 +383,7 @@ def verify(cond: Condition, budget: Budget = Budget(), progress: bool = False,
     With `budget.cluster`, pieces of the root box are verified on the cluster's Dask
     workers (`safedoa.distributed`)."""
     if budget.cluster is not None:
-        from .distributed import verify as distributed_verify
-        return distributed_verify(cond, budget=budget, progress=progress,
-                                  record_leaves=record_leaves, seed=seed)
+        return budget.cluster.verify(cond, budget=budget, progress=progress, record_leaves=record_leaves, seed=seed)
     t0 = time.perf_counter()
     stats = Stats()
     lo, hi, scale = _root(cond, budget.device)
@@ -511,10 +510,8 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     if fn not in cond.functions:
         raise VerificationError(f"{cond.name}: level function {fn!r} is unknown")
     if budget.cluster is not None:
-        from .distributed import level_search as distributed_level_search
-        return distributed_level_search(cond, fn, cap, rel_tol=rel_tol, budget=budget,
-                                        progress=progress, seed=seed, record_leaves=record_leaves,
-                                        abs_tol=abs_tol)
+        return budget.cluster.level_search(cond, fn, cap, budget=budget, rel_tol=rel_tol, progress=progress,
+                                           seed=seed, record_leaves=record_leaves, abs_tol=abs_tol)
     t0 = time.perf_counter()
     stats = Stats()
     lo, hi, scale = _root(cond, budget.device)

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # cores, and the tests run on one worker per core (pytest -n auto, pyproject.toml)
 os.environ["OMP_NUM_THREADS"] = "1"
 
-REFERENCE = ROOT.parent / "shared" / "reference"
+REFERENCE = ROOT / "reference"  # the paper authors' networks, carried in the repository (reference/README.md)
 
 
 @pytest.fixture
@@ -31,9 +31,10 @@ def user_system_file(tmp_path):
 
 @pytest.fixture
 def reference():
-    """The paper authors' networks (../shared/reference); the test is skipped, saying so, without them."""
-    if not (REFERENCE / "van_der_pol.npz").is_file():
-        pytest.skip(f"the authors' networks are not at {REFERENCE}")
+    """The paper authors' networks (reference/, part of the repository: a checkout without
+    them is broken, and the test fails saying so)."""
+    missing = [n for n in ("van_der_pol", "two_machine", "power_4d") if not (REFERENCE / f"{n}.npz").is_file()]
+    assert not missing, f"the authors' networks {missing} are missing from {REFERENCE}"
     return REFERENCE
 
 
