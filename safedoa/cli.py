@@ -307,6 +307,9 @@ def _cmd_certify(args) -> int:
               f"certified region {a['certified_roa']:.4g} ({100 * a['certified_coverage']:.1f}%"
               + (f", with {cert['growth']['grown_cells']} grown cells" if "growth" in cert else "")
               + f"); {cert['times']['total_s']:.1f} s; wrote {out}")
+        if system.n >= 3:
+            print(f"  (shares counted on a grid of {a['grid']} points per axis, coarse in {system.n}-D; "
+                  f"safedoa.montecarlo measures them with confidence intervals)")
     return 0 if cert["verified"] or "growth" in cert else 1
 
 

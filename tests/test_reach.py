@@ -31,7 +31,8 @@ def P_of(system):
     return scipy.linalg.solve_discrete_lyapunov(system.A.T, np.eye(system.n))
 
 
-SYSTEMS = [("power_4d", 0.35, 80), ("van_der_pol", 0.2, 30), ("tests/user_systems.py:slow", 0.2, 60)]
+SYSTEMS = [("power_4d", 0.35, 80), ("van_der_pol", 0.2, 30), ("two_machine", 0.1, 30),
+           ("tests/user_systems.py:slow", 0.2, 60), ("tests/user_systems.py:flow3", 0.2, 60)]
 
 
 @pytest.mark.parametrize("spec,side,steps", SYSTEMS)
