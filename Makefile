@@ -7,7 +7,7 @@ PROFILE ?= quick
 STAMP   := $(VENV)/.installed
 
 CHROMIUM ?= $(shell command -v chromium || command -v chromium-browser)
-SHOT    := book/_build/html/van-der-pol.png
+SHOTS   := 06-van-der-pol 08-power-4d 11-grown-region
 
 .PHONY: env notebooks sweep html screenshot book test lock clean
 
@@ -36,16 +36,21 @@ sweep: env
 html: notebooks sweep
 	$(VENV)/bin/jupyter-book build book --config _config.yml --path-output book --warningiserror --keep-going
 
-# A headless Chromium screenshot of the Van der Pol page, kept in the build output
-# (skipped, saying so, where Debian's chromium is not installed: .ci/run installs it).
+# Headless Chromium screenshots of chapters 6, 8 and 11, kept in the build output
+# (book/_build/html/screenshots/NAME.png; skipped, saying so, where Debian's chromium is not
+# installed: .ci/run installs it).
 screenshot: html
 	@if [ -n "$(CHROMIUM)" ]; then \
-	  $(CHROMIUM) --headless --no-sandbox --disable-gpu --disable-quic --no-first-run \
-	    --disable-background-networking --disable-component-update --disable-sync \
-	    --user-data-dir="$$(mktemp -d)" --hide-scrollbars --window-size=1280,3600 \
-	    --screenshot=$(SHOT) "file://$(CURDIR)/book/_build/html/notebooks/06-van-der-pol.html" 2>/dev/null \
-	  && echo "screenshot: $(SHOT)"; \
-	else echo "screenshot skipped: no chromium (apt-get install chromium)"; fi
+	  mkdir -p book/_build/html/screenshots; \
+	  for page in $(SHOTS); do \
+	    $(CHROMIUM) --headless --no-sandbox --disable-gpu --disable-quic --no-first-run \
+	      --disable-background-networking --disable-component-update --disable-sync \
+	      --user-data-dir="$$(mktemp -d)" --hide-scrollbars --window-size=1280,3600 \
+	      --screenshot=book/_build/html/screenshots/$$page.png \
+	      "file://$(CURDIR)/book/_build/html/notebooks/$$page.html" 2>/dev/null \
+	    && echo "screenshot: book/_build/html/screenshots/$$page.png"; \
+	  done; \
+	else echo "screenshots skipped: no chromium (apt-get install chromium)"; fi
 
 book: screenshot
 

@@ -22,7 +22,7 @@ def main(argv=None) -> int:
     ap.add_argument("certificates", nargs="+")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    import safedoa.check as check
+    import safedoa.checker as check
 
     print(f"{'certificate':44s} {'valid':>5s} {'leaves':>8s} {'cells':>7s} {'leaves s':>9s} {'cells s':>8s} {'total s':>8s}")
     for path in args.certificates:

@@ -26,13 +26,13 @@ import torch
 
 from safedoa import load_system
 from safedoa.certificate import certify, write_certificate
-from safedoa.check import check_certificate
+from safedoa.checker import check_certificate
 from safedoa.grow import Growth
 from safedoa.montecarlo import monte_carlo
 from safedoa.network import load_model
 from safedoa.quadratic import quadratic_certificate
 from safedoa.region import load_region
-from safedoa.train import settings_for, train
+from safedoa.learner import settings_for, train
 from safedoa.verify import Budget
 
 SYSTEMS = ["van_der_pol", "two_machine", "benchmarks/user_systems.py:mine", "tests/user_systems.py:flow3", "power_4d"]

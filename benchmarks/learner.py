@@ -23,7 +23,7 @@ from safedoa import load_system
 from safedoa.certificate import certify
 from safedoa.grow import Growth
 from safedoa.quadratic import quadratic_certificate
-from safedoa.train import PAPER_SCALE, evaluate, settings_for, train
+from safedoa.learner import PAPER_SCALE, evaluate, settings_for, train
 from safedoa.verify import Budget
 
 SYSTEMS = ["van_der_pol", "two_machine", "power_4d", "tests/user_systems.py:fast",

@@ -22,7 +22,7 @@ import torch
 
 from safedoa import load_system
 from safedoa.certificate import certify, find_levels
-from safedoa.train import evaluate, settings_for, train
+from safedoa.learner import evaluate, settings_for, train
 
 SYSTEMS = ["van_der_pol", "two_machine", "power_4d"]
 GRID = {2: 201, 4: 15}

@@ -23,6 +23,11 @@ parts:
   - caption: Results
     chapters:
       - file: notebooks/12-results
+  - caption: User guide
+    chapters:
+      - file: notebooks/13-guide-your-system
+      - file: notebooks/14-guide-certificates
+      - file: notebooks/15-guide-scale
   - caption: Back matter
     chapters:
       - file: references

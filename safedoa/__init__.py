@@ -1,15 +1,45 @@
 """safedoa: safe domains of attraction for discrete-time systems, learned and verified.
 
 The executable companion of "Safe Domains of Attraction for Discrete-Time Nonlinear Systems:
-Characterization and Verifiable Neural Network Estimation". One module per stage:
+Characterization and Verifiable Neural Network Estimation". The names a user needs are here;
+each lives in the module of its stage, where there is more:
 
-- `safedoa.systems`: the system x+ = f(x), its safe set and verification box (Section III, X).
-- `safedoa.values`: the value functions V, W and the ground truth they give (Sections V to VII).
+- `System`, `load_system` (`safedoa.systems`): x+ = f(x), its safe set and box (Section III, X);
+- `ValueFunctions`, `safe_doa_grid` (`safedoa.values`): V, W and the true safe DOA (V to VII);
+- `train`, `settings_for` (`safedoa.learner`): the Zubov learner (Section VIII);
+- `certify`, `write_certificate` (`safedoa.certificate`): the quadratic, neural and Lyapunov
+  certificates and the growth (Section IX and ours), as CERT.json with its leaves;
+- `Growth` (`safedoa.grow`), `Budget` (`safedoa.verify`): the settings of growth and search;
+- `check` (`safedoa.checker.check_certificate`): the independent re-validation;
+- `load_region` (`safedoa.region`), `monte_carlo` (`safedoa.montecarlo`): the certified
+  region as a set, and its share of the true safe DOA;
+- `plot` (`safedoa.plots.certificate_figure`): the paper-style figure;
+- `Cache` (`safedoa.cache`): where computed results are kept, keyed by their inputs.
+
+The heavier of them are imported on first use, so that `import safedoa` stays quick.
 """
 from .systems import REGISTRY, InvalidSystem, System, load_system
 from .values import ValueFunctions, lyapunov_matrix, safe_doa_grid, value_iteration
 
 __version__ = "0.1.0"
 
-__all__ = ["System", "InvalidSystem", "REGISTRY", "load_system", "ValueFunctions",
-           "lyapunov_matrix", "safe_doa_grid", "value_iteration", "__version__"]
+_LAZY = {"train": ("learner", "train"), "settings_for": ("learner", "settings_for"),
+         "certify": ("certificate", "certify"), "write_certificate": ("certificate", "write_certificate"),
+         "Growth": ("grow", "Growth"), "Budget": ("verify", "Budget"),
+         "check": ("checker", "check_certificate"), "load_region": ("region", "load_region"),
+         "monte_carlo": ("montecarlo", "monte_carlo"), "plot": ("plots", "certificate_figure"),
+         "Cache": ("cache", "Cache")}
+
+__all__ = ["System", "InvalidSystem", "REGISTRY", "load_system", "ValueFunctions", "lyapunov_matrix",
+           "safe_doa_grid", "value_iteration", "__version__", *_LAZY]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        value = getattr(importlib.import_module(f".{module}", __name__), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'safedoa' has no attribute {name!r}")

@@ -133,7 +133,7 @@ def _network_and_P(system, path):
 
 
 def _cmd_train(args) -> int:
-    from .train import settings_for, train
+    from .learner import settings_for, train
 
     system = load_system(args.system)
     settings = settings_for(system, args.profile).parse(args.set)
@@ -155,7 +155,7 @@ def _cmd_train(args) -> int:
 
 def _cmd_evaluate(args) -> int:
     from .network import load_model
-    from .train import evaluate
+    from .learner import evaluate
 
     system = _box(load_system(args.system), args.box)
     result = evaluate(system, load_model(args.model, system.n), grid=args.grid, progress=not args.json)
@@ -246,7 +246,7 @@ def _cmd_certify(args) -> int:
     from .certificate import FORMAT, _request, certify, write_certificate
     from .fileio import atomic_write
     from .network import load_model
-    from .train import settings_for, train
+    from .learner import settings_for, train
 
     system = _box(load_system(args.system), args.box)
     if args.lyapunov:
@@ -335,7 +335,7 @@ def _cmd_member(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from .check import check_certificate
+    from .checker import check_certificate
 
     report = check_certificate(args.certificate, depth=args.depth, budget=args.budget)
     if args.json:

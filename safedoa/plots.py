@@ -171,3 +171,77 @@ def certificate_figure(cert, grid: int = 201, doa=None, folder=None):
                          folder=folder, lyapunov=(region.lyapunov, region.level))
     fig.tight_layout()
     return fig
+
+
+def value_iteration_figure(system: System, runs: dict, doa):
+    """Value iteration of the Zubov equation (`values.value_iteration`, one run per constant
+    start in `runs`): left, the change per iteration; right, the first run's fixed point w
+    with {w < 0.999} against the true safe DOA (`doa`, a `values.GridDOA`)."""
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4.3), constrained_layout=True)
+    for w0, vi in runs.items():
+        axs[0].semilogy(vi.changes, label=f"start $w \\equiv {w0}$")
+    axs[0].set_xlabel("iteration")
+    axs[0].set_ylabel(r"$\sup |w_{k+1} - w_k|$")
+    axs[0].legend()
+    vi = next(iter(runs.values()))
+    draw_field(axs[1], vi.axes, vi.W, levels=np.linspace(0, 1, 21), label="fixed point $w$")
+    draw_region(axs[1], doa.axes, doa.inside, label="true safe DOA (simulation)", **TRUE_DOA)
+    draw_region(axs[1], vi.axes, vi.W < 0.999, label="$\\{w < 0.999\\}$", colors="w", linestyles="--")
+    draw_obstacles(axs[1], system)
+    label_axes(axs[1], system)
+    axs[1].legend(loc="lower left", fontsize=8)
+    return fig
+
+
+def residual_figure(system: System, mlp, settings, doa):
+    """The trained W_N and the log10 of its Zubov residual of (1) on the grid of `doa`, with
+    the true safe DOA and the obstacles."""
+    import matplotlib.pyplot as plt
+
+    from .learner import value_functions, zubov_residual
+    from .values import grid_points
+
+    x = torch.from_numpy(grid_points(doa.axes))
+    with torch.no_grad():
+        net = mlp.module()
+        r = zubov_residual(net, x, system.f_torch(x), value_functions(system, settings).xi(x)).abs().numpy()
+        w = net(x)[:, 0].numpy()
+    shape = doa.inside.shape
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4.3), constrained_layout=True)
+    draw_field(axs[0], doa.axes, w.reshape(shape), levels=np.linspace(-0.05, 1.1, 24), label="$W_N$")
+    draw_field(axs[1], doa.axes, np.log10(r.reshape(shape) + 1e-12), label=r"$\log_{10}$ |residual of (1)|")
+    for ax in axs:
+        draw_region(ax, doa.axes, doa.inside, label="true safe DOA", **TRUE_DOA)
+        draw_obstacles(ax, system)
+        label_axes(ax, system)
+    axs[0].legend(loc="lower left", fontsize=8)
+    return fig
+
+
+def conditions_figure(system: System, mlp, P, levels: dict, res: int = 201):
+    """The conditions of the Proposition at `levels` (`certificate.find_levels(...).summary()`):
+    left, the sets of (a) and (b) with the obstacles (`draw_certificate`); right, the
+    decrease W_N(f(x)) - W_N(x) on the shell w1 <= W_N <= w2 of (c), and the counterexample
+    that stops w2."""
+    import matplotlib.pyplot as plt
+
+    lv = levels
+    fig, axs = plt.subplots(1, 2, figsize=(11.5, 4.8), constrained_layout=True)
+    draw_certificate(axs[0], system, mlp, P, lv["c2"], lv["w1"], lv["w2"], res=res)
+    A, B, pts = _mesh(system, (0, 1), res)
+    with torch.no_grad():
+        X = torch.from_numpy(pts)
+        W = mlp(X).numpy().reshape(A.shape)
+        dW = (mlp(system.f_torch(X)) - mlp(X)).numpy().reshape(A.shape)
+    shell = (W >= lv["w1"]) & (W <= lv["w2"])
+    draw_field(axs[1], [A[:, 0], B[0]], np.where(shell, dW, np.nan), levels=20, cmap="coolwarm",
+               label="$W_N(f(x)) - W_N(x)$ on the shell")
+    draw_obstacles(axs[1], system)
+    c = lv["searches"]["c"]["counterexample"]
+    if c is not None:
+        axs[1].plot(*c[:2], "k*", ms=12, label="counterexample above $w_2$")
+        axs[1].legend(loc="lower left", fontsize=8)
+    label_axes(axs[1], system)
+    return fig

@@ -70,10 +70,10 @@ def times(certs: dict, training: dict | None = None) -> pd.DataFrame:
 
 def checks(paths: dict, keep: bool = False) -> pd.DataFrame:
     """Per certificate file ({label: CERT.json}) and condition: its verification's status
-    (the shell form's: the leaves of its level search), leaves and smallest margin, and whether `safedoa check` (`check.check_certificate`,
+    (the shell form's: the leaves of its level search), leaves and smallest margin, and whether `safedoa check` (`checker.check_certificate`,
     an independent re-validation from the recorded leaves and cells) accepts it. `keep`:
-    each check's answer is kept beside its certificate (`check.kept_check`)."""
-    from .check import check_certificate, kept_check
+    each check's answer is kept beside its certificate (`checker.kept_check`)."""
+    from .checker import check_certificate, kept_check
 
     rows = {}
     for label, path in paths.items():
@@ -91,6 +91,19 @@ def checks(paths: dict, keep: bool = False) -> pd.DataFrame:
     table = pd.DataFrame(rows).T
     table.index.name = "condition"
     return table
+
+
+def cached_verification_times(cache, system, mlp, cert: dict, machine: str, **options) -> dict:
+    """`verification_times` with the machine it was measured on, kept in `cache`
+    (`safedoa.Cache`) and read back while the network, the certificate, the tools and the
+    code are the same; the exported conditions go beside it."""
+    tools = options.get("tools") or {}
+    key = {"certificate": cert["request"], "model_sha256": cert["model_sha256"],
+           "options": options | {"tools": {t: ok for t, (ok, _) in tools.items()}}}
+    export_to = cache.folder / f"export-{system.name}-{cache.profile}"
+    return cache.json(f"table-i-{system.name}-{cache.profile}.row", key,
+                      lambda: verification_times(system, mlp, cert, export_to=export_to, **options)
+                      | {"machine": machine})
 
 
 def verification_times(system, mlp, cert: dict, bisection: bool = True, export_to=None,
@@ -215,3 +228,73 @@ def downloads(paths, folder="../downloads"):
         shutil.copyfile(p, folder / p.name)
         links.append(f'<a href="../{p.name}" download>{p.name}</a>')
     return HTML("Download: " + " &middot; ".join(links))
+
+
+# ---- the paper authors' networks (chapter 10) ---------------------------------------------
+
+def _authors(reference, name: str):
+    """The system on the box of the authors' specification, its levels, their network, its P
+    and its file."""
+    import dataclasses
+
+    from .network import load_model
+    from .paper import AUTHOR_SPECS
+    from .systems import load_system
+
+    spec, path = AUTHOR_SPECS[name], Path(reference) / f"{name}.npz"
+    system = dataclasses.replace(load_system(name), domain=spec["box"])
+    return system, spec, load_model(path, system.n), np.load(path)["P"], path
+
+
+def _kept_for_authors(cache, what: str, name: str, path: Path, eps: float, max_boxes: int, compute) -> dict:
+    import hashlib
+
+    from .paper import AUTHOR_SPECS
+
+    key = {"network": hashlib.sha256(path.read_bytes()).hexdigest(), "spec": AUTHOR_SPECS[name], "eps": eps,
+           "max_boxes": max_boxes}
+    return cache.json(f"authors-{what}-{name}", key, compute)
+
+
+def authors_audit(cache, reference, name: str, eps: float = 0.0, max_boxes: int = 2_000_000) -> dict:
+    """Conditions (a), (b), (c) of the Proposition for the authors' network at the levels of
+    their specification (a = w1 in (a), b the start of the shell of (c)), each
+    `verify.Result.summary()`; kept in `cache` by the network file, the specification, eps,
+    the budget and the code."""
+    from .certificate import check_levels
+    from .verify import Budget
+
+    system, spec, mlp, P, path = _authors(reference, name)
+    return _kept_for_authors(cache, "audit", name, path, eps, max_boxes, lambda: {
+        k: r.summary() for k, r in check_levels(system, mlp, P, spec["c2"], spec["a"], spec["w2"], eps=eps,
+                                                 shell_from=spec["b"], budget=Budget(boxes=max_boxes)).items()})
+
+
+def authors_levels(cache, reference, name: str, eps: float = 0.0, max_boxes: int = 2_000_000) -> dict:
+    """The largest levels our verifier certifies for the authors' network, in the box of
+    their specification, with their P and c2 (`certificate.find_levels`); kept in `cache`."""
+    from .certificate import find_levels
+    from .verify import Budget
+
+    system, spec, mlp, P, path = _authors(reference, name)
+    return _kept_for_authors(cache, "levels", name, path, eps, max_boxes, lambda: find_levels(
+        system, mlp, P, spec["c2"], eps=eps, budget=Budget(boxes=max_boxes)).summary())
+
+
+def shares_figure(results: pd.DataFrame):
+    """Bars, per system, of the share of its true safe DOA that each certified region covers
+    (the columns of `glance`'s results that end in [%]; "-": not certified, no bar)."""
+    import matplotlib.pyplot as plt
+
+    cols = [c for c in results.columns if c.endswith("[%]")]
+    fig, ax = plt.subplots(figsize=(7, 3.6), constrained_layout=True)
+    width = 0.8 / len(cols)
+    for k, c in enumerate(cols):
+        v = [float(x) if x != "-" else 0.0 for x in results[c]]
+        bars = ax.bar(np.arange(len(results)) + (k - (len(cols) - 1) / 2) * width, v, width, label=c[:-4])
+        ax.bar_label(bars, labels=[f"{x:.0f}" if x != "-" else "" for x in results[c]], fontsize=7)
+    ax.set_xticks(np.arange(len(results)), results.index)
+    ax.set_ylabel("share of the true safe DOA [%]")
+    ax.set_ylim(0, 110)
+    ax.legend(fontsize=8, loc="upper left", ncol=2)
+    return fig

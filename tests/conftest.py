@@ -45,7 +45,7 @@ BOOK_ARTIFACTS = ROOT / "book" / "artifacts"  # what the book's build made (`mak
 def artifacts(tmp_path_factory):
     """Where the tests keep the models and certificates the book makes too: the book's
     artifacts folder where it is there, so that the tests read what the build computed (keyed
-    by how it was made and by the code, `train.cached_model`, `certificate.certified`), else
+    by how it was made and by the code, `learner.cached_model`, `certificate.certified`), else
     a folder of this session."""
     return BOOK_ARTIFACTS if BOOK_ARTIFACTS.is_dir() else tmp_path_factory.mktemp("artifacts")
 
@@ -54,7 +54,7 @@ def artifacts(tmp_path_factory):
 def vdp_model(artifacts):
     """The quick-profile Van der Pol network (seed 0) of chapters 4 and 6: (MLP, path)."""
     from safedoa.systems import load_system
-    from safedoa.train import cached_model, settings_for
+    from safedoa.learner import cached_model, settings_for
 
     vdp = load_system("van_der_pol")
     return cached_model(vdp, settings_for(vdp, "quick"), 0, artifacts)

@@ -8,16 +8,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 HTML = ROOT / "book" / "_build" / "html"
 CHAPTERS = sorted(p.stem for p in (ROOT / "notebooks").glob("*.md"))
-# chapters that draw figures (9, 10 and 12 show tables)
-WITH_FIGURES = [c for c in CHAPTERS if c[:2] not in ("09", "10", "12")]
+# chapters that draw figures (9, 10 and 12 show tables; 13 to 15 are the user guide)
+WITH_FIGURES = [c for c in CHAPTERS if c[:2] not in ("09", "10", "12") and "guide" not in c]
 
 pytestmark = pytest.mark.skipif(not (HTML / "index.html").is_file(),
                                 reason="the book is not built (make book builds it)")
 
 
-def test_twelve_chapters_in_the_toc():
+def test_every_chapter_and_guide_page_in_the_toc():
     toc = (ROOT / "book" / "_toc.yml").read_text()
-    assert len(CHAPTERS) == 12 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
+    assert len(CHAPTERS) == 15 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
+    assert toc.index("User guide") < toc.index("notebooks/13-guide") < toc.index("notebooks/15-guide")
 
 
 def test_results_page_is_linked_and_has_a_row_per_example():
@@ -54,8 +55,9 @@ def test_math_renders_offline():
 
 
 @pytest.mark.skipif(not (shutil.which("chromium") or shutil.which("chromium-browser")), reason="no chromium installed")
-def test_screenshot_of_the_van_der_pol_page():
-    shot = HTML / "van-der-pol.png"
+@pytest.mark.parametrize("chapter", ["06-van-der-pol", "08-power-4d", "11-grown-region"])
+def test_screenshots_of_the_example_and_growth_pages(chapter):
+    shot = HTML / "screenshots" / f"{chapter}.png"
     assert shot.is_file() and shot.stat().st_size > 50_000
 
 
@@ -148,9 +150,13 @@ PROBE = """<script>
     return !i.closest("figure") && (!i.alt || /\\.(png|jpe?g|svg)$/.test(i.alt));
   }).length;
   const tables = document.querySelectorAll("div.cell_output table").length;
+  const long = [];  // code and printed lines wider than the content column (80 characters)
+  document.querySelectorAll("div.cell_input pre, div.cell_output pre").forEach(function (e) {
+    e.textContent.split("\\n").forEach(function (l) { if (l.length > 80) long.push(l.slice(0, 70)); });
+  });
   const pre = document.createElement("pre");
   pre.id = "safedoa-probe";
-  pre.textContent = JSON.stringify({wide: wide, bare: bare, tables: tables});
+  pre.textContent = JSON.stringify({wide: wide, bare: bare, tables: tables, long: long});
   document.body.appendChild(pre);
 })();
 </script>"""
@@ -179,9 +185,10 @@ def _probe(page: Path) -> dict:
 
 @pytest.mark.skipif(not CHROMIUM, reason="no chromium installed")
 @pytest.mark.parametrize("chapter", CHAPTERS)
-def test_no_page_scrolls_sideways_at_1280_px(chapter):
+def test_no_page_scrolls_sideways_and_no_line_is_over_80_characters(chapter):
     seen = _probe(HTML / "notebooks" / f"{chapter}.html")
     assert seen["wide"] == [], f"{chapter}: wider than the page: {seen['wide'][:5]}"
+    assert seen["long"] == [], f"{chapter}: lines over 80 characters: {seen['long'][:5]}"
     if chapter[:2] in ("06", "07", "08", "09", "12"):  # results are HTML tables, not printed lines
         assert seen["tables"] >= 1
     assert seen["bare"] == 0, f"{chapter}: {seen['bare']} figures without a caption or an alt text"
@@ -191,6 +198,8 @@ def test_no_page_scrolls_sideways_at_1280_px(chapter):
 def test_the_probe_sees_a_line_wider_than_the_page(tmp_path):
     page = tmp_path / "wide.html"
     page.write_text('<html><body><div class="cell_output" style="width: 600px; overflow: auto"><pre>'
-                    + "x" * 400 + '</pre></div><div class="cell_output"><img src="a.png" alt="a.png"></div></body></html>')
+                    + "x" * 400 + '</pre></div><div class="cell_output"><img src="a.png" alt="a.png"></div>'
+                    + '<div class="cell_input"><pre>' + "y" * 80 + "\n" + "z" * 81 + '</pre></div></body></html>')
     seen = _probe(page)
     assert seen["wide"] and seen["bare"] == 1 and seen["tables"] == 0
+    assert seen["long"] == ["x" * 70, "z" * 70]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from safedoa.certificate import certify, write_certificate
-from safedoa.check import check_certificate, partition_error
+from safedoa.checker import check_certificate, partition_error
 from safedoa.distributed import Cluster, pieces
 from safedoa.grow import Growth
 from safedoa.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition

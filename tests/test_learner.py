@@ -7,7 +7,7 @@ import torch
 
 from safedoa.network import MLP, ModelFileError, load_model
 from safedoa.systems import load_system
-from safedoa.train import (Settings, counterexamples, data_targets, evaluate, loss_terms, make_network, settings_for,
+from safedoa.learner import (Settings, counterexamples, data_targets, evaluate, loss_terms, make_network, settings_for,
                            train, value_functions)
 from safedoa.values import ValueFunctions, safe_doa_grid
 
@@ -182,7 +182,7 @@ def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c(tmp_pat
 def test_our_adam_is_torchs():
     """The flat-vector Adam of training takes torch.optim.Adam's steps (same update, same
     defaults), and its state round-trips through a checkpoint."""
-    from safedoa.train import Adam
+    from safedoa.learner import Adam
 
     nets = [make_network(2, (7, 5), torch.float64, torch.Generator().manual_seed(0)) for _ in range(2)]
     ours, theirs = Adam(nets[0].parameters(), lr=1e-2), torch.optim.Adam(nets[1].parameters(), lr=1e-2)

@@ -7,7 +7,7 @@ import sympy as sp
 import torch
 
 from safedoa import System
-from safedoa.check import Checker, Reach as CheckReach, check_cells
+from safedoa.checker import Checker, Reach as CheckReach, check_cells
 from safedoa.grow import Core, Growth, grow_region
 from safedoa.reach import Affine, Reach, widths
 from safedoa.systems import load_system

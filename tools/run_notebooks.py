@@ -37,7 +37,8 @@ FAILED = ROOT / "book" / "failed"
 AFTER = {"05-verified-roas": ["04-neural-solution"], "06-van-der-pol": ["04-neural-solution"],
          "09-verification-times": ["06-van-der-pol", "07-two-machine"],
          "11-grown-region": ["06-van-der-pol", "08-power-4d"],
-         "12-results": ["06-van-der-pol", "07-two-machine", "08-power-4d", "11-grown-region"]}
+         "12-results": ["06-van-der-pol", "07-two-machine", "08-power-4d", "11-grown-region"],
+         "14-guide-certificates": ["06-van-der-pol"]}
 
 
 # the chapters that take a minute or more in the quick profile (their seconds are printed at the end)
