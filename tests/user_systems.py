@@ -24,3 +24,17 @@ flow3 = System(name="flow_3d", states=[x, y, z],
                f=[x + h * (-x + x**3 + y / 2), y + h * (-y + y**3 - x / 2), z + h * (-z + z**3)],
                domain=[(-1.5, 1.5)] * 3, g=[1 + sp.Rational(1, 10) - ((x - sp.Rational(1, 2))**2 + y**2 + (z + sp.Rational(1, 2))**2) / sp.Rational(1, 10)],
                dt=h)
+# a 2-D polynomial map, a damped rotation whose cubic term makes the DOA bounded (large |y|
+# diverges); one round obstacle of radius 1/4 at (0.8, -0.6)
+poly = System(name="poly_map", states=[x, y],
+              f=[sp.Rational(4, 5) * x - sp.Rational(3, 10) * y + x * y / 10,
+                 sp.Rational(3, 10) * x + sp.Rational(7, 10) * y + sp.Rational(3, 20) * y**3],
+              domain=[(-2, 2)] * 2,
+              g=[1 + sp.Rational(1, 4) - ((x - sp.Rational(4, 5))**2 + (y + sp.Rational(3, 5))**2) / sp.Rational(1, 4)])
+# a damped pendulum, Euler step 0.05, with two round obstacles of radius 0.3
+k = sp.Rational(1, 20)
+flow2 = System(name="pendulum_two_obstacles", states=[x, y],
+               f=[x + k * y, y + k * (-sp.sin(x) - sp.Rational(2, 5) * y)],
+               domain=[(-3, 3)] * 2, dt=k,
+               g=[1 + sp.Rational(9, 100) - ((x - sp.Rational(6, 5))**2 + (y - sp.Rational(4, 5))**2),
+                  1 + sp.Rational(9, 100) - ((x + 1)**2 + (y + sp.Rational(6, 5))**2)])
