@@ -246,6 +246,11 @@ def _authors(reference, name: str):
     return system, spec, load_model(path, system.n), np.load(path)["P"], path
 
 
+def authors_networks_missing(reference, names) -> list:
+    """Which of the authors' networks `names` are not in the folder `reference`."""
+    return [n for n in names if not (Path(reference) / f"{n}.npz").is_file()]
+
+
 def _kept_for_authors(cache, what: str, name: str, path: Path, eps: float, max_boxes: int, compute) -> dict:
     import hashlib
 
