@@ -54,7 +54,10 @@ class Cache:
         from .certificate import certified, reusable
 
         out = self.path(system.name, label)
-        if out.is_file() and not reusable(out, system, model_file, **options):
+        if out.is_file():
+            cert = reusable(out, system, model_file, **options)  # read once: certified would read it again
+            if cert is not None:
+                return cert, out
             key = json.dumps({k: v for k, v in options.items() if k not in ("progress", "doa")}, sort_keys=True,
                              default=repr)
             out = self.path(system.name, "-".join(filter(None, [label, hashlib.sha256(key.encode()).hexdigest()[:8]])))
