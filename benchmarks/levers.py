@@ -33,7 +33,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     variants = json.loads(args.variants)
     head = ("system", "variant", "train s", "best IoU", "W_N(0)", "w2", "neural %", "w2 set at x", "it breaks",
-            "W_N there", "dW there")
+            "W_N there", "dW there", "true dW there")
     print("| " + " | ".join(head) + " |\n|" + "---|" * len(head), flush=True)
     for spec in args.systems:
         system = load_system(spec)

@@ -302,11 +302,12 @@ def _cmd_certify(args) -> int:
             print(f"  Lyapunov core {{L <= {ly['level']:.6g}}} ({ly['verifications']} proofs, {ly['boxes']} boxes)"
                   + (f": {100 * a['lyapunov_coverage']:.1f}% of the safe DOA" if "lyapunov_coverage" in a else
                      ": no level certified"))
-        print(f"  neural ROA {a['neural_roa']:.4g} ({100 * a['neural_coverage']:.1f}% of the safe DOA {a['true_doa']:.4g}), "
-              f"quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}%), "
-              f"certified region {a['certified_roa']:.4g} ({100 * a['certified_coverage']:.1f}%"
-              + (f", with {cert['growth']['grown_cells']} grown cells" if "growth" in cert else "")
-              + f"); {cert['times']['total_s']:.1f} s; wrote {out}")
+        print(f"  neural core {{W_N <= w2}} {a['neural_roa']:.4g} ({100 * a['neural_coverage']:.1f}% of the safe DOA "
+              f"{a['true_doa']:.4g}), quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}%), "
+              + (f"after growth {a['certified_roa']:.4g} ({100 * a['certified_coverage']:.1f}%, "
+                 f"{cert['growth']['grown_cells']} grown cells)" if "growth" in cert else
+                 f"certified region {a['certified_roa']:.4g} ({100 * a['certified_coverage']:.1f}%)")
+              + f"; {cert['times']['total_s']:.1f} s; wrote {out}")
         if system.n >= 3:
             print(f"  (shares counted on a grid of {a['grid']} points per axis, coarse in {system.n}-D; "
                   f"safedoa.montecarlo measures them with confidence intervals)")

@@ -23,6 +23,15 @@ epoch with the decrease weight `refine_weight`. The trained W_N of a smooth netw
 the jump of W to 1 at an obstacle and so tends to rise along trajectories that skim it; these
 rounds are what let the certified levels reach those regions.
 
+Then `guided_rounds` rounds guided by the verifier (`guided_points`): each runs the shell
+form's level search (condition (s), Section IX-B, with the quadratic certificate of the
+system) at `guided_boxes` boxes, which certifies a level w2 and meets the counterexample that
+bounds it; the points that break the conclusion of (s) are sampled as above, but only just
+above the certified level (W_N < w2 + `guided_frontier`), and join the counterexample; and
+`guided_steps` steps train the fit (the loss above) together with the decrease term on these
+points alone, at the weight `guided_weight`. The frontier moves up with w2, so each round
+repairs the decrease where the certified level stops and nowhere else, which keeps the fit.
+
 `Settings` holds every knob, by name; `PROFILES` gives the paper's settings ("paper") and
 small ones for tests and CI ("quick"), both run by the same `train`. Training is
 deterministic for a seed on one machine (CPU), shows a progress bar per epoch, writes a
@@ -88,6 +97,11 @@ class Settings:
     refine_jitter: float = 0.02
     refine_weight: float = 1.0
     refine_lr: float = 3e-4
+    guided_rounds: int = 0
+    guided_boxes: int = 30_000
+    guided_frontier: float = 0.2
+    guided_steps: int = 800
+    guided_weight: float = 0.1
     device: str = "cpu"
     dtype: str = "float32"
 
@@ -100,6 +114,9 @@ class Settings:
                   "refine_level": 0 < self.refine_level <= 1, "refine_max": self.refine_max >= 0,
                   "refine_copies": self.refine_copies > 0, "refine_jitter": self.refine_jitter >= 0,
                   "refine_weight": self.refine_weight >= 0, "refine_lr": self.refine_lr > 0,
+                  "guided_rounds": self.guided_rounds >= 0, "guided_boxes": self.guided_boxes > 0,
+                  "guided_frontier": self.guided_frontier > 0, "guided_steps": self.guided_steps > 0,
+                  "guided_weight": self.guided_weight >= 0,
                   "c_max": self.c_max > 0,
                   "alpha_scale": self.alpha_scale == "auto" or (isinstance(self.alpha_scale, (int, float))
                                                                 and self.alpha_scale > 0),
@@ -161,20 +178,27 @@ PROFILES = {
 
 PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the paper's systems
 
-# Systems other than the paper's: the automatic scale, and neither the decrease term nor the
-# refinement rounds, which trade the fit of W_hat for a decrease that, with the automatic
-# scale, costs more than it gives. Measured in the quick profile (tests/user_systems.py, seed
-# 0): best IoU with the true safe DOA, fast map 0.843 -> 0.882 and its neural ROA 61% -> 71%
-# of the safe DOA; slow Euler system 0.707 -> 0.909; the growth certifies the same share.
+# Systems other than the paper's: the automatic scale; neither the decrease term nor the
+# sampled refinement rounds, which trade the fit of W_hat for a decrease that, with the
+# automatic scale, costs more than it gives; and 30 rounds guided by the verifier, which
+# repair the decrease where the certified level stops and keep the fit. Measured in the quick
+# profile (tests/user_systems.py, seed 0, `benchmarks/learner.py`; before the guided rounds):
+# best IoU with the true safe DOA, fast map 0.843 -> 0.882 and its neural ROA 61% -> 71% of the
+# safe DOA without the decrease term and the sampled rounds; slow Euler system 0.707 -> 0.909.
+# The guided rounds (issue 29's table in `benchmarks/learner.py`) raise the neural core of the
+# five user systems from 17-65% to more than half of the safe DOA at about the same IoU; the
+# frontier 0.2 and weight 0.1 are the measured choice (weight 1: the pendulum's IoU 0.78,
+# a whole frontier of sampled points: 0.73), jitter 0.01 of X.
 # The quick profile's extra epochs (30, not 20) make up for the refinement's. Its batches of
 # 256 at lr 3e-3 (not 64 at 1e-3) take a quarter of the steps an epoch: in 2-D best IoU 0.868
 # and 0.900 on the fast map and the slow Euler system (batches of 64: 0.882, 0.909); the 3-D
 # map takes 60 such epochs, half the steps of 30 epochs of 64 (best IoU on a 25^3 grid 0.865,
 # against 0.855; 30 epochs of 256: 0.847). The paper's systems keep batches of 64: the
 # two-machine network trained on 256 certifies half the neural ROA.
-USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0},
+GUIDED_USER = {"guided_rounds": 30, "refine_jitter": 0.01}
+USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0} | GUIDED_USER,
         "quick": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0, "epochs": 30,
-                  "collocation": 100_000}}
+                  "collocation": 100_000} | GUIDED_USER}
 USER_QUICK = {2: {"batch": 256, "lr": 3e-3}, 3: {"batch": 256, "lr": 3e-3, "epochs": 60}, 4: {}}
 
 
@@ -237,6 +261,12 @@ def zubov_residual(net, x, fx, xi):
     return w - wf - xi * (1 - wf)
 
 
+def decrease_loss(w, wf, xi, margin: float):
+    """mean ReLU((W_N(f(x)) - W_N(x)) / xi(x) + margin (1 - W_N(f(x))))^2: the share of the
+    exact decrease W - W(f) = xi (1 - W(f)) that W_N falls short of, relative to xi."""
+    return torch.relu((wf - w) / xi.clamp(min=1e-12) + margin * (1 - wf)).pow(2).mean()
+
+
 def loss_terms(net, x, fx, xi, z, w_hat, s: Settings):
     """(total, residual, data, origin, decrease) losses of a batch. The network runs once, on
     x, f(x), the data points and the origin stacked (a tiny network's step costs what its
@@ -247,7 +277,7 @@ def loss_terms(net, x, fx, xi, z, w_hat, s: Settings):
     res = (w - wf - xi * (1 - wf)).pow(2).mean()
     dat = (wz - w_hat).pow(2).mean() if m else torch.zeros((), dtype=x.dtype, device=x.device)
     with torch.set_grad_enabled(bool(s.decrease_weight) and torch.is_grad_enabled()):  # weight 0: recorded only
-        dec = torch.relu((wf - w) / xi.clamp(min=1e-12) + s.decrease_margin * (1 - wf)).pow(2).mean()
+        dec = decrease_loss(w, wf, xi, s.decrease_margin)
     total = res + s.lambda_d * dat + zero
     return (total + s.decrease_weight * dec if s.decrease_weight else total), res, dat, zero, dec
 
@@ -298,13 +328,15 @@ def make_dataset(system: System, s: Settings, gen: torch.Generator) -> Dataset:
     return Dataset(x.to(dt), fx.to(dt), xi.to(dt), z.to(dt), w_hat.to(dt), time.perf_counter() - t0)
 
 
-def counterexamples(system: System, net: torch.nn.Module, s: Settings, gen: torch.Generator):
+def counterexamples(system: System, net: torch.nn.Module, s: Settings, gen: torch.Generator,
+                    level: float | None = None, extra=None):
     """Points for one refinement round: sample `refine_sample` points uniformly in X and keep,
-    among those with W_N(x) < refine_level, (1) where the decrease is short of the margin,
+    among those with W_N(x) < `level` (refine_level unless given), (1) where the decrease is short of the margin,
     (W_N(f(x)) - W_N(x)) / xi(x) + m (1 - W_N(f(x))) > 0 with x in S and f(x) in X, and (2)
     where x is outside S or f(x) outside X; at most `refine_max` of each (in sampled order),
     each repeated `refine_copies` times with Gaussian jitter of `refine_jitter` times the box
-    width, clipped to X. Evaluated in float64. Returns (decrease points, unsafe points, counts)."""
+    width, clipped to X; `extra` points (a list) join the decrease points. Evaluated in
+    float64. Returns (decrease points, unsafe points, counts)."""
     lo, hi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
     x = lo + (hi - lo) * torch.rand(s.refine_sample, system.n, generator=gen, dtype=torch.float64)
     fx = system.f_torch(x)
@@ -312,10 +344,12 @@ def counterexamples(system: System, net: torch.nn.Module, s: Settings, gen: torc
     with torch.no_grad():
         w, wf = net64(x)[:, 0], net64(fx)[:, 0]
     xi = value_functions(system, s).xi(x)
-    below = w < s.refine_level
+    below = w < (s.refine_level if level is None else level)
     ok = (system.g_torch(x) < 1) & system.in_box(fx)
     short = (wf - w) / xi.clamp(min=1e-300) + s.decrease_margin * (1 - wf) > 0
     found = {"decrease": x[below & ok & short][:s.refine_max], "unsafe": x[below & ~ok][:s.refine_max]}
+    if extra:
+        found["decrease"] = torch.cat([found["decrease"], torch.tensor(extra, dtype=torch.float64)])
 
     def jitter(p):
         p = p.repeat(s.refine_copies, 1)
@@ -323,6 +357,25 @@ def counterexamples(system: System, net: torch.nn.Module, s: Settings, gen: torc
         return torch.minimum(torch.maximum(p, lo), hi)
 
     return jitter(found["decrease"]), jitter(found["unsafe"]), {k: len(v) for k, v in found.items()}
+
+
+def guided_points(system: System, net: torch.nn.Module, s: Settings, gen: torch.Generator, quad):
+    """Points for one round guided by the verifier: the shell form's level search for (s)
+    (`certificate.find_shell_level`, `guided_boxes` boxes: a count) with the quadratic
+    certificate `quad` certifies w2 for the network as `train` returns it (W_N(0) = 0) and
+    meets the counterexample that bounds it; `counterexamples` then samples the points that
+    break the conclusion of (s) below w2 + `guided_frontier` and adds that counterexample.
+    Returns (decrease points, unsafe points, counts and w2)."""
+    from .certificate import find_shell_level
+    from .verify import Budget
+
+    mlp = pinned(MLP.from_module(net))
+    lv = find_shell_level(system, mlp, quad.P, quad.c2, budget=Budget(boxes=s.guided_boxes))
+    cex = lv.search.counterexample
+    shift = mlp.metadata["origin_shift"]  # W_N(0) of `net`, which `counterexamples` evaluates
+    xd, xu, found = counterexamples(system, net, s, gen, level=lv.w2 + shift + s.guided_frontier,
+                                    extra=None if cex is None else [cex])
+    return xd, xu, found | {"w2": lv.w2}
 
 
 class Adam:
@@ -361,6 +414,61 @@ class Adam:
         self.v.copy_(state["v"])
 
 
+GUIDED = ("gx", "gfx", "gxi")  # the guided rounds' decrease points, f there and xi there
+
+
+def _epoch(net, opt, points, s: Settings, gen) -> list:
+    """One epoch over the collocation points in random batches, each with a batch of data
+    points drawn with replacement; the mean loss terms."""
+    x, fx, xi, z, w_hat = points
+    n_batches = (x.shape[0] + s.batch - 1) // s.batch
+    perm = torch.randperm(x.shape[0], generator=gen).to(x.device)
+    zperm = torch.randint(0, max(z.shape[0], 1), (n_batches, min(s.batch, z.shape[0])), generator=gen).to(x.device)
+    # each epoch's points gathered once in batch order: a batch is then a view (the same values)
+    px, pfx, pxi = x[perm], fx[perm], xi[perm]
+    pz, pw = z[zperm.reshape(-1)], w_hat[zperm.reshape(-1)]
+    sums = torch.zeros(5, dtype=torch.float64)
+    m = zperm.shape[1]
+    for b in range(n_batches):
+        i, j = b * s.batch, (b + 1) * s.batch
+        terms = loss_terms(net, px[i:j], pfx[i:j], pxi[i:j], pz[b * m:(b + 1) * m], pw[b * m:(b + 1) * m], s)
+        opt.zero_grad()
+        terms[0].backward()
+        opt.step()
+        sums += torch.stack(terms).detach().to("cpu", torch.float64)
+    return (sums / n_batches).tolist()
+
+
+def _guided_steps(net, opt, points, guided, s: Settings, gen) -> list:
+    """`guided_steps` steps, each on a batch of collocation points, one of data points and one
+    of the guided rounds' points, drawn with replacement: the loss of `loss_terms` plus
+    guided_weight times the decrease term on the guided points. The mean terms, that last one
+    sixth."""
+    x, fx, xi, z, w_hat = points
+    gx, gfx, gxi = guided
+    sums = torch.zeros(6, dtype=torch.float64)
+    for _ in range(s.guided_steps):
+        i = torch.randint(0, x.shape[0], (s.batch,), generator=gen).to(x.device)
+        j = torch.randint(0, max(z.shape[0], 1), (min(s.batch, z.shape[0]),), generator=gen).to(x.device)
+        terms = loss_terms(net, x[i], fx[i], xi[i], z[j], w_hat[j], s)
+        dec = torch.zeros((), dtype=x.dtype, device=x.device)
+        if gx.shape[0]:  # none when the search met no counterexample and the sample found none
+            a = torch.randint(0, gx.shape[0], (s.batch,), generator=gen).to(x.device)
+            out = net(torch.cat([gx[a], gfx[a]]))[:, 0]
+            dec = decrease_loss(out[:s.batch], out[s.batch:], gxi[a], s.decrease_margin)
+        total = terms[0] + s.guided_weight * dec
+        opt.zero_grad()
+        total.backward()
+        opt.step()
+        sums += torch.stack([total, *terms[1:], dec]).detach().to("cpu", torch.float64)
+    return (sums / s.guided_steps).tolist()
+
+
+def unrefined(s: Settings) -> Settings:
+    """The settings of the network as it is after the `epochs` epochs, before any refinement."""
+    return s.replace(refine_rounds=0, guided_rounds=0)
+
+
 def checkpoint_path(out: Path) -> Path:
     return out.with_name(out.name + ".ckpt")
 
@@ -369,7 +477,8 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
           resume: bool = False, progress: bool = True, callback=None,
           before_refinement: str | Path | None = None) -> MLP:
     """Train W_N: `epochs` epochs at `lr`, then `refine_rounds` refinement epochs
-    (`counterexamples`) with a fresh Adam at `refine_lr`; return it as an `MLP` whose metadata
+    (`counterexamples`) and `guided_rounds` rounds guided by the verifier (`guided_points`)
+    with a fresh Adam at `refine_lr`; return it as an `MLP` whose metadata
     records the run (the counterexamples each round found, in its history). The epochs before
     refinement draw the same random numbers whatever the refinement settings, so
     `refine_rounds=0` gives the network as it was before its refinement rounds.
@@ -381,7 +490,9 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     called after each epoch's checkpoint (for logging or stopping; an exception from it
     stops training as Ctrl-C does, leaving the checkpoint). `before_refinement`: a model file
     to which the network is also saved as it is after the `epochs` epochs, as training with
-    `refine_rounds=0` would save it (written when the refinement rounds start)."""
+    no refinement rounds (`unrefined`) would save it (written when the refinement rounds
+    start). The history has a row per epoch and round: the mean loss terms, the points a
+    round added and, in a guided round, the level w2 its search certified before it trained."""
     s = resolve(system, settings, seed)
     device = torch.device(s.device)
     if device.type == "cuda" and not torch.cuda.is_available():
@@ -393,7 +504,8 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     adam = lambda epoch: Adam(net.parameters(), lr=s.lr if epoch < s.epochs else s.refine_lr)  # noqa: E731
     opt = adam(0)
     history, start, times = [], 0, {"data_s": data.time_s, "epochs_s": []}
-    added = {k: getattr(data, k)[:0] for k in POINTS}  # the refinement rounds' points so far
+    added = {k: getattr(data, k)[:0] for k in POINTS} | {g: getattr(data, k)[:0] for g, k in zip(GUIDED, POINTS)}
+    quad = None  # the quadratic certificate, for the guided rounds
     out = Path(out) if out is not None else None
     ckpt = checkpoint_path(out) if out is not None else None
     if resume:
@@ -410,7 +522,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     vf = value_functions(system, s)
     joined = lambda: tuple(torch.cat([getattr(data, k), added[k]]).to(device) for k in POINTS)  # noqa: E731
     x, fx, xi, z, w_hat = joined()
-    total_epochs = s.epochs + s.refine_rounds
+    total_epochs = s.epochs + s.refine_rounds + s.guided_rounds
     bar = tqdm(range(start, total_epochs), desc=f"train {system.name}", unit="epoch", disable=not progress,
                initial=start, total=total_epochs)
     for epoch in bar:
@@ -419,30 +531,27 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         if epoch >= s.epochs:  # a refinement round: add the counterexamples of the current W_N
             if epoch == s.epochs:
                 opt = adam(epoch)
-            xd, xu, found = counterexamples(system, net, s, gen)
-            new = {"x": xd, "fx": system.f_torch(xd), "xi": vf.xi(xd), "z": xu, "w_hat": data_targets(system, s, xu)}
-            added = {k: torch.cat([added[k], new[k].to(dt)]) for k in POINTS}
+            if epoch >= s.epochs + s.refine_rounds:  # guided by the verifier: its points train the decrease apart
+                if quad is None:
+                    from .quadratic import quadratic_certificate
+
+                    quad = quadratic_certificate(system)
+                xd, xu, found = guided_points(system, net, s, gen, quad)
+                new = {"gx": xd, "gfx": system.f_torch(xd), "gxi": vf.xi(xd)}
+            else:
+                xd, xu, found = counterexamples(system, net, s, gen)
+                new = {"x": xd, "fx": system.f_torch(xd), "xi": vf.xi(xd)}
+                ls = s.replace(decrease_weight=s.refine_weight)
+            new |= {"z": xu, "w_hat": data_targets(system, s, xu)}
+            added = added | {k: torch.cat([added[k], v.to(dt)]) for k, v in new.items()}
             x, fx, xi, z, w_hat = joined()
-            ls = s.replace(decrease_weight=s.refine_weight)
-        n_points = x.shape[0]
-        n_batches = (n_points + s.batch - 1) // s.batch
-        perm = torch.randperm(n_points, generator=gen).to(device)
-        zperm = torch.randint(0, max(z.shape[0], 1), (n_batches, min(s.batch, z.shape[0])), generator=gen).to(device)
-        # each epoch's points gathered once in batch order: a batch is then a view (the same values)
-        px, pfx, pxi = x[perm], fx[perm], xi[perm]
-        pz, pw = z[zperm.reshape(-1)], w_hat[zperm.reshape(-1)]
-        sums = torch.zeros(5, dtype=torch.float64)
-        m = zperm.shape[1]
-        for b in range(n_batches):
-            i, j = b * s.batch, (b + 1) * s.batch
-            terms = loss_terms(net, px[i:j], pfx[i:j], pxi[i:j], pz[b * m:(b + 1) * m], pw[b * m:(b + 1) * m], ls)
-            opt.zero_grad()
-            terms[0].backward()
-            opt.step()
-            sums += torch.stack(terms).detach().to("cpu", torch.float64)
-        mean = (sums / n_batches).tolist()
+        if epoch >= s.epochs + s.refine_rounds:
+            mean = _guided_steps(net, opt, (x, fx, xi, z, w_hat), [added[k].to(device) for k in GUIDED], s, gen)
+        else:
+            mean = _epoch(net, opt, (x, fx, xi, z, w_hat), ls, gen)
         history.append({"epoch": epoch + 1, "loss": mean[0], "residual": mean[1], "data": mean[2], "origin": mean[3],
-                        "decrease": mean[4]} | {f"counterexamples_{k}": v for k, v in found.items()})
+                        "decrease": mean[4]} | ({"guided_decrease": mean[5]} if len(mean) > 5 else {})
+                       | {(k if k == "w2" else f"counterexamples_{k}"): v for k, v in found.items()})
         times["epochs_s"].append(time.perf_counter() - te)
         bar.set_postfix(loss=f"{mean[0]:.2e}", res=f"{mean[1]:.2e}", data=f"{mean[2]:.2e}", **found)
         if ckpt is not None:
@@ -451,9 +560,9 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
                                 "settings": dataclasses.asdict(s), "system": system.name}, fh))
         if callback is not None:
             callback(epoch + 1, history)
-        if before_refinement is not None and epoch + 1 == s.epochs and s.refine_rounds > 0:
+        if before_refinement is not None and epoch + 1 == s.epochs and s.refine_rounds + s.guided_rounds > 0:
             plain = copy.deepcopy(times) | {"total_s": data.time_s + sum(times["epochs_s"])}
-            pinned(MLP.from_module(net, _metadata(system, s.replace(refine_rounds=0), settings, seed, history, plain))
+            pinned(MLP.from_module(net, _metadata(system, unrefined(s), settings, seed, history, plain))
                    ).save(before_refinement)
     bar.close()
     times["total_s"] = data.time_s + sum(times["epochs_s"])  # epochs of a resumed run included
@@ -546,7 +655,8 @@ def cached_model(system: System, settings: Settings, seed: int = 0, folder="arti
         from .network import load_model
 
         return load_model(path, system.n), path
-    plain = _cache_path(system, settings.replace(refine_rounds=0), seed, folder) if settings.refine_rounds else None
+    refined = settings.refine_rounds + settings.guided_rounds > 0
+    plain = _cache_path(system, unrefined(settings), seed, folder) if refined else None
     return train(system, settings, seed=seed, out=path, progress=progress,
                  before_refinement=plain if plain is not None and not plain.is_file() else None), path
 

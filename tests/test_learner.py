@@ -198,3 +198,37 @@ def test_our_adam_is_torchs():
             ours.load_state_dict(state)
     for a, b in zip(nets[0].parameters(), nets[1].parameters()):
         assert torch.allclose(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_guided_rounds_raise_the_certified_level_and_resume(tmp_path):
+    """The rounds guided by the verifier (on by default for user systems): the level w2 that
+    the shell form's search certifies rises from the network before them to the last round,
+    each round's history records it, the final network certifies at least the first level at
+    the full budget, and an interrupted run inside the rounds resumes to the same weights."""
+    from pathlib import Path
+
+    from safedoa.certificate import find_shell_level
+    from safedoa.quadratic import quadratic_certificate
+    from safedoa.verify import Budget
+
+    poly = load_system(f"{Path(__file__).parent / 'user_systems.py'}:poly")
+    s = settings_for(poly, "quick").replace(collocation=20_000, epochs=8, guided_rounds=6, guided_steps=300,
+                                            guided_boxes=10_000)
+    assert settings_for(poly, "quick").guided_rounds == 30 and settings_for(VDP, "quick").guided_rounds == 0
+    out = tmp_path / "m.npz"
+
+    def stop(epoch, history):
+        if epoch == s.epochs + 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(poly, s, out=out, progress=False, callback=stop)
+    resumed = train(poly, s, out=out, resume=True, progress=False)
+    straight = train(poly, s, progress=False)
+    assert all(np.array_equal(a, b) for a, b in zip(resumed.weights, straight.weights))
+    rounds = straight.metadata["history"][s.epochs:]
+    assert len(rounds) == 6 and all("w2" in r and r["counterexamples_decrease"] > 0 for r in rounds), rounds
+    w2 = [r["w2"] for r in rounds]
+    quad = quadratic_certificate(poly)
+    final = find_shell_level(poly, straight, quad.P, quad.c2, budget=Budget(boxes=300_000)).w2
+    assert final > w2[0] + 0.2, (w2, final)  # measured: 0.20 -> 0.61; with guided_weight 0, 0.12
