@@ -178,34 +178,37 @@ PROFILES = {
 
 PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the paper's systems
 
-# Systems other than the paper's: the automatic scale; neither the decrease term nor the
+# Systems other than the paper's: the automatic scale, and neither the decrease term nor the
 # sampled refinement rounds, which trade the fit of W_hat for a decrease that, with the
-# automatic scale, costs more than it gives; and 30 rounds guided by the verifier, which
-# repair the decrease where the certified level stops and keep the fit. Measured in the quick
-# profile (tests/user_systems.py, seed 0, `benchmarks/learner.py`; before the guided rounds):
-# best IoU with the true safe DOA, fast map 0.843 -> 0.882 and its neural ROA 61% -> 71% of the
-# safe DOA without the decrease term and the sampled rounds; slow Euler system 0.707 -> 0.909.
-# The guided rounds (issue 29's table in `benchmarks/learner.py`) raise the neural core of the
-# five user systems from 17-65% to more than half of the safe DOA at about the same IoU; the
-# frontier 0.2 and weight 0.1 are the measured choice (weight 1: the pendulum's IoU 0.78,
-# a whole frontier of sampled points: 0.73), jitter 0.01 of X.
+# automatic scale, costs more than it gives. Measured in the quick profile (tests/user_systems.py,
+# seed 0): best IoU with the true safe DOA, fast map 0.843 -> 0.882 and its neural ROA
+# 61% -> 71% of the safe DOA; slow Euler system 0.707 -> 0.909.
 # The quick profile's extra epochs (30, not 20) make up for the refinement's. Its batches of
 # 256 at lr 3e-3 (not 64 at 1e-3) take a quarter of the steps an epoch: in 2-D best IoU 0.868
 # and 0.900 on the fast map and the slow Euler system (batches of 64: 0.882, 0.909); the 3-D
 # map takes 60 such epochs, half the steps of 30 epochs of 64 (best IoU on a 25^3 grid 0.865,
 # against 0.855; 30 epochs of 256: 0.847). The paper's systems keep batches of 64: the
 # two-machine network trained on 256 certifies half the neural ROA.
-GUIDED_USER = {"guided_rounds": 30, "refine_jitter": 0.01}
-USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0} | GUIDED_USER,
+# In 1-D and 2-D, 30 rounds guided by the verifier follow (`GUIDED_USER`): they repair the
+# decrease where the certified level stops and keep the fit (issue 29, `benchmarks/learner.py`).
+# Frontier 0.2 and weight 0.1 are the measured choice on the pendulum with two obstacles (weight
+# 1: best IoU 0.78; a frontier of 0.1 and 400 steps a round: a core of 29-36%, not 52%); at
+# most 1000 points a round in 5 copies, jittered by 0.01 of X. In 3-D they stay off: after
+# them the 3-D map's network is no longer certifiable (the shell search's certified bound stays
+# at -2.4 after 1500000 boxes while its counterexamples lie at W_N = 0.79; before them 300000
+# boxes certify w2 = 0.45).
+GUIDED_USER = {"guided_rounds": 30, "refine_jitter": 0.01, "refine_max": 1000, "refine_copies": 5}
+USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0},
         "quick": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0, "epochs": 30,
-                  "collocation": 100_000} | GUIDED_USER}
+                  "collocation": 100_000}}
 USER_QUICK = {2: {"batch": 256, "lr": 3e-3}, 3: {"batch": 256, "lr": 3e-3, "epochs": 60}, 4: {}}
 
 
 def settings_for(system: System, profile: str = "quick") -> Settings:
     """The profile's settings for `system`: for the paper's three systems the paper's scale
     of alpha and our training additions (so that their reproduction is unchanged); for any
-    other, the automatic scale and the changes of `USER`."""
+    other, the automatic scale and the changes of `USER`, and in 1-D and 2-D the guided
+    rounds (`GUIDED_USER`)."""
     from .systems import REGISTRY
 
     if profile not in PROFILES:
@@ -213,7 +216,8 @@ def settings_for(system: System, profile: str = "quick") -> Settings:
     s = PROFILES[profile][min(max(system.n, 2), 4)]
     if system.name in REGISTRY:
         return s.replace(alpha_scale=PAPER_SCALE)
-    return s.replace(**(USER[profile] | (USER_QUICK[min(max(system.n, 2), 4)] if profile == "quick" else {})))
+    return s.replace(**(USER[profile] | (USER_QUICK[min(max(system.n, 2), 4)] if profile == "quick" else {})
+                        | (GUIDED_USER if system.n <= 2 else {})))
 
 
 def auto_alpha_scale(system: System, s: Settings, seed: int = 0, points: int = 2000) -> float:
@@ -364,7 +368,9 @@ def guided_points(system: System, net: torch.nn.Module, s: Settings, gen: torch.
     (`certificate.find_shell_level`, `guided_boxes` boxes: a count) with the quadratic
     certificate `quad` certifies w2 for the network as `train` returns it (W_N(0) = 0) and
     meets the counterexample that bounds it; `counterexamples` then samples the points that
-    break the conclusion of (s) below w2 + `guided_frontier` and adds that counterexample.
+    break the conclusion of (s) below W_N there + `guided_frontier` (W_N at the counterexample
+    is w2 to the search's tolerance, or above it when the budget ran out first, as it can in
+    3-D) and adds that counterexample.
     Returns (decrease points, unsafe points, counts and w2)."""
     from .certificate import find_shell_level
     from .verify import Budget
@@ -372,8 +378,9 @@ def guided_points(system: System, net: torch.nn.Module, s: Settings, gen: torch.
     mlp = pinned(MLP.from_module(net))
     lv = find_shell_level(system, mlp, quad.P, quad.c2, budget=Budget(boxes=s.guided_boxes))
     cex = lv.search.counterexample
+    met = lv.w2 if cex is None else lv.search.upper  # the counterexample's level: above w2 when the budget ran out
     shift = mlp.metadata["origin_shift"]  # W_N(0) of `net`, which `counterexamples` evaluates
-    xd, xu, found = counterexamples(system, net, s, gen, level=lv.w2 + shift + s.guided_frontier,
+    xd, xu, found = counterexamples(system, net, s, gen, level=met + shift + s.guided_frontier,
                                     extra=None if cex is None else [cex])
     return xd, xu, found | {"w2": lv.w2}
 

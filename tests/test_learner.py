@@ -214,7 +214,8 @@ def test_guided_rounds_raise_the_certified_level_and_resume(tmp_path):
     poly = load_system(f"{Path(__file__).parent / 'user_systems.py'}:poly")
     s = settings_for(poly, "quick").replace(collocation=20_000, epochs=8, guided_rounds=6, guided_steps=300,
                                             guided_boxes=10_000)
-    assert settings_for(poly, "quick").guided_rounds == 30 and settings_for(VDP, "quick").guided_rounds == 0
+    three = load_system(f"{Path(__file__).parent / 'user_systems.py'}:three")
+    assert [settings_for(m, "quick").guided_rounds for m in (poly, VDP, three)] == [30, 0, 0]
     out = tmp_path / "m.npz"
 
     def stop(epoch, history):
