@@ -27,10 +27,14 @@ Then `guided_rounds` rounds guided by the verifier (`guided_points`): each runs 
 form's level search (condition (s), Section IX-B, with the quadratic certificate of the
 system) at `guided_boxes` boxes, which certifies a level w2 and meets the counterexample that
 bounds it; the points that break the conclusion of (s) are sampled as above, but only just
-above the certified level (W_N < w2 + `guided_frontier`), and join the counterexample; and
+above that counterexample (W_N < its W_N + `guided_frontier`), and join it; and
 `guided_steps` steps train the fit (the loss above) together with the decrease term on these
 points alone, at the weight `guided_weight`. The frontier moves up with w2, so each round
 repairs the decrease where the certified level stops and nowhere else, which keeps the fit.
+Training returns the network, among those the rounds started from and the last, whose
+certified core {W_N <= w2} holds the largest share of X (on a grid; the model's metadata says
+which: `guided_kept`, the epochs it had). `settings_for` turns 40 such rounds on for systems
+other than the paper's in 1-D and 2-D.
 
 `Settings` holds every knob, by name; `PROFILES` gives the paper's settings ("paper") and
 small ones for tests and CI ("quick"), both run by the same `train`. Training is
@@ -189,15 +193,17 @@ PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the pa
 # map takes 60 such epochs, half the steps of 30 epochs of 64 (best IoU on a 25^3 grid 0.865,
 # against 0.855; 30 epochs of 256: 0.847). The paper's systems keep batches of 64: the
 # two-machine network trained on 256 certifies half the neural ROA.
-# In 1-D and 2-D, 30 rounds guided by the verifier follow (`GUIDED_USER`): they repair the
-# decrease where the certified level stops and keep the fit (issue 29, `benchmarks/learner.py`).
-# Frontier 0.2 and weight 0.1 are the measured choice on the pendulum with two obstacles (weight
-# 1: best IoU 0.78; a frontier of 0.1 and 400 steps a round: a core of 29-36%, not 52%); at
+# In 1-D and 2-D, 40 rounds guided by the verifier follow (`GUIDED_USER`): they repair the
+# decrease where the certified level stops and keep the fit. `benchmarks/learner.py` (issue 29):
+# the neural core of the four 2-D systems of tests/user_systems.py grows from 17-65% of the
+# safe DOA to 49-77%, best IoU 0.87-0.93, the grown region unchanged. Frontier 0.2 and weight
+# 0.1 were chosen on a prototype of the rounds, on the pendulum with two obstacles (weight 1:
+# best IoU 0.78; a frontier of 0.1 and 400 steps a round: a core of 29-36%, not 52%); at
 # most 1000 points a round in 5 copies, jittered by 0.01 of X. In 3-D they stay off: after
 # them the 3-D map's network is no longer certifiable (the shell search's certified bound stays
 # at -2.4 after 1500000 boxes while its counterexamples lie at W_N = 0.79; before them 300000
 # boxes certify w2 = 0.45).
-GUIDED_USER = {"guided_rounds": 30, "refine_jitter": 0.01, "refine_max": 1000, "refine_copies": 5}
+GUIDED_USER = {"guided_rounds": 40, "refine_jitter": 0.01, "refine_max": 1000, "refine_copies": 5}
 USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0},
         "quick": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0, "epochs": 30,
                   "collocation": 100_000}}
@@ -371,18 +377,30 @@ def guided_points(system: System, net: torch.nn.Module, s: Settings, gen: torch.
     break the conclusion of (s) below W_N there + `guided_frontier` (W_N at the counterexample
     is w2 to the search's tolerance, or above it when the budget ran out first, as it can in
     3-D) and adds that counterexample.
-    Returns (decrease points, unsafe points, counts and w2)."""
+    Returns (decrease points, unsafe points, counts, w2 and the core's share of X)."""
+    lv, core = guided_level(system, net, s, quad)
+    cex = lv.search.counterexample
+    met = lv.w2 if cex is None else lv.search.upper  # the counterexample's level: above w2 when the budget ran out
+    shift = MLP.from_module(net).point(np.zeros(system.n))  # W_N(0) of `net`, which `counterexamples` evaluates
+    xd, xu, found = counterexamples(system, net, s, gen, level=met + shift + s.guided_frontier,
+                                    extra=None if cex is None else [cex])
+    return xd, xu, found | {"w2": lv.w2, "core": core}
+
+
+def guided_level(system: System, net: torch.nn.Module, s: Settings, quad):
+    """The shell form's search for `net` (as `train` returns it: W_N(0) = 0) within
+    `guided_boxes` boxes, and the share of X that its certified core {W_N <= w2} holds,
+    counted on a grid of about 10^5 points (the same points every round)."""
     from .certificate import find_shell_level
+    from .values import grid_axes, grid_points
     from .verify import Budget
 
     mlp = pinned(MLP.from_module(net))
     lv = find_shell_level(system, mlp, quad.P, quad.c2, budget=Budget(boxes=s.guided_boxes))
-    cex = lv.search.counterexample
-    met = lv.w2 if cex is None else lv.search.upper  # the counterexample's level: above w2 when the budget ran out
-    shift = mlp.metadata["origin_shift"]  # W_N(0) of `net`, which `counterexamples` evaluates
-    xd, xu, found = counterexamples(system, net, s, gen, level=met + shift + s.guided_frontier,
-                                    extra=None if cex is None else [cex])
-    return xd, xu, found | {"w2": lv.w2}
+    x = torch.from_numpy(grid_points(grid_axes(system, max(2, round(1e5 ** (1 / system.n))))))
+    with torch.no_grad():
+        core = float((mlp.module()(x)[:, 0] <= lv.w2).double().mean())
+    return lv, core
 
 
 class Adam:
@@ -471,6 +489,12 @@ def _guided_steps(net, opt, points, guided, s: Settings, gen) -> list:
     return (sums / s.guided_steps).tolist()
 
 
+def _quadratic(system: System):
+    from .quadratic import quadratic_certificate
+
+    return quadratic_certificate(system)
+
+
 def unrefined(s: Settings) -> Settings:
     """The settings of the network as it is after the `epochs` epochs, before any refinement."""
     return s.replace(refine_rounds=0, guided_rounds=0)
@@ -512,7 +536,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     opt = adam(0)
     history, start, times = [], 0, {"data_s": data.time_s, "epochs_s": []}
     added = {k: getattr(data, k)[:0] for k in POINTS} | {g: getattr(data, k)[:0] for g, k in zip(GUIDED, POINTS)}
-    quad = None  # the quadratic certificate, for the guided rounds
+    quad, best = None, None  # the quadratic certificate, for the guided rounds; their best network so far
     out = Path(out) if out is not None else None
     ckpt = checkpoint_path(out) if out is not None else None
     if resume:
@@ -526,6 +550,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         opt.load_state_dict(state["opt"])
         gen.set_state(state["gen"])
         history, start, times, added = state["history"], state["epoch"], state["times"], state["added"]
+        best = state["best"]
     vf = value_functions(system, s)
     joined = lambda: tuple(torch.cat([getattr(data, k), added[k]]).to(device) for k in POINTS)  # noqa: E731
     x, fx, xi, z, w_hat = joined()
@@ -539,11 +564,10 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
             if epoch == s.epochs:
                 opt = adam(epoch)
             if epoch >= s.epochs + s.refine_rounds:  # guided by the verifier: its points train the decrease apart
-                if quad is None:
-                    from .quadratic import quadratic_certificate
-
-                    quad = quadratic_certificate(system)
+                quad = quad or _quadratic(system)
                 xd, xu, found = guided_points(system, net, s, gen, quad)
+                if best is None or found["core"] > best["core"]:  # the network after `epoch` epochs
+                    best = {"core": found["core"], "epochs": epoch, "net": copy.deepcopy(net.state_dict())}
                 new = {"gx": xd, "gfx": system.f_torch(xd), "gxi": vf.xi(xd)}
             else:
                 xd, xu, found = counterexamples(system, net, s, gen)
@@ -558,12 +582,12 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
             mean = _epoch(net, opt, (x, fx, xi, z, w_hat), ls, gen)
         history.append({"epoch": epoch + 1, "loss": mean[0], "residual": mean[1], "data": mean[2], "origin": mean[3],
                         "decrease": mean[4]} | ({"guided_decrease": mean[5]} if len(mean) > 5 else {})
-                       | {(k if k == "w2" else f"counterexamples_{k}"): v for k, v in found.items()})
+                       | {(k if k in ("w2", "core") else f"counterexamples_{k}"): v for k, v in found.items()})
         times["epochs_s"].append(time.perf_counter() - te)
         bar.set_postfix(loss=f"{mean[0]:.2e}", res=f"{mean[1]:.2e}", data=f"{mean[2]:.2e}", **found)
         if ckpt is not None:
             atomic_write(ckpt, lambda fh: torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "gen": gen.get_state(),
-                                "epoch": epoch + 1, "history": history, "times": times, "seed": seed, "added": added,
+                                "epoch": epoch + 1, "history": history, "times": times, "seed": seed, "added": added, "best": best,
                                 "settings": dataclasses.asdict(s), "system": system.name}, fh))
         if callback is not None:
             callback(epoch + 1, history)
@@ -572,8 +596,17 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
             pinned(MLP.from_module(net, _metadata(system, unrefined(s), settings, seed, history, plain))
                    ).save(before_refinement)
     bar.close()
-    times["total_s"] = data.time_s + sum(times["epochs_s"])  # epochs of a resumed run included
-    mlp = pinned(MLP.from_module(net, _metadata(system, s, settings, seed, history, times)))
+    kept = {}
+    if s.guided_rounds:  # keep the network whose certified core is largest: the last one's is counted here
+        te = time.perf_counter()
+        lv, core = guided_level(system, net, s, quad or _quadratic(system))
+        if best["core"] > core:
+            net.load_state_dict(best["net"])
+        kept = {"guided_kept": best["epochs"] if best["core"] > core else total_epochs,
+                "guided_core": max(best["core"], core), "guided_last_core": core, "guided_last_w2": lv.w2}
+        times["guided_last_s"] = time.perf_counter() - te
+    times["total_s"] = data.time_s + sum(times["epochs_s"]) + times.get("guided_last_s", 0.0)  # a resumed run's too
+    mlp = pinned(MLP.from_module(net, _metadata(system, s, settings, seed, history, times) | kept))
     if out is not None:
         mlp.save(out)
         ckpt.unlink(missing_ok=True)

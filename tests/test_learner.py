@@ -201,10 +201,11 @@ def test_our_adam_is_torchs():
 
 
 def test_guided_rounds_raise_the_certified_level_and_resume(tmp_path):
-    """The rounds guided by the verifier (on by default for user systems): the level w2 that
-    the shell form's search certifies rises from the network before them to the last round,
-    each round's history records it, the final network certifies at least the first level at
-    the full budget, and an interrupted run inside the rounds resumes to the same weights."""
+    """The rounds guided by the verifier (on by default for user systems in 2-D): each round's
+    history records the level w2 that the shell form's search certifies, training keeps the
+    network whose certified core is largest, that network certifies a level well above the
+    first round's at the full budget, and an interrupted run inside the rounds resumes to the
+    same weights."""
     from pathlib import Path
 
     from safedoa.certificate import find_shell_level
@@ -215,7 +216,7 @@ def test_guided_rounds_raise_the_certified_level_and_resume(tmp_path):
     s = settings_for(poly, "quick").replace(collocation=20_000, epochs=8, guided_rounds=6, guided_steps=300,
                                             guided_boxes=10_000)
     three = load_system(f"{Path(__file__).parent / 'user_systems.py'}:three")
-    assert [settings_for(m, "quick").guided_rounds for m in (poly, VDP, three)] == [30, 0, 0]
+    assert [settings_for(m, "quick").guided_rounds for m in (poly, VDP, three)] == [40, 0, 0]
     out = tmp_path / "m.npz"
 
     def stop(epoch, history):
@@ -230,6 +231,8 @@ def test_guided_rounds_raise_the_certified_level_and_resume(tmp_path):
     rounds = straight.metadata["history"][s.epochs:]
     assert len(rounds) == 6 and all("w2" in r and r["counterexamples_decrease"] > 0 for r in rounds), rounds
     w2 = [r["w2"] for r in rounds]
+    # the network kept is the one whose certified core (share of X on a grid) is largest
+    assert straight.metadata["guided_core"] == max([r["core"] for r in rounds] + [straight.metadata["guided_last_core"]])
     quad = quadratic_certificate(poly)
     final = find_shell_level(poly, straight, quad.P, quad.c2, budget=Budget(boxes=300_000)).w2
     assert final > w2[0] + 0.2, (w2, final)  # measured: 0.20 -> 0.61; with guided_weight 0, 0.12
