@@ -235,4 +235,4 @@ def test_guided_rounds_raise_the_certified_level_and_resume(tmp_path):
     assert straight.metadata["guided_core"] == max([r["core"] for r in rounds] + [straight.metadata["guided_last_core"]])
     quad = quadratic_certificate(poly)
     final = find_shell_level(poly, straight, quad.P, quad.c2, budget=Budget(boxes=300_000)).w2
-    assert final > w2[0] + 0.2, (w2, final)  # measured: 0.20 -> 0.61; with guided_weight 0, 0.12
+    assert final > w2[0] + 0.2, (w2, final)  # measured: 0.20 -> 0.61 (with guided_weight 0 no round passed 0.37)

@@ -47,7 +47,7 @@ def test_user_system_trains_and_certifies(spec, tmp_path):
 
     system = load_system(spec)
     model = tmp_path / "m.npz"
-    # in 2-D 5 of the 30 guided rounds (the default; benchmarks/learner.py measures it): the mechanism, at a sixth of the time
+    # in 2-D 5 of the 40 guided rounds (the default; benchmarks/learner.py measures it): the mechanism, at a sixth of the time
     fewer = ["--set", "guided_rounds=5"] if system.n <= 2 else []
     out = run("train", spec, "--profile", "quick", *fewer, "--out", str(model))
     assert out.returncode == 0, out.stderr
