@@ -356,7 +356,7 @@ def test_cli_verify_and_levels_on_the_authors_network(reference):
 def test_cli_certify_a_user_system(user_system_file, tmp_path):
     model = tmp_path / "mine.npz"
     out = run("train", f"{user_system_file}:mine", "--out", str(model), "--set", "collocation=20000",
-              "--set", "epochs=8", "--set", "data=500")
+              "--set", "epochs=8", "--set", "data=500", "--set", "guided_rounds=0")
     assert out.returncode == 0, out.stderr
     out = run("certify", f"{user_system_file}:mine", "--model", str(model), "--out", str(tmp_path / "c.json"),
               "--cells", "40000", "--json")

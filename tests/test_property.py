@@ -85,7 +85,7 @@ def test_generated_user_systems_certify_or_say_why_in_one_line(case, tmp_path):
     spec.write_text(source)
     model, out = folder / "mine.npz", folder / "mine.json"
     r = run("train", f"{spec}:mine", "--out", model, "--set", "collocation=3000", "--set", "epochs=3",
-            "--set", "data=300")
+            "--set", "data=300", "--set", "guided_rounds=0")
     if r.returncode != 0:
         assert one_line_error(r), (source, r.stderr)
         assert mistake is not None, f"a good system was refused: {r.stderr}\n{source}"

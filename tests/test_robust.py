@@ -71,7 +71,7 @@ def test_a_system_written_with_sympy_rationals_certifies_and_checks(tmp_path):
     out = tmp_path / "pend.json"
     model = tmp_path / "pend.model.npz"
     r = run("train", f"{spec}:pendulum", "--out", model, "--set", "collocation=20000", "--set", "epochs=8",
-            "--set", "data=500")
+            "--set", "data=500", "--set", "guided_rounds=0")
     assert r.returncode == 0, r.stderr
     r = run("certify", f"{spec}:pendulum", "--model", model, "--out", out, "--cells", "20000", "--json")
     assert r.returncode in (0, 1), r.stderr
