@@ -378,10 +378,9 @@ def guided_points(system: System, net: torch.nn.Module, s: Settings, gen: torch.
     is w2 to the search's tolerance, or above it when the budget ran out first, as it can in
     3-D) and adds that counterexample.
     Returns (decrease points, unsafe points, counts, w2 and the core's share of X)."""
-    lv, core = guided_level(system, net, s, quad)
+    lv, core, shift = guided_level(system, net, s, quad)  # shift: W_N(0) of `net`, which `counterexamples` evaluates
     cex = lv.search.counterexample
     met = lv.w2 if cex is None else lv.search.upper  # the counterexample's level: above w2 when the budget ran out
-    shift = MLP.from_module(net).point(np.zeros(system.n))  # W_N(0) of `net`, which `counterexamples` evaluates
     xd, xu, found = counterexamples(system, net, s, gen, level=met + shift + s.guided_frontier,
                                     extra=None if cex is None else [cex])
     return xd, xu, found | {"w2": lv.w2, "core": core}
@@ -390,7 +389,8 @@ def guided_points(system: System, net: torch.nn.Module, s: Settings, gen: torch.
 def guided_level(system: System, net: torch.nn.Module, s: Settings, quad):
     """The shell form's search for `net` (as `train` returns it: W_N(0) = 0) within
     `guided_boxes` boxes, and the share of X that its certified core {W_N <= w2} holds,
-    counted on a grid of about 10^5 points (the same points every round)."""
+    counted on a grid of about 10^5 points (the same points every round), and W_N(0) of `net`
+    (the shift `pinned` takes off)."""
     from .certificate import find_shell_level
     from .values import grid_axes, grid_points
     from .verify import Budget
@@ -400,7 +400,7 @@ def guided_level(system: System, net: torch.nn.Module, s: Settings, quad):
     x = torch.from_numpy(grid_points(grid_axes(system, max(2, round(1e5 ** (1 / system.n))))))
     with torch.no_grad():
         core = float((mlp.module()(x)[:, 0] <= lv.w2).double().mean())
-    return lv, core
+    return lv, core, mlp.metadata["origin_shift"]
 
 
 class Adam:
@@ -599,7 +599,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     kept = {}
     if s.guided_rounds:  # keep the network whose certified core is largest: the last one's is counted here
         te = time.perf_counter()
-        lv, core = guided_level(system, net, s, quad or _quadratic(system))
+        lv, core, _ = guided_level(system, net, s, quad or _quadratic(system))
         if best["core"] > core:
             net.load_state_dict(best["net"])
         kept = {"guided_kept": best["epochs"] if best["core"] > core else total_epochs,
