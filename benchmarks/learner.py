@@ -4,7 +4,7 @@ scale of alpha chosen from the data ("auto") and with the paper authors' scale (
 For each system and scale (every other setting as `settings_for` gives it, quick profile by
 default): training time, the Zubov residual (mean |r|), the data RMSE, the best IoU of
 {W_N < level} with the true safe DOA and W_N(0) (`evaluate`), then `certify` with the shell
-form and the growth (box budget 300000 per search, a count, so the numbers do not depend on
+form and the growth (box budget `BOXES` per search, a count, so the numbers do not depend on
 the machine's load; `CELLS` grid cells, the default steps `grow.default_steps`): whether (s)
 holds, its level w2 (and the level the first guided round certified, before those rounds
 trained: `learner.guided_points`), the share of the true safe DOA of the neural core
@@ -39,6 +39,10 @@ SYSTEMS = ["van_der_pol", "two_machine", "power_4d", "tests/user_systems.py:fast
            "tests/user_systems.py:flow2"]
 GRID = {2: 201, 3: 25, 4: 15}
 CELLS = {2: 400_000, 3: 400_000, 4: 100_000}  # 3-D: 74 cells per axis (100000: 46, 89.5% of three_map)
+# boxes per search: in 3-D the (s) search of a network whose W_N rises steeply at an obstacle
+# needs more (three_map after 5 sampled rounds: w2 0.07 at 300000 boxes, 0.729 = its counterexample
+# at 416000); `certify` allows 50 million
+BOXES = {2: 300_000, 3: 2_000_000, 4: 300_000}
 
 
 def limit(system, mlp, cert: dict) -> tuple:
@@ -83,7 +87,7 @@ def main(argv=None):
             t_train = time.perf_counter() - t0
             ev = evaluate(system, mlp, grid=grid)
             t0 = time.perf_counter()
-            cert, _ = certify(system, mlp, grid=grid, quadratic=quad, budget=Budget(boxes=300_000),
+            cert, _ = certify(system, mlp, grid=grid, quadratic=quad, budget=Budget(boxes=BOXES[min(max(system.n, 2), 4)]),
                               grow=Growth(cells=CELLS[min(max(system.n, 2), 4)]))
             a = cert["areas"]
             row = (system.name, "auto" if scale == "auto" else "paper (1.0)", f"{ev['alpha']:.3g}", f"{t_train:.0f}",

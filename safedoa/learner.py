@@ -199,11 +199,17 @@ PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the pa
 # safe DOA to 49-77%, best IoU 0.87-0.93, the grown region unchanged. Frontier 0.2 and weight
 # 0.1 were chosen on a prototype of the rounds, on the pendulum with two obstacles (weight 1:
 # best IoU 0.78; a frontier of 0.1 and 400 steps a round: a core of 29-36%, not 52%); at
-# most 1000 points a round in 5 copies, jittered by 0.01 of X. In 3-D they stay off: after
-# them the 3-D map's network is no longer certifiable (the shell search's certified bound stays
-# at -2.4 after 1500000 boxes while its counterexamples lie at W_N = 0.79; before them 300000
-# boxes certify w2 = 0.45).
+# most 1000 points a round in 5 copies, jittered by 0.01 of X. In 3-D they stay off: a round's
+# search of 30000 boxes certifies next to nothing there (on the 3-D map w2 about 0.01 while the
+# counterexamples lie at W_N = 0.75), and the search that reaches them takes about 400000.
 GUIDED_USER = {"guided_rounds": 40, "refine_jitter": 0.01, "refine_max": 1000, "refine_copies": 5}
+# In 3-D, 5 sampled refinement rounds without the decrease term (refine_weight 0) instead: the
+# points where W_N is low at an obstacle (or f leaves X) join the data with their simulated
+# targets, and where the decrease fails the collocation points. The fit's ramp up to 1 at the
+# 3-D map's obstacle moves outwards: its counterexample rises from W_N 0.45 to 0.73, best IoU
+# 0.865 -> 0.870, and the neural core from 45.7% to 69.5% of the safe DOA (benchmarks/learner.py,
+# once the level search also splits where its bound of W_N is loose: `verify._classify`).
+SAMPLED_USER = {"refine_rounds": 5, "refine_weight": 0.0}
 USER = {"paper": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0},
         "quick": {"alpha_scale": "auto", "decrease_weight": 0.0, "refine_rounds": 0, "epochs": 30,
                   "collocation": 100_000}}
@@ -213,8 +219,8 @@ USER_QUICK = {2: {"batch": 256, "lr": 3e-3}, 3: {"batch": 256, "lr": 3e-3, "epoc
 def settings_for(system: System, profile: str = "quick") -> Settings:
     """The profile's settings for `system`: for the paper's three systems the paper's scale
     of alpha and our training additions (so that their reproduction is unchanged); for any
-    other, the automatic scale and the changes of `USER`, and in 1-D and 2-D the guided
-    rounds (`GUIDED_USER`)."""
+    other, the automatic scale and the changes of `USER`, in 1-D and 2-D the guided rounds
+    (`GUIDED_USER`) and in 3-D sampled rounds that train no decrease (`SAMPLED_USER`)."""
     from .systems import REGISTRY
 
     if profile not in PROFILES:
@@ -223,7 +229,7 @@ def settings_for(system: System, profile: str = "quick") -> Settings:
     if system.name in REGISTRY:
         return s.replace(alpha_scale=PAPER_SCALE)
     return s.replace(**(USER[profile] | (USER_QUICK[min(max(system.n, 2), 4)] if profile == "quick" else {})
-                        | (GUIDED_USER if system.n <= 2 else {})))
+                        | (GUIDED_USER if system.n <= 2 else SAMPLED_USER if system.n == 3 else {})))
 
 
 def auto_alpha_scale(system: System, s: Settings, seed: int = 0, points: int = 2000) -> float:

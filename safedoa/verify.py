@@ -223,46 +223,71 @@ class _TightPolicy:
         self.decided += decided
 
 
-def _assess(cond: Condition, lo, hi, scale, policy: _TightPolicy | None = None):
+def _assess(cond: Condition, lo, hi, scale, policy: _TightPolicy | None = None, key: tuple | None = None):
     """Bounds and classification of a batch of boxes, in two stages: cheap bounds for all,
     then, on the boxes they leave undecided, the tight bounds of the functions that have
     them (`has_tight`, e.g. CROWN for networks), intersected with the cheap ones, as long
-    as `policy` finds them worth their cost."""
+    as `policy` finds them worth their cost. A box is decided when its premise is impossible
+    or its conclusion holds.
+
+    A level search passes `key` = (fn, level). It orders its boxes by their lower bound of
+    fn, and the smallest one is its certified level, so fn's tight bound is taken on every
+    undecided box whatever the policy; and a box whose lower bound of fn reaches the level
+    counts as decided (the search prunes it). Without this, the policy stopped CROWN on a 3-D
+    network once fewer than 5% of the boxes it tried closed, and interval keys of -3 held the
+    certified level there while the counterexamples lay at 0.73 (1.5 million boxes)."""
+
+    def decided(B, verdict):
+        done = verdict[0] | verdict[1]
+        return done | (B[key[0]][0] >= key[1]) if key is not None else done
+
     B = _bounds(cond, lo, hi)
-    verdict = _classify(cond, B, lo, hi, scale)
-    tight = [n for n in B if getattr(cond.functions[n], "has_tight", False)]
-    undecided = ~(verdict[0] | verdict[1])
-    if tight and undecided.any() and (policy is None or policy.use()):
+    verdict = _classify(cond, B, lo, hi, scale, key)
+    undecided = ~decided(B, verdict)
+    tight = [n for n in B if getattr(cond.functions[n], "has_tight", False)] if undecided.any() else []
+    use = bool(tight) and (policy is None or policy.use())
+    names = tight if use else [n for n in tight if key is not None and n == key[0]]
+    if names:
         idx = undecided.nonzero()[:, 0]
-        for n in tight:
+        for n in names:
             L, U, w = B[n]
             tL, tU, tw = cond.functions[n].bounds_and_widths(lo[idx], hi[idx], tight=True)
             L, U, w = L.clone(), U.clone(), w.clone()
             L[idx], U[idx], w[idx] = torch.maximum(L[idx], tL), torch.minimum(U[idx], tU), tw
             B[n] = (L, U, w)
-        verdict = _classify(cond, B, lo, hi, scale)
-        if policy is not None:
-            policy.record(int(undecided.sum()), int((undecided & (verdict[0] | verdict[1])).sum()))
+        verdict = _classify(cond, B, lo, hi, scale, key)
+        if use and policy is not None:
+            policy.record(int(undecided.sum()), int((undecided & decided(B, verdict)).sum()))
     return B, *verdict
 
 
-def _classify(cond: Condition, B, lo, hi, scale):
+def _classify(cond: Condition, B, lo, hi, scale, key: tuple | None = None):
     """For a batch of boxes: (premise impossible, conclusion holds, margin, split dimension).
 
     The split dimension is the one that adds most width to the enclosures of the limits
     still undecided on the box (each normalised by its enclosure's width), with the
-    relative side length as a tie-breaker.
+    relative side length as a tie-breaker. A level search's `key` = (fn, level) counts as
+    such a limit, fn <= level, so that its boxes are also split where their lower bound of
+    fn is loose (without it, a 3-D search split one coordinate that moved f(x) out of X
+    until its boxes were flat, their lower bound of W_N stuck 0.17 below every value of
+    W_N in them).
     """
     n_boxes = lo.shape[0]
     impossible = torch.zeros(n_boxes, dtype=torch.bool, device=lo.device)
     score = 1e-3 * (hi - lo) / scale
+    def add(w, L, U, undecided):
+        nonlocal score
+        if w is not None:
+            score = score + torch.nan_to_num(w / (U - L).clamp(min=1e-300)[:, None]) * undecided[:, None]
+
     for lim in cond.premise:
         L, U, w = B[lim.fn]
         imp = lim.impossible_on(L, U)
         impossible |= imp
-        if w is not None:
-            undecided = ~imp & ~lim.holds_on(L, U)
-            score += torch.nan_to_num(w / (U - L).clamp(min=1e-300)[:, None]) * undecided[:, None]
+        add(w, L, U, ~imp & ~lim.holds_on(L, U))
+    if key is not None:
+        L, U, w = B[key[0]]
+        add(w, L, U, ~impossible & (L <= key[1]) & (U > key[1]))
     holds = torch.ones_like(impossible)
     margin = torch.full((n_boxes,), math.inf, dtype=torch.float64, device=lo.device)
     for lim in cond.conclusion:
@@ -270,8 +295,7 @@ def _classify(cond: Condition, B, lo, hi, scale):
         ok = lim.holds_on(L, U)
         holds &= ok
         margin = torch.minimum(margin, lim.slack(L, U))
-        if w is not None:
-            score += torch.nan_to_num(w / (U - L).clamp(min=1e-300)[:, None]) * ~ok[:, None]
+        add(w, L, U, ~ok)
     return impossible, holds & ~impossible, margin, torch.argmax(score, dim=1)
 
 
@@ -549,7 +573,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         stats.boxes += blo.shape[0]
         stats.batches += 1
         t = time.perf_counter()
-        B, impossible, holds, margin, dim = _assess(search, blo, bhi, scale, policy)
+        B, impossible, holds, margin, dim = _assess(search, blo, bhi, scale, policy, key=(fn, upper))
         bkey = B[fn][0]
         above = ~impossible & ~holds & (bkey >= upper)
         if holds.any():

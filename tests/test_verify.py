@@ -83,6 +83,17 @@ def test_level_search_known_answer():
     assert bis.lower <= 0.5 <= bis.upper and bis.verifications > 5
 
 
+def test_level_search_splits_where_its_level_function_is_loose():
+    """inf {x (x + 1) + 1 : y > 1/2} = 3/4, at x = -1/2. The conclusion y <= 1/2 depends on y
+    alone, so a split rule that looks only at the undecided limits halves y for ever and the
+    lower bound of the level function over boxes as wide as X in x stays at -1; the level
+    search counts fn <= its upper bound as one of those limits and closes the gap."""
+    c = cond([], [Limit("h", hi=0.5)], w=x * (x + 1) + 1, h=y)
+    lv = level_search(c, "w", cap=2.0, budget=Budget(boxes=20_000))
+    assert lv.lower <= 0.75 <= lv.upper and lv.gap <= 1e-3 * 0.75 + 1e-12, lv.summary()
+    assert lv.stats.boxes < 2_000  # measured: 189 (before the rule: the budget spent, lower -1)
+
+
 def test_level_search_leaves_cover_the_box():
     c = cond([], [Limit("s", hi=1.0, strict=True)], box=((-2, 2), (-2, 2)), r=x**2 + y**2, s=x + y)
     lv = level_search(c, "r", cap=8.0, rel_tol=1e-3)
@@ -220,3 +231,35 @@ def test_chapter_8_searches_give_the_same_numbers_with_a_clock_1000_times_fast(r
     start, clock = time.perf_counter(), time.perf_counter
     monkeypatch.setattr(time, "perf_counter", lambda: start + 1000 * (clock() - start))
     assert searches() == real
+
+
+def test_a_level_search_takes_the_tight_bound_of_its_key_when_the_policy_has_stopped_them(reference):
+    """A level search orders its boxes by the lower bound of its level function, and the
+    smallest one is the level it certifies, so `_assess` takes that function's tight bound
+    (CROWN for W_N) on every undecided box even once the policy has stopped tight bounds for
+    the rest; without a key it keeps the interval bound then (the 3-D map's certified level
+    stayed at -3 while its counterexamples lay at 0.73)."""
+    from safedoa.certificate import condition_s, functions
+    from safedoa.network import load_model
+    from safedoa.verify import _assess
+
+    vdp = load_system("van_der_pol")
+    mlp = load_model(reference / "van_der_pol.npz", 2)
+    q = quadratic_certificate(vdp, budget=Budget(boxes=5_000))
+    cond = condition_s(vdp, functions(vdp, mlp, q.P, crown=True), q.c2).with_premise(Limit("W"))
+    rng = np.random.default_rng(0)
+    lo = torch.from_numpy(vdp.lo + (vdp.hi - vdp.lo) * rng.random((200, 2)) * 0.9)
+    hi = lo + torch.from_numpy((vdp.hi - vdp.lo) * 0.1)
+    scale = torch.from_numpy(vdp.hi - vdp.lo)
+
+    class Stopped:
+        def use(self):
+            return False
+
+    loose = _assess(cond, lo, hi, scale, Stopped())[0]["W"][0]
+    keyed = _assess(cond, lo, hi, scale, Stopped(), key=("W", math.inf))[0]["W"][0]
+    assert torch.all(keyed >= loose)
+    assert float((keyed - loose).max()) > 0.05, "the tight bound must improve some boxes' keys"
+    # the key's bound is the interval and tight bounds intersected: sound on sampled points
+    pts = lo + (hi - lo) * torch.rand(lo.shape, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    assert torch.all(cond.functions["W"](pts) >= keyed - 1e-9)
