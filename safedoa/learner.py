@@ -34,7 +34,7 @@ repairs the decrease where the certified level stops and nowhere else, which kee
 Training returns the network, among those the rounds started from and the last, whose
 certified core {W_N <= w2} holds the largest share of X (on a grid; the model's metadata says
 which: `guided_kept`, the epochs it had). `settings_for` turns 40 such rounds on for systems
-other than the paper's in 1-D and 2-D.
+other than the paper's in 1-D and 2-D, and in 3-D 5 sampled rounds with `refine_weight` 0.
 
 `Settings` holds every knob, by name; `PROFILES` gives the paper's settings ("paper") and
 small ones for tests and CI ("quick"), both run by the same `train`. Training is
@@ -105,7 +105,7 @@ class Settings:
     guided_boxes: int = 30_000
     guided_frontier: float = 0.2
     guided_steps: int = 800
-    guided_weight: float = 0.1
+    guided_weight: float = 0.2
     device: str = "cpu"
     dtype: str = "float32"
 
@@ -196,10 +196,12 @@ PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the pa
 # In 1-D and 2-D, 40 rounds guided by the verifier follow (`GUIDED_USER`): they repair the
 # decrease where the certified level stops and keep the fit. `benchmarks/learner.py` (issue 29):
 # the neural core of the four 2-D systems of tests/user_systems.py grows from 17-65% of the
-# safe DOA to 49-77%, best IoU 0.87-0.93, the grown region unchanged. Frontier 0.2 and weight
-# 0.1 were chosen on a prototype of the rounds, on the pendulum with two obstacles (weight 1:
-# best IoU 0.78; a frontier of 0.1 and 400 steps a round: a core of 29-36%, not 52%); at
-# most 1000 points a round in 5 copies, jittered by 0.01 of X. In 3-D they stay off: a round's
+# safe DOA to 55-78%, best IoU 0.87-0.94, the grown region unchanged. Frontier 0.2 was chosen on a
+# prototype of the rounds, on the pendulum with two obstacles (a frontier of 0.1 and 400 steps
+# a round: a core of 29-36%, not 52%), and weight 0.2 on the library's rounds there (weight
+# 0.1: a core of 49.3%, best IoU 0.926; 60 rounds of 0.1: 48.6%; weight 0.2: 54.9%, 0.942;
+# weight 1 in the prototype: best IoU 0.78); at most 1000 points a round in 5 copies,
+# jittered by 0.01 of X. In 3-D they stay off: a round's
 # search of 30000 boxes certifies next to nothing there (on the 3-D map w2 about 0.01 while the
 # counterexamples lie at W_N = 0.75), and the search that reaches them takes about 400000.
 GUIDED_USER = {"guided_rounds": 40, "refine_jitter": 0.01, "refine_max": 1000, "refine_copies": 5}

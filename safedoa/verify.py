@@ -268,26 +268,21 @@ def _classify(cond: Condition, B, lo, hi, scale, key: tuple | None = None):
     still undecided on the box (each normalised by its enclosure's width), with the
     relative side length as a tie-breaker. A level search's `key` = (fn, level) counts as
     such a limit, fn <= level, so that its boxes are also split where their lower bound of
-    fn is loose (without it, a 3-D search split one coordinate that moved f(x) out of X
-    until its boxes were flat, their lower bound of W_N stuck 0.17 below every value of
-    W_N in them).
+    fn is loose (without it, a 3-D search split only the coordinate that moved f(x) out of
+    X until its boxes were flat, their lower bound of W_N stuck at 0.56 where W_N was 0.98
+    and the counterexamples lay at 0.73).
     """
     n_boxes = lo.shape[0]
     impossible = torch.zeros(n_boxes, dtype=torch.bool, device=lo.device)
     score = 1e-3 * (hi - lo) / scale
-    def add(w, L, U, undecided):
-        nonlocal score
-        if w is not None:
-            score = score + torch.nan_to_num(w / (U - L).clamp(min=1e-300)[:, None]) * undecided[:, None]
-
     for lim in cond.premise:
         L, U, w = B[lim.fn]
         imp = lim.impossible_on(L, U)
         impossible |= imp
-        add(w, L, U, ~imp & ~lim.holds_on(L, U))
+        score += _spread(w, L, U, ~imp & ~lim.holds_on(L, U))
     if key is not None:
         L, U, w = B[key[0]]
-        add(w, L, U, ~impossible & (L <= key[1]) & (U > key[1]))
+        score += _spread(w, L, U, ~impossible & (L <= key[1]) & (U > key[1]))
     holds = torch.ones_like(impossible)
     margin = torch.full((n_boxes,), math.inf, dtype=torch.float64, device=lo.device)
     for lim in cond.conclusion:
@@ -295,8 +290,16 @@ def _classify(cond: Condition, B, lo, hi, scale, key: tuple | None = None):
         ok = lim.holds_on(L, U)
         holds &= ok
         margin = torch.minimum(margin, lim.slack(L, U))
-        add(w, L, U, ~ok)
+        score += _spread(w, L, U, ~ok)
     return impossible, holds & ~impossible, margin, torch.argmax(score, dim=1)
+
+
+def _spread(w, L, U, undecided):
+    """Each coordinate's share of an enclosure's width [L, U] (w: the width it adds, or None),
+    on the boxes where its limit is undecided."""
+    if w is None:
+        return 0.0
+    return torch.nan_to_num(w / (U - L).clamp(min=1e-300)[:, None]) * undecided[:, None]
 
 
 def _violating(cond: Condition, x):

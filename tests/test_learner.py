@@ -217,6 +217,8 @@ def test_guided_rounds_raise_the_certified_level_and_resume(tmp_path):
                                             guided_boxes=10_000)
     three = load_system(f"{Path(__file__).parent / 'user_systems.py'}:three")
     assert [settings_for(m, "quick").guided_rounds for m in (poly, VDP, three)] == [40, 0, 0]
+    # in 3-D sampled rounds without the decrease term instead (tests/test_user_systems.py measures them)
+    assert (settings_for(three, "quick").refine_rounds, settings_for(three, "quick").refine_weight) == (5, 0.0)
     out = tmp_path / "m.npz"
 
     def stop(epoch, history):

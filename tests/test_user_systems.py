@@ -62,11 +62,14 @@ def test_user_system_trains_and_certifies(spec, tmp_path):
     assert ev["best_iou"] >= FLOOR[spec.rsplit(":", 1)[1]], ev
     # a box budget, not a time limit: the same answer on a busy machine
     # 40000 cells: 200 per axis in 2-D, 34 in 3-D (benchmarks/learner.py grows on 400000)
+    # in 3-D the (s) search reaches its counterexample at about 416000 boxes (benchmarks/learner.py)
     cert, leaves = certify(system, mlp, model_file=str(model), grid=grid, grow=Growth(cells=40_000),
-                           budget=Budget(boxes=300_000), doa=doa)
+                           budget=Budget(boxes=300_000 if system.n <= 2 else 1_000_000), doa=doa)
     cert["system_spec"] = spec
     path = write_certificate(cert, leaves, tmp_path / "c.json")
     assert cert["verified"], cert.get("reason")
+    if system.n == 3:  # the 3-D defaults' sampled rounds (issue 29: at least 50%; measured 69.5%, 45.7% without them)
+        assert cert["areas"]["neural_coverage"] >= 0.5, cert["areas"]
     assert cert["areas"]["certified_coverage"] > cert["areas"]["quadratic_coverage"] + 0.2
     assert cert["areas"]["grown_outside_doa"] == 0 and cert["growth"]["grown_cells"] > 0
     # check re-validates it (the leaves of (s), bisected one coordinate at a time within a
