@@ -201,9 +201,9 @@ PAPER_SCALE = 1.0  # alpha = mu |x|^2, the paper authors' scale, kept for the pa
 # a round: a core of 29-36%, not 52%), and weight 0.2 on the library's rounds there (weight
 # 0.1: a core of 49.3%, best IoU 0.926; 60 rounds of 0.1: 48.6%; weight 0.2: 54.9%, 0.942;
 # weight 1 in the prototype: best IoU 0.78); at most 1000 points a round in 5 copies,
-# jittered by 0.01 of X. In 3-D they stay off: a round's
-# search of 30000 boxes certifies next to nothing there (on the 3-D map w2 about 0.01 while the
-# counterexamples lie at W_N = 0.75), and the search that reaches them takes about 400000.
+# jittered by 0.01 of X. In 3-D they stay off: a round's search of 30000 boxes certified next
+# to nothing there (the 3-D map: w2 about 0.01, counterexamples at W_N = 0.75, measured before
+# the level search's split rule was mended), and the search that reaches them takes 416000.
 GUIDED_USER = {"guided_rounds": 40, "refine_jitter": 0.01, "refine_max": 1000, "refine_copies": 5}
 # In 3-D, 5 sampled refinement rounds without the decrease term (refine_weight 0) instead: the
 # points where W_N is low at an obstacle (or f leaves X) join the data with their simulated
