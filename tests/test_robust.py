@@ -163,13 +163,18 @@ def test_a_certificate_without_its_fields_is_refused(tmp_path):
 
 
 def started(cmd, marker: bytes):
-    """A `python -m safedoa` process, once its stderr has shown `marker` (at most 600 s)."""
+    """A `python -m safedoa` process, once its stderr has shown `marker` (at most 600 s). Its
+    SIGINT is the default one, as in a terminal: a shell that starts the tests in the
+    background (`cmd &`) ignores SIGINT in them, their children inherit that, and Python then
+    raises no KeyboardInterrupt, so the Ctrl-C tests would test nothing."""
     import os
+    import signal
     import subprocess
     import sys
     import time
 
-    p = subprocess.Popen([sys.executable, "-m", "safedoa", *cmd], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    p = subprocess.Popen([sys.executable, "-m", "safedoa", *cmd], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     seen, start = b"", time.monotonic()
     os.set_blocking(p.stderr.fileno(), False)
     while marker not in seen and p.poll() is None and time.monotonic() - start < 600:
