@@ -57,10 +57,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from .certificate import find_shell_level
 from .fileio import atomic_write
 from .network import MLP
+from .quadratic import quadratic_certificate
 from .systems import System
-from .values import CONVERGED, ValueFunctions
+from .values import CONVERGED, ValueFunctions, grid_axes, grid_points
+from .verify import Budget
 
 
 @dataclass(frozen=True)
@@ -399,10 +402,6 @@ def guided_level(system: System, net: torch.nn.Module, s: Settings, quad):
     `guided_boxes` boxes, and the share of X that its certified core {W_N <= w2} holds,
     counted on a grid of about 10^5 points (the same points every round), and W_N(0) of `net`
     (the shift `pinned` takes off)."""
-    from .certificate import find_shell_level
-    from .values import grid_axes, grid_points
-    from .verify import Budget
-
     mlp = pinned(MLP.from_module(net))
     lv = find_shell_level(system, mlp, quad.P, quad.c2, budget=Budget(boxes=s.guided_boxes))
     x = torch.from_numpy(grid_points(grid_axes(system, max(2, round(1e5 ** (1 / system.n))))))
@@ -497,12 +496,6 @@ def _guided_steps(net, opt, points, guided, s: Settings, gen) -> list:
     return (sums / s.guided_steps).tolist()
 
 
-def _quadratic(system: System):
-    from .quadratic import quadratic_certificate
-
-    return quadratic_certificate(system)
-
-
 def unrefined(s: Settings) -> Settings:
     """The settings of the network as it is after the `epochs` epochs, before any refinement."""
     return s.replace(refine_rounds=0, guided_rounds=0)
@@ -572,7 +565,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
             if epoch == s.epochs:
                 opt = adam(epoch)
             if epoch >= s.epochs + s.refine_rounds:  # guided by the verifier: its points train the decrease apart
-                quad = quad or _quadratic(system)
+                quad = quad or quadratic_certificate(system)
                 xd, xu, found = guided_points(system, net, s, gen, quad)
                 if best is None or found["core"] > best["core"]:  # the network after `epoch` epochs
                     best = {"core": found["core"], "epochs": epoch, "net": copy.deepcopy(net.state_dict())}
@@ -607,7 +600,7 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
     kept = {}
     if s.guided_rounds:  # keep the network whose certified core is largest: the last one's is counted here
         te = time.perf_counter()
-        lv, core, _ = guided_level(system, net, s, quad or _quadratic(system))
+        lv, core, _ = guided_level(system, net, s, quad or quadratic_certificate(system))
         if best["core"] > core:
             net.load_state_dict(best["net"])
         kept = {"guided_kept": best["epochs"] if best["core"] > core else total_epochs,
@@ -663,7 +656,7 @@ def evaluate(system: System, mlp: MLP, settings: Settings | None = None, grid: i
     targets W_hat there, the IoU of {W_N < level} with the true safe DOA for `LEVELS` and for
     the best level, and W_N(0). The scale of alpha is the model's (its recorded settings)
     unless `settings` sets one. `doa` (a `values.GridDOA` on the same grid) saves simulating."""
-    from .values import grid_axes, grid_points, safe_doa_grid
+    from .values import safe_doa_grid
 
     recorded = Settings.of(mlp.metadata.get("settings"))  # the scale of alpha the model was trained with
     if settings is None or settings.alpha_scale == "auto":
