@@ -25,7 +25,8 @@ from pathlib import Path
 import torch
 
 from safedoa import load_system
-from safedoa.certificate import certify, write_certificate
+from safedoa.certfile import write_certificate
+from safedoa.pipeline import certify
 from safedoa.checker import check_certificate
 from safedoa.grow import Growth
 from safedoa.montecarlo import monte_carlo
@@ -72,7 +73,6 @@ def main(argv=None):
         paper, _ = certify(system, mlp, form="paper", **common)
         cells = args.cells or CELLS[args.profile][min(system.n, 4)]
         shell, leaves = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps, split=args.split), **common)
-        shell["system_spec"] = spec
         path = write_certificate(shell, leaves, Path(args.out) / f"{system.name}-{args.profile}-{args.seed}.json")
         start = time.perf_counter()
         checked = check_certificate(path)

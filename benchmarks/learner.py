@@ -28,7 +28,8 @@ import time
 import torch
 
 from safedoa import load_system
-from safedoa.certificate import certify, conclusion_c
+from safedoa.certificate import conclusion_c
+from safedoa.pipeline import certify
 from safedoa.grow import Growth
 from safedoa.quadratic import quadratic_certificate
 from safedoa.learner import PAPER_SCALE, Settings, data_targets, evaluate, settings_for, train

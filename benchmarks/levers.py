@@ -18,7 +18,7 @@ import time
 
 from learner import limit  # benchmarks/learner.py
 from safedoa import load_system
-from safedoa.certificate import certify
+from safedoa.pipeline import certify
 from safedoa.learner import evaluate, settings_for, train
 from safedoa.quadratic import quadratic_certificate
 from safedoa.verify import Budget

@@ -21,7 +21,8 @@ from pathlib import Path
 import torch
 
 from safedoa import load_system
-from safedoa.certificate import certify, find_levels
+from safedoa.certificate import find_levels
+from safedoa.pipeline import certify
 from safedoa.learner import evaluate, settings_for, train
 
 SYSTEMS = ["van_der_pol", "two_machine", "power_4d"]

@@ -7,8 +7,10 @@ each lives in the module of its stage, where there is more:
 - `System`, `load_system` (`safedoa.systems`): x+ = f(x), its safe set and box (Section III, X);
 - `ValueFunctions`, `safe_doa_grid` (`safedoa.values`): V, W and the true safe DOA (V to VII);
 - `train`, `settings_for` (`safedoa.learner`): the Zubov learner (Section VIII);
-- `certify`, `write_certificate` (`safedoa.certificate`): the quadratic, neural and Lyapunov
-  certificates and the growth (Section IX and ours), as CERT.json with its leaves;
+- `certify` (`safedoa.pipeline`): the quadratic, neural and Lyapunov certificates and the
+  growth (Section IX and ours; their conditions in `safedoa.certificate`);
+- `write_certificate` (`safedoa.certfile`): CERT.json with its statement (`Statement`,
+  `safedoa.statement`: what it proves, as data), its leaves and its model;
 - `Growth` (`safedoa.grow`), `Budget` (`safedoa.verify`): the settings of growth and search;
 - `check` (`safedoa.checker.check_certificate`): the independent re-validation;
 - `load_region` (`safedoa.region`), `monte_carlo` (`safedoa.montecarlo`): the certified
@@ -24,7 +26,8 @@ from .values import ValueFunctions, lyapunov_matrix, safe_doa_grid, value_iterat
 __version__ = "0.1.0"
 
 _LAZY = {"train": ("learner", "train"), "settings_for": ("learner", "settings_for"),
-         "certify": ("certificate", "certify"), "write_certificate": ("certificate", "write_certificate"),
+         "certify": ("pipeline", "certify"), "write_certificate": ("certfile", "write_certificate"),
+         "Statement": ("statement", "Statement"),
          "Growth": ("grow", "Growth"), "Budget": ("verify", "Budget"),
          "check": ("checker", "check_certificate"), "load_region": ("region", "load_region"),
          "monte_carlo": ("montecarlo", "monte_carlo"), "plot": ("plots", "certificate_figure"),

@@ -6,9 +6,9 @@ Every result is keyed by what it was made from and by the library's code
 
 - `model`: the network trained for (system, settings, seed) (`learner.cached_model`);
 - `doa`: the true safe DOA on a grid (`values.cached_safe_doa`);
-- `certificate`: a certificate of a system's network, made by `certificate.certify` with
+- `certificate`: a certificate of a system's network, made by `pipeline.certify` with
   given options, under SYSTEM-PROFILE[-LABEL].json, or beside it, under a name with the
-  options' hash, where that file holds another certificate (`certificate.certified`);
+  options' hash, where that file holds another certificate (`pipeline.certified`);
 - `check`: `safedoa check`'s answer on a certificate (`checker.kept_check`);
 - `json`: any JSON-ready result by a name and its key (`fileio.cached_json`).
 """
@@ -47,11 +47,11 @@ class Cache:
         return cached_safe_doa(system, grid, self.folder, progress)
 
     def certificate(self, system, mlp, model_file, label: str = "", **options) -> tuple[dict, Path]:
-        """(certificate, its file): `certificate.certify(system, mlp, model_file, **options)`,
+        """(certificate, its file): `pipeline.certify(system, mlp, model_file, **options)`,
         kept as `path(system.name, label)`; where that file holds a certificate made
         otherwise (another chapter's, say), this one is kept beside it, under a name with a
         hash of the options."""
-        from .certificate import certified, reusable
+        from .pipeline import certified, reusable
 
         out = self.path(system.name, label)
         if out.is_file():

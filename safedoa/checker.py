@@ -1,7 +1,9 @@
 """An independent re-validation of a certificate (`safedoa check CERT.json`).
 
-Nothing here uses `safedoa.bounds`, `safedoa.netbounds`, `safedoa.symbolic`, `safedoa.verify`
-or `safedoa.grow`: the conditions ((a), (b), (c) of Section IX-B, or (s) of the shell form)
+The system is the certificate's statement, rebuilt from its data (`safedoa.certfile`,
+`safedoa.statement`): no file the certificate names is imported, and the statement proved is
+printed with its digest. Nothing here evaluates with `safedoa.bounds`, `safedoa.netbounds`,
+`safedoa.symbolic`, `safedoa.verify` or `safedoa.grow`: the conditions ((a), (b), (c) of Section IX-B, or (s) of the shell form)
 are rebuilt from the recorded levels, and every leaf box recorded by the branch and bound is
 re-proved with a separately written numpy interval arithmetic (lower/upper arrays, every
 operation rounded outward by at least one ulp (`_dn`, `_up`), elementary functions by 4), by the natural
@@ -16,14 +18,14 @@ f^j (`Reach`, `check_cells`), affine ones included (`Taylor`: the same mathemati
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import sympy as sp
+
+from .certfile import CertificateError, read_certificate, read_json, sha256
 
 _INF = np.inf
 
@@ -275,11 +277,12 @@ class Checker:
         return self._mv(Wf - Wx, Wfc - Wc, grad, lo, hi)
 
 
-def conditions(cert: dict, n_g: int, n: int) -> dict:
+def conditions(cert: dict, n_g: int, box) -> dict:
     """(premise, conclusion) per condition: lists of (name, lo, hi, strict), from the
-    recorded levels alone: (a), (b), (c) of Section IX-B, or (s) of the shell form."""
+    recorded levels and the statement's box X alone: (a), (b), (c) of Section IX-B, or (s)
+    of the shell form."""
     c2, w1, w2, eps = cert["c2"], cert["w1"], cert["w2"], cert["eps"]
-    box = cert["box"]
+    n = len(box)
     c = [("dW", -_INF, -eps, eps == 0)] + [(f"g{j}", -_INF, 1.0, True) for j in range(n_g)] \
         + [(f"f{i}", box[i][0], box[i][1], False) for i in range(n)]
     out = {}
@@ -673,16 +676,16 @@ def _fine_mask(index, shape, s: int, D: int) -> np.ndarray:
     return m
 
 
-def check_cells(checker: Checker, cert: dict, index, rounds, steps, has_W: bool, depth: int = 16,
+def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: bool, depth: int = 16,
                 budget: int = 2048, level: float | None = None, splits=None) -> dict:
     """Re-validate the grown cells in the order of their rounds: a round-0 cell lies in the
     core {V_P <= c2} ∪ {x in X : W_N <= w2}; a cell of round r >= 1 with steps j lies in S,
     so do its enclosures [f^i] for i < j, and [f^j] lies in X and in the core or in cells of
     rounds < r (the core also {x in X : L(x) <= level} with a certified Lyapunov level). A
-    cell split s times (`splits`) is a cell of the grid shape * 2^s; no two cells overlap.
-    Returns {"ok": bool, "cells": count, "reason": ...}."""
+    cell split s times (`splits`) is a cell of the grid shape * 2^s over the box X (`box`,
+    the statement's); no two cells overlap. Returns {"ok": bool, "cells": count, "reason": ...}."""
     g = cert["growth"]
-    shape, box = tuple(g["shape"]), np.array(cert["box"], float)
+    shape, box = tuple(g["shape"]), np.array(box, float)
     lo_X, hi_X = box[:, 0], box[:, 1]
     n = len(shape)
     out = {"ok": False, "cells": int(len(index))}
@@ -746,79 +749,76 @@ def check_cells(checker: Checker, cert: dict, index, rounds, steps, has_W: bool,
     return out
 
 
-def sha256(path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def kept_check(cert_path) -> dict:
     """`check_certificate(cert_path)`, kept at CERT.check.json and read back while every file
-    it reads (the certificate, its leaves, its model, a user system's file) and the library's
-    code are the same, by their sha256 (`fileio.cached_json`): the book's chapters and their
-    tests read the answer of one check."""
+    it reads (the certificate, its leaves, its model) and the library's code are the same, by
+    their sha256 (`fileio.cached_json`): the book's chapters and their tests read the answer
+    of one check."""
     from .fileio import cached_json, code_version
 
     path = Path(cert_path)
-    cert = json.loads(path.read_text())
-    leaves = cert.get("leaves_file")
-    names = [cert.get("model_file"), str(cert.get("system_spec", "")).rsplit(":", 1)[0]]
-    files = [path, *([path.with_name(leaves)] if leaves else []), *(Path(f) for f in names if f)]
+    try:
+        c = read_certificate(path)
+        files = [path, c.model, *([c.leaves] if c.leaves else [])]
+    except CertificateError:  # refused: the answer says why, keyed by the certificate alone
+        files = [path]
     key = {"files": {str(f): sha256(f) for f in files if f.is_file()}, "code": code_version()}
     return cached_json(path.with_name(path.stem + ".check.json"), key, lambda: check_certificate(path))
 
 
-def check_certificate(cert_path, depth: int = 16, budget: int = 2048) -> dict:
-    """Re-validate CERT.json: hashes of the model and leaf files, the partition of X by the
-    leaves of each condition, each leaf, and each grown cell (`check_cells`). Returns
-    {"valid": bool, "conditions": {...}, "cells": {...}}. `depth` and `budget`: bisections
-    and sub-boxes allowed per leaf or cell."""
+def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None, model=None) -> dict:
+    """Re-validate CERT.json: its statement (rebuilt from its data, its digest checked), the
+    hashes of its model and leaf files, the partition of X by the leaves of each condition,
+    each leaf, and each grown cell (`check_cells`). Returns {"valid": bool, "statement": its
+    lines, "statement_sha256": ..., "conditions": {...}, "cells": {...}}; a certificate that
+    cannot be read as one is INVALID, with the reason. `depth` and `budget`: bisections and
+    sub-boxes allowed per leaf or cell. `given` (a `statement.Statement`) and `model`: what a
+    reviewer ties the certificate to, or passes from outside its folder
+    (`certfile.read_certificate`)."""
     cert_path = Path(cert_path)
-    if not cert_path.is_file():
-        raise FileNotFoundError(f"certificate {cert_path} does not exist")
-    try:
-        cert = json.loads(cert_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"certificate {cert_path} is not valid JSON ({exc})") from None
-    if not isinstance(cert, dict):
-        raise ValueError(f"certificate {cert_path} is not a JSON object")
-    try:
-        return _check(cert_path, cert, depth, budget)
-    except KeyError as exc:
-        raise ValueError(f"certificate {cert_path} lacks {exc}: not a safedoa certificate") from None
-
-
-def _check(cert_path: Path, cert: dict, depth: int, budget: int) -> dict:
-    from .network import load_model
-    from .systems import certified_system
-
     out = {"certificate": str(cert_path), "conditions": {}, "valid": False}
+    read_json(cert_path)  # a missing file or one that is not JSON is an error, not a verdict
+    try:
+        c = read_certificate(cert_path, given, model)
+    except CertificateError as exc:
+        return out | {"reason": str(exc)}
+    out |= {"statement": c.statement.lines(76), "statement_sha256": c.statement.digest}  # printed indented by 4
+    try:
+        return _check(c, out, depth, budget)
+    except KeyError as exc:
+        return out | {"reason": f"certificate {cert_path} lacks {exc}: not a safedoa certificate"}
+
+
+def _check(c, out: dict, depth: int, budget: int) -> dict:
+    from .network import load_model
+
+    cert, st = c.data, c.statement
     verified, growth = bool(cert.get("verified")), "growth" in cert
     ly = cert.get("lyapunov") if cert.get("lyapunov") and math.isfinite(cert["lyapunov"]["level"]) else None
     if not (verified or growth or ly):
         out["reason"] = "the certificate does not claim verified levels"
         return out
-    model = Path(cert["model_file"])
-    leaves_file = cert_path.with_name(cert["leaves_file"])
-    for path, key in ((model, "model_sha256"), (leaves_file, "leaves_sha256")):
-        if not path.is_file():
-            out["reason"] = f"{path} is missing"
-            return out
-        if sha256(path) != cert[key]:
-            out["reason"] = f"{path} does not match the certificate's hash"
-            return out
-    system = certified_system(cert)
-    mlp = load_model(model, system.n)
+    if c.leaves is None:
+        out["reason"] = "the certificate names no leaves file"
+        return out
+    mlp = load_model(c.model, st.n)
     if verified and cert.get("form", "paper") == "paper" and not cert["w1"] < cert["w2"]:
         out["reason"] = "levels do not satisfy w1 < w2"
         return out
-    if ly and (system.lyapunov is None or str(system.lyapunov) != ly["expr"]):
-        out["reason"] = "the system's Lyapunov candidate is not the certificate's"
+    if ly and st.lyapunov is None:
+        out["reason"] = "the certificate claims a Lyapunov core, and its statement has no Lyapunov candidate L"
         return out
-    checker = Checker(system.states, system.f, system.g, np.array(cert["P"]), mlp.weights, mlp.biases,
-                      lyapunov=system.lyapunov if ly else None, h=system.dt)
-    root_lo, root_hi = system.lo, system.hi
-    data = np.load(leaves_file)
+    checker = Checker(st.states, st.f, st.g, np.array(cert["P"]), mlp.weights, mlp.biases,
+                      lyapunov=st.lyapunov if ly else None, h=st.dt)
+    zero = np.zeros((1, st.n))
+    f0 = [checker.bounds(f"f{i}", zero, zero) for i in range(st.n)]
+    if not all(v.lo[0] <= 0 <= v.hi[0] for v in f0):
+        out["reason"] = "the origin is not an equilibrium of the statement's f"
+        return out
+    root_lo, root_hi = st.lo, st.hi
+    data = c.arrays()
     valid = True
-    for k, (premise, conclusion) in conditions(cert, len(system.g), system.n).items():
+    for k, (premise, conclusion) in conditions(cert, len(st.g), st.box).items():
         lo, hi = data[f"{k}_lo"], data[f"{k}_hi"]
         err = partition_error(lo, hi, root_lo, root_hi)
         bad = None if err else check_condition(checker, premise, conclusion, lo, hi, depth, budget)
@@ -830,9 +830,25 @@ def _check(cert_path: Path, cert: dict, depth: int, budget: int) -> dict:
             out["conditions"][k]["reason"] = f"leaf {bad} {lo[bad].tolist()} .. {hi[bad].tolist()} is not re-proved"
         valid &= ok
     if growth:
-        out["cells"] = check_cells(checker, cert, data["cells_index"], data["cells_round"], data["cells_steps"],
+        out["cells"] = check_cells(checker, cert, st.box, data["cells_index"], data["cells_round"], data["cells_steps"],
                                    has_W=verified, depth=depth, budget=budget, level=ly["level"] if ly else None,
                                    splits=data["cells_splits"] if "cells_splits" in data else None)
         valid &= out["cells"]["ok"]
     out["valid"] = bool(valid)
+    if valid:
+        out["claim"] = claim(cert, verified, ly, out.get("cells", {}).get("cells", 0), list(out["conditions"]))
     return out
+
+
+def claim(cert: dict, verified: bool, ly, cells: int, proved: list) -> str:
+    """What a valid certificate proves, in one sentence: its region R is a safe ROA."""
+    parts = [f"{{V_P <= {cert['c2_quadratic']:.6g}}}"]
+    if verified:
+        parts.append(f"{{x in X : W_N(x) <= {cert['w2']:.6g}}}")
+    if ly:
+        parts.append(f"{{x in X : L(x) <= {ly['level']:.6g}}}")
+    if cells:
+        parts.append(f"{cells} grown cells")
+    return (f"R = {' u '.join(parts)} is a safe ROA: every trajectory from R stays in S and converges to 0 "
+            f"(re-proved here: {', '.join(f'({k})' for k in proved)}"
+            f"{' and the cells' if cells else ''}; the quadratic core as certify proved it)")

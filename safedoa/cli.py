@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import textwrap
 import time
 
 from .systems import REGISTRY, InvalidSystem, load_system, with_lyapunov
@@ -243,10 +244,12 @@ class Stopped(Exception):
 def _cmd_certify(args) -> int:
     from pathlib import Path
 
-    from .certificate import FORMAT, _request, certify, write_certificate
+    from .certfile import FORMAT, write_certificate
     from .fileio import atomic_write
-    from .network import load_model
     from .learner import settings_for, train
+    from .network import load_model
+    from .pipeline import _request, certify
+    from .statement import Statement
 
     system = _box(load_system(args.system), args.box)
     if args.lyapunov:
@@ -270,16 +273,13 @@ def _cmd_certify(args) -> int:
         cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps, tol=args.tol,
                                budget=_budget(args), progress=not args.json, form=args.form, grow=grow,
                                record=record)
-        cert["system_spec"] = args.system
-        if args.lyapunov and "lyapunov" in cert:
-            cert["lyapunov"]["spec"] = args.lyapunov
         write_certificate(cert, leaves, out)
         partial.unlink(missing_ok=True)  # an earlier run's, now superseded
     except (Exception, KeyboardInterrupt) as exc:
         what = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed ({type(exc).__name__}: {exc})"
         kept = {"format": FORMAT, "partial": True, "verified": False, "system": system.name,
-                "system_spec": args.system, "box": [list(b) for b in system.domain],
-                "model_file": str(model.resolve()), "error": what, **record}
+                "statement": Statement.of(system).to_json(), "model_file": str(model.resolve()),
+                "error": what, **record}
         atomic_write(partial, lambda fh: fh.write(json.dumps(kept, indent=1, default=str).encode()))
         done = [k for k in ("quadratic", "levels") if k in record]
         raise Stopped(f"certify {what}; kept the model {model}" + (f" and the {' and '.join(done)} in {partial}"
@@ -314,12 +314,52 @@ def _cmd_certify(args) -> int:
     return 0 if cert["verified"] or "growth" in cert else 1
 
 
+def _given(args):
+    """The statement a reviewer ties a certificate to, by their own choice: the system of
+    --system (its file is loaded) on the certificate's box, or the certificate's own
+    statement, with the candidate of --lyapunov; None without either option."""
+    import dataclasses
+
+    from .certfile import read_json
+    from .statement import Statement
+
+    if not (args.system or args.lyapunov):
+        return None
+    cert = read_json(args.certificate)
+    recorded = cert.get("statement")
+    if args.system:
+        system = load_system(args.system)
+        box = (recorded or {}).get("box", cert.get("box"))
+        if box is not None:
+            system = dataclasses.replace(system, domain=[tuple(b) for b in box])
+    elif recorded is None:
+        raise ValueError(f"{args.certificate} carries no statement: --lyapunov needs --system FILE:NAME beside it")
+    else:
+        system = Statement.of_json(recorded).system()
+    if args.lyapunov:
+        system = with_lyapunov(system, args.lyapunov)
+    has_L = recorded["lyapunov"] is not None if recorded else "lyapunov" in cert
+    return Statement.of(system, lyapunov=(has_L or bool(args.lyapunov)) and system.lyapunov is not None)
+
+
+def _certificate_options(sp):
+    """--system, --lyapunov and --model of a command that reads a certificate."""
+    sp.add_argument("--system", metavar="FILE:NAME",
+                    help="tie the certificate to this system (a registered name or a file, which is then "
+                         "loaded: your choice): refused unless the certificate states the same f, g, L and dt; "
+                         "a certificate without a statement is read as stating it")
+    sp.add_argument("--lyapunov", metavar="FILE:NAME",
+                    help="tie the certificate's Lyapunov candidate L to the one NAME in FILE defines")
+    sp.add_argument("--model", metavar="PATH",
+                    help="the model file, where it is not in the certificate's folder (default: as recorded)")
+
+
 def _cmd_member(args) -> int:
     import numpy as np
 
     from .region import load_region
 
-    region = load_region(args.certificate)
+    region = load_region(args.certificate, model=args.model, given=_given(args))
     try:
         x = np.load(args.points)
     except (OSError, ValueError) as exc:
@@ -338,12 +378,20 @@ def _cmd_member(args) -> int:
 def _cmd_check(args) -> int:
     from .checker import check_certificate
 
-    report = check_certificate(args.certificate, depth=args.depth, budget=args.budget)
+    report = check_certificate(args.certificate, depth=args.depth, budget=args.budget, given=_given(args),
+                               model=args.model)
     if args.json:
         print(json.dumps(report))
     else:
         print(f"{args.certificate}: {'VALID' if report['valid'] else 'INVALID'}"
               + (f" ({report['reason']})" if "reason" in report else ""))
+        if "statement" in report:
+            print("  the statement, as the certificate records it:")
+            for line in report["statement"]:
+                print(f"    {line}")
+            print(f"  its sha256: {report['statement_sha256']}")
+            if report["valid"]:
+                print(textwrap.fill(f"proved: {report['claim']}", 80, initial_indent="  ", subsequent_indent="    "))
         for k, r in report["conditions"].items():
             print(f"  ({k}) {'ok' if r['ok'] else 'FAILS'}: {r['leaves']} leaves" + (f"; {r['reason']}" if "reason" in r else ""))
         if "cells" in report:
@@ -355,7 +403,7 @@ def _cmd_check(args) -> int:
 def _cmd_plot(args) -> int:
     from .plots import certificate_figure
 
-    fig = certificate_figure(args.certificate, grid=args.grid)
+    fig = certificate_figure(args.certificate, grid=args.grid, model=args.model, given=_given(args))
     fig.savefig(args.out, dpi=150, bbox_inches="tight")
     print(f"wrote {args.out}")
     return 0
@@ -551,11 +599,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("member", help="which points lie in a certificate's certified region")
     sp.add_argument("certificate")
     sp.add_argument("points", help="POINTS.npy: an array of shape (k, n)")
+    _certificate_options(sp)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_member)
 
-    sp = sub.add_parser("check", help="re-validate a certificate independently of the branch and bound")
+    sp = sub.add_parser("check", help="re-validate a certificate independently of the branch and bound; "
+                                      "it reads the certificate's statement, its leaves and model, and runs no code")
     sp.add_argument("certificate")
+    _certificate_options(sp)
     sp.add_argument("--depth", type=int, default=16, help="bisections allowed per leaf or cell, one coordinate at a time (default 16)")
     sp.add_argument("--budget", type=int, default=2048, help="sub-boxes allowed per leaf or cell (default 2048)")
     sp.add_argument("--json", action="store_true")
@@ -565,6 +616,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("certificate")
     sp.add_argument("--out", required=True, help="FIG.png or FIG.pdf")
     sp.add_argument("--grid", type=int, default=301, help="points per axis of the figure's grid")
+    _certificate_options(sp)
     sp.set_defaults(run=_cmd_plot)
     for sp in sub.choices.values():  # --threads after the command too
         sp.add_argument("--threads", default=argparse.SUPPRESS, help=THREADS_HELP)

@@ -29,6 +29,7 @@ import sympy as sp
 import torch
 
 from .bounds import INTERVAL, Interval, SymbolicFunction, interval_extension
+from .certificate import decrease, symbolic_functions
 from .systems import System
 from .verify import Budget, Condition, Limit, bisection, verify
 
@@ -92,15 +93,11 @@ class StepDifference:
 
 def lyapunov_functions(system: System, L: sp.Expr, P) -> dict:
     """The functions condition (L) refers to, by name."""
-    from .certificate import symbolic_functions
-
     return {"L": SymbolicFunction(L, system.states, "L(x)"), "dL": StepDifference(L, system),
             **symbolic_functions(system, P)}
 
 
 def condition_L(system: System, fns: dict, c2: float, level: float | None = None, eps: float = 1e-6) -> Condition:
-    from .certificate import decrease
-
     prem = [Limit("V", lo=c2)] + ([] if level is None else [Limit("L", hi=level)])
     return Condition(fns, system.lo, system.hi, prem, decrease(system, eps, "dL"), name=L_NAME)
 

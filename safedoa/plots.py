@@ -148,16 +148,18 @@ def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 60, level=None):
     return ax
 
 
-def certificate_figure(cert, grid: int = 201, doa=None, folder=None):
-    """The paper-style figure of a certificate (CERT.json path or dict): W_N surface, and the
-    phase plane(s) with obstacles, true safe DOA, quadratic and neural ROAs. `doa`: the true
-    safe DOA of a 2-D system on `grid` (`values.GridDOA`), where it is simulated already;
-    `folder`: where the true safe DOA on the slices of a larger system is kept (`slice_doa`)."""
+def certificate_figure(cert, grid: int = 201, doa=None, folder=None, model=None, given=None):
+    """The paper-style figure of a certificate (CERT.json path or dict), of the system its
+    statement states: W_N surface, and the phase plane(s) with obstacles, true safe DOA,
+    quadratic and neural ROAs. `doa`: the true safe DOA of a 2-D system on `grid`
+    (`values.GridDOA`), where it is simulated already; `folder`: where the true safe DOA on
+    the slices of a larger system is kept (`slice_doa`); `model`, `given`: as for
+    `region.load_region`."""
     import matplotlib.pyplot as plt
 
     from .region import load_region
 
-    region = load_region(cert)
+    region = load_region(cert, model=model, given=given)
     cert, system, P, mlp = region.cert, region.system, region.P, region.mlp
     w2 = cert["w2"] if cert.get("verified") else None
     planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]

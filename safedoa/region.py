@@ -11,13 +11,8 @@ their own Monte Carlo checks on any certificate (`safedoa member CERT.json POINT
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import zipfile
 from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 import torch
 
@@ -76,53 +71,34 @@ class Region:
         return inside, which
 
 
-def load_region(cert) -> Region:
-    """The region of a certificate (path or dict); the model and cells files are read from
-    beside it, the cells only when their sha256 is the certificate's (re-proving them is
-    `safedoa check`'s business). The network is loaded in any case (a figure draws it); it
-    bounds the region only when the certificate is verified."""
+def load_region(cert, model=None, given=None) -> Region:
+    """The region of a certificate (path or dict), of the system its statement states (no
+    file the certificate names is imported); the model and cells files are read from beside
+    it (`certfile.read_certificate`: `model` and `given` as there), their sha256 checked
+    (re-proving the cells is `safedoa check`'s business). The network is loaded in any case
+    (a figure draws it); it bounds the region only when the certificate is verified."""
+    from .certfile import CertificateError, read_certificate
     from .grow import Cells
     from .network import load_model
-    from .systems import certified_system
 
-    path = None
-    if not isinstance(cert, dict):
-        path = Path(cert)
-        if not path.is_file():
-            raise FileNotFoundError(f"certificate {path} does not exist")
-        try:
-            cert = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"certificate {path} is not valid JSON ({exc})") from None
-    if not isinstance(cert, dict):
-        raise ValueError(f"certificate {path} is not a JSON object: not a safedoa certificate")
-    missing = [k for k in ("system", "box", "model_file", "P", "c2_quadratic", "w2") if k not in cert]
-    if missing:
-        raise ValueError(f"certificate {path or ''} lacks {', '.join(missing)}: not a safedoa certificate")
-    system = certified_system(cert)
-    mlp = load_model(cert["model_file"], system.n)
+    c = read_certificate(cert, given, model)
+    cert, statement = c.data, c.statement
+    system = statement.system()
+    mlp = load_model(c.model, system.n)
     cells = None
     if "growth" in cert:
-        if "leaves_file" not in cert:
-            raise ValueError("the certificate's grown cells are in its .leaves.npz: pass the path of the "
-                             "certificate that write_certificate wrote, not the dict certify returned")
-        folder = path.parent if path is not None else Path(".")
-        leaves = folder / cert["leaves_file"]
-        if not leaves.is_file():
-            raise FileNotFoundError(f"the certificate's cells file {leaves} does not exist")
-        if "leaves_sha256" in cert and hashlib.sha256(leaves.read_bytes()).hexdigest() != cert["leaves_sha256"]:
-            raise ValueError(f"the cells file {leaves} does not match the certificate's hash")
+        if c.leaves is None:
+            raise CertificateError("the certificate's grown cells are in its .leaves.npz: pass the path of the "
+                                   "certificate that write_certificate wrote, not the dict certify returned")
+        arrays = c.arrays()
         try:
-            with np.load(leaves, allow_pickle=False) as data:
-                arrays = [np.array(data[k]) for k in ("cells_index", "cells_round", "cells_steps")]
-                arrays.append(np.array(data["cells_splits"]) if "cells_splits" in data else None)
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-            raise ValueError(f"the cells file {leaves} could not be read ({type(exc).__name__}: {exc})") from None
-        g = cert["growth"]
-        cells = Cells(system.lo.copy(), system.hi.copy(), tuple(g["shape"]), *arrays)
-    ly = cert.get("lyapunov")
-    if ly and (system.lyapunov is None or str(system.lyapunov) != ly["expr"]):
-        raise ValueError("the system's Lyapunov candidate is not the certificate's")
+            cols = [arrays[k] for k in ("cells_index", "cells_round", "cells_steps")] + [arrays.get("cells_splits")]
+        except KeyError as exc:
+            raise CertificateError(f"the leaves file {c.leaves} lacks {exc}") from None
+        cells = Cells(system.lo.copy(), system.hi.copy(), tuple(cert["growth"]["shape"]), *cols)
+    ly = cert.get("lyapunov") if cert.get("lyapunov") and math.isfinite(cert["lyapunov"]["level"]) else None
+    if ly and statement.lyapunov is None:
+        raise CertificateError("the certificate claims a Lyapunov core, and its statement has no Lyapunov candidate L")
     return Region(system, np.array(cert["P"]), cert["c2_quadratic"], mlp,
                   cert["w2"] if cert.get("verified") else -math.inf, cells, cert,
-                  system.lyapunov if ly else None, ly["level"] if ly else -math.inf)
+                  statement.lyapunov if ly else None, ly["level"] if ly else -math.inf)

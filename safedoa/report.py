@@ -161,7 +161,7 @@ def _training_s(cert: dict, folder: Path):
 def certificates(folder, profile: str = "quick") -> list[tuple[dict, dict | None]]:
     """The certificates the example chapters wrote under `folder`: (ours, the paper form's or
     None) for each SYSTEM-PROFILE.json beside its SYSTEM-PROFILE-paper.json."""
-    from .certificate import FORMAT
+    from .certfile import FORMAT
 
     folder = Path(folder)
     out = []

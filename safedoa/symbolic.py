@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 import sympy as sp
-import torch
 
 # sympy function class -> name of the ops method that evaluates it.
 FUNCTIONS = {
@@ -152,9 +151,12 @@ class FloatOps:
 
 
 class TorchOps:
-    """Elementwise torch arithmetic on batches; constants take the batch's shape and dtype."""
+    """Elementwise torch arithmetic on batches; constants take the batch's shape and dtype
+    (torch is imported where a batch is evaluated, so that reading expressions needs none)."""
 
     def const(self, value, like):
+        import torch
+
         return torch.full_like(like, value)
 
     def add(self, a, b):
@@ -167,6 +169,8 @@ class TorchOps:
         return a**k
 
     def __getattr__(self, name):  # sqrt, sin, cos, tan, exp, log, tanh, atan, abs
+        import torch
+
         return getattr(torch, name)
 
 

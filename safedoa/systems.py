@@ -386,12 +386,3 @@ def with_lyapunov(system: System, spec: str) -> System:
     if callable(L) and not isinstance(L, sp.Basic):
         L = L(system)
     return dataclasses.replace(system, lyapunov=L)
-
-
-def certified_system(cert: dict) -> System:
-    """The system a certificate is about: its system (`system_spec`, else its name), on the
-    certificate's box, with the Lyapunov candidate it was given apart (`lyapunov.spec`)."""
-    system = load_system(cert.get("system_spec", cert["system"]))
-    system = dataclasses.replace(system, domain=[tuple(b) for b in cert["box"]])
-    spec = (cert.get("lyapunov") or {}).get("spec")
-    return with_lyapunov(system, spec) if spec else system

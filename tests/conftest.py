@@ -45,7 +45,7 @@ BOOK_ARTIFACTS = ROOT / "book" / "artifacts"  # what the book's build made (`mak
 def artifacts(tmp_path_factory):
     """Where the tests keep the models and certificates the book makes too: the book's
     artifacts folder where it is there, so that the tests read what the build computed (keyed
-    by how it was made and by the code, `learner.cached_model`, `certificate.certified`), else
+    by how it was made and by the code, `learner.cached_model`, `pipeline.certified`), else
     a folder of this session."""
     return BOOK_ARTIFACTS if BOOK_ARTIFACTS.is_dir() else tmp_path_factory.mktemp("artifacts")
 
@@ -64,7 +64,7 @@ def vdp_model(artifacts):
 def vdp_certificates(artifacts, vdp_model):
     """Chapter 6's certificates of that network, made as it makes them (grid 201): {"paper":
     (cert, path), "shell": (cert, path)}, the shell form with 200000 cells of growth."""
-    from safedoa.certificate import certified
+    from safedoa.pipeline import certified
     from safedoa.grow import Growth
     from safedoa.systems import load_system
     from safedoa.values import cached_safe_doa

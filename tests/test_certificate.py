@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from command import run  # safedoa ARGS in this process (tests/command.py)
-from safedoa.certificate import check_levels, certify, conclusion_c, find_levels, functions
+from safedoa.certificate import check_levels, conclusion_c, find_levels, functions
+from safedoa.pipeline import certify
 from safedoa.checker import check_certificate
 from safedoa.netbounds import NetworkFunction
 from safedoa.network import MLP, load_model
@@ -174,7 +175,7 @@ def vdp_certificate(vdp_certificates, vdp_model):
 def test_a_certificate_is_reused_only_when_made_the_same_way(vdp_certificate, vdp_model, tmp_path, monkeypatch):
     """`certified` reads a certificate back only where this model file, these options and
     this code made it; anything else is computed again."""
-    import safedoa.certificate as C
+    import safedoa.pipeline as C
     import safedoa.fileio
 
     path, cert, mlp = vdp_certificate
@@ -232,7 +233,8 @@ def test_why_no_levels_names_the_budget_or_the_counterexample():
     """The reason certify gives: a (c) search stopped by its budget is said to be so (even with
     a counterexample far above w1), a converged one that fails just above w1 names its
     counterexample."""
-    from safedoa.certificate import NeuralLevels, _why_not
+    from safedoa.certificate import NeuralLevels
+    from safedoa.pipeline import _why_not
     from safedoa.verify import LevelResult, Stats
 
     def levels(c):
@@ -250,6 +252,7 @@ def test_check_accepts_and_rejects_tampering(vdp_certificate, tmp_path):
     cert = json.loads(path.read_text())  # as written, with the hashes
     assert check_certificate(path)["valid"]
     raised = dict(cert, w2=cert["w2"] + 0.05)  # a tampered level
+    model_beside(path, tmp_path)
     (tmp_path / "l.leaves.npz").write_bytes(path.with_name(cert_leaves(path)).read_bytes())
     (tmp_path / "l.json").write_text(json.dumps(dict(raised, leaves_file="l.leaves.npz")))
     report = check_certificate(tmp_path / "l.json")
@@ -310,6 +313,7 @@ def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certifi
 
     path, _, _ = vdp_certificate
     cert = json.loads(path.read_text())
+    model_beside(path, tmp_path)
     (tmp_path / "k.leaves.npz").write_bytes(path.with_name(cert_leaves(path)).read_bytes())
     (tmp_path / "k.json").write_text(json.dumps(dict(cert, leaves_file="k.leaves.npz")))
     first = check.kept_check(tmp_path / "k.json")
@@ -332,6 +336,13 @@ def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certifi
 
 def cert_leaves(path):
     return json.loads(path.read_text())["leaves_file"]
+
+
+def model_beside(path, folder):
+    """The certificate's model copied into `folder`, under the name the certificate records:
+    a copy of its JSON there finds it (a certificate's files lie in its folder)."""
+    name = json.loads(path.read_text())["model_file"]
+    (folder / name).write_bytes((path.parent / name).read_bytes())
 
 
 def test_cli_verify_and_levels_on_the_authors_network(reference):

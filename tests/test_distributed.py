@@ -9,7 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from safedoa.certificate import certify, write_certificate
+from safedoa.certfile import write_certificate
+from safedoa.pipeline import certify
 from safedoa.checker import check_certificate, partition_error
 from safedoa.distributed import Cluster, pieces
 from safedoa.grow import Growth

@@ -40,7 +40,8 @@ FLOOR = {"fast": 0.85, "slow": 0.85, "three": 0.85}
 
 @pytest.mark.parametrize("spec", SPECS, ids=["map without dt", "slow Euler", "3-D"])
 def test_user_system_trains_and_certifies(spec, tmp_path):
-    from safedoa.certificate import certify, write_certificate
+    from safedoa.certfile import write_certificate
+from safedoa.pipeline import certify
     from safedoa.grow import Growth
     from safedoa.network import load_model
     from safedoa.verify import Budget
@@ -65,7 +66,6 @@ def test_user_system_trains_and_certifies(spec, tmp_path):
     # in 3-D the (s) search reaches its counterexample at about 416000 boxes (benchmarks/learner.py)
     cert, leaves = certify(system, mlp, model_file=str(model), grid=grid, grow=Growth(cells=40_000),
                            budget=Budget(boxes=300_000 if system.n <= 2 else 1_000_000), doa=doa)
-    cert["system_spec"] = spec
     path = write_certificate(cert, leaves, tmp_path / "c.json")
     assert cert["verified"], cert.get("reason")
     if system.n == 3:  # the 3-D defaults' sampled rounds (issue 29: at least 50%; measured 69.5%, 45.7% without them)

@@ -1,0 +1,266 @@
+"""The whole pipeline of a certificate, stage after stage (`certify`):
+
+1. the quadratic certificate {V_P <= c2} (Section IX-A, `safedoa.quadratic`);
+2. the neural levels of a form (`safedoa.certificate`: the shell form (s), or (a), (b), (c)
+   of the Proposition, Section IX-B) and their verification;
+3. the Lyapunov core {L <= level} where the system has a candidate (`safedoa.lyapunov`);
+4. the growth by verified backward reachability (`safedoa.grow`);
+5. the areas on a grid, and the statement of what was proved (`safedoa.statement`).
+
+`certified` keeps a certificate file (`safedoa.certfile`) and reads it back while it was made
+from the same model, options and code (`reusable`), as the book's chapters need. This module
+is the top of the library's stages: the conditions and forms below it import none of it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .bounds import SymbolicFunction
+from .certfile import FORMAT, read_json, sha256, write_certificate
+from .certificate import FORMS, S_NAME, ShellLevel, check_levels, find
+from .fileio import code_version
+from .network import MLP
+from .statement import Statement
+from .systems import System
+from .verify import VERIFIED, Budget
+
+# ---- the whole pipeline ----------------------------------------------------------------
+
+def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, grid: int, doa=None,
+              cells=None, lyapunov=(None, -np.inf)) -> dict:
+    """Areas (volumes) on a grid over X of the neural ROA {W_N <= w2}, the quadratic ROA
+    {V_P <= c2}, their union (a certified safe ROA in both forms), the union with the grown
+    cells (`cells`, a `grow.Cells`, when given) and the true safe DOA, and the share of the
+    DOA each covers. A certified ROA lies inside the DOA; `*_outside_doa` counts grid points
+    where it does not (0 unless the grid's simulation misclassifies a point)."""
+    from .values import ValueFunctions, grid_axes, grid_points, safe_doa_grid
+
+    if doa is None:
+        doa = safe_doa_grid(ValueFunctions(system), grid)
+    if doa.system != system.name or doa.grid != grid:
+        raise ValueError(f"the true safe DOA given is {doa.system}'s on a grid of {doa.grid}, not {system.name}'s on {grid}")
+    x = grid_points(grid_axes(system, grid))
+    with torch.no_grad():
+        W = mlp(torch.from_numpy(x)).numpy()
+    V = np.einsum("bi,ij,bj->b", x, P, x)
+    inside = doa.inside.ravel()
+    cell = doa.cell_volume
+    neural, quad = W <= w2, V <= c2
+    union = neural | quad
+    L, level = lyapunov
+    has_L = L is not None and np.isfinite(level)
+    if has_L:
+        with torch.no_grad():
+            energy = SymbolicFunction(L, system.states)(torch.from_numpy(x)).numpy() <= level
+        union = union | energy
+    area = lambda m: float(m.sum()) * cell  # noqa: E731
+    out = {"grid": grid, "true_doa": doa.area, "neural_roa": area(neural), "quadratic_roa": area(quad),
+            "union_roa": area(union), "neural_coverage": area(neural & inside) / doa.area,
+            "quadratic_coverage": area(quad & inside) / doa.area, "union_coverage": area(union & inside) / doa.area,
+            "neural_outside_doa": int((neural & ~inside).sum()), "quadratic_outside_doa": int((quad & ~inside).sum())}
+    if has_L:
+        out |= {"lyapunov_roa": area(energy), "lyapunov_coverage": area(energy & inside) / doa.area}
+    out["certified_roa"], out["certified_coverage"] = out["union_roa"], out["union_coverage"]
+    if cells is not None:
+        grown = union | cells.contains(x)
+        out |= {"grown_roa": area(grown), "grown_coverage": area(grown & inside) / doa.area,
+                "grown_outside_doa": int((grown & ~inside).sum())}
+        out["certified_roa"], out["certified_coverage"] = out["grown_roa"], out["grown_coverage"]
+    return out
+
+
+def _why_not(lv) -> str:
+    """Why no neural levels were certified, in words."""
+    if isinstance(lv, ShellLevel):
+        s = lv.search
+        stop = (f"stopped at its budget ({s.stats.total_s:.0f} s, {s.stats.boxes} boxes)" if s.budget_spent
+                else "ended")
+        return (f"the search for w2 (condition (s)) {stop} with w2 = {lv.w2:.6g} certified, not above "
+                f"W_N(0) = {lv.W0:.6g} (best counterexample at W_N = {s.upper:.6g}); only the quadratic ROA "
+                "is certified" + (" (a larger budget may help)" if s.budget_spent else ""))
+    a = lv.searches.get("a")
+    if a is not None and a.budget_spent and a.gap > 0.1 * max(abs(a.upper), 1e-3):
+        return (f"the search for w1 (condition (a)) stopped at its budget ({a.stats.total_s:.0f} s, "
+                f"{a.stats.boxes} boxes) with w1 = {a.lower:.6g} certified, far below the best counterexample "
+                f"level {a.upper:.6g}; (c) then failed from that w1; only the quadratic ROA is certified "
+                "(a larger budget may help)")
+    c = lv.searches.get("c")
+    if c is not None and c.budget_spent and c.lower <= lv.w1:
+        return (f"the search for w2 stopped at its budget ({c.stats.total_s:.0f} s, {c.stats.boxes} boxes) before "
+                f"certifying a level above w1 = {lv.w1:.6g} (best counterexample at W_N = {c.upper:.6g}); "
+                "only the quadratic ROA is certified")
+    if c is not None and c.counterexample is not None and c.lower <= lv.w1:
+        return (f"condition (c) fails just above w1 = {lv.w1:.6g} (counterexample {c.counterexample} at "
+                f"W_N = {c.upper:.6g}); only the quadratic ROA is certified")
+    return f"(b) needs c2 <= {lv.c2_b:.6g}; no levels were found; only the quadratic ROA is certified"
+
+
+def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float = 1e-6,
+            quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
+            tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
+            levels_s: float | None = None, form: str = "shell", grow=None,
+            quadratic=None, doa=None, record: dict | None = None,
+            lyapunov: bool = True) -> tuple[dict, dict]:
+    """Quadratic certificate, neural levels of `form` ("shell": (s), ours, the default, whose
+    region contains the paper form's; "paper": (a), (b), (c) of the Proposition), their
+    verification at the levels found, whose leaf boxes are returned for `check` (the shell
+    form: the leaves of its level search, which prove (s) at the level it returns; the paper
+    form, and a shell level found by bisection: a final verification at the levels), optionally
+    the verified backward-reachable cells grown from the certified region (`grow`, a
+    `safedoa.grow.Growth`), and the areas on a grid.
+    `budget` applies to each neural search, `quad_budget` (default: `budget`) to the
+    quadratic one; `levels_s` bounds the paper form's searches together (`find_levels`'
+    time_s); a search stopped by its budget still returns a certified level (its lower
+    bound), only further from the optimum than `tol`. `quadratic`: a quadratic certificate
+    already computed for `system` (`quadratic.quadratic_certificate`), to certify several
+    forms of one network without repeating it. `doa`: the true safe DOA on `grid`
+    (`values.GridDOA`, e.g. `values.cached_safe_doa`), where it is simulated already.
+
+    `lyapunov`: where the system has a Lyapunov candidate (`System.lyapunov`), certify its
+    largest level in condition (L) (`safedoa.lyapunov`) and grow from that core too.
+
+    The request (what the certificate records of these options) is built and validated
+    before any work starts. `record`, a dict, receives what each stage has certified as it
+    ends (the quadratic certificate, the levels), so that a caller can keep it when a later
+    stage fails or is interrupted.
+
+    Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...}; with
+    growth also "cells": (index, round, steps, splits))."""
+    from .quadratic import quadratic_certificate
+
+    t0 = time.perf_counter()
+    record = {} if record is None else record
+    given = quadratic = quadratic_of(quadratic)
+    grid = grid or (401 if system.n <= 2 else 15)
+    request = _request(system, form=form, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
+                       quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given)
+    if quadratic is None:
+        quadratic = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
+    q = quadratic
+    record |= {"request": request, "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary()}
+    t_q = time.perf_counter()
+    lv = find(system, mlp, q.P, q.c2, q.c1, form=form, eps=eps, tol=tol, budget=budget, progress=progress,
+              time_s=levels_s)
+    record |= {"c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "levels": lv.summary()}
+    t_l = time.perf_counter()
+    cert = {"format": FORMAT, "form": form, "region": FORMS[form], "system": system.name, "model_file": model_file,
+            "network": {"hidden": list(mlp.hidden), "n": mlp.n},
+            "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
+            "c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "c2_b": getattr(lv, "c2_b", None), "eps": eps,
+            "levels": lv.summary()}
+    leaves = {}
+    if lv.valid:
+        # the shell form's search recorded leaves that prove (s) at the w2 it returns; the
+        # paper form's levels come from rounds of three searches, verified together at the end
+        found = lv.search.verification(S_NAME) if form == "shell" else None
+        res = ({"s": found} if found is not None else
+               check_levels(system, mlp, q.P, lv.c2, lv.w1, lv.w2, eps=eps, budget=budget, progress=progress))
+        cert["conditions"] = {k: r.summary() for k, r in res.items()}
+        leaves = {k: r.leaf_boxes for k, r in res.items() if r.leaf_boxes is not None}
+        cert["verified"] = all(r.status == VERIFIED for r in res.values())
+    else:
+        cert["conditions"] = {}
+        cert["verified"] = False
+        cert["reason"] = _why_not(lv)
+    t_v = time.perf_counter()
+    w2 = lv.w2 if cert["verified"] else -np.inf
+    L, level = system.lyapunov if lyapunov else None, -np.inf
+    if L is not None:  # the user's Lyapunov candidate, its certified level a core too
+        from .lyapunov import find_lyapunov_level
+
+        top = float(SymbolicFunction(L, system.states).bounds(*(torch.from_numpy(b)[None] for b in (system.lo, system.hi)))[1])
+        found = find_lyapunov_level(system, L, q.P, q.c2, top, eps=eps, progress=progress,
+                                    budget=dataclasses.replace(budget, boxes=max(budget.boxes, LYAPUNOV_BOXES)))
+        level = found.level
+        cert["lyapunov"] = found.summary() | {"eps": eps}
+        if found.result is not None and np.isfinite(level):
+            leaves["L"] = found.result.leaf_boxes
+        record |= {"lyapunov": cert["lyapunov"]}
+    t_L = time.perf_counter()
+    cells = None
+    if grow is not None:
+        from .grow import Core, grow_region
+
+        core = Core(q.P, q.c2, mlp if cert["verified"] else None, w2, L, level)
+        region = grow_region(system, core, grow, progress=progress, cluster=budget.cluster)
+        cert["growth"] = region.summary()
+        cells = region.cells
+        leaves["cells"] = region.arrays()
+    t_g = time.perf_counter()
+    statement = Statement.of(system, alpha=mlp.metadata.get("alpha"), lyapunov=L is not None)
+    cert["statement"], cert["statement_sha256"] = statement.to_json(), statement.digest
+    cert["request"] = request
+    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, doa=doa, cells=cells, lyapunov=(L, level))
+    cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
+                     "lyapunov_s": t_L - t_v, "growth_s": t_g - t_L, "areas_s": time.perf_counter() - t_g,
+                     "total_s": time.perf_counter() - t0}
+    return cert, leaves
+
+
+LYAPUNOV_BOXES = 1_000_000  # at least this many boxes per fixed-level proof of (L): a count, never a clock
+
+_CERTIFY_DEFAULTS = {k: p.default for k, p in inspect.signature(certify).parameters.items()
+                     if p.default is not inspect.Parameter.empty}
+
+
+def quadratic_of(quadratic):
+    """A `QuadraticCertificate` as given to `certify`: itself, or the one a certificate (its
+    JSON dict) records."""
+    from .quadratic import QuadraticCertificate
+
+    return QuadraticCertificate.of(quadratic["quadratic"]) if isinstance(quadratic, dict) else quadratic
+
+
+def _request(system: System, **options) -> dict:
+    """What a certificate is asked for (beside its system and model), as JSON: `certify`'s
+    options with its defaults, the quadratic certificate given (its levels) or how one is
+    computed, and the library's code version."""
+    o = _CERTIFY_DEFAULTS | options
+    budget = lambda b: {"boxes": b.boxes, "time_s": b.time_s, "batch": b.batch, "ascent": b.ascent}  # noqa: E731
+    q, grow = quadratic_of(o["quadratic"]), o["grow"] and o["grow"].resolved(system)
+    request = {"form": o["form"], "grid": o["grid"] or (401 if system.n <= 2 else 15), "eps": o["eps"],
+               "tol": o["tol"], "levels_s": o["levels_s"], "budget": budget(o["budget"]),
+               "quadratic": ({"eps": o["quad_eps"], "budget": budget(o["quad_budget"] or o["budget"])} if q is None
+                             else {"given": {"c1": q.c1, "c2": q.c2, "P": np.asarray(q.P).tolist()}}),
+               "grow": None if grow is None else dataclasses.asdict(grow) | {"shape": grow.shape and list(grow.shape)},
+               "lyapunov": str(system.lyapunov) if o["lyapunov"] and system.lyapunov is not None else None,
+               "code": code_version()}
+    return json.loads(json.dumps(request))
+
+
+def reusable(path, system: System, model_file, **options) -> dict | None:
+    """The certificate at `path` if `certify` made it for `system` (its statement: the same
+    f, g, L, dt and box) from this very model file (its sha256) with these options
+    (`certify`'s keywords) and this version of the library, else None."""
+    try:
+        cert = read_json(path)
+        recorded = Statement.of_json(cert["statement"])
+    except (OSError, ValueError, KeyError):  # none there, unreadable or of an older format: compute it
+        return None
+    options = {k: v for k, v in options.items() if k not in ("progress", "doa")}  # not what is computed
+    same = (cert.get("request") == _request(system, **options) and cert.get("model_sha256") == sha256(model_file)
+            and recorded.box == tuple(system.domain) and recorded.mismatch(Statement.of(system, lyapunov=recorded.lyapunov is not None)) is None)
+    return cert if same else None
+
+
+def certified(out, system: System, mlp: MLP, model_file, **options) -> tuple[dict, Path]:
+    """(certificate, its file): the one at `out` where it is `reusable` (made from this model
+    file with these options by this code), else `certify(system, mlp, model_file, **options)`
+    written to `out`. The book's chapters certify through it, so that a chapter executed again
+    (nbval, a reader's rerun) reads what its first run computed, and a chapter certifying a
+    network as another did uses that certificate. `quadratic` may be a certificate (its
+    dict), whose quadratic part is then reused."""
+    cert = reusable(out, system, model_file, **options)
+    if cert is not None:
+        return cert, Path(out)
+    options["quadratic"] = quadratic_of(options.get("quadratic"))
+    cert, leaves = certify(system, mlp, model_file=str(Path(model_file).resolve()), **options)
+    out = write_certificate(cert, leaves, out)
+    return read_json(out), out  # as written: the files relative to it, as a rerun reads it
