@@ -207,6 +207,7 @@ class Checker:
         self.W, self.b = weights, biases
         V = sp.expand((sp.Matrix(states).T * sp.Matrix(P.tolist()) * sp.Matrix(states))[0])
         self.sym = {"V": V, **{f"g{j}": gj for j, gj in enumerate(g)}, **{f"f{i}": fi for i, fi in enumerate(f)}}
+        self.sym["dV"] = V.xreplace(dict(zip(states, f))) - V  # V_P(f(x)) - V_P(x), unexpanded
         if lyapunov is not None:
             self.sym["L"] = lyapunov
             self._step_difference(lyapunov, h)
@@ -279,13 +280,14 @@ class Checker:
 
 def conditions(cert: dict, n_g: int, box) -> dict:
     """(premise, conclusion) per condition: lists of (name, lo, hi, strict), from the
-    recorded levels and the statement's box X alone: (a), (b), (c) of Section IX-B, or (s)
-    of the shell form."""
+    recorded levels and the statement's box X alone: (q) of the quadratic core (Section
+    IX-A), (a), (b), (c) of Section IX-B, or (s) of the shell form, (L) of a Lyapunov core."""
     c2, w1, w2, eps = cert["c2"], cert["w1"], cert["w2"], cert["eps"]
     n = len(box)
-    c = [("dW", -_INF, -eps, eps == 0)] + [(f"g{j}", -_INF, 1.0, True) for j in range(n_g)] \
-        + [(f"f{i}", box[i][0], box[i][1], False) for i in range(n)]
-    out = {}
+    safe = [(f"g{j}", -_INF, 1.0, True) for j in range(n_g)]
+    c = [("dW", -_INF, -eps, eps == 0)] + safe + [(f"f{i}", box[i][0], box[i][1], False) for i in range(n)]
+    c1, cq = cert["c1"], cert["c2_quadratic"]  # (q): c1 <= V_P <= c2 => V_P(f) - V_P <= -eps, g < 1
+    out = {"q": ([("V", c1, _INF, False), ("V", -_INF, cq, False)], [("dV", -_INF, -cert["quadratic"]["eps"], False)] + safe)}
     ly = cert.get("lyapunov")
     if ly and math.isfinite(ly["level"]):  # (L): a Lyapunov candidate's level, ours
         cL = [("dL", -_INF, -ly["eps"], ly["eps"] == 0)] + c[1:]
@@ -819,11 +821,16 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     data = c.arrays()
     valid = True
     for k, (premise, conclusion) in conditions(cert, len(st.g), st.box).items():
-        lo, hi = data[f"{k}_lo"], data[f"{k}_hi"]
+        if k == "q" and "q_lo" not in data:  # a certificate written before (q) had leaves: searched from X
+            lo, hi, d, b = root_lo[None], root_hi[None], SEARCH_DEPTH, SEARCH_BOXES
+        else:
+            lo, hi, d, b = data[f"{k}_lo"], data[f"{k}_hi"], depth, budget
         err = partition_error(lo, hi, root_lo, root_hi)
-        bad = None if err else check_condition(checker, premise, conclusion, lo, hi, depth, budget)
+        bad = None if err else check_condition(checker, premise, conclusion, lo, hi, d, b)
+        if err is None and bad is None and k == "q":
+            err = quadratic_core(checker, cert, st)
         ok = err is None and bad is None
-        out["conditions"][k] = {"ok": ok, "leaves": int(len(lo))}
+        out["conditions"][k] = {"ok": ok, "leaves": int(len(lo))} | ({"searched": True} if d == SEARCH_DEPTH else {})
         if err:
             out["conditions"][k]["reason"] = err
         if bad is not None:
@@ -840,6 +847,60 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     return out
 
 
+SEARCH_DEPTH, SEARCH_BOXES = 80, 50_000_000  # (q) without leaves: bisections and sub-boxes from X (counts)
+EPS_C1 = 5e-4  # the checker's margin in the closed form of c1: d = lambda_min(Q) - EPS_C1 (certify's: 1e-3)
+INFLATE = 1e-6  # B = [-R, R] is checked inflated by this relative margin, so that {V_P <= c1} lies in it
+PER_AXIS = {1: 256, 2: 48, 3: 14, 4: 7}  # sub-boxes of B per axis for its bounds (3 in more dimensions)
+
+
+def quadratic_core(checker: Checker, cert: dict, st) -> str | None:
+    """Why {V_P <= c2_quadratic} is not, beside (q), a safe ROA of the statement's system, or
+    None. Section IX-A, derived again: P solves A^T P A - P = -Q with Q = I up to a residual
+    rho (A = Df(0) from f), which lowers d = 1 - rho - EPS_C1; B = [-R, R] (R recorded,
+    inflated by INFLATE) lies in S and eta_B bounds the Hessians of f on it (own interval
+    bounds on a grid of sub-boxes); c1 <= min(a1, a2) of the closed form, so {V_P <= c1} lies
+    in B and V_P decreases on it; and {V_P <= c2_quadratic} lies in X."""
+    P, n = np.array(cert["P"], float), st.n
+    c1, c2 = cert["c1"], cert["c2_quadratic"]
+    lam, U = np.linalg.eigh(P)
+    if not lam[0] > 0:
+        return "P is not positive definite"
+    Pinv = np.diag(np.linalg.inv(P))
+    if not np.all(c2 * Pinv * (1 + 1e-9) < np.minimum(-st.lo, st.hi) ** 2):  # the extent of {V_P <= c2}
+        return f"{{V_P <= {c2:.6g}}} does not lie in X"
+    zero = {s: I(np.zeros(1), np.zeros(1)) for s in st.states}
+    A = np.array([[float(np.mean([v.lo, v.hi])) for v in (_eval(e, zero, (1,)) for e in row)] for row in checker.Df])
+    rho = np.linalg.norm(A.T @ P @ A - P + np.eye(n), 2)
+    R = np.array(cert["quadratic"]["B_radius"], float) * (1 + INFLATE)
+    k = PER_AXIS.get(n, 3)
+    edges = [np.linspace(-r, r, k + 1) for r in R]
+    blo = np.stack([m.ravel() for m in np.meshgrid(*[e[:-1] for e in edges], indexing="ij")], 1)
+    bhi = np.stack([m.ravel() for m in np.meshgrid(*[e[1:] for e in edges], indexing="ij")], 1)
+    if any(checker.bounds(f"g{j}", blo, bhi).hi.max() >= 1 for j in range(len(st.g))):
+        return f"B = [-R, R], R = {R.tolist()}, is not inside S"
+    env = checker._env(blo, bhi)
+    eta = []
+    for fi in st.f:
+        M = np.zeros((n, n))
+        for a in range(n):
+            for b in range(a, n):
+                H = sp.diff(fi, st.states[a], st.states[b])
+                if H != 0:
+                    v = _eval(H, env, (len(blo),))
+                    M[a, b] = M[b, a] = np.max(np.maximum(np.abs(v.lo), np.abs(v.hi)))
+        eta.append(np.linalg.norm(M, 2) * (1 + 1e-12))
+    eta = np.array(eta)
+    root = U @ np.diag(np.sqrt(lam)) @ U.T
+    alpha = np.linalg.norm(P, 2) * float(eta @ eta) / (4 * lam[0])
+    beta = np.linalg.norm(np.abs(root) @ eta) * np.linalg.norm(root @ A @ (U @ np.diag(1 / np.sqrt(lam)) @ U.T), 2)
+    d = 1 - rho - EPS_C1
+    a1 = math.inf if alpha == 0 else ((-beta + math.sqrt(beta**2 + 4 * alpha * d)) / (2 * alpha)) ** 2
+    a2 = float(np.min(R**2 / Pinv))
+    if not c1 <= min(a1, a2):
+        return f"c1 = {c1:.6g} is above the closed form of Section IX-A, min(a1, a2) = {min(a1, a2):.6g}"
+    return None
+
+
 def claim(cert: dict, verified: bool, ly, cells: int, proved: list) -> str:
     """What a valid certificate proves, in one sentence: its region R is a safe ROA."""
     parts = [f"{{V_P <= {cert['c2_quadratic']:.6g}}}"]
@@ -851,4 +912,4 @@ def claim(cert: dict, verified: bool, ly, cells: int, proved: list) -> str:
         parts.append(f"{cells} grown cells")
     return (f"R = {' u '.join(parts)} is a safe ROA: every trajectory from R stays in S and converges to 0 "
             f"(re-proved here: {', '.join(f'({k})' for k in proved)}"
-            f"{' and the cells' if cells else ''}; the quadratic core as certify proved it)")
+            f"{' and the cells' if cells else ''})")

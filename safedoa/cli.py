@@ -393,7 +393,8 @@ def _cmd_check(args) -> int:
             if report["valid"]:
                 print(textwrap.fill(f"proved: {report['claim']}", 80, initial_indent="  ", subsequent_indent="    "))
         for k, r in report["conditions"].items():
-            print(f"  ({k}) {'ok' if r['ok'] else 'FAILS'}: {r['leaves']} leaves" + (f"; {r['reason']}" if "reason" in r else ""))
+            where = "proved by a search from X (no leaves recorded)" if r.get("searched") else f"{r['leaves']} leaves"
+            print(f"  ({k}) {'ok' if r['ok'] else 'FAILS'}: {where}" + (f"; {r['reason']}" if "reason" in r else ""))
         if "cells" in report:
             r = report["cells"]
             print(f"  grown cells {'ok' if r['ok'] else 'FAIL'}: {r['cells']} cells" + (f"; {r['reason']}" if "reason" in r else ""))

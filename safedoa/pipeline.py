@@ -133,7 +133,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
 
     Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...}; with
     growth also "cells": (index, round, steps, splits))."""
-    from .quadratic import quadratic_certificate
+    from .quadratic import quadratic_certificate, with_leaves
 
     t0 = time.perf_counter()
     record = {} if record is None else record
@@ -143,7 +143,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
                        quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given)
     if quadratic is None:
         quadratic = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
-    q = quadratic
+    q = with_leaves(system, quadratic, quad_budget or budget, progress)  # the checker re-proves them
     record |= {"request": request, "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary()}
     t_q = time.perf_counter()
     lv = find(system, mlp, q.P, q.c2, q.c1, form=form, eps=eps, tol=tol, budget=budget, progress=progress,
@@ -155,7 +155,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
             "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
             "c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "c2_b": getattr(lv, "c2_b", None), "eps": eps,
             "levels": lv.summary()}
-    leaves = {}
+    leaves = {"q": q.leaf_boxes}
     if lv.valid:
         # the shell form's search recorded leaves that prove (s) at the w2 it returns; the
         # paper form's levels come from rounds of three searches, verified together at the end

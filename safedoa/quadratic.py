@@ -116,6 +116,7 @@ class QuadraticCertificate:
     counterexample: list | None
     times: dict = field(default_factory=dict)
     boxes: int = 0
+    leaf_boxes: tuple | None = field(default=None, repr=False)  # (lo, hi, kind): they prove c1 <= V_P <= c2 => ...
 
     @classmethod
     def of(cls, summary: dict) -> "QuadraticCertificate":
@@ -199,9 +200,10 @@ def quadratic_certificate(system: System, method: str = "direct", eps: float = 1
     t_search = time.perf_counter()
     c2 = max(lv.lower, c1)  # c* >= c1 by its premise; a search stopped early may report less
     status, leaves, margin, boxes = VERIFIED, lv.leaves, lv.min_margin, lv.stats.boxes
-    if method == "bisection" or confirm:
+    leaf_boxes = lv.leaf_boxes if c2 == lv.lower else None
+    if method == "bisection" or confirm or leaf_boxes is None:
         final = verify(cond.with_premise(Limit("V", hi=c2)), budget, progress=progress)
-        status, leaves, margin = final.status, final.leaves, final.min_margin
+        status, leaves, margin, leaf_boxes = final.status, final.leaves, final.min_margin, final.leaf_boxes
         boxes += final.stats.boxes
     t_end = time.perf_counter()
     times = {"c1_s": t_c1 - t0, "search_s": t_search - t_c1, "final_verify_s": t_end - t_search,
@@ -209,4 +211,25 @@ def quadratic_certificate(system: System, method: str = "direct", eps: float = 1
     return QuadraticCertificate(
         system=system.name, P=P, c1=c1, c2_max=cmax, c2=c2, eps=eps, B_radius=R.tolist(),
         method=method, status=status, leaves=leaves, min_margin=margin,
-        c2_upper=lv.upper, counterexample=lv.counterexample, times=times, boxes=boxes)
+        c2_upper=lv.upper, counterexample=lv.counterexample, times=times, boxes=boxes, leaf_boxes=leaf_boxes)
+
+
+PROOF_BOXES = 5_000_000  # at least this many boxes to prove a given certificate's level again: a count
+
+
+def with_leaves(system: System, q: QuadraticCertificate, budget: Budget = Budget(),
+                progress: bool = False) -> QuadraticCertificate:
+    """`q` with the leaf boxes that prove c1 <= V_P <= c2 => dV_P <= -eps, g < 1 at its c2 (the
+    independent checker re-proves them): its own, or, for a certificate read back from a file
+    (which keeps only its summary), those of a verification at c2 under `budget`, at least
+    `PROOF_BOXES` boxes."""
+    import dataclasses
+
+    if q.leaf_boxes is not None:
+        return q
+    cond = quadratic_condition(system, q.P, q.c1, q.eps).with_premise(Limit("V", hi=q.c2))
+    res = verify(cond, dataclasses.replace(budget, boxes=max(budget.boxes, PROOF_BOXES)), progress=progress)
+    if res.status != VERIFIED:
+        raise ValueError(f"{system.name}: the quadratic certificate given (c2 = {q.c2:.6g}) is not proved again at "
+                         f"its level ({res.status}: {res.reason or res.counterexample})")
+    return dataclasses.replace(q, leaf_boxes=res.leaf_boxes)

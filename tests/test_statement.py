@@ -98,7 +98,7 @@ def test_checking_runs_no_code_the_certificate_names(shell, tmp_path):
     out = run("check", c, "--system", f"{tmp_path / 'marker_system.py'}:written_out")
     assert out.returncode == 0, out.stdout + out.stderr  # the same f, written otherwise
     out = run("check", c, "--system", "two_machine")
-    assert out.returncode == 1 and "f[0] differs" in out.stdout, out.stdout
+    assert out.returncode == 1 and "obstacles g differs: 1 here, 2 there" in out.stdout, out.stdout
     out = run("check", c, "--lyapunov", f"{tmp_path / 'marker_system.py'}:L")
     assert out.returncode == 1 and "Lyapunov candidate" in out.stdout, out.stdout
 
