@@ -211,7 +211,7 @@ class Checker:
         if lyapunov is not None:
             self.sym["L"] = lyapunov
             self._step_difference(lyapunov, h)
-        self.grad = {k: [sp.diff(e, s) for s in states] for k, e in self.sym.items()}
+        self.grad = {}  # name -> its gradient, derived where a bound first needs it
         self.Df = [[sp.diff(fi, s) for s in states] for fi in f]
 
     def _step_difference(self, L, h):
@@ -258,6 +258,8 @@ class Checker:
             return _meet(out, _eval(self.sym["Ldiff"], env, shape))
         if name in self.sym:
             nat = _eval(self.sym[name], env, shape)
+            if name not in self.grad:
+                self.grad[name] = [sp.diff(self.sym[name], s) for s in self.states]
             grad = [_eval(d, env, shape) for d in self.grad[name]]
             return self._mv(nat, _eval(self.sym[name], cenv, shape), grad, lo, hi)
         Wx, gx = net_bounds(self.W, self.b, I(lo, hi))

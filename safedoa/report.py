@@ -80,6 +80,10 @@ def checks(paths: dict, keep: bool = False) -> pd.DataFrame:
         cert = json.loads(Path(path).read_text())
         checked = kept_check(path) if keep else check_certificate(path)
         verdict = "valid" if checked["valid"] else "INVALID"
+        q = checked["conditions"].get("q")
+        if q is not None:  # the quadratic core's condition, which certify's leaves prove too
+            rows[f"{label}: (q)"] = {"status": "re-proved" if q["ok"] else "failed", "leaves": q["leaves"],
+                                     "smallest margin": "-", "safedoa check": verdict}
         for k, r in cert["conditions"].items():
             margin = "-" if r["min_margin"] is None else f"{r['min_margin']:.2e}"  # None: no box needed it
             rows[f"{label}: ({k})"] = {"status": r["status"], "leaves": r["leaves"],

@@ -192,6 +192,7 @@ def _tampered(path, tmp_path, name, cert_change=None, cells_change=None):
     if cells_change:
         cells_change(data)
     np.savez(tmp_path / f"{name}.leaves.npz", **data)
+    (tmp_path / cert["model_file"]).write_bytes((path.parent / cert["model_file"]).read_bytes())  # beside it
     cert = dict(cert, leaves_file=f"{name}.leaves.npz", leaves_sha256=sha256(tmp_path / f"{name}.leaves.npz"))
     if cert_change:
         cert = cert_change(cert)

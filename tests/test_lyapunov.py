@@ -95,10 +95,11 @@ L = y**2 / 2 + 1 - sp.cos(x) + x * y / 10 + x**2 / 40
 
 
 def test_a_candidate_given_apart_is_certified_checked_and_exported(tmp_path):
-    """`--lyapunov FILE:NAME`: certify records where L came from, check re-proves (L) with it
-    and refuses it once the file says otherwise, and export writes (L) as formulas that
-    agree with the condition's own re-check."""
+    """`--lyapunov FILE:NAME`: certify records L in the certificate's statement, check re-proves
+    (L) with it without the file, refuses to tie it to the file once the file says otherwise,
+    and export writes (L) as formulas that agree with the condition's own re-check."""
     from safedoa.export import smt2_counterexample
+    from safedoa.statement import Statement
     from safedoa.lyapunov import condition_L, lyapunov_functions
     from safedoa.systems import load_system, with_lyapunov
     from safedoa.values import lyapunov_matrix
@@ -113,7 +114,8 @@ def test_a_candidate_given_apart_is_certified_checked_and_exported(tmp_path):
     assert r.returncode == 0, r.stderr
     cert = json.loads(out.read_text())
     ly = cert["lyapunov"]
-    assert ly["spec"] == f"{user}:L" and ly["level"] > 0.1
+    assert ly["level"] > 0.1 and "spec" not in ly
+    assert Statement.of_json(cert["statement"]).lyapunov == with_lyapunov(load_system(f"{user}:pendulum"), f"{user}:L").lyapunov
     report = json.loads(run("check", out, "--json").stdout)
     assert report["valid"] and report["conditions"]["L"]["ok"], report
     system = with_lyapunov(load_system(f"{user}:pendulum"), f"{user}:L")
@@ -128,5 +130,6 @@ def test_a_candidate_given_apart_is_certified_checked_and_exported(tmp_path):
     want = [cond.violates(p) for p in pts]
     assert [smt2_counterexample(smt, p) for p in pts] == want and 0 < sum(want) < len(pts), sum(want)
     user.write_text(PENDULUM_FILE.replace("x**2 / 40", "x**2 / 20"))  # another candidate under the same name
-    changed = json.loads(run("check", out, "--json").stdout)
-    assert not changed["valid"] and "Lyapunov candidate" in changed["reason"]
+    assert json.loads(run("check", out, "--json").stdout)["valid"]  # the certificate's own L: the file is not read
+    changed = json.loads(run("check", out, "--lyapunov", f"{user}:L", "--json").stdout)
+    assert not changed["valid"] and "the Lyapunov candidate L differs" in changed["reason"], changed

@@ -283,3 +283,21 @@ def test_a_system_with_what_a_statement_cannot_record_is_refused():
         Statement.of(precise).to_json()
     assert Statement.of(s).mismatch(Statement.of(dataclasses.replace(s, f=[x / 2, y / 3 + y**3 / 10**6]))) \
         .startswith("f[1] differs")
+
+
+@pytest.mark.parametrize("change, why", [
+    (lambda c, s: {"c1": c["c1"] * 1.5}, "closed form"),
+    (lambda c, s: {"c2_quadratic": c["c2_quadratic"] * 1.2}, "not re-proved"),
+    (lambda c, s: {"quadratic": c["quadratic"] | {"B_radius": [3 * r for r in c["quadratic"]["B_radius"]]}},
+     "not inside S"),
+    (lambda c, s: {"statement": (t := dataclasses.replace(s, g=(s.g[0].subs(
+        {X1: X1 + sp.Rational(1, 2), X2: X2 + sp.Rational(7, 10)}),))).to_json(), "statement_sha256": t.digest},
+     "not"),  # the obstacle moved from (1, 1) to (1/2, 3/10), inside {V_P <= c2}: B or a leaf of (q) fails
+], ids=["c1 raised", "quadratic c2 raised", "B enlarged", "obstacle moved into the core"])
+def test_check_re_proves_the_quadratic_core(shell, tmp_path, change, why):
+    """The quadratic core {V_P <= c2} is part of every certified region: check re-proves its
+    condition (q) from certify's leaves and derives c1's closed form (Section IX-A) again."""
+    cert, path = shell
+    assert check_certificate(path)["conditions"]["q"] == {"ok": True, "leaves": cert["evidence"]["leaves"]["q"]}
+    report = check_certificate(copy_certificate(path, tmp_path, **change(cert, Statement.of_json(cert["statement"]))))
+    assert not report["valid"] and not report["conditions"]["q"]["ok"] and why in report["conditions"]["q"]["reason"], report
