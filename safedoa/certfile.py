@@ -45,6 +45,10 @@ class CertificateError(ValueError):
     """A certificate file that cannot be read as one, or that does not match what it claims."""
 
 
+class NotACertificate(CertificateError):
+    """A file that is not a certificate at all: not JSON, not an object, or without its fields."""
+
+
 @dataclass(frozen=True)
 class Certificate:
     """A certificate read back: its JSON (`data`), its statement, and its files, checked."""
@@ -134,15 +138,15 @@ def read_json(path) -> dict:
         raise FileNotFoundError(f"certificate {path} does not exist")
     size = path.stat().st_size
     if size > MAX_JSON_BYTES:
-        raise CertificateError(f"certificate {path} is {size} bytes, more than the limit {MAX_JSON_BYTES}")
+        raise NotACertificate(f"certificate {path} is {size} bytes, more than the limit {MAX_JSON_BYTES}")
     try:
         data = json.loads(path.read_bytes())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CertificateError(f"certificate {path} is not valid JSON ({exc})") from None
+        raise NotACertificate(f"certificate {path} is not valid JSON ({exc})") from None
     except RecursionError:
-        raise CertificateError(f"certificate {path} is nested too deeply to be a certificate") from None
+        raise NotACertificate(f"certificate {path} is nested too deeply to be a certificate") from None
     if not isinstance(data, dict):
-        raise CertificateError(f"certificate {path} is not a JSON object: not a safedoa certificate")
+        raise NotACertificate(f"certificate {path} is not a JSON object: not a safedoa certificate")
     return data
 
 
@@ -157,7 +161,7 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
     name = f"certificate {path}" if path is not None else "the certificate"
     missing = [k for k in ("model_file", "P", "c2_quadratic", "w2") if k not in data]
     if missing:
-        raise CertificateError(f"{name} lacks {', '.join(missing)}: not a safedoa certificate")
+        raise NotACertificate(f"{name} lacks {', '.join(missing)}: not a safedoa certificate")
     statement = _statement(data, name, given)
     folder = path.parent if path is not None else None
     model_path = _resolve(folder, data["model_file"], model, "model file", "--model")

@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import sympy as sp
 
-from .certfile import CertificateError, read_certificate, read_json, sha256
+from .certfile import CertificateError, NotACertificate, read_certificate, sha256
 
 _INF = np.inf
 
@@ -778,12 +779,14 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None
     cannot be read as one is INVALID, with the reason. `depth` and `budget`: bisections and
     sub-boxes allowed per leaf or cell. `given` (a `statement.Statement`) and `model`: what a
     reviewer ties the certificate to, or passes from outside its folder
-    (`certfile.read_certificate`)."""
+    (`certfile.read_certificate`). A file that is not a certificate at all is an error
+    (`certfile.NotACertificate`), not a verdict."""
     cert_path = Path(cert_path)
     out = {"certificate": str(cert_path), "conditions": {}, "valid": False}
-    read_json(cert_path)  # a missing file or one that is not JSON is an error, not a verdict
     try:
         c = read_certificate(cert_path, given, model)
+    except NotACertificate:
+        raise
     except CertificateError as exc:
         return out | {"reason": str(exc)}
     out |= {"statement": c.statement.lines(76), "statement_sha256": c.statement.digest}  # printed indented by 4
@@ -861,14 +864,16 @@ def quadratic_core(checker: Checker, cert: dict, st) -> str | None:
     rho (A = Df(0) from f), which lowers d = 1 - rho - EPS_C1; B = [-R, R] (R recorded,
     inflated by INFLATE) lies in S and eta_B bounds the Hessians of f on it (own interval
     bounds on a grid of sub-boxes); c1 <= min(a1, a2) of the closed form, so {V_P <= c1} lies
-    in B and V_P decreases on it; and {V_P <= c2_quadratic} lies in X."""
+    in B and V_P decreases on it; and {V_P <= c2_quadratic} lies in X where c2_quadratic > c1."""
     P, n = np.array(cert["P"], float), st.n
     c1, c2 = cert["c1"], cert["c2_quadratic"]
+    Pinv = _inverse_diagonal(P)  # exact, in rationals: None where P is not positive definite
+    if Pinv is None:
+        return "P is not symmetric positive definite"
     lam, U = np.linalg.eigh(P)
-    if not lam[0] > 0:
-        return "P is not positive definite"
-    Pinv = np.diag(np.linalg.inv(P))
-    if not np.all(c2 * Pinv * (1 + 1e-9) < np.minimum(-st.lo, st.hi) ** 2):  # the extent of {V_P <= c2}
+    # the leaves of (q) cover X: the shell c1 <= V_P <= c2 must lie in it (the extent of {V_P <= c}
+    # along x_i is sqrt(c (P^-1)_ii), compared in exact arithmetic); {V_P <= c1} needs only B
+    if c2 > c1 and not all(Fraction(c2) * q <= Fraction(min(-a, b)) ** 2 for q, a, b in zip(Pinv, st.lo, st.hi)):
         return f"{{V_P <= {c2:.6g}}} does not lie in X"
     zero = {s: I(np.zeros(1), np.zeros(1)) for s in st.states}
     A = np.array([[float(np.mean([v.lo, v.hi])) for v in (_eval(e, zero, (1,)) for e in row)] for row in checker.Df])
@@ -897,10 +902,29 @@ def quadratic_core(checker: Checker, cert: dict, st) -> str | None:
     beta = np.linalg.norm(np.abs(root) @ eta) * np.linalg.norm(root @ A @ (U @ np.diag(1 / np.sqrt(lam)) @ U.T), 2)
     d = 1 - rho - EPS_C1
     a1 = math.inf if alpha == 0 else ((-beta + math.sqrt(beta**2 + 4 * alpha * d)) / (2 * alpha)) ** 2
-    a2 = float(np.min(R**2 / Pinv))
-    if not c1 <= min(a1, a2):
-        return f"c1 = {c1:.6g} is above the closed form of Section IX-A, min(a1, a2) = {min(a1, a2):.6g}"
+    inside = all(Fraction(c1) * q <= Fraction(r) ** 2 for q, r in zip(Pinv, R))  # {V_P <= c1} in B, exactly
+    if not (c1 <= a1 and inside):
+        return f"c1 = {c1:.6g} is above the closed form of Section IX-A (a1 = {a1:.6g}, or {{V_P <= c1}} not in B)"
     return None
+
+
+def _inverse_diagonal(P: np.ndarray):
+    """The diagonal of P^-1 in exact rationals (P's floats are rationals), or None where P
+    is not symmetric positive definite (a pivot of its Cholesky-like elimination <= 0)."""
+    n = len(P)
+    if P.shape != (n, n) or not np.all(np.isfinite(P)):
+        return None
+    M = [[Fraction(float(v)) for v in row] + [Fraction(int(i == j)) for j in range(n)] for i, row in enumerate(P)]
+    if any(M[i][j] != M[j][i] for i in range(n) for j in range(i)):
+        return None
+    for k in range(n):  # Gauss-Jordan without pivoting: the pivots of an SPD matrix are positive
+        if M[k][k] <= 0:
+            return None
+        for i in range(n):
+            if i != k and M[i][k] != 0:
+                m = M[i][k] / M[k][k]
+                M[i] = [a - m * b for a, b in zip(M[i], M[k])]
+    return [M[i][n + i] / M[i][i] for i in range(n)]
 
 
 def claim(cert: dict, verified: bool, ly, cells: int, proved: list) -> str:

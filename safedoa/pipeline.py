@@ -163,7 +163,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
         res = ({"s": found} if found is not None else
                check_levels(system, mlp, q.P, lv.c2, lv.w1, lv.w2, eps=eps, budget=budget, progress=progress))
         cert["conditions"] = {k: r.summary() for k, r in res.items()}
-        leaves = {k: r.leaf_boxes for k, r in res.items() if r.leaf_boxes is not None}
+        leaves |= {k: r.leaf_boxes for k, r in res.items() if r.leaf_boxes is not None}
         cert["verified"] = all(r.status == VERIFIED for r in res.values())
     else:
         cert["conditions"] = {}

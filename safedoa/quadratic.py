@@ -39,10 +39,14 @@ def quadratic_form(P: np.ndarray, states) -> sp.Expr:
     return sp.expand((x.T * sp.Matrix(P.tolist()) * x)[0])
 
 
+C2_MAX_MARGIN = 1e-9  # c2_max is lowered by this share, above the rounding of P^-1 in floats
+
+
 def c2_max(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-    """Remark on c2_max: c <= min_i min(-lo_i, hi_i)^2 / (P^-1)_ii."""
+    """Remark on c2_max: c <= min_i min(-lo_i, hi_i)^2 / (P^-1)_ii, lowered by C2_MAX_MARGIN so
+    that {V_P <= c} lies in X in exact arithmetic too (as `safedoa check` proves it)."""
     Pinv = np.linalg.inv(P)
-    return float(np.min(np.minimum(-lo, hi) ** 2 / np.diag(Pinv)))
+    return float(np.min(np.minimum(-lo, hi) ** 2 / np.diag(Pinv))) * (1 - C2_MAX_MARGIN)
 
 
 def _sub_boxes(R: np.ndarray, per_axis: int):

@@ -329,7 +329,8 @@ def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certifi
     np.savez(tmp_path / "k.leaves.npz", **data)
     assert not check.kept_check(tmp_path / "k.json")["valid"]
     # a certificate that claims nothing (no levels verified, no growth, no leaves) is kept too
-    (tmp_path / "n.json").write_text(json.dumps({"format": cert["format"], "verified": False}))
+    claims_nothing = {k: v for k, v in cert.items() if k not in ("growth", "lyapunov")} | {"verified": False}
+    (tmp_path / "n.json").write_text(json.dumps(claims_nothing))
     assert check.kept_check(tmp_path / "n.json") == check_certificate(tmp_path / "n.json")
     assert not check.kept_check(tmp_path / "n.json")["valid"]
 

@@ -88,19 +88,19 @@ def test_known_answer_split_cells_fill_the_boundary_layer_and_are_rechecked():
     assert np.array_equal(cells.mask(), np.outer(inside, inside))
     assert region.summary()["cells_per_split"][1] > 0 and region.summary()["cells_per_split"][2] > 0
     assert cells.volume("all") == pytest.approx(inside.sum() ** 2 * (3 / len(inside)) ** 2, rel=1e-12)
-    cert = {"growth": region.summary(), "box": [list(b) for b in system.domain], "c2_quadratic": q.c2,
+    cert = {"growth": region.summary(), "c2_quadratic": q.c2,
             "w2": -np.inf, "P": q.P.tolist()}
     checker = Checker(system.states, system.f, system.g, q.P, [], [])
     index, rounds, steps, splits = region.arrays()
-    assert check_cells(checker, cert, index, rounds, steps, has_W=False, splits=splits)["ok"]
+    assert check_cells(checker, cert, system.domain, index, rounds, steps, has_W=False, splits=splits)["ok"]
     child = int(np.nonzero(splits == 2)[0][0])
     coarser = splits.copy()
     coarser[child] = 1  # the same index on the grid split once: another cell, four times as large
-    assert not check_cells(checker, cert, index, rounds, steps, has_W=False, splits=coarser)["ok"]
+    assert not check_cells(checker, cert, system.domain, index, rounds, steps, has_W=False, splits=coarser)["ok"]
     row, col = np.unravel_index(index[child], cells.shape_at(2))
     parent = np.ravel_multi_index((row // 2, col // 2), cells.shape_at(1))  # its parent, on the grid split once
     twice = [np.append(a, v) for a, v in zip((index, rounds, steps, splits), (parent, rounds[child], steps[child], 1))]
-    bad = check_cells(checker, cert, *twice[:3], has_W=False, splits=twice[3])
+    bad = check_cells(checker, cert, system.domain, *twice[:3], has_W=False, splits=twice[3])
     assert not bad["ok"] and "overlap" in bad["reason"]
 
 

@@ -119,7 +119,7 @@ def test_every_command_refuses_corrupt_files_in_one_line(vdp_certificates, vdp_m
     _, model = vdp_model
     good = tmp_path / "good"
     good.mkdir()
-    for f in (path, path.with_name(cert["leaves_file"])):
+    for f in (path, path.with_name(cert["leaves_file"]), path.with_name(cert["model_file"])):
         shutil.copy(f, good / f.name)
     corrupt = tmp_path / "corrupt.json"
     corrupt.write_text(path.read_text()[: len(path.read_text()) // 2])

@@ -52,12 +52,13 @@ def test_a_two_worker_sweep_records_every_run_and_failure_and_a_rerun_retries_on
 
 
 def test_certificate_files_are_paired_with_their_paper_form_in_either_profile(tmp_path):
+    from safedoa.certfile import FORMAT
     from safedoa.report import certificates
 
     for profile in ("quick", "paper"):
         d = tmp_path / profile
         d.mkdir()
-        cert = {"format": "safedoa-certificate/1", "system": "vdp"}
+        cert = {"format": FORMAT, "system": "vdp"}
         (d / f"vdp-{profile}.json").write_text(json.dumps(cert | {"form": "shell"}))
         (d / f"vdp-{profile}-paper.json").write_text(json.dumps(cert | {"form": "paper"}))
         (d / f"vdp-{profile}-grown.json").write_text(json.dumps(cert | {"form": "shell"}))

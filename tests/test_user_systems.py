@@ -41,7 +41,7 @@ FLOOR = {"fast": 0.85, "slow": 0.85, "three": 0.85}
 @pytest.mark.parametrize("spec", SPECS, ids=["map without dt", "slow Euler", "3-D"])
 def test_user_system_trains_and_certifies(spec, tmp_path):
     from safedoa.certfile import write_certificate
-from safedoa.pipeline import certify
+    from safedoa.pipeline import certify
     from safedoa.grow import Growth
     from safedoa.network import load_model
     from safedoa.verify import Budget
