@@ -183,9 +183,12 @@ def test_c1_closed_form_holds_by_sampling(vdp_cert):
 def test_c2_max_remark():
     P = lyapunov_matrix(load_system("van_der_pol").A)
     c = c2_max(P, np.array([-2.5, -3.5]), np.array([2.5, 3.5]))
-    # the ellipse {V_P <= c} touches the box: its extent along x_i is sqrt(c (P^-1)_ii)
+    # the ellipse {V_P <= c} touches the box, lowered by the margin that keeps it inside in exact
+    # arithmetic: its extent along x_i is sqrt(c (P^-1)_ii)
+    from safedoa.quadratic import C2_MAX_MARGIN
+
     ext = np.sqrt(c * np.diag(np.linalg.inv(P)))
-    assert np.isclose(min(2.5 - ext[0], 3.5 - ext[1]), 0, atol=1e-12)
+    assert 0 < min(2.5 - ext[0], 3.5 - ext[1]) < 3.5 * C2_MAX_MARGIN
 
 
 def test_gradient_ascent_finds_a_counterexample_that_sampling_misses():
