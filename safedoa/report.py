@@ -71,8 +71,9 @@ def times(certs: dict, training: dict | None = None) -> pd.DataFrame:
 def checks(paths: dict, keep: bool = False) -> pd.DataFrame:
     """Per certificate file ({label: CERT.json}) and condition: its verification's status
     (the shell form's: the leaves of its level search), leaves and smallest margin, and whether `safedoa check` (`checker.check_certificate`,
-    an independent re-validation from the recorded leaves and cells) accepts it. `keep`:
-    each check's answer is kept beside its certificate (`checker.kept_check`)."""
+    an independent re-validation from the recorded leaves and cells) accepts it; (q) of the
+    quadratic core and (L) of a Lyapunov core, which certify verifies apart, as check re-proved
+    them. `keep`: each check's answer is kept beside its certificate (`checker.kept_check`)."""
     from .checker import check_certificate, kept_check
 
     rows = {}
@@ -80,10 +81,10 @@ def checks(paths: dict, keep: bool = False) -> pd.DataFrame:
         cert = json.loads(Path(path).read_text())
         checked = kept_check(path) if keep else check_certificate(path)
         verdict = "valid" if checked["valid"] else "INVALID"
-        q = checked["conditions"].get("q")
-        if q is not None:  # the quadratic core's condition, which certify's leaves prove too
-            rows[f"{label}: (q)"] = {"status": "re-proved" if q["ok"] else "failed", "leaves": q["leaves"],
-                                     "smallest margin": "-", "safedoa check": verdict}
+        for k, r in checked["conditions"].items():  # (q) of the quadratic core, (L) of a Lyapunov core
+            if k not in cert["conditions"]:
+                rows[f"{label}: ({k})"] = {"status": "re-proved" if r["ok"] else "failed", "leaves": r["leaves"],
+                                           "smallest margin": "-", "safedoa check": verdict}
         for k, r in cert["conditions"].items():
             margin = "-" if r["min_margin"] is None else f"{r['min_margin']:.2e}"  # None: no box needed it
             rows[f"{label}: ({k})"] = {"status": r["status"], "leaves": r["leaves"],
