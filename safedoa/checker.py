@@ -215,6 +215,13 @@ class Checker:
         self.grad = {}  # name -> its gradient, derived where a bound first needs it
         self.Df = [[sp.diff(fi, s) for s in states] for fi in f]
 
+    def hessians(self) -> list:
+        """The second derivatives of f that are not 0: (i, k, l, d^2 f_i / dx_k dx_l), k <= l."""
+        st = self.states
+        terms = [(i, k, l, sp.diff(fi, st[k], st[l])) for i, fi in enumerate(self.f)
+                 for k in range(len(st)) for l in range(k, len(st))]
+        return [t for t in terms if t[3] != 0]
+
     def _step_difference(self, L, h):
         """L(f(x)) - L(x) = h G(x) + h^2 int_0^1 (1 - t) F^T D^2 L(x + t h F) F dt with
         F = (f(x) - x) / h and G = grad L . F, in exact rationals (own derivation)."""
@@ -290,7 +297,7 @@ def conditions(cert: dict, n_g: int, box) -> dict:
     safe = [(f"g{j}", -_INF, 1.0, True) for j in range(n_g)]
     c = [("dW", -_INF, -eps, eps == 0)] + safe + [(f"f{i}", box[i][0], box[i][1], False) for i in range(n)]
     c1, cq = cert["c1"], cert["c2_quadratic"]  # (q): c1 <= V_P <= c2 => V_P(f) - V_P <= -eps, g < 1
-    out = {"q": ([("V", c1, _INF, False), ("V", -_INF, cq, False)], [("dV", -_INF, -cert["quadratic"]["eps"], False)] + safe)}
+    out = {"q": ([("V", c1, cq, False)], [("dV", -_INF, -cert["quadratic"]["eps"], False)] + safe)}
     ly = cert.get("lyapunov")
     if ly and math.isfinite(ly["level"]):  # (L): a Lyapunov candidate's level, ours
         cL = [("dL", -_INF, -ly["eps"], ly["eps"] == 0)] + c[1:]
@@ -508,10 +515,7 @@ class Reach:
 
     def __init__(self, checker: Checker, affine: bool = True):
         self.c = checker
-        n = len(checker.states)
-        self.hess = [(i, k, l, sp.diff(fi, checker.states[k], checker.states[l]))
-                     for i, fi in enumerate(checker.f) for k in range(n) for l in range(k, n)]
-        self.hess = [h for h in self.hess if h[3] != 0]
+        self.hess = checker.hessians()
         self.affine = affine
 
     def safe(self, lo, hi):
@@ -885,18 +889,11 @@ def quadratic_core(checker: Checker, cert: dict, st) -> str | None:
     bhi = np.stack([m.ravel() for m in np.meshgrid(*[e[1:] for e in edges], indexing="ij")], 1)
     if any(checker.bounds(f"g{j}", blo, bhi).hi.max() >= 1 for j in range(len(st.g))):
         return f"B = [-R, R], R = {R.tolist()}, is not inside S"
-    env = checker._env(blo, bhi)
-    eta = []
-    for fi in st.f:
-        M = np.zeros((n, n))
-        for a in range(n):
-            for b in range(a, n):
-                H = sp.diff(fi, st.states[a], st.states[b])
-                if H != 0:
-                    v = _eval(H, env, (len(blo),))
-                    M[a, b] = M[b, a] = np.max(np.maximum(np.abs(v.lo), np.abs(v.hi)))
-        eta.append(np.linalg.norm(M, 2) * (1 + 1e-12))
-    eta = np.array(eta)
+    env, M = checker._env(blo, bhi), np.zeros((n, n, n))  # M_i >= |Hessian of f_i| entrywise on B
+    for i, a, b, H in checker.hessians():
+        v = _eval(H, env, (len(blo),))
+        M[i, a, b] = M[i, b, a] = np.max(np.maximum(np.abs(v.lo), np.abs(v.hi)))
+    eta = np.array([np.linalg.norm(Mi, 2) for Mi in M]) * (1 + 1e-12)
     root = U @ np.diag(np.sqrt(lam)) @ U.T
     alpha = np.linalg.norm(P, 2) * float(eta @ eta) / (4 * lam[0])
     beta = np.linalg.norm(np.abs(root) @ eta) * np.linalg.norm(root @ A @ (U @ np.diag(1 / np.sqrt(lam)) @ U.T), 2)

@@ -38,6 +38,7 @@ import textwrap
 from dataclasses import dataclass
 from functools import cached_property
 
+import numpy as np
 import sympy as sp
 
 from .symbolic import FUNCTIONS, UnsupportedExpression, check_supported
@@ -171,15 +172,11 @@ class Statement:
         return len(self.states)
 
     @property
-    def lo(self):
-        import numpy as np
-
+    def lo(self) -> np.ndarray:
         return np.array([b[0] for b in self.box], float)
 
     @property
-    def hi(self):
-        import numpy as np
-
+    def hi(self) -> np.ndarray:
         return np.array([b[1] for b in self.box], float)
 
     def system(self):
