@@ -766,12 +766,14 @@ def kept_check(cert_path) -> dict:
     from .fileio import cached_json, code_version
 
     path = Path(cert_path)
-    try:
+    files = {str(path): sha256(path)}
+    try:  # reading it checks the model's and the leaves' sha256 against those it records: key on them
         c = read_certificate(path)
-        files = [path, c.model, *([c.leaves] if c.leaves else [])]
+        files |= {str(f): c.data.get(k) or sha256(f) for f, k in ((c.model, "model_sha256"), (c.leaves, "leaves_sha256"))
+                  if f is not None and f.is_file()}
     except CertificateError:  # refused: the answer says why, keyed by the certificate alone
-        files = [path]
-    key = {"files": {str(f): sha256(f) for f in files if f.is_file()}, "code": code_version()}
+        pass
+    key = {"files": files, "code": code_version()}
     return cached_json(path.with_name(path.stem + ".check.json"), key, lambda: check_certificate(path))
 
 
