@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
 import os
 import shutil
 import zipfile
@@ -58,6 +59,12 @@ class Certificate:
     statement: Statement
     model: Path
     leaves: Path | None
+
+    @property
+    def lyapunov(self) -> dict | None:
+        """The Lyapunov core it claims ({"level": ..., ...}, a finite level), or None."""
+        ly = self.data.get("lyapunov")
+        return ly if isinstance(ly, dict) and math.isfinite(ly.get("level", -math.inf)) else None
 
     def arrays(self) -> dict:
         """The leaf boxes and cells of CERT.leaves.npz (no pickles), by name."""
@@ -177,7 +184,10 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
             raise CertificateError(f"{file} does not match the certificate's hash")
     if leaves is not None:
         _check_evidence(data, leaves, statement.n)
-    return Certificate(path, data, statement, model_path, leaves)
+    out = Certificate(path, data, statement, model_path, leaves)
+    if out.lyapunov and statement.lyapunov is None:
+        raise CertificateError(f"{name} claims a Lyapunov core, and its statement has no Lyapunov candidate L")
+    return out
 
 
 def _statement(data: dict, name: str, given: Statement | None) -> Statement:

@@ -807,7 +807,7 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
 
     cert, st = c.data, c.statement
     verified, growth = bool(cert.get("verified")), "growth" in cert
-    ly = cert.get("lyapunov") if cert.get("lyapunov") and math.isfinite(cert["lyapunov"]["level"]) else None
+    ly = c.lyapunov
     if not (verified or growth or ly):
         out["reason"] = "the certificate does not claim verified levels"
         return out
@@ -817,9 +817,6 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     mlp = load_model(c.model, st.n)
     if verified and cert.get("form", "paper") == "paper" and not cert["w1"] < cert["w2"]:
         out["reason"] = "levels do not satisfy w1 < w2"
-        return out
-    if ly and st.lyapunov is None:
-        out["reason"] = "the certificate claims a Lyapunov core, and its statement has no Lyapunov candidate L"
         return out
     checker = Checker(st.states, st.f, st.g, np.array(cert["P"]), mlp.weights, mlp.biases,
                       lyapunov=st.lyapunov if ly else None, h=st.dt)

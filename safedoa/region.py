@@ -96,9 +96,7 @@ def load_region(cert, model=None, given=None) -> Region:
         except KeyError as exc:
             raise CertificateError(f"the leaves file {c.leaves} lacks {exc}") from None
         cells = Cells(system.lo.copy(), system.hi.copy(), tuple(cert["growth"]["shape"]), *cols)
-    ly = cert.get("lyapunov") if cert.get("lyapunov") and math.isfinite(cert["lyapunov"]["level"]) else None
-    if ly and statement.lyapunov is None:
-        raise CertificateError("the certificate claims a Lyapunov core, and its statement has no Lyapunov candidate L")
+    ly = c.lyapunov
     return Region(system, np.array(cert["P"]), cert["c2_quadratic"], mlp,
                   cert["w2"] if cert.get("verified") else -math.inf, cells, cert,
                   statement.lyapunov if ly else None, ly["level"] if ly else -math.inf)
