@@ -458,6 +458,172 @@ def _chain(terms, up):
     return acc
 
 
+def _k(v, shape) -> I:
+    """The constant v as an interval batch, rounded outward."""
+    v = np.float64(v)
+    return I(np.full(shape, _dn(v)), np.full(shape, _up(v)))
+
+
+@dataclass
+class _Lin:
+    """An own affine-arithmetic value {c + g . w + r : |w_k| <= 1, r in [r.lo, r.hi]}, a batch
+    (the mathematics of `safedoa.affine`, written again over `I` and numpy)."""
+
+    c: np.ndarray
+    g: np.ndarray
+    r: I
+
+    def rad(self):
+        return _ub(np.abs(self.g).sum(-1), self.g.shape[-1])
+
+    def lin(self) -> I:
+        R = self.rad()
+        return I(_dn(self.c - R, 2), _up(self.c + R, 2))
+
+    def range(self) -> I:
+        return self.lin() + self.r
+
+    def __add__(self, o):
+        c, g = self.c + o.c, self.g + o.g
+        e = _ub(_EPS * (np.abs(c) + np.abs(g).sum(-1)), g.shape[-1])
+        return _Lin(c, g, self.r + o.r + I(-e, e))
+
+    def __mul__(self, o):
+        p = self.g.shape[-1]
+        c = self.c * o.c
+        g = self.c[:, None] * o.g + o.c[:, None] * self.g
+        e = _ub(_EPS * np.abs(c) + 4 * _EPS * (np.abs(self.c)[:, None] * np.abs(o.g)
+                                               + np.abs(o.c)[:, None] * np.abs(self.g)).sum(-1), p)
+        RR = _ub(self.rad() * o.rad(), p)
+        slack = _ub((2 * p + 8) * _EPS * RR, p)
+        if o is self:  # (g . w)^2 in [0, R^2]
+            quad = I(np.zeros_like(c), RR)
+        else:
+            pr = self.g * o.g
+            off = RR - np.abs(pr).sum(-1)
+            quad = I(np.minimum(pr, 0).sum(-1) - off - slack, np.maximum(pr, 0).sum(-1) + off + slack)
+        return _Lin(c, g, quad + self.lin() * o.r + o.range() * self.r + I(-e, e))
+
+    def where(self, mask, o):
+        return _Lin(np.where(mask, self.c, o.c), np.where(mask[:, None], self.g, o.g),
+                    I(np.where(mask, self.r.lo, o.r.lo), np.where(mask, self.r.hi, o.r.hi)))
+
+    @staticmethod
+    def of(iv: I, p):
+        """An interval as a value with no linear part."""
+        z = np.zeros_like(iv.lo)
+        return _Lin(z, np.zeros(z.shape + (p,)), I(np.nan_to_num(iv.lo, nan=-_INF), np.nan_to_num(iv.hi, nan=_INF)))
+
+    def phi(self, f0: I, f1: I, f2, fn):
+        """fn(self) by Taylor about c with the Lagrange remainder: f0, f1 enclose fn(c) and
+        fn'(c), f2(J) encloses fn'' on the interval J, fn(J) is the fallback."""
+        p, rng = self.g.shape[-1], self.range()
+        c0, e0 = _cr(f0.lo, f0.hi, 1)
+        m1, r1 = _cr(f1.lo, f1.hi, 1)
+        g = m1[:, None] * self.g
+        R = self.rad()
+        e = _ub(e0 + r1 * R + _EPS * np.abs(g).sum(-1), p)
+        D = _ub(R + np.maximum(np.abs(self.r.lo), np.abs(self.r.hi)), 1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            t = f2(rng) * I(np.zeros_like(D), _ub(D * D, 1))
+            out = _Lin(c0, g, f1 * self.r + I(t.lo / 2, t.hi / 2) + I(-e, e))
+        ok = np.isfinite(out.r.lo) & np.isfinite(out.r.hi) & np.isfinite(c0) & np.isfinite(g).all(-1)
+        return out if ok.all() else out.where(ok, _Lin.of(fn(rng), p))
+
+
+def _lin_power(a: _Lin, k: int) -> _Lin:
+    shape = a.c.shape
+    if k == 0:
+        return _Lin(np.ones(shape), np.zeros_like(a.g), I(np.zeros(shape), np.zeros(shape)))
+    if k == 1:
+        return a
+    if k == 2:
+        return a * a
+    pc = I(a.c, a.c)
+    return a.phi(pc.power(k), _k(k, shape) * pc.power(k - 1), lambda J: _k(k * (k - 1), shape) * J.power(k - 2),
+                 lambda J: J.power(k))
+
+
+def _lin_sqrt(a: _Lin) -> _Lin:
+    shape, pc = a.c.shape, I(a.c, a.c)
+    s = pc.mono(np.sqrt)
+    return a.phi(s, _k(0.5, shape) * s.recip(), lambda J: _k(-0.25, shape) * J.mono(np.sqrt).power(3).recip(),
+                 lambda J: J.mono(np.sqrt))
+
+
+def _lin_fn(name: str, a: _Lin) -> _Lin:
+    """exp, log, tanh, atan, sin, cos and Abs of an own affine value."""
+    shape, pc, one = a.c.shape, I(a.c, a.c), _k(1.0, a.c.shape)
+    if name == "sqrt":
+        return _lin_sqrt(a)
+    if name == "exp":
+        e = pc.mono(np.exp)
+        return a.phi(e, e, lambda J: J.mono(np.exp), lambda J: J.mono(np.exp))
+    if name == "log":
+        return a.phi(pc.mono(np.log), pc.recip(), lambda J: -J.power(2).recip(), lambda J: J.mono(np.log))
+    if name == "tanh":
+        t = pc.mono(np.tanh)
+        return a.phi(t, one - t.power(2), lambda J: _k(-2.0, shape) * J.mono(np.tanh) * (one - J.mono(np.tanh).power(2)),
+                     lambda J: J.mono(np.tanh))
+    if name == "atan":
+        return a.phi(pc.mono(np.arctan), (one + pc.power(2)).recip(),
+                     lambda J: _k(-2.0, shape) * J * (one + J.power(2)).power(2).recip(), lambda J: J.mono(np.arctan))
+    if name in ("sin", "cos"):
+        s, c = (0.0, np.pi / 2) if name == "sin" else (np.pi / 2, np.pi)  # cos' = -sin = sin(x + pi)
+        return a.phi(pc.sincos(s), pc.sincos(c), lambda J: -J.sincos(s), lambda J: J.sincos(s))
+    rng = a.range()  # Abs
+    neg = _Lin(-a.c, -a.g, -a.r)
+    out = a.where(rng.lo >= 0, neg)
+    across = ~((rng.lo >= 0) | (rng.hi <= 0))
+    return out.where(~across, _Lin.of(rng.abs(), a.g.shape[-1]))
+
+
+_LIN_COMPILED: dict = {}
+
+
+def _lin_eval(expr, env, p):
+    """The own affine-arithmetic value of a sympy expression (its tree compiled once)."""
+    fn = _LIN_COMPILED.get(expr)
+    if fn is None:
+        fn = _LIN_COMPILED[expr] = _lin_compile(expr)
+    return fn(env, p)
+
+
+def _lin_compile(expr):
+    if expr.is_Symbol:
+        return lambda env, p: env[expr]
+    if expr.is_Number or expr in (sp.pi, sp.E):
+        c = np.float64(float(expr))  # the exact number lies in [_dn(c), _up(c)], as in `_compile`
+
+        def const(env, p):
+            N = len(next(iter(env.values())).c)
+            return _Lin(np.full(N, c), np.zeros((N, p)), I(np.full(N, _dn(_dn(c) - c)), np.full(N, _up(_up(c) - c))))
+        return const
+    if isinstance(expr, sp.Pow):
+        base, k = _lin_compile(expr.base), expr.exp
+        if k.is_Integer:
+            return lambda env, p: _lin_power(base(env, p), int(k))
+        if k == sp.Rational(1, 2):
+            return lambda env, p: _lin_sqrt(base(env, p))
+        if k == -sp.Rational(1, 2):
+            return lambda env, p: _lin_power(_lin_sqrt(base(env, p)), -1)
+        raise ValueError(f"check: no affine extension for the power {expr}")
+    args = [_lin_compile(a) for a in expr.args]
+    if isinstance(expr, (sp.Add, sp.Mul)):
+        add = isinstance(expr, sp.Add)
+
+        def fold(env, p):
+            out = args[0](env, p)
+            for a in args[1:]:
+                out = out + a(env, p) if add else out * a(env, p)
+            return out
+        return fold
+    name = expr.func.__name__
+    if name not in ("exp", "log", "tanh", "atan", "sqrt", "sin", "cos", "Abs") or len(args) != 1:
+        raise ValueError(f"check: no affine extension for {name} in {expr}")
+    return lambda env, p: _lin_fn(name, args[0](env, p))
+
+
 @dataclass
 class Taylor:
     """Own affine enclosures {c + A u + Q s : |u| <= 1, s in [slo, shi]} (first-order Taylor
@@ -515,7 +681,6 @@ class Reach:
 
     def __init__(self, checker: Checker, affine: bool = True):
         self.c = checker
-        self.hess = checker.hessians()
         self.affine = affine
 
     def safe(self, lo, hi):
@@ -524,54 +689,41 @@ class Reach:
             ok &= self.c.bounds(f"g{j}", lo, hi).hi < 1
         return ok
 
-    def taylor_step(self, t: Taylor, Xlo, Xhi) -> Taylor:
-        n, N = t.c.shape[1], t.c.shape[0]
-        st, shape = self.c.states, (N,)
-        Hlo, Hhi = np.minimum(Xlo, t.c), np.maximum(Xhi, t.c)
-        cenv = {s: I(t.c[:, i], t.c[:, i]) for i, s in enumerate(st)}
-        F = [_eval(fi, cenv, shape) for fi in self.c.f]
-        Flo, Fhi = _stack(F)
-        c1 = (Flo + Fhi) / 2
-        elo, ehi = _dn(Flo - c1), _up(Fhi - c1)
-        D = [[_eval(e, cenv, shape) for e in row] for row in self.c.Df]
-        Dlo = np.stack([np.stack([v.lo for v in row], 1) for row in D], 1)
-        Dhi = np.stack([np.stack([v.hi for v in row], 1) for row in D], 1)
-        M, delta = _cr(Dlo, Dhi, n)
-        d = [I(_dn(Hlo[:, k] - t.c[:, k]), _up(Hhi[:, k] - t.c[:, k])) for k in range(n)]
-        dabs = np.stack([np.maximum(np.abs(v.lo), np.abs(v.hi)) for v in d], 1)
-        R = [I(np.zeros(N), np.zeros(N)) for _ in range(n)]
-        henv = {s: I(Hlo[:, i], Hhi[:, i]) for i, s in enumerate(st)}
-        for i, k, l, e in self.hess:  # 1/2 d^T [D^2 f_i](H) d
-            term = _eval(e, henv, shape) * (d[k].power(2) if k == l else d[k] * d[l])
-            R[i] = R[i] + (I(term.lo / 2, term.hi / 2) if k == l else term)
-        A1, eA = _prod(M, t.A)
-        T, eT = _prod(M, t.Q)
+    def taylor_step(self, t: Taylor) -> Taylor:
+        """f over the set t in own affine arithmetic (`_Lin`): x = x0 + A u + (Q diag(r)) w,
+        x0 = c + Q m, S = m + [-r, r]; the part in u is the new A, T w + e goes into the new
+        frame."""
+        n = t.c.shape[1]
         sm, sr = _cr(t.slo, t.shi, n)
-        dl, edl = _apply(delta, dabs)
-        lin = _ub(dl + edl + eA.sum(-1), n)
-        Rlo, Rhi = _stack(R)
-        eplo, ephi = _chain([-lin, elo, Rlo], False), _chain([lin, ehi, Rhi], True)
-        Wm = T * sr[:, None, :]
-        order = np.argsort(-np.linalg.norm(Wm, axis=1), axis=1, kind="stable")
-        Wm = np.take_along_axis(Wm, order[:, None, :], 2)
+        y, ey = _apply(t.Q, sm)
+        x0 = t.c + y
+        Gq = t.Q * sr[:, None, :]
+        e0 = _ub(ey + _EPS * np.abs(x0) + _EPS * np.abs(Gq).sum(-1), n)
+        G = np.concatenate([t.A, Gq], 2)
+        env = {s: _Lin(x0[:, i], G[:, i], I(-e0[:, i], e0[:, i])) for i, s in enumerate(self.c.states)}
+        F = [_lin_eval(fi, env, 2 * n) for fi in self.c.f]
+        c1 = np.stack([v.c for v in F], 1)
+        Gf = np.stack([v.g for v in F], 1)
+        A1, T = Gf[:, :, :n], Gf[:, :, n:]
+        eplo, ephi = np.stack([v.r.lo for v in F], 1), np.stack([v.r.hi for v in F], 1)
+        order = np.argsort(-np.linalg.norm(T, axis=1), axis=1, kind="stable")
+        Wm = np.take_along_axis(T, order[:, None, :], 2)
         Q1 = np.linalg.qr(np.nan_to_num(Wm))[0]
         Qi = np.swapaxes(Q1, 1, 2)
         Pm, eP = _prod(Qi, Q1)
         theta = _ub(_ub(np.abs(np.eye(n) - Pm) + eP, n).sum(-1).max(-1), n)
         K, eK = _prod(Qi, T)
-        eK = _ub(eK + _prod(np.abs(Qi), eT)[0], n)
-        z, ez = _apply(K, sm)
         em, er = _cr(eplo, ephi, n)
         ze, eze = _apply(Qi, em)
-        zr = _ub(_apply(np.abs(K), sr)[0] + _apply(eK, np.abs(sm) + sr)[0] + ez + _apply(np.abs(Qi), er)[0] + eze, n)
-        y, ey = _apply(T, sm)
-        yr = _ub(_apply(np.abs(T), sr)[0] + _apply(eT, np.abs(sm) + sr)[0] + ey, n)
-        big = _ub((np.abs(y) + yr + np.abs(em) + er).max(-1), n)
+        zr = _ub((np.abs(K) + eK).sum(-1) + _apply(np.abs(Qi), er)[0] + eze, n)
+        big = _ub((np.abs(T).sum(-1) + np.abs(em) + er).max(-1), n)
         qn = _ub(np.abs(Qi).sum(-1).max(-1), n)
         with np.errstate(invalid="ignore", over="ignore"):
             neu = np.where(theta < 0.5, _ub(theta / (1 - theta), n) * qn * big * (1 + 8 * _EPS), _INF)
-        zr = _ub(zr + neu[:, None], n)
-        return Taylor(c1, A1, Q1, _chain([z, ze, -zr], False), _chain([z, ze, zr], True))
+            zr = _ub(zr + neu[:, None], n)
+            slo, shi = _chain([ze, -zr], False), _chain([ze, zr], True)
+        bad = ~(np.isfinite(slo) & np.isfinite(shi)).all(1)
+        return Taylor(c1, A1, Q1, np.where(bad[:, None], -_INF, slo), np.where(bad[:, None], _INF, shi))
 
     def run(self, lo, hi, steps, P=None):
         """(X_j as (lo, hi), whether B and X_1 .. X_(j-1) are inside S, and a bound of
@@ -592,7 +744,6 @@ class Reach:
         tm = Taylor.of_boxes(lo[act], hi[act]) if self.affine else None
         for j in range(1, int(steps.max(initial=0)) + 1):
             shape = (len(act),)
-            Xlo0, Xhi0 = _stack(X)
             env = {s: X[i] for i, s in enumerate(self.c.states)}
             F = [_eval(fi, env, shape) for fi in self.c.f]
             D = [[_eval(e, env, shape) for e in row] for row in self.c.Df]
@@ -604,7 +755,7 @@ class Reach:
             dm = [I(_dn(v.lo - w.lo), _up(v.hi - w.lo)) for v, w in zip(X, m)]
             X = [_meet(_meet(F[i], C[i] + _dot(J[i], r)), Fm[i] + _dot(D[i], dm)) for i in range(n)]
             if tm is not None:
-                tm = self.taylor_step(tm, Xlo0, Xhi0)
+                tm = self.taylor_step(tm)
                 tlo, thi = tm.box()
                 X = [_meet(X[i], I(tlo[:, i], thi[:, i])) for i in range(n)]
             Xlo, Xhi = _stack(X)

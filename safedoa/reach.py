@@ -12,24 +12,25 @@ Three enclosures of X_j ⊇ f^j(B) are kept, each sound, and intersected at ever
 
       f^j(B) ⊂ { c_j + A_j u + Q_j s : u in [-1, 1]^n, s in S_j },
 
-  S_j a box. One step, for x = c + A u + Q s in the set, d = x - c in the box H - c
-  (H ⊇ X_j ∪ {c}, convex):
+  S_j a box. One step: with S = m + [-r, r], the set is x = x0 + A u + (Q diag(r)) w,
+  x0 = c + Q m, u and w in [-1, 1]^n. f is evaluated on it in affine arithmetic
+  (`safedoa.affine`: a first-order Taylor model through f's expression, each elementary
+  function expanded on its own argument's range, with the Lagrange remainder there), which
+  gives
 
-      f(x) = f(c) + Df(c) d + R(x),   R_i(x) = 1/2 d^T D^2 f_i(xi_i) d,  xi_i in H
+      f(x) in c' + A' u + T w + e,   e a box (every remainder and rounding error),
 
-  (Taylor with the Lagrange remainder, componentwise), so with M the midpoint of the
-  enclosure [Df](c) and delta its radius,
-
-      f(x) in c' + (M A) u + { (M Q) s + e },
-      e = ([f](c) - c') + [-1, 1] (delta |d| + |fl(M A) - M A| 1) + 1/2 d^T [D^2 f_i](H) d.
-
-  A' = fl(M A) is kept in floats (its rounding error goes into e). The set (M Q) S + e is
-  rewritten in a new orthogonal frame Q' (QR of M Q with its columns scaled by the radii
-  of S and ordered by length): S' = [Q'^-1]((M Q) S + e), with Q'^-1 enclosed rigorously as
+  A' and T the parts linear in u and in w. T w + e is rewritten in a new orthogonal frame
+  Q' (QR of T, whose columns are already scaled by r, ordered by length):
+  S' = [Q'^-1](T w + e), with Q'^-1 enclosed rigorously as
   Q'^T + E, |E| bounded through theta = ||I - Q'^T Q'||_inf < 1 (Neumann series:
   ||Q'^-1 - Q'^T||_inf <= theta / (1 - theta) ||Q'^T||_inf). Keeping the remainder in the
   frame Q' is what stops it wrapping: the plain update r <- |M| r + |e| grows like
-  rho(|M|)^j, which exceeds 1 for a weakly damped rotation even where rho(M) < 1.
+  rho(|M|)^j, which exceeds 1 for a weakly damped rotation even where rho(M) < 1. Taking
+  the remainder per operation, not as 1/2 d^T [D^2 f_i](H) d over the box hull H, is what
+  lets 21 times as many of power_4d's cells join (20^4 cells, the quadratic core alone:
+  42234, against 1982): its coupling sin(x1 - x3) is expanded on the range of x1 - x3,
+  where the generators of x1 and x3 cancel, and a product's cross terms keep their signs.
 
 Floating-point products of matrices are bounded by |fl(A B) - A B| <= gamma |A| |B| with
 gamma = (k + 2) 2^-52 for inner dimension k (more than twice the classical k 2^-53 / (1 - k
@@ -41,11 +42,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import sympy as sp
 import torch
 
+from .affine import AFFINE, Lin
 from .bounds import INTERVAL, Interval, SymbolicFunction, _ulp, interval_extension
-from .symbolic import UnsupportedExpression, check_supported
+from .symbolic import evaluate
 from .systems import System
 
 _U = 2.0 ** -52
@@ -178,18 +179,9 @@ class Reach:
 
     def __init__(self, system: System, affine: bool = True):
         self.system = system
-        self.n = n = system.n
+        self.n = system.n
         self.jac = [e for row in system.jacobian.tolist() for e in row]
         self.g = [SymbolicFunction(gj, system.states, f"g{j}") for j, gj in enumerate(system.g)]
-        # the Hessians' entries that are not identically 0, each once (k <= l), with the
-        # weight of d_k d_l in 1/2 d^T H d
-        self.hess = [(i, k, l, H[k, l]) for i, H in enumerate(system.hessians)
-                     for k in range(n) for l in range(k, n) if H[k, l] != 0]
-        try:
-            for *_, e in self.hess:
-                check_supported(e, "a second derivative of f")
-        except (UnsupportedExpression, ValueError):
-            affine = False  # no interval extension of a second derivative: the box forms only
         self.affine = affine
 
     def f_and_Df(self, lo, hi):
@@ -207,65 +199,48 @@ class Reach:
             ok &= g.bounds(lo, hi)[1] < 1
         return ok
 
-    def affine_step(self, a: Affine, Xlo, Xhi) -> Affine:
-        """The affine enclosure of f over the set that `a` encloses, X ⊇ that set a box
-        enclosure of it (see the module docstring)."""
+    def affine_step(self, a: Affine) -> Affine:
+        """The affine enclosure of f over the set that `a` encloses (see the module
+        docstring): f evaluated in affine arithmetic (`safedoa.affine`) on
+        x = x0 + A u + (Q diag(r)) w, x0 = c + Q m, S = m + [-r, r], the noise symbols (u, w);
+        its part in u is the new A, its part in w with the remainders, T w + e, is put into the
+        new frame."""
         n, N = self.n, a.c.shape[0]
-        c = a.c
-        Hlo, Hhi = torch.minimum(Xlo, c), torch.maximum(Xhi, c)
-        F, D = self.f_and_Df(c, c)
-        Flo, Fhi = _stack(F)
-        c1 = (Flo + Fhi) / 2
-        elo, ehi = _ulp(Flo - c1, Fhi - c1)  # [f](c) - c'
-        Dlo = torch.stack([torch.stack([v.lo for v in row], 1) for row in D], 1)
-        Dhi = torch.stack([torch.stack([v.hi for v in row], 1) for row in D], 1)
-        M, delta = _mid_rad(Dlo, Dhi, n)
-        dlo, dhi = _ulp(Hlo - c, Hhi - c)
-        dabs = torch.maximum(dlo.abs(), dhi.abs())
-        # the Lagrange remainder 1/2 d^T [D^2 f_i](H) d
-        R = [Interval(torch.zeros(N, dtype=c.dtype), torch.zeros(N, dtype=c.dtype)) for _ in range(n)]
-        if self.hess:
-            Hs = interval_extension([e for *_, e in self.hess], self.system.states, Hlo, Hhi)
-            d = [Interval(dlo[:, k], dhi[:, k]) for k in range(n)]
-            for (i, k, l, _), h in zip(self.hess, Hs):
-                dd = INTERVAL.pow_int(d[k], 2) if k == l else INTERVAL.mul(d[k], d[l])
-                t = INTERVAL.mul(h, dd)
-                if k == l:
-                    t = Interval(t.lo / 2, t.hi / 2)  # exact: a power of two
-                R[i] = INTERVAL.add(R[i], t)
-        A1, eA = _mm(M, a.A)
-        T, eT = _mm(M, a.Q)
         sm, sr = _mid_rad(a.slo, a.shi, n)
-        dl, edl = _mv(delta, dabs)
-        lin = _up(dl + edl + eA.sum(-1), n)
-        Rlo, Rhi = _stack(R)
-        # e, the new error terms, as a box
-        eplo, ephi = _sum([-lin, elo, Rlo], False), _sum([lin, ehi, Rhi], True)
-        # the new frame: QR of (M Q) diag(radius of S), columns by decreasing length
-        Wm = T * sr.unsqueeze(1)
-        order = torch.argsort(-torch.linalg.vector_norm(Wm, dim=1), dim=1)
-        Wm = torch.gather(Wm, 2, order.unsqueeze(1).expand(N, n, n))
+        y, ey = _mv(a.Q, sm)
+        x0 = a.c + y
+        Gq = a.Q * sr.unsqueeze(1)  # column k of Q times r_k
+        e0 = _up(ey + _U * x0.abs() + _U * Gq.abs().sum(-1), n)
+        G = torch.cat([a.A, Gq], 2)
+        xs = [Lin(x0[:, i], G[:, i], -e0[:, i], e0[:, i]) for i in range(n)]
+        F = evaluate(list(self.system.f), dict(zip(self.system.states, xs)), AFFINE, like=xs[0])
+        c1 = torch.stack([v.c for v in F], 1)
+        Gf = torch.stack([v.g for v in F], 1)  # (N, n, 2n)
+        A1, T = Gf[:, :, :n], Gf[:, :, n:]
+        eplo, ephi = torch.stack([v.lo for v in F], 1), torch.stack([v.hi for v in F], 1)
+        # the new frame: QR of T (its columns already scaled by the radii of S), columns by
+        # decreasing length
+        order = torch.argsort(-torch.linalg.vector_norm(T, dim=1), dim=1)
+        Wm = torch.gather(T, 2, order.unsqueeze(1).expand(N, n, n))
         Q1 = torch.linalg.qr(torch.nan_to_num(Wm))[0]
         Qi = Q1.transpose(1, 2)
         P, eP = _mm(Qi, Q1)
-        E = _up((torch.eye(n, dtype=c.dtype) - P).abs() + eP, n)
+        E = _up((torch.eye(n, dtype=x0.dtype) - P).abs() + eP, n)
         theta = _up(E.sum(-1).amax(-1), n)
-        # S' = Qi ((M Q) S + e) + (Q'^-1 - Qi) ((M Q) S + e), the first with the interval
-        # matrix Qi (M Q) = K, whose near-triangular form is what keeps S' from wrapping
+        # S' = Qi (T w + e) + (Q'^-1 - Qi) (T w + e), the first with the matrix K = Qi T, whose
+        # near-triangular form is what keeps S' from wrapping
         K, eK = _mm(Qi, T)
-        eK = _up(eK + _mm(Qi.abs(), eT)[0], n)
-        z, ez = _mv(K, sm)
         em, er = _mid_rad(eplo, ephi, n)
         ze, eze = _mv(Qi, em)
-        zr = _up(_mv(K.abs(), sr)[0] + _mv(eK, sm.abs() + sr)[0] + ez + _mv(Qi.abs(), er)[0] + eze, n)
-        # ||(M Q) S + e||_inf, for the Neumann term
-        y, ey = _mv(T, sm)
-        yr = _up(_mv(T.abs(), sr)[0] + _mv(eT, sm.abs() + sr)[0] + ey, n)
-        ybig = _up((y.abs() + yr + em.abs() + er).amax(-1), n)
+        zr = _up((K.abs() + eK).sum(-1) + _mv(Qi.abs(), er)[0] + eze, n)
+        # ||T w + e||_inf, for the Neumann term
+        ybig = _up((T.abs().sum(-1) + em.abs() + er).amax(-1), n)
         qnorm = _up(Qi.abs().sum(-1).amax(-1), n)
         neumann = torch.where(theta < 0.5, _up(theta / (1 - theta), n) * qnorm * ybig * (1 + 8 * _U), torch.inf)
         zr = _up(zr + neumann.unsqueeze(1), n)
-        slo, shi = _sum([z, ze, -zr], False), _sum([z, ze, zr], True)
+        slo, shi = _sum([ze, -zr], False), _sum([ze, zr], True)
+        bad = ~(torch.isfinite(slo) & torch.isfinite(shi)).all(1)
+        slo, shi = torch.where(bad.unsqueeze(1), -torch.inf, slo), torch.where(bad.unsqueeze(1), torch.inf, shi)
         return Affine(c1, A1, Q1, slo, shi)
 
     def run(self, lo, hi, steps: int, visit):
@@ -298,7 +273,7 @@ class Reach:
             X = [_meet(_meet(F[i], step_mv[i]), comp_mv[i]) for i in range(n)]
             nlo, nhi = _stack(X)
             if aff is not None:
-                aff = self.affine_step(aff, Xlo, Xhi)
+                aff = self.affine_step(aff)
                 alo, ahi = aff.hull()
                 nlo, nhi = torch.maximum(nlo, alo), torch.minimum(nhi, ahi)
             Xlo, Xhi = nlo, nhi
