@@ -53,6 +53,7 @@ class Lin:
     g: torch.Tensor
     lo: torch.Tensor
     hi: torch.Tensor
+    value: float | None = None  # a constant: c = value everywhere, g = 0
 
     def radius(self) -> torch.Tensor:
         """R >= sum_k |g_k|: the linear part lies in [c - R, c + R]."""
@@ -61,26 +62,32 @@ class Lin:
     def range(self) -> Interval:
         """An interval enclosing the set."""
         R = self.radius()
-        lo, _ = _ulp(*_ulp(self.c - R, self.c - R))
-        _, hi = _ulp(*_ulp(self.c + R, self.c + R))
-        lo, _ = _ulp(lo + self.lo, lo + self.lo)
-        _, hi = _ulp(hi + self.hi, hi + self.hi)
-        return Interval(lo, hi)
+        return _sum_out((self.c - R, self.c + R), (self.lo, self.hi), mag=(self.c.abs() + R, 0))
 
     def linear_range(self) -> Interval:
+        """An interval enclosing c + g . w."""
         R = self.radius()
-        lo, _ = _ulp(*_ulp(self.c - R, self.c - R))
-        _, hi = _ulp(*_ulp(self.c + R, self.c + R))
-        return Interval(lo, hi)
+        return _sum_out((self.c - R, self.c + R), mag=(self.c.abs() + R, 0))
+
+
+def _sum_out(*terms, mag=(0, 0)) -> Interval:
+    """The interval sum of (lo, hi) terms, rounded outward: m float additions of terms whose
+    magnitudes add to at most M err by at most m 2^-53 M (`mag`: more magnitude, of terms
+    that are themselves computed with one rounding each; NaN becomes -inf / inf)."""
+    lo, hi = terms[0]
+    mlo, mhi = lo.abs() + mag[0], hi.abs() + mag[0]
+    for a, b in terms[1:]:
+        lo, hi, mlo, mhi = lo + a, hi + b, mlo + a.abs(), mhi + b.abs()
+    k = (len(terms) + 4) * _U
+    lo, hi = lo - (k * mlo + _TINY), hi + (k * mhi + _TINY)
+    return Interval(torch.nan_to_num(lo, nan=-torch.inf), torch.nan_to_num(hi, nan=torch.inf))
 
 
 def _with(c, g, err, *parts: Interval) -> Lin:
-    """The set c + g . w + (sum of the interval parts) + [-err, err], rounded outward."""
-    lo, hi = -err, err
-    for p in parts:
-        lo, _ = _ulp(lo + p.lo, lo + p.lo)
-        _, hi = _ulp(hi + p.hi, hi + p.hi)
-    return Lin(c, g, torch.nan_to_num(lo, nan=-torch.inf), torch.nan_to_num(hi, nan=torch.inf))
+    """The set c + g . w + (sum of the interval parts) + [-err, err], its remainder rounded
+    outward (`_sum_out`)."""
+    r = _sum_out((-err, err), *((p.lo, p.hi) for p in parts))
+    return Lin(c, g, r.lo, r.hi)
 
 
 def _point(x) -> Interval:
@@ -107,7 +114,9 @@ class AffineOps:
     def const(self, value, like: Lin) -> Lin:
         iv = INTERVAL.const(value, Interval(like.c, like.c))  # the constant's float, rounded outward
         c = torch.full_like(like.c, float(value))
-        return _with(c, torch.zeros_like(like.g), torch.zeros_like(c), Interval(*_ulp(iv.lo - c, iv.hi - c)))
+        out = _with(c, torch.zeros_like(like.g), torch.zeros_like(c), Interval(*_ulp(iv.lo - c, iv.hi - c)))
+        out.value = float(value)
+        return out
 
     def interval(self, iv: Interval, like: Lin) -> Lin:
         """The interval iv as a set with no linear part."""
@@ -122,6 +131,10 @@ class AffineOps:
         return _with(c, g, err, Interval(a.lo, a.hi), Interval(b.lo, b.hi))
 
     def mul(self, a: Lin, b: Lin) -> Lin:
+        if b.value is not None:
+            a, b = b, a
+        if a.value is not None:  # a constant K in v + [a.lo, a.hi]: K b = v b + (K - v) b
+            return self._scale(a, b)
         p = a.g.shape[-1]
         c = a.c * b.c
         g = a.c.unsqueeze(-1) * b.g + b.c.unsqueeze(-1) * a.g
@@ -139,6 +152,14 @@ class AffineOps:
         rest = INTERVAL.add(INTERVAL.mul(a.linear_range(), Interval(b.lo, b.hi)),
                             INTERVAL.mul(b.range(), Interval(a.lo, a.hi)))
         return _with(c, g, err, quad, rest)
+
+    def _scale(self, k: Lin, b: Lin) -> Lin:
+        v = k.value
+        c, g = v * b.c, v * b.g
+        err = _up(_U * (c.abs() + g.abs().sum(-1)), b.g.shape[-1])
+        vr = Interval(v * b.lo, v * b.hi) if v >= 0 else Interval(v * b.hi, v * b.lo)
+        vr = Interval(vr.lo - (_U * vr.lo.abs() + _TINY), vr.hi + (_U * vr.hi.abs() + _TINY))
+        return _with(c, g, err, vr, INTERVAL.mul(Interval(k.lo, k.hi), b.range()))
 
     def _phi(self, a: Lin, f0: Interval, f1: Interval, f2, phi) -> Lin:
         """phi(a) from enclosures f0 of phi(c) and f1 of phi'(c), f2 (a function of an

@@ -14,7 +14,7 @@ import time
 from .systems import REGISTRY, InvalidSystem, load_system, with_lyapunov
 from .network import ModelFileError
 from .verify import VerificationError
-from .grow import Growth
+from .grow import CELLS, Growth
 from .values import ValueFunctions, safe_doa_grid
 
 
@@ -64,36 +64,50 @@ def _cmd_quadratic(args) -> int:
     return 0 if cert.status == "verified" else 1
 
 
-def _budget(args):
-    """The search budget of a command: --max-boxes per search, --time-budget seconds as a
-    safety net (none by default), on --device (auto: CUDA if torch sees a CUDA device, else
-    the CPU), split over a Dask cluster with --workers or --scheduler (kept in args.cluster,
-    closed by `main`)."""
-    import torch
-
+def _budget(args, n: int | None = None, boxes: str = "max_boxes"):
+    """The search budget of a command: --max-boxes per search (or the option `boxes` names),
+    and the stall rule --stall, by default those of a level search on an n-dimensional system
+    (`Budget.for_dimension(n)`; n None: `Budget()`'s, for fixed-level proofs), --time-budget
+    seconds as a safety net (none by default), on --device
+    (auto: CUDA if torch sees a CUDA device, else the CPU), split over a Dask cluster with
+    --workers or --scheduler (kept in args.cluster, closed by `main`)."""
     from .verify import Budget
 
+    count, stall = getattr(args, boxes), args.stall
+    for name, v, least in ((boxes.replace("_", "-"), count, 1), ("stall", stall, 0)):
+        if v is not None and v < least:
+            raise ValueError(f"--{name} must be {'positive' if least else 'at least 0'}, got {v}")
+    if args.time_budget is not None and not args.time_budget > 0:
+        raise ValueError(f"--time-budget must be positive, got {args.time_budget}")
     device = args.device
     if device == "auto":
+        import torch
+
         device = "cuda" if torch.cuda.is_available() else "cpu"
-    if args.max_boxes < 1:
-        raise ValueError(f"--max-boxes must be positive, got {args.max_boxes}")
     if args.workers is not None or args.scheduler:
         from .distributed import Cluster
 
         if getattr(args, "cluster", None) is None:
             args.cluster = Cluster.start(args.workers, args.scheduler, args.pieces)
-    return Budget(time_s=args.time_budget if args.time_budget is not None else float("inf"),
-                  boxes=args.max_boxes, device=device, cluster=getattr(args, "cluster", None))
+    changes = {k: v for k, v in (("boxes", count), ("stall", stall)) if v is not None}
+    make = Budget if n is None else lambda **kw: Budget.for_dimension(n, **kw)
+    return make(time_s=args.time_budget if args.time_budget is not None else float("inf"),
+                                device=device, cluster=getattr(args, "cluster", None), **changes)
 
 
 def _search_options(sp, per: str = "per search"):
-    """--max-boxes, --time-budget, --device and the cluster options of a command that searches."""
-    from .verify import Budget
+    """--max-boxes, --stall, --time-budget, --device and the cluster options of a command that
+    searches."""
+    from .verify import DEFAULT_BOXES, DEFAULT_STALL
 
-    sp.add_argument("--max-boxes", type=int, default=Budget().boxes,
-                    help=f"boxes {per} (default {Budget().boxes}): the count that bounds a search, so that "
+    by_n = ", ".join(f"{n}-D {DEFAULT_BOXES[n]}" for n in sorted(DEFAULT_BOXES) if n >= 2)
+    sp.add_argument("--max-boxes", type=int, default=None,
+                    help=f"boxes {per} (default by dimension: {by_n}): the count that bounds a search, so that "
                          "its result does not depend on the machine's speed")
+    sp.add_argument("--stall", type=int, default=None,
+                    help="stop a level search once its certified lower bound rises by at most 1e-3 (relative) over "
+                         f"this many boxes (default by dimension: {', '.join(f'{n}-D {k}' for n, k in DEFAULT_STALL.items())}, "
+                         "none below; 0: no such rule)")
     sp.add_argument("--time-budget", type=float, default=None,
                     help=f"seconds {per}, a safety net (default: none); a search it stops says so")
     sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
@@ -210,11 +224,11 @@ def _cmd_levels(args) -> int:
 
     system = _box(load_system(args.system), args.box)
     mlp, P = _network_and_P(system, args.weights)
-    budget = _budget(args)
+    budget = _budget(args, system.n)
     start = time.perf_counter()
     c2, c1 = args.c2, 0.0
     if c2 is None:
-        q = quadratic_certificate(system, budget=budget)
+        q = quadratic_certificate(system, budget=_budget(args))
         c2, c1, P = q.c2, q.c1, q.P
     lv = find(system, mlp, P, c2, c1, form=args.form, eps=args.eps, tol=args.tol, method=args.method,
               budget=budget, progress=not args.json)
@@ -252,16 +266,21 @@ def _cmd_certify(args) -> int:
     from .statement import Statement
 
     system = _box(load_system(args.system), args.box)
+    if args.lyapunov and args.no_lyapunov:
+        raise ValueError("--lyapunov gives a Lyapunov candidate and --no-lyapunov drops it: use one of them")
     if args.lyapunov:
         system = with_lyapunov(system, args.lyapunov)
+    if args.no_lyapunov:
+        import dataclasses
+
+        system = dataclasses.replace(system, lyapunov=None)
     out = Path(args.out)
     # everything that can be refused is refused before any work starts
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         raise ValueError(f"--out {out} is not a file path")
-    grow = None if args.no_grow else Growth(**({"cells": args.cells} if args.cells else {}),
-                                             **({"steps": args.steps} if args.steps else {}),
-                                             **({"split": args.split} if args.split is not None else {}))
-    _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=_budget(args), grow=grow)
+    grow = None if args.no_grow else Growth(cells=args.cells, steps=args.steps, split=args.split)
+    budget, quad_budget = _budget(args, system.n), _budget(args, boxes="quad_max_boxes")
+    _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow)
     if args.model:
         model = Path(args.model)
         mlp = load_model(model, system.n)
@@ -271,7 +290,7 @@ def _cmd_certify(args) -> int:
     record, partial = {}, out.with_name(out.stem + ".partial.json")
     try:
         cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps, tol=args.tol,
-                               budget=_budget(args), progress=not args.json, form=args.form, grow=grow,
+                               budget=budget, quad_budget=quad_budget, progress=not args.json, form=args.form, grow=grow,
                                record=record)
         write_certificate(cert, leaves, out)
         partial.unlink(missing_ok=True)  # an earlier run's, now superseded
@@ -297,6 +316,10 @@ def _cmd_certify(args) -> int:
         w1 = "" if cert["w1"] is None else f", w1 = {cert['w1']:.6g}"
         print(f"{system.name}: {cert['form']} form {'VERIFIED' if cert['verified'] else 'not verified'}; "
               f"c1 = {cert['c1']:.4g}, c2 = {cert['c2']:.6g}{w1}, w2 = {cert['w2']:.6g}")
+        searches = cert["levels"].get("searches", {})
+        print(f"  budgets: quadratic {quad_budget.rule()}; each neural level search {budget.rule()}"
+              + "".join(f"; ({k}) stopped: {v['stop']} ({v['boxes']} boxes, {v['time_s']:.0f} s)"
+                        for k, v in searches.items() if v.get("stop")))
         if "lyapunov" in cert:
             ly = cert["lyapunov"]
             print(f"  Lyapunov core {{L <= {ly['level']:.6g}}} ({ly['verifications']} proofs, {ly['boxes']} boxes)"
@@ -477,6 +500,8 @@ THREADS_HELP = ("torch threads: N, or auto (default, or SAFEDOA_THREADS): one pe
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .verify import Budget
+
     from . import __version__
 
     p = argparse.ArgumentParser(prog="safedoa", description=__doc__.splitlines()[0])
@@ -586,11 +611,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--form", choices=["shell", "paper"], default="shell", help=FORM_HELP)
     sp.add_argument("--no-grow", action="store_true",
                     help="no verified backward reachability: certify the core region only")
-    sp.add_argument("--cells", type=int, help=f"grid cells of the growth, in all (default {Growth().cells})")
+    sp.add_argument("--cells", type=int, help="grid cells of the growth, in all (default by dimension: "
+                                              + ", ".join(f"{n}-D {k}" for n, k in CELLS.items()) + ")")
+    sp.add_argument("--quad-max-boxes", type=int, default=None,
+                    help=f"boxes of the quadratic certificate's search (default {Budget().boxes}; --max-boxes is "
+                         "the neural levels')")
     sp.add_argument("--steps", type=int, help="most steps a grown cell may take to reach the region (default max(8, ceil(1.2 / dt)))")
     sp.add_argument("--lyapunov", metavar="FILE:NAME",
                     help="a Lyapunov candidate L (a sympy expression in the states, defined as NAME in FILE) "
                          "whose certified sublevel set is a core of the growth (default: the system's own, if any)")
+    sp.add_argument("--no-lyapunov", action="store_true",
+                    help="leave the system's own Lyapunov candidate out: the quadratic and neural cores only")
     sp.add_argument("--split", type=int, help=f"times the border cells that did not join are split in 2^n children "
                                               f"and grown again (default 2 in up to 3-D, 0 above)")
     _search_options(sp)

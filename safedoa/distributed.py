@@ -265,6 +265,7 @@ def level_search(cond: Condition, fn: str, cap: float, budget: Budget, rel_tol: 
                       min_margin=min(r.min_margin for r in results),
                       leaf_boxes=_join([r.leaf_boxes for r in results]) if record_leaves else None,
                       budget_spent=any(r.budget_spent for r in results),
+                      stop="; ".join(sorted({r.stop for r in results})),
                       pieces=[info for _, info in done])
 
 

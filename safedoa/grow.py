@@ -48,7 +48,7 @@ V_MARGIN = 1e-9  # an affine enclosure joins {V_P <= c2} at V_P <= c2 (1 - V_MAR
 @dataclass(frozen=True)
 class Growth:
     """Settings of the growth: `cells` grid cells in all (split over the axes in proportion
-    to the sides of X), or `shape` cells per axis; `steps` m, the most steps a cell may take
+    to the sides of X; default `CELLS` by dimension), or `shape` cells per axis; `steps` m, the most steps a cell may take
     to reach the region (default: `default_steps`, from the system's time step); at most
     `rounds` rounds; `batch` cells bounded at a time; `pad`, the
     explicit margin: every enclosure is widened by pad times the side of X before it is
@@ -64,7 +64,7 @@ class Growth:
     boundary layer of the safe DOA gets fine cells, the interior stays coarse; each split
     multiplies the cells of the coverage table by 2^n; default: `default_split`)."""
 
-    cells: int = 400_000
+    cells: int | None = None
     steps: int | None = None
     rounds: int = 200
     batch: int = 32768
@@ -80,13 +80,14 @@ class Growth:
             if len(self.shape) != system.n or min(self.shape) < 1:
                 raise ValueError(f"growth: shape needs {system.n} positive cell counts, got {self.shape}")
             return tuple(int(k) for k in self.shape)
-        if self.cells < 1:
-            raise ValueError(f"growth: cells must be positive, got {self.cells}")
+        cells = self.cells if self.cells is not None else CELLS[min(system.n, max(CELLS))]
         side = system.hi - system.lo
-        h = (float(np.prod(side)) / self.cells) ** (1 / system.n)
+        h = (float(np.prod(side)) / cells) ** (1 / system.n)
         return tuple(max(1, int(round(s / h))) for s in side)
 
     def __post_init__(self):
+        if self.cells is not None and self.cells < 1:
+            raise ValueError(f"growth: cells must be positive, got {self.cells}")
         if (self.steps is not None and self.steps < 1) or self.rounds < 0 or self.batch < 1 \
                 or self.screen < 0 or not self.width_cap > 0 or not (self.split is None or 0 <= self.split <= 6):
             raise ValueError(f"growth: steps >= 1, rounds >= 0, batch >= 1, screen >= 0, width_cap > 0 and "
@@ -102,9 +103,14 @@ class Growth:
 
     def resolved(self, system: System) -> "Growth":
         """These settings with `steps` and `split` set (`default_steps` and `default_split`
-        where they are None)."""
-        return dataclasses.replace(self, steps=default_steps(system) if self.steps is None else self.steps,
+        where they are None), checked against the system (its grid)."""
+        self.grid(system)
+        cells = self.cells if self.cells is not None or self.shape is not None else CELLS[min(system.n, max(CELLS))]
+        return dataclasses.replace(self, cells=cells, steps=default_steps(system) if self.steps is None else self.steps,
                                    split=default_split(system) if self.split is None else self.split)
+
+
+CELLS = {1: 400_000, 2: 400_000, 3: 400_000, 4: 160_000}  # default grid cells by dimension (4: 20^4)
 
 
 def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:

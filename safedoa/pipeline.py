@@ -80,7 +80,7 @@ def _why_not(lv) -> str:
     """Why no neural levels were certified, in words."""
     if isinstance(lv, ShellLevel):
         s = lv.search
-        stop = (f"stopped at its budget ({s.stats.total_s:.0f} s, {s.stats.boxes} boxes)" if s.budget_spent
+        stop = (f"stopped ({s.stop or 'its budget'}; {s.stats.total_s:.0f} s, {s.stats.boxes} boxes)" if s.budget_spent
                 else "ended")
         return (f"the search for w2 (condition (s)) {stop} with w2 = {lv.w2:.6g} certified, not above "
                 f"W_N(0) = {lv.W0:.6g} (best counterexample at W_N = {s.upper:.6g}); only the quadratic ROA "
@@ -103,7 +103,7 @@ def _why_not(lv) -> str:
 
 
 def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float = 1e-6,
-            quad_eps: float = 1e-4, grid: int | None = None, budget: Budget = Budget(),
+            quad_eps: float = 1e-4, grid: int | None = None, budget: Budget | None = None,
             tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
             levels_s: float | None = None, form: str = "shell", grow=None,
             quadratic=None, doa=None, record: dict | None = None,
@@ -115,8 +115,9 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     form, and a shell level found by bisection: a final verification at the levels), optionally
     the verified backward-reachable cells grown from the certified region (`grow`, a
     `safedoa.grow.Growth`), and the areas on a grid.
-    `budget` applies to each neural search, `quad_budget` (default: `budget`) to the
-    quadratic one; `levels_s` bounds the paper form's searches together (`find_levels`'
+    `budget` (default `Budget.for_dimension(n)`: a box count and a stall rule by dimension)
+    applies to each neural search, `quad_budget` (default `Budget()`'s box count, with
+    `budget`'s device, cluster and time limit) to the quadratic one; `levels_s` bounds the paper form's searches together (`find_levels`'
     time_s); a search stopped by its budget still returns a certified level (its lower
     bound), only further from the optimum than `tol`. `quadratic`: a quadratic certificate
     already computed for `system` (`quadratic.quadratic_certificate`), to certify several
@@ -139,11 +140,12 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     record = {} if record is None else record
     given = quadratic = quadratic_of(quadratic)
     grid = grid or (401 if system.n <= 2 else 15)
+    budget, quad_budget = budgets(system, budget, quad_budget)
     request = _request(system, form=form, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
                        quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given)
     if quadratic is None:
-        quadratic = quadratic_certificate(system, eps=quad_eps, budget=quad_budget or budget, progress=progress)
-    q = with_leaves(system, quadratic, quad_budget or budget, progress)  # the checker re-proves them
+        quadratic = quadratic_certificate(system, eps=quad_eps, budget=quad_budget, progress=progress)
+    q = with_leaves(system, quadratic, quad_budget, progress)  # the checker re-proves them
     record |= {"request": request, "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary()}
     t_q = time.perf_counter()
     lv = find(system, mlp, q.P, q.c2, q.c1, form=form, eps=eps, tol=tol, budget=budget, progress=progress,
@@ -210,6 +212,16 @@ _CERTIFY_DEFAULTS = {k: p.default for k, p in inspect.signature(certify).paramet
                      if p.default is not inspect.Parameter.empty}
 
 
+def budgets(system: System, budget: Budget | None, quad_budget: Budget | None) -> tuple[Budget, Budget]:
+    """`certify`'s budgets: of the neural level searches (default `Budget.for_dimension`) and
+    of the quadratic search (default `Budget()`'s box count, on the neural budget's device
+    and cluster, with its time limit)."""
+    budget = budget or Budget.for_dimension(system.n)
+    quad = quad_budget or dataclasses.replace(Budget(), time_s=budget.time_s, device=budget.device,
+                                              cluster=budget.cluster)
+    return budget, quad
+
+
 def quadratic_of(quadratic):
     """A `QuadraticCertificate` as given to `certify`: itself, or the one a certificate (its
     JSON dict) records."""
@@ -223,11 +235,13 @@ def _request(system: System, **options) -> dict:
     options with its defaults, the quadratic certificate given (its levels) or how one is
     computed, and the library's code version."""
     o = _CERTIFY_DEFAULTS | options
-    budget = lambda b: {"boxes": b.boxes, "time_s": b.time_s, "batch": b.batch, "ascent": b.ascent}  # noqa: E731
+    o["budget"], o["quad_budget"] = budgets(system, o["budget"], o["quad_budget"])
+    budget = lambda b: {"boxes": b.boxes, "stall": b.stall, "stall_tol": b.stall_tol, "time_s": b.time_s,  # noqa: E731
+                        "batch": b.batch, "ascent": b.ascent, "rule": b.rule()}
     q, grow = quadratic_of(o["quadratic"]), o["grow"] and o["grow"].resolved(system)
     request = {"form": o["form"], "grid": o["grid"] or (401 if system.n <= 2 else 15), "eps": o["eps"],
                "tol": o["tol"], "levels_s": o["levels_s"], "budget": budget(o["budget"]),
-               "quadratic": ({"eps": o["quad_eps"], "budget": budget(o["quad_budget"] or o["budget"])} if q is None
+               "quadratic": ({"eps": o["quad_eps"], "budget": budget(o["quad_budget"])} if q is None
                              else {"given": {"c1": q.c1, "c2": q.c2, "P": np.asarray(q.P).tolist()}}),
                "grow": None if grow is None else dataclasses.asdict(grow) | {"shape": grow.shape and list(grow.shape)},
                "lyapunov": str(system.lyapunov) if o["lyapunov"] and system.lyapunov is not None else None,

@@ -183,14 +183,50 @@ class Budget:
 
     The box count is what bounds a search by default, so that a result is the same on a busy
     machine as on an idle one; `time_s` (none by default) is a user's safety net, and a
-    search it stops says so ("time budget spent")."""
+    search it stops says so ("time budget spent"). The stall rule, also a count: a level
+    search stops once its certified lower bound has risen by at most `stall_tol` times
+    max(|upper|, |lower|) over the last `stall` boxes it bounded (0: no such rule), and says
+    so. `for_dimension` gives the defaults of a system's dimension."""
 
     time_s: float = math.inf
     boxes: int = 50_000_000
+    stall: int = 0
+    stall_tol: float = 1e-3
     batch: int = 65536
     ascent: int = 256  # boxes per batch from whose centre gradient ascent looks for a counterexample
     device: str = "cpu"  # where boxes are bounded: "cpu" or "cuda"
     cluster: object = field(default=None, compare=False)  # a safedoa.distributed.Cluster, or None
+
+    def __post_init__(self):
+        if not (self.boxes >= 1 and self.stall >= 0 and self.stall_tol >= 0 and self.time_s > 0 and self.batch >= 1):
+            raise ValueError(f"a search budget needs boxes >= 1, stall >= 0, stall_tol >= 0, time_s > 0 and "
+                             f"batch >= 1, got boxes={self.boxes}, stall={self.stall}, stall_tol={self.stall_tol}, "
+                             f"time_s={self.time_s}, batch={self.batch}")
+
+    @classmethod
+    def for_dimension(cls, n: int, **changes) -> "Budget":
+        """The default budget of a level search in n dimensions (`DEFAULT_BOXES`, `DEFAULT_STALL`),
+        with `changes`."""
+        k = min(n, max(DEFAULT_BOXES))
+        return cls(**{"boxes": DEFAULT_BOXES.get(k, Budget.boxes), "stall": DEFAULT_STALL.get(k, 0), **changes})
+
+    def rule(self) -> str:
+        """The budget in words, as a search's summary and the command line print it."""
+        out = f"at most {self.boxes} boxes"
+        if self.stall:
+            out += (f", or until the certified lower bound rises by at most {self.stall_tol:g} (relative) over "
+                    f"{self.stall} boxes")
+        if math.isfinite(self.time_s):
+            out += f", or {self.time_s:g} s (a safety net)"
+        return out
+
+
+# Per dimension, boxes per level search and the stall window (boxes). In up to 3 dimensions
+# the searches end at their tolerance well inside the box count (the book's numbers); in 4-D
+# a box of the neural conditions costs ~5 ms on 2 cores and a search's lower bound creeps, so
+# the defaults stop it where it stalls, inside the time its issue names.
+DEFAULT_BOXES = {1: 50_000_000, 2: 50_000_000, 3: 50_000_000, 4: 60_000}
+DEFAULT_STALL = {4: 15_000}
 
 
 def _bounds(cond: Condition, lo, hi, names=None):
@@ -489,7 +525,8 @@ class LevelResult:
     leaves: int = 0
     min_margin: float = math.inf
     leaf_boxes: tuple | None = None
-    budget_spent: bool = False  # stopped by its budget, not by the tolerance
+    budget_spent: bool = False  # stopped by its budget (boxes, stall rule or time), not by the tolerance
+    stop: str = ""  # what stopped it, in words
     pieces: list | None = None  # on a cluster: per piece of the root box, its work (`safedoa.distributed`)
 
     @property
@@ -510,7 +547,7 @@ class LevelResult:
                 "counterexample": self.counterexample, "capped": self.capped,
                 "leaves": self.leaves, "time_s": self.stats.total_s, "boxes": self.stats.boxes,
                 "verifications": self.verifications, "budget_spent": self.budget_spent,
-                "stats": self.stats.as_dict()}
+                "stop": self.stop, "stats": self.stats.as_dict()}
 
 
 def _below(v: float) -> float:
@@ -550,18 +587,30 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     record = leaves.add
     min_margin, it = math.inf, 0
     search = cond.with_premise(Limit(fn))  # so that fn is bounded with the rest
-    bar = tqdm(desc=f"level of {fn}", unit="batch", disable=not progress)
+    bar = tqdm(desc=f"{cond.name}: level of {fn} (budget {budget.boxes} boxes)", unit="box",
+               total=budget.boxes, disable=not progress)
 
     own = upper  # this search's own upper bound (backed by `best`); `upper` may be lower, shared
+    stop, marks = "tolerance", []  # marks: (boxes bounded, certified lower bound) before each batch
     while lo.shape[0]:
         if shared is not None:
             upper = min(own, shared.get())
         lower = min(float(key.min()), upper)
         if upper - lower <= max(rel_tol * abs(upper), abs_tol, 1e-12):
             break
-        if time.perf_counter() - t0 > budget.time_s or stats.boxes >= budget.boxes:
-            spent = True
+        if stats.boxes >= budget.boxes:
+            spent, stop = True, f"box budget ({budget.boxes} boxes)"
             break
+        if time.perf_counter() - t0 > budget.time_s:
+            spent, stop = True, f"time budget spent ({budget.time_s:g} s)"
+            break
+        marks.append((stats.boxes, lower))
+        if budget.stall and stats.boxes >= budget.stall:
+            b0, before = next((b, v) for b, v in reversed(marks) if b <= stats.boxes - budget.stall)
+            if lower - before <= budget.stall_tol * max(abs(upper), abs(lower), 1e-12):
+                spent, stop = True, (f"stalled: the certified lower bound rose by {lower - before:.3g} over the "
+                                     f"last {stats.boxes - b0} boxes (stall rule: {budget.rule()})")
+                break
         it += 1
         k = min(budget.batch, lo.shape[0])
         if k < lo.shape[0]:
@@ -575,6 +624,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
             lo, hi, key = lo[:0], hi[:0], key[:0]
         stats.boxes += blo.shape[0]
         stats.batches += 1
+        bar.update(min(k, max(budget.boxes - bar.n, 0)))
         t = time.perf_counter()
         B, impossible, holds, margin, dim = _assess(search, blo, bhi, scale, policy, key=(fn, upper))
         bkey = B[fn][0]
@@ -605,7 +655,6 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
         lo, hi = torch.cat([lo, slo]), torch.cat([hi, shi])
         key = torch.cat([key, bkey[keep].repeat(2)])
         stats.split_s += time.perf_counter() - t
-        bar.update(1)
         if progress:
             bar.set_postfix(lower=f"{min(float(key.min()), upper):.6g}", upper=f"{upper:.6g}",
                             open=lo.shape[0])
@@ -616,7 +665,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
     stats.total_s = time.perf_counter() - t0
     return LevelResult(fn, lower, own, best, capped=best is None, stats=stats, iterations=it,
                        leaves=leaves.count, min_margin=min_margin, leaf_boxes=leaves.arrays(),
-                       budget_spent=spent)
+                       budget_spent=spent, stop=stop if lo.shape[0] or spent else "no box left")
 
 
 def bisection(cond: Condition, fn: str, lo: float, hi: float, rel_tol: float = 1e-3,

@@ -38,3 +38,14 @@ flow2 = System(name="pendulum_two_obstacles", states=[x, y],
                domain=[(-3, 3)] * 2, dt=k,
                g=[1 + sp.Rational(9, 100) - ((x - sp.Rational(6, 5))**2 + (y - sp.Rational(4, 5))**2),
                   1 + sp.Rational(9, 100) - ((x + 1)**2 + (y + sp.Rational(6, 5))**2)])
+# two coupled softening Duffing oscillators, Euler step 0.05 (saddles where x1 or x3 = +-1),
+# damped 0.5 and 0.6, coupled by a spring 1/5; a ball obstacle of radius 0.3 in 4-D; no
+# Lyapunov candidate
+x1, x2, x3, x4 = sp.symbols("x1 x2 x3 x4")
+e = sp.Rational(1, 20)
+duffing4 = System(name="coupled_duffing_4d", states=[x1, x2, x3, x4],
+                  f=[x1 + e * x2, x2 + e * (-x1 + x1**3 - x2 / 2 + (x3 - x1) / 5),
+                     x3 + e * x4, x4 + e * (-x3 + x3**3 - sp.Rational(3, 5) * x4 + (x1 - x3) / 5)],
+                  domain=[(-1.6, 1.6)] * 4, dt=0.05,
+                  g=[1 + sp.Rational(9, 100) - ((x1 - sp.Rational(3, 5))**2 + (x2 - sp.Rational(3, 10))**2
+                                               + (x3 + sp.Rational(1, 2))**2 + (x4 - sp.Rational(1, 5))**2)])
