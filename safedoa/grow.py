@@ -110,7 +110,7 @@ class Growth:
                                    split=default_split(system) if self.split is None else self.split)
 
 
-CELLS = {1: 400_000, 2: 400_000, 3: 400_000, 4: 160_000}  # default grid cells by dimension (4: 20^4)
+CELLS = {1: 400_000, 2: 400_000, 3: 400_000, 4: 331_776}  # default grid cells by dimension (4: 24^4)
 
 
 def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:

@@ -198,8 +198,8 @@ class Budget:
     cluster: object = field(default=None, compare=False)  # a safedoa.distributed.Cluster, or None
 
     def __post_init__(self):
-        if not (self.boxes >= 1 and self.stall >= 0 and self.stall_tol >= 0 and self.time_s > 0 and self.batch >= 1):
-            raise ValueError(f"a search budget needs boxes >= 1, stall >= 0, stall_tol >= 0, time_s > 0 and "
+        if not (self.boxes >= 1 and self.stall >= 0 and self.stall_tol >= 0 and self.time_s >= 0 and self.batch >= 1):
+            raise ValueError(f"a search budget needs boxes >= 1, stall >= 0, stall_tol >= 0, time_s >= 0 and "
                              f"batch >= 1, got boxes={self.boxes}, stall={self.stall}, stall_tol={self.stall_tol}, "
                              f"time_s={self.time_s}, batch={self.batch}")
 

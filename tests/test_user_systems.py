@@ -81,3 +81,25 @@ def test_user_system_trains_and_certifies(spec, tmp_path):
     assert chk.returncode == 0, chk.stderr
     res = json.loads(chk.stdout)
     assert res["valid"] and res["rss_kb"] < 2 * 1024 * 1024, res
+
+
+def test_the_defaults_finish_in_4d_and_the_certificate_says_what_stopped_the_search(tmp_path):
+    """`safedoa certify` on a 4-D user system with no budget option: the neural level search
+    is bounded by the dimension's box count and stall rule (counts, no clock), and the
+    certificate records the rule and what stopped the search (the growth is left out here:
+    chapter 8 runs the whole default command; `benchmarks/growth.py` measures it)."""
+    import math
+
+    from safedoa.verify import Budget
+
+    out = tmp_path / "c.json"
+    r = run("certify", f"{HERE / 'user_systems.py'}:duffing4", "--out", out, "--no-grow", "--json")
+    assert r.returncode in (0, 1), r.stderr
+    cert = json.loads(out.read_text())
+    b, default = cert["request"]["budget"], Budget.for_dimension(4)
+    assert (b["boxes"], b["stall"]) == (default.boxes, default.stall) and b["stall"] > 0
+    assert math.isinf(b["time_s"]) and "boxes" in b["rule"]
+    s = cert["levels"]["searches"]["s"]
+    assert s["budget_spent"] and s["stop"].startswith(("box budget", "stalled")), s["stop"]
+    assert s["boxes"] <= b["boxes"] + Budget().batch
+    assert cert["request"]["quadratic"]["budget"]["boxes"] == Budget().boxes  # not capped by --max-boxes

@@ -94,6 +94,24 @@ def test_level_search_splits_where_its_level_function_is_loose():
     assert lv.stats.boxes < 2_000  # measured: 189 (before the rule: the budget spent, lower -1)
 
 
+def test_the_stall_rule_stops_a_level_search_and_what_it_returns_is_certified():
+    """inf {x^2 + y^2 : x + y >= 1} = 0.5. With a stall window of 2000 boxes and a tolerance
+    no rise can meet (1e9), the search stops at the first window, says so, and its level is
+    proved by its leaves; with no stall rule the same search goes on to the optimum."""
+    c = cond([], [Limit("s", hi=1.0, strict=True)], box=((-2, 2), (-2, 2)), r=x**2 + y**2, s=x + y)
+    full = level_search(c, "r", cap=8.0, rel_tol=1e-6, budget=Budget(boxes=200_000))
+    stalled = level_search(c, "r", cap=8.0, rel_tol=1e-6, budget=Budget(boxes=200_000, stall=2000, stall_tol=1e9))
+    assert stalled.budget_spent and stalled.stop.startswith("stalled") and "2000 boxes" in stalled.stop
+    assert 2000 <= stalled.stats.boxes < full.stats.boxes and stalled.lower <= full.lower <= 0.5
+    assert verify(c.with_premise(Limit("r", hi=stalled.lower))).status == VERIFIED
+    assert full.stop == "tolerance" and not full.budget_spent
+    # a budget that asks for nothing sensible is refused
+    for bad in (dict(boxes=0), dict(stall=-1), dict(stall_tol=-1.0), dict(time_s=-1.0)):
+        with pytest.raises(ValueError, match="a search budget needs"):
+            Budget(**bad)
+    assert Budget.for_dimension(4).stall > 0 and Budget.for_dimension(2) == Budget()
+
+
 def test_level_search_leaves_cover_the_box():
     c = cond([], [Limit("s", hi=1.0, strict=True)], box=((-2, 2), (-2, 2)), r=x**2 + y**2, s=x + y)
     lv = level_search(c, "r", cap=8.0, rel_tol=1e-3)
