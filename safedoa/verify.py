@@ -222,11 +222,13 @@ class Budget:
 
 
 # Per dimension, boxes per level search and the stall window (boxes). In up to 3 dimensions
-# the searches end at their tolerance well inside the box count (the book's numbers); in 4-D
-# a box of the neural conditions costs ~5 ms on 2 cores and a search's lower bound creeps, so
-# the defaults stop it where it stalls, inside the time its issue names.
-DEFAULT_BOXES = {1: 50_000_000, 2: 50_000_000, 3: 50_000_000, 4: 60_000}
-DEFAULT_STALL = {4: 15_000}
+# the searches end at their tolerance well inside the box count (the book's numbers). In 4-D a
+# box of the neural conditions costs ~4 ms on 2 cores and the lower bound of (s) creeps
+# (power_4d, quick network: 0.2994 after 9.5 min and 50 million boxes asked for); 20000
+# boxes, what chapter 8 has always used, take about 25 s, and the stall rule stops a search
+# sooner where 5000 boxes raise its lower bound by less than 0.1%.
+DEFAULT_BOXES = {1: 50_000_000, 2: 50_000_000, 3: 50_000_000, 4: 20_000}
+DEFAULT_STALL = {4: 5_000}
 
 
 def _bounds(cond: Condition, lo, hi, names=None):
