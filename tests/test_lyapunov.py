@@ -69,7 +69,8 @@ def test_check_re_proves_the_lyapunov_core_and_refuses_a_raised_level(tmp_path):
     mlp = MLP((rng.normal(size=(8, 4)), rng.normal(size=(1, 8))), (rng.normal(size=8) * 0.3, rng.normal(size=1)))
     model = mlp.save(tmp_path / "m.npz")
     out = tmp_path / "c.json"
-    r = run("certify", "power_4d", "--model", model, "--out", out, "--cells", "4000", "--max-boxes", "20000", "--json")
+    r = run("certify", "power_4d", "--model", model, "--out", out, "--cells", "4000", "--max-boxes", "20000",
+            "--quad-max-boxes", "20000", "--json")
     assert r.returncode == 0, r.stderr
     cert = json.loads(out.read_text())
     assert cert["lyapunov"]["level"] > 2.5 and cert["growth"]["core_cells"] > 0 and not cert["verified"]

@@ -64,8 +64,9 @@ def test_user_system_trains_and_certifies(spec, tmp_path):
     # a box budget, not a time limit: the same answer on a busy machine
     # 40000 cells: 200 per axis in 2-D, 34 in 3-D (benchmarks/learner.py grows on 400000)
     # in 3-D the (s) search reaches its counterexample at about 416000 boxes (benchmarks/learner.py)
+    budget = Budget(boxes=300_000 if system.n <= 2 else 1_000_000)
     cert, leaves = certify(system, mlp, model_file=str(model), grid=grid, grow=Growth(cells=40_000),
-                           budget=Budget(boxes=300_000 if system.n <= 2 else 1_000_000), doa=doa)
+                           budget=budget, quad_budget=budget, doa=doa)
     path = write_certificate(cert, leaves, tmp_path / "c.json")
     assert cert["verified"], cert.get("reason")
     if system.n == 3:  # the 3-D defaults' sampled rounds (issue 29: at least 50%; measured 69.5%, 45.7% without them)
