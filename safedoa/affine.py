@@ -13,7 +13,7 @@ the rest on its argument's own range:
     a * b     = c_a c_b + (c_a g_b + c_b g_a) . w
                 + (g_a . w)(g_b . w) + [a_lin] r_b + [b] r_a
     phi(a)    = phi(c) + phi'(c) g . w + phi'(c) r + 1/2 phi''(xi) d^2,
-                d = a - c in [-R, R] + r,  xi in [a]  (Taylor with the Lagrange remainder)
+                d = a - c in [-R, R] + r,  xi in hull([a], c)  (Taylor, Lagrange remainder)
 
 with R = sum |g| and [a] = c + [-R, R] + r. In a product, (g_a . w)(g_b . w) =
 sum_k g_a,k g_b,k w_k^2 + sum_(k != l) ..., w_k^2 in [0, 1], so a square is one-sided:
@@ -175,7 +175,10 @@ class AffineOps:
         R = a.radius()
         err = _up(e0 + r1 * R + _U * g.abs().sum(-1), p)
         D = _up(R + torch.maximum(a.lo.abs(), a.hi.abs()), 1)  # |d| <= D
-        second = _half(INTERVAL.mul(f2(rng), Interval(torch.zeros_like(D), _up(D * D, 1))))
+        # xi lies between c and x: in the hull of the range and c (c may lie outside the range
+        # where the remainder does not contain 0)
+        hull = Interval(torch.minimum(rng.lo, a.c), torch.maximum(rng.hi, a.c))
+        second = _half(INTERVAL.mul(f2(hull), Interval(torch.zeros_like(D), _up(D * D, 1))))
         out = _with(c0, g, err, INTERVAL.mul(f1, Interval(a.lo, a.hi)), second)
         bad = ~(torch.isfinite(out.lo) & torch.isfinite(out.hi) & torch.isfinite(c0) & torch.isfinite(g).all(-1))
         return _where(bad, self.interval(phi(rng), a), out) if bad.any() else out

@@ -525,7 +525,8 @@ class _Lin:
         e = _ub(e0 + r1 * R + _EPS * np.abs(g).sum(-1), p)
         D = _ub(R + np.maximum(np.abs(self.r.lo), np.abs(self.r.hi)), 1)
         with np.errstate(invalid="ignore", over="ignore"):
-            t = f2(rng) * I(np.zeros_like(D), _ub(D * D, 1))
+            hull = I(np.minimum(rng.lo, self.c), np.maximum(rng.hi, self.c))  # xi between c and x
+            t = f2(hull) * I(np.zeros_like(D), _ub(D * D, 1))
             out = _Lin(c0, g, f1 * self.r + I(t.lo / 2, t.hi / 2) + I(-e, e))
         ok = np.isfinite(out.r.lo) & np.isfinite(out.r.hi) & np.isfinite(c0) & np.isfinite(g).all(-1)
         return out if ok.all() else out.where(ok, _Lin.of(fn(rng), p))

@@ -15,30 +15,36 @@ EXPRS = [x * y - 3 * x**2, sp.sin(x - y) * y, sp.cos(2 * x) + x**3, sp.exp(x) * 
 
 
 def _sets(seed, N=64, p=3):
-    """Affine sets of x and y sharing p noise symbols, with small remainders."""
+    """Affine sets of x and y sharing p noise symbols; remainders [lo, hi] small, half of them
+    away from 0 (so that c lies outside the set's range)."""
     rng = np.random.default_rng(seed)
     c = rng.uniform(-1.5, 1.5, (2, N))
     g = rng.uniform(-0.3, 0.3, (2, N, p))
     r = rng.uniform(0, 1e-3, (2, N))
-    return c, g, r
+    lo, hi = -r, r.copy()
+    lo[:, : N // 2], hi[:, : N // 2] = 0.2 + r[:, : N // 2], 0.3 + r[:, : N // 2]
+    lo[0, : N // 4], hi[0, : N // 4] = -hi[0, : N // 4], -lo[0, : N // 4]
+    g[:, : N // 2] *= 0.1
+    return c, g, lo, hi
 
 
 @pytest.mark.parametrize("expr", EXPRS, ids=str)
 def test_sets_enclose_sampled_values(expr):
-    c, g, r = _sets(0)
+    c, g, rlo, rhi = _sets(0)
     N, p = c.shape[1], g.shape[2]
-    t = {s: Lin(torch.from_numpy(c[i]), torch.from_numpy(g[i]), torch.from_numpy(-r[i]), torch.from_numpy(r[i]))
+    t = {s: Lin(torch.from_numpy(c[i]), torch.from_numpy(g[i]), torch.from_numpy(rlo[i]), torch.from_numpy(rhi[i]))
          for i, s in enumerate((x, y))}
     out = evaluate(expr, t, AFFINE, like=t[x])
     sets = {"engine": (out.c.numpy(), out.g.numpy(), out.lo.numpy(), out.hi.numpy())}
     if not expr.has(sp.tan):  # the checker, like its intervals, has no tan
-        own = _lin_eval(expr, {s: _Lin(c[i], g[i], I(-r[i], r[i])) for i, s in enumerate((x, y))}, p)
+        own = _lin_eval(expr, {s: _Lin(c[i], g[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p)
         sets["checker"] = (own.c, own.g, own.r.lo, own.r.hi)
     rng = np.random.default_rng(1)
     for _ in range(200):
         w = rng.uniform(-1, 1, (N, p))
         w[: N // 4] = np.sign(w[: N // 4])  # vertices too
-        e = rng.uniform(-1, 1, (2, N)) * r
+        e = rlo + rng.uniform(0, 1, (2, N)) * (rhi - rlo)
+        e[:, ::7] = np.where(rng.uniform(size=(2, N)) < 0.5, rlo, rhi)[:, ::7]  # the ends too
         vals = np.array([float(evaluate(expr, {x: c[0, n] + g[0, n] @ w[n] + e[0, n],
                                                y: c[1, n] + g[1, n] @ w[n] + e[1, n]}, FLOAT)) for n in range(N)])
         fine = np.isfinite(vals)
