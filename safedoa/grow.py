@@ -112,8 +112,8 @@ class Growth:
 
 # Default grid cells by dimension. In 4-D, 24^4: power_4d from its quadratic core alone
 # (quick network, c2 = 140.6) grows 42234 cells of 20^4 (about 55% of its safe DOA) and
-# 106328 of 24^4 (about 66%) in 127 s and 213 s of growth on 2 cores, so that `safedoa
-# certify power_4d` with no option ends in about 5 minutes.
+# 106328 of 24^4 (about 66%) in 127 s and 213 s of growth on 2 cores; `safedoa certify
+# power_4d` with no option took 422 s in all (growth 291 s from its quadratic and L cores).
 CELLS = {1: 400_000, 2: 400_000, 3: 400_000, 4: 331_776}
 
 
