@@ -127,46 +127,66 @@ def _eval(expr, env, shape):
     return fn(env, shape)
 
 
-def _compile(expr):
-    """The function (env, shape) -> interval of `expr`: the tree walked once into nested
-    functions (own walk), constants rounded outward once."""
+def _compile(expr, kind=None):
+    """The function (env, ctx) -> value of `expr`: the tree walked once into nested functions
+    (own walk), with the arithmetic of `kind` (`_INTERVALS`, ctx the batch shape, or
+    `_LINS`, ctx the number of noise symbols); constants rounded outward once."""
+    kind = kind or _INTERVALS
     if expr.is_Symbol:
-        return lambda env, shape: env[expr]
+        return lambda env, ctx: env[expr]
     if expr.is_Number or expr in (sp.pi, sp.E):
-        c = np.float64(float(expr))
-        lo, hi = _dn(c), _up(c)
-        return lambda env, shape: I(np.full(shape, lo), np.full(shape, hi))
+        return kind.const(np.float64(float(expr)))
     if isinstance(expr, sp.Pow):
-        base, k = _compile(expr.base), expr.exp
+        base, k = _compile(expr.base, kind), expr.exp
         if k.is_Integer:
             k = int(k)
-            return lambda env, shape: base(env, shape).power(k)
+            return lambda env, ctx: kind.power(base(env, ctx), k)
         if k == sp.Rational(1, 2):
-            return lambda env, shape: base(env, shape).mono(np.sqrt)
+            return lambda env, ctx: kind.fn("sqrt", base(env, ctx))
         if k == -sp.Rational(1, 2):
-            return lambda env, shape: base(env, shape).mono(np.sqrt).recip()
-        raise ValueError(f"check: no interval extension for the power {expr}")
-    args = [_compile(a) for a in expr.args]
+            return lambda env, ctx: kind.recip(kind.fn("sqrt", base(env, ctx)))
+        raise ValueError(f"check: no {kind.what} extension for the power {expr}")
+    args = [_compile(a, kind) for a in expr.args]
     if isinstance(expr, (sp.Add, sp.Mul)):
         add = isinstance(expr, sp.Add)
 
-        def fold(env, shape):
-            out = args[0](env, shape)
+        def fold(env, ctx):
+            out = args[0](env, ctx)
             for a in args[1:]:
-                out = out + a(env, shape) if add else out * a(env, shape)
+                out = out + a(env, ctx) if add else out * a(env, ctx)
             return out
         return fold
     name = expr.func.__name__
     if name not in ("exp", "log", "tanh", "atan", "sqrt", "sin", "cos", "Abs") or len(args) != 1:
-        raise ValueError(f"check: no interval extension for {name} in {expr}")
-    arg = args[0]
-    if name in ("exp", "log", "tanh", "atan", "sqrt"):
-        fn = getattr(np, {"atan": "arctan"}.get(name, name))
-        return lambda env, shape: arg(env, shape).mono(fn)
-    if name in ("sin", "cos"):
-        shift = 0.0 if name == "sin" else np.pi / 2
-        return lambda env, shape: arg(env, shape).sincos(shift)
-    return lambda env, shape: arg(env, shape).abs()
+        raise ValueError(f"check: no {kind.what} extension for {name} in {expr}")
+    return lambda env, ctx: kind.fn(name, args[0](env, ctx))
+
+
+class _INTERVALS:
+    """How `_compile` evaluates with intervals `I`."""
+
+    what = "interval"
+
+    @staticmethod
+    def const(c):
+        lo, hi = _dn(c), _up(c)
+        return lambda env, shape: I(np.full(shape, lo), np.full(shape, hi))
+
+    @staticmethod
+    def power(v, k):
+        return v.power(k)
+
+    @staticmethod
+    def recip(v):
+        return v.recip()
+
+    @staticmethod
+    def fn(name, v):
+        if name in ("sin", "cos"):
+            return v.sincos(0.0 if name == "sin" else np.pi / 2)
+        if name == "Abs":
+            return v.abs()
+        return v.mono(getattr(np, {"atan": "arctan"}.get(name, name)))
 
 
 def _affine(x: I, W, b=None):
@@ -579,6 +599,23 @@ def _lin_fn(name: str, a: _Lin) -> _Lin:
     return out.where(~across, _Lin.of(rng.abs(), a.g.shape[-1]))
 
 
+class _LINS:
+    """How `_compile` evaluates with own affine values `_Lin`."""
+
+    what = "affine"
+
+    @staticmethod
+    def const(c):  # the exact number lies in [_dn(c), _up(c)], as for intervals
+        def const(env, p):
+            N = len(next(iter(env.values())).c)
+            return _Lin(np.full(N, c), np.zeros((N, p)), I(np.full(N, _dn(_dn(c) - c)), np.full(N, _up(_up(c) - c))))
+        return const
+
+    power = staticmethod(lambda v, k: _lin_power(v, k))
+    recip = staticmethod(lambda v: _lin_power(v, -1))
+    fn = staticmethod(lambda name, v: _lin_fn(name, v))
+
+
 _LIN_COMPILED: dict = {}
 
 
@@ -586,43 +623,8 @@ def _lin_eval(expr, env, p):
     """The own affine-arithmetic value of a sympy expression (its tree compiled once)."""
     fn = _LIN_COMPILED.get(expr)
     if fn is None:
-        fn = _LIN_COMPILED[expr] = _lin_compile(expr)
+        fn = _LIN_COMPILED[expr] = _compile(expr, _LINS)
     return fn(env, p)
-
-
-def _lin_compile(expr):
-    if expr.is_Symbol:
-        return lambda env, p: env[expr]
-    if expr.is_Number or expr in (sp.pi, sp.E):
-        c = np.float64(float(expr))  # the exact number lies in [_dn(c), _up(c)], as in `_compile`
-
-        def const(env, p):
-            N = len(next(iter(env.values())).c)
-            return _Lin(np.full(N, c), np.zeros((N, p)), I(np.full(N, _dn(_dn(c) - c)), np.full(N, _up(_up(c) - c))))
-        return const
-    if isinstance(expr, sp.Pow):
-        base, k = _lin_compile(expr.base), expr.exp
-        if k.is_Integer:
-            return lambda env, p: _lin_power(base(env, p), int(k))
-        if k == sp.Rational(1, 2):
-            return lambda env, p: _lin_sqrt(base(env, p))
-        if k == -sp.Rational(1, 2):
-            return lambda env, p: _lin_power(_lin_sqrt(base(env, p)), -1)
-        raise ValueError(f"check: no affine extension for the power {expr}")
-    args = [_lin_compile(a) for a in expr.args]
-    if isinstance(expr, (sp.Add, sp.Mul)):
-        add = isinstance(expr, sp.Add)
-
-        def fold(env, p):
-            out = args[0](env, p)
-            for a in args[1:]:
-                out = out + a(env, p) if add else out * a(env, p)
-            return out
-        return fold
-    name = expr.func.__name__
-    if name not in ("exp", "log", "tanh", "atan", "sqrt", "sin", "cos", "Abs") or len(args) != 1:
-        raise ValueError(f"check: no affine extension for {name} in {expr}")
-    return lambda env, p: _lin_fn(name, args[0](env, p))
 
 
 @dataclass
