@@ -18,14 +18,16 @@ each lives in the module of its stage, where there is more:
 - `plot` (`safedoa.plots.certificate_figure`): the paper-style figure;
 - `Cache` (`safedoa.cache`): where computed results are kept, keyed by their inputs.
 
-The heavier of them are imported on first use, so that `import safedoa` stays quick.
+Each is imported on first use, so that `import safedoa` (and the command line's --help)
+imports neither torch nor sympy.
 """
-from .systems import REGISTRY, InvalidSystem, System, load_system
-from .values import ValueFunctions, lyapunov_matrix, safe_doa_grid, value_iteration
-
 __version__ = "0.1.0"
 
-_LAZY = {"train": ("learner", "train"), "settings_for": ("learner", "settings_for"),
+_LAZY = {"System": ("systems", "System"), "InvalidSystem": ("systems", "InvalidSystem"),
+         "REGISTRY": ("systems", "REGISTRY"), "load_system": ("systems", "load_system"),
+         "ValueFunctions": ("values", "ValueFunctions"), "lyapunov_matrix": ("values", "lyapunov_matrix"),
+         "safe_doa_grid": ("values", "safe_doa_grid"), "value_iteration": ("values", "value_iteration"),
+         "train": ("learner", "train"), "settings_for": ("learner", "settings_for"),
          "certify": ("pipeline", "certify"), "write_certificate": ("certfile", "write_certificate"),
          "Statement": ("statement", "Statement"),
          "Growth": ("grow", "Growth"), "Budget": ("verify", "Budget"),
@@ -33,8 +35,7 @@ _LAZY = {"train": ("learner", "train"), "settings_for": ("learner", "settings_fo
          "monte_carlo": ("montecarlo", "monte_carlo"), "plot": ("plots", "certificate_figure"),
          "Cache": ("cache", "Cache")}
 
-__all__ = ["System", "InvalidSystem", "REGISTRY", "load_system", "ValueFunctions", "lyapunov_matrix",
-           "safe_doa_grid", "value_iteration", "__version__", *_LAZY]
+__all__ = ["__version__", *_LAZY]
 
 
 def __getattr__(name):

@@ -19,6 +19,7 @@ f^j (`Reach`, `check_cells`), affine ones included (`Taylor`: the same mathemati
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -935,14 +936,16 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None
     """Re-validate CERT.json: its statement (rebuilt from its data, its digest checked), the
     hashes of its model and leaf files, the partition of X by the leaves of each condition,
     each leaf, and each grown cell (`check_cells`). Returns {"valid": bool, "statement": its
-    lines, "statement_sha256": ..., "conditions": {...}, "cells": {...}}; a certificate that
+    lines, "statement_sha256": ..., "conditions": {...}, "cells": {...}, "times": where the
+    seconds went: reading, each condition, the cells, in all}; a certificate that
     cannot be read as one is INVALID, with the reason. `depth` and `budget`: bisections and
     sub-boxes allowed per leaf or cell. `given` (a `statement.Statement`) and `model`: what a
     reviewer ties the certificate to, or passes from outside its folder
     (`certfile.read_certificate`). A file that is not a certificate at all is an error
     (`certfile.NotACertificate`), not a verdict."""
     cert_path = Path(cert_path)
-    out = {"certificate": str(cert_path), "conditions": {}, "valid": False}
+    start = time.perf_counter()
+    out = {"certificate": str(cert_path), "conditions": {}, "valid": False, "times": {}}
     try:
         c = read_certificate(cert_path, given, model)
     except NotACertificate:
@@ -950,10 +953,13 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None
     except CertificateError as exc:
         return out | {"reason": str(exc)}
     out |= {"statement": c.statement.lines(76), "statement_sha256": c.statement.digest}  # printed indented by 4
+    out["times"]["read_s"] = time.perf_counter() - start
     try:
         return _check(c, out, depth, budget)
     except KeyError as exc:
         return out | {"reason": f"certificate {cert_path} lacks {exc}: not a safedoa certificate"}
+    finally:
+        out["times"]["total_s"] = time.perf_counter() - start
 
 
 def _check(c, out: dict, depth: int, budget: int) -> dict:
@@ -983,6 +989,7 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     data = c.arrays()
     valid = True
     for k, (premise, conclusion) in conditions(cert, len(st.g), st.box).items():
+        began = time.perf_counter()
         if k == "q" and "q_lo" not in data:  # a certificate written before (q) had leaves: searched from X
             lo, hi, d, b = root_lo[None], root_hi[None], SEARCH_DEPTH, SEARCH_BOXES
         else:
@@ -993,15 +1000,18 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
             err = quadratic_core(checker, cert, st)
         ok = err is None and bad is None
         out["conditions"][k] = {"ok": ok, "leaves": int(len(lo))} | ({"searched": True} if d == SEARCH_DEPTH else {})
+        out["times"][f"{k}_s"] = time.perf_counter() - began
         if err:
             out["conditions"][k]["reason"] = err
         if bad is not None:
             out["conditions"][k]["reason"] = f"leaf {bad} {lo[bad].tolist()} .. {hi[bad].tolist()} is not re-proved"
         valid &= ok
     if growth:
+        began = time.perf_counter()
         out["cells"] = check_cells(checker, cert, st.box, data["cells_index"], data["cells_round"], data["cells_steps"],
                                    has_W=verified, depth=depth, budget=budget, level=ly["level"] if ly else None,
                                    splits=data["cells_splits"] if "cells_splits" in data else None)
+        out["times"]["cells_s"] = time.perf_counter() - began
         valid &= out["cells"]["ok"]
     out["valid"] = bool(valid)
     if valid:

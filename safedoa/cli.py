@@ -11,22 +11,38 @@ import sys
 import textwrap
 import time
 
-from .systems import REGISTRY, InvalidSystem, load_system, with_lyapunov
-from .network import ModelFileError
-from .verify import VerificationError
-from .grow import CELLS, Growth
-from .values import ValueFunctions, safe_doa_grid
+from .defaults import BOXES, CELLS, DEFAULT_BOXES, DEFAULT_STALL
+
+# Each command imports the engine (torch, sympy, the verifier) when it runs, so that --help,
+# `systems` and argument errors answer at once and `check` never imports torch
+# (tests/test_cli.py holds that; benchmarks/startup.py measures it).
+
+
+def load_system(spec):
+    """`safedoa.systems.load_system`, imported by the first command that builds a system."""
+    from .systems import load_system
+
+    return load_system(spec)
+
+
+def with_lyapunov(system, spec):
+    """`safedoa.systems.with_lyapunov`, imported where a command takes --lyapunov."""
+    from .systems import with_lyapunov
+
+    return with_lyapunov(system, spec)
 
 
 def _cmd_systems(args) -> int:
-    for name, make in REGISTRY.items():
-        s = make()
-        box = " x ".join(f"[{lo:g}, {hi:g}]" for lo, hi in s.domain)
-        print(f"{name:12s} n={s.n}  obstacles={len(s.g)}  dt={s.dt}  X={box}\n  {s.description}")
+    from .catalog import CATALOG
+
+    for entry in CATALOG.values():
+        print(entry.line())
     return 0
 
 
 def _cmd_doa(args) -> int:
+    from .values import ValueFunctions, safe_doa_grid
+
     system = load_system(args.system)
     values = ValueFunctions(system, max_steps=args.max_steps)
     start = time.perf_counter()
@@ -74,11 +90,6 @@ def _budget(args, n: int | None = None, boxes: str = "max_boxes"):
     from .verify import Budget
 
     count, stall = getattr(args, boxes), args.stall
-    for name, v, least in ((boxes.replace("_", "-"), count, 1), ("stall", stall, 0)):
-        if v is not None and v < least:
-            raise ValueError(f"--{name} must be {'positive' if least else 'at least 0'}, got {v}")
-    if args.time_budget is not None and not args.time_budget > 0:
-        raise ValueError(f"--time-budget must be positive, got {args.time_budget}")
     device = args.device
     if device == "auto":
         import torch
@@ -95,26 +106,40 @@ def _budget(args, n: int | None = None, boxes: str = "max_boxes"):
                                 device=device, cluster=getattr(args, "cluster", None), **changes)
 
 
+def _count(least: int = 1, kind=int):
+    """An argparse type: a number (`kind`) of at least `least` (a count, or seconds with
+    kind=float and least 0, where 0 itself is refused), so that a bad option is refused by
+    the parser, before any import or work."""
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+        if not (v > least if kind is float else v >= least) or v != v:
+            words = "positive" if least == 1 or kind is float else f"at least {least}"
+            raise argparse.ArgumentTypeError(f"must be {words}, got {text}")
+        return v
+    return parse
+
+
 def _search_options(sp, per: str = "per search"):
     """--max-boxes, --stall, --time-budget, --device and the cluster options of a command that
     searches."""
-    from .verify import DEFAULT_BOXES, DEFAULT_STALL
-
     by_n = ", ".join(f"{n}-D {DEFAULT_BOXES[n]}" for n in sorted(DEFAULT_BOXES) if n >= 2)
-    sp.add_argument("--max-boxes", type=int, default=None,
+    sp.add_argument("--max-boxes", type=_count(), default=None,
                     help=f"boxes {per} (default by dimension: {by_n}): the count that bounds a search, so that "
                          "its result does not depend on the machine's speed")
-    sp.add_argument("--stall", type=int, default=None,
+    sp.add_argument("--stall", type=_count(0), default=None,
                     help="stop a level search once its certified lower bound rises by at most 1e-3 (relative) over "
                          f"this many boxes (default by dimension: {', '.join(f'{n}-D {k}' for n, k in DEFAULT_STALL.items())}, "
                          "none below; 0: no such rule)")
-    sp.add_argument("--time-budget", type=float, default=None,
+    sp.add_argument("--time-budget", type=_count(0, float), default=None,
                     help=f"seconds {per}, a safety net (default: none); a search it stops says so")
     sp.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                     help="where boxes are bounded (auto: CUDA when present)")
-    sp.add_argument("--workers", type=int, help="split each search over a local Dask cluster of N workers")
+    sp.add_argument("--workers", type=_count(), help="split each search over a local Dask cluster of N workers")
     sp.add_argument("--scheduler", help="split each search over the Dask cluster at this address")
-    sp.add_argument("--pieces", type=int, default=16,
+    sp.add_argument("--pieces", type=_count(), default=16,
                     help="pieces of the box, one task each, on a cluster (default 16; the box limit bounds each)")
 
 
@@ -185,18 +210,52 @@ def _cmd_evaluate(args) -> int:
     return 0
 
 
-def _cmd_verify(args) -> int:
-    from .certificate import check_levels
+def _conditions(args, system, mlp, P, crown: bool) -> dict:
+    """The conditions that --c2, --w1, --w2, --eps (and --shell-from) state: (a), (b), (c) of
+    the paper form or (s) of the shell form, with (L) of a Lyapunov core at --lyapunov-level
+    (of --lyapunov, default the system's own candidate)."""
+    from .certificate import conditions, functions
 
+    conds = conditions(system, functions(system, mlp, P, crown), args.c2, _w1(args), args.w2, args.eps,
+                       getattr(args, "shell_from", None))
+    if args.lyapunov_level is not None:
+        from .lyapunov import condition_L, lyapunov_functions
+
+        if args.lyapunov:
+            system = with_lyapunov(system, args.lyapunov)
+        if system.lyapunov is None:
+            raise ValueError(f"--lyapunov-level: {system.name} has no Lyapunov candidate; give one with --lyapunov")
+        conds["L"] = condition_L(system, lyapunov_functions(system, system.lyapunov, P), args.c2,
+                                 args.lyapunov_level, args.eps)
+    return conds
+
+
+def _cmd_verify(args) -> int:
+    from .verify import verify
+
+    startup = _startup_s()
+    _w1(args)
+    if args.condition is not None:  # refused in one line before any import of the engine
+        has = ["s"] if args.form == "shell" else ["a", "b", "c"]
+        has += ["L"] if args.lyapunov_level is not None else []
+        if args.condition not in has:
+            raise ValueError(f"--condition {args.condition}: the {args.form} form has ({'), ('.join(has)})"
+                             + ("" if "L" in has else "; (L) needs --lyapunov-level"))
+    start = time.perf_counter()
     system = _box(load_system(args.system), args.box)
     mlp, P = _network_and_P(system, args.weights)
-    start = time.perf_counter()
-    w1 = _w1(args)
-    res = check_levels(system, mlp, P, args.c2, w1, args.w2, eps=args.eps,
-                       budget=_budget(args), progress=not args.json)
+    conds = _conditions(args, system, mlp, P, crown=True)
+    if args.condition is not None:
+        conds = {args.condition: conds[args.condition]}
+    setup = time.perf_counter()
+    budget = _budget(args)
+    res = {k: verify(c, budget, progress=not args.json) for k, c in conds.items()}
     out = {"system": system.name, "box": [list(b) for b in system.domain], "form": args.form, "c2": args.c2,
-           "w1": w1, "w2": args.w2, "eps": args.eps,
-           "conditions": {k: r.summary() for k, r in res.items()}, "time_s": time.perf_counter() - start}
+           "w1": args.w1, "w2": args.w2, "eps": args.eps, "lyapunov_level": args.lyapunov_level,
+           "conditions": {k: r.summary() for k, r in res.items()}, "time_s": time.perf_counter() - start,
+           "times": {"startup_s": startup, "setup_s": setup - start,
+                     "bound_s": sum(r.stats.bound_s for r in res.values()),
+                     "verify_s": sum(r.stats.total_s for r in res.values())}}
     if args.json:
         print(json.dumps(out))
     else:
@@ -260,6 +319,7 @@ def _cmd_certify(args) -> int:
 
     from .certfile import FORMAT, write_certificate
     from .fileio import atomic_write
+    from .grow import Growth
     from .learner import settings_for, train
     from .network import load_model
     from .pipeline import _request, certify
@@ -401,8 +461,10 @@ def _cmd_member(args) -> int:
 def _cmd_check(args) -> int:
     from .checker import check_certificate
 
+    startup = _startup_s()
     report = check_certificate(args.certificate, depth=args.depth, budget=args.budget, given=_given(args),
                                model=args.model)
+    report["times"]["startup_s"] = startup
     if args.json:
         print(json.dumps(report))
     else:
@@ -452,23 +514,12 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    from .certificate import conditions, functions
     from .export import export
 
     system = _box(load_system(args.system), args.box)
     mlp, P = _network_and_P(system, args.weights)
     w1 = _w1(args)
-    conds = conditions(system, functions(system, mlp, P, crown=False), args.c2, w1, args.w2,
-                       args.eps, args.shell_from)
-    if args.lyapunov_level is not None:
-        from .lyapunov import condition_L, lyapunov_functions
-
-        if args.lyapunov:
-            system = with_lyapunov(system, args.lyapunov)
-        if system.lyapunov is None:
-            raise ValueError(f"--lyapunov-level: {system.name} has no Lyapunov candidate; give one with --lyapunov")
-        conds["L"] = condition_L(system, lyapunov_functions(system, system.lyapunov, P), args.c2,
-                                 args.lyapunov_level, args.eps)
+    conds = _conditions(args, system, mlp, P, crown=False)
     formats = ("smt2", "vnnlib") if args.format == "all" else (args.format,)
     levels = f"c2 = {args.c2!r}, " + (f"w1 = {w1!r}, " if w1 is not None else "") + (
         f"w2 = {args.w2!r}, eps = {args.eps!r}") + (
@@ -500,8 +551,6 @@ THREADS_HELP = ("torch threads: N, or auto (default, or SAFEDOA_THREADS): one pe
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .verify import Budget
-
     from . import __version__
 
     p = argparse.ArgumentParser(prog="safedoa", description=__doc__.splitlines()[0])
@@ -566,6 +615,13 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
         sp.add_argument("--eps", type=float, default=1e-6, help="(c): W_N(f(x)) - W_N(x) <= -eps (default 1e-6)")
         sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+        if name == "verify":
+            sp.add_argument("--condition", choices=["a", "b", "c", "s", "L"],
+                            help="check this one condition of the form (default: all of them), as a verifier "
+                                 "checks one property file")
+            sp.add_argument("--lyapunov-level", type=float, help="also condition (L) of a Lyapunov core at this level")
+            sp.add_argument("--lyapunov", metavar="FILE:NAME",
+                            help="the Lyapunov candidate of (L) (default: the system's)")
         _search_options(sp, "per search" if name == "levels" else "per condition")
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(run=fn)
@@ -611,18 +667,18 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--form", choices=["shell", "paper"], default="shell", help=FORM_HELP)
     sp.add_argument("--no-grow", action="store_true",
                     help="no verified backward reachability: certify the core region only")
-    sp.add_argument("--cells", type=int, help="grid cells of the growth, in all (default by dimension: "
+    sp.add_argument("--cells", type=_count(), help="grid cells of the growth, in all (default by dimension: "
                                               + ", ".join(f"{n}-D {k}" for n, k in CELLS.items()) + ")")
-    sp.add_argument("--quad-max-boxes", type=int, default=None,
-                    help=f"boxes of the quadratic certificate's search (default {Budget().boxes}; --max-boxes is "
+    sp.add_argument("--quad-max-boxes", type=_count(), default=None,
+                    help=f"boxes of the quadratic certificate's search (default {BOXES}; --max-boxes is "
                          "the neural levels')")
-    sp.add_argument("--steps", type=int, help="most steps a grown cell may take to reach the region (default max(8, ceil(1.2 / dt)))")
+    sp.add_argument("--steps", type=_count(), help="most steps a grown cell may take to reach the region (default max(8, ceil(1.2 / dt)))")
     sp.add_argument("--lyapunov", metavar="FILE:NAME",
                     help="a Lyapunov candidate L (a sympy expression in the states, defined as NAME in FILE) "
                          "whose certified sublevel set is a core of the growth (default: the system's own, if any)")
     sp.add_argument("--no-lyapunov", action="store_true",
                     help="leave the system's own Lyapunov candidate out: the quadratic and neural cores only")
-    sp.add_argument("--split", type=int, help=f"times the border cells that did not join are split in 2^n children "
+    sp.add_argument("--split", type=_count(0), help=f"times the border cells that did not join are split in 2^n children "
                                               f"and grown again (default 2 in up to 3-D, 0 above)")
     _search_options(sp)
     sp.add_argument("--json", action="store_true")
@@ -639,8 +695,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "it reads the certificate's statement, its leaves and model, and runs no code")
     sp.add_argument("certificate")
     _certificate_options(sp)
-    sp.add_argument("--depth", type=int, default=16, help="bisections allowed per leaf or cell, one coordinate at a time (default 16)")
-    sp.add_argument("--budget", type=int, default=2048, help="sub-boxes allowed per leaf or cell (default 2048)")
+    sp.add_argument("--depth", type=_count(0), default=16, help="bisections allowed per leaf or cell, one coordinate at a time (default 16)")
+    sp.add_argument("--budget", type=_count(), default=2048, help="sub-boxes allowed per leaf or cell (default 2048)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_check)
 
@@ -655,14 +711,33 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _startup_s() -> float | None:
+    """Seconds from this process's start to now (a command calls it once it has imported what
+    it needs: the interpreter, the imports, the parsing of the command line, torch's threads
+    where it uses torch). Linux, from /proc at its 10 ms resolution; None elsewhere."""
+    import os
+
+    try:
+        with open("/proc/self/stat") as fh:
+            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])  # field 22, starttime
+        with open("/proc/uptime") as fh:
+            up = float(fh.read().split()[0])
+        return round(max(0.0, up - ticks / os.sysconf("SC_CLK_TCK")), 3)
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+NO_TORCH = ("systems", "check")  # commands that never import torch: their --threads is checked, not applied
+
+
 def main(argv: list[str] | None = None) -> int:
-    from .threads import use
+    from .threads import threads, use
 
     args = build_parser().parse_args(argv)
     try:
-        use(args.threads)
+        threads(args.threads, measure=False) if args.command in NO_TORCH else use(args.threads)
         return args.run(args)
-    except (InvalidSystem, VerificationError, ModelFileError, ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError) as exc:  # InvalidSystem, VerificationError, ModelFileError, ...
         print(f"safedoa {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except Stopped as exc:

@@ -38,6 +38,7 @@ import torch
 from tqdm import tqdm
 
 from .bounds import SymbolicFunction
+from .defaults import CELLS, by_dimension
 from .reach import Reach
 from .systems import System
 
@@ -80,7 +81,7 @@ class Growth:
             if len(self.shape) != system.n or min(self.shape) < 1:
                 raise ValueError(f"growth: shape needs {system.n} positive cell counts, got {self.shape}")
             return tuple(int(k) for k in self.shape)
-        cells = self.cells if self.cells is not None else CELLS[min(system.n, max(CELLS))]
+        cells = self.cells if self.cells is not None else by_dimension(CELLS, system.n)
         side = system.hi - system.lo
         h = (float(np.prod(side)) / cells) ** (1 / system.n)
         return tuple(max(1, int(round(s / h))) for s in side)
@@ -105,16 +106,11 @@ class Growth:
         """These settings with `steps` and `split` set (`default_steps` and `default_split`
         where they are None), checked against the system (its grid)."""
         self.grid(system)
-        cells = self.cells if self.cells is not None or self.shape is not None else CELLS[min(system.n, max(CELLS))]
+        cells = self.cells if self.cells is not None or self.shape is not None else by_dimension(CELLS, system.n)
         return dataclasses.replace(self, cells=cells, steps=default_steps(system) if self.steps is None else self.steps,
                                    split=default_split(system) if self.split is None else self.split)
 
 
-# Default grid cells by dimension. In 4-D, 24^4: power_4d from its quadratic core alone
-# (quick network, c2 = 140.6) grows 42234 cells of 20^4 (about 55% of its safe DOA) and
-# 106328 of 24^4 (about 66%) in 127 s and 213 s of growth on 2 cores; `safedoa certify
-# power_4d` with no option took 422 s in all (growth 291 s from its quadratic and L cores).
-CELLS = {1: 400_000, 2: 400_000, 3: 400_000, 4: 331_776}
 
 
 def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:

@@ -7,7 +7,8 @@ weights as float64 arrays `W0, b0, W1, b1, ..., Wk, bk` (the layout of the paper
 files in reference/, which load as they are; their extra `P` is ignored) and,
 optionally, `metadata`: one JSON string (system, settings, seed, versions, history, time).
 Files are written to a temporary name and renamed, so an interrupted save never leaves a
-half-written model.
+half-written model. torch is imported by the methods that make or take tensors only, so that
+reading a model file (the checker does) needs numpy alone.
 """
 from __future__ import annotations
 
@@ -18,8 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
-from torch import nn
 
 from .fileio import atomic_write
 
@@ -64,6 +63,8 @@ class MLP:
     # evaluation -------------------------------------------------------------------------
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         """W_N at a batch of points (batch, n) -> (batch,), in the dtype and device of x."""
+        import torch
+
         h = x
         for l, (W, b) in enumerate(zip(self.weights, self.biases)):
             h = h @ torch.as_tensor(W, dtype=x.dtype, device=x.device).T + torch.as_tensor(b, dtype=x.dtype, device=x.device)
@@ -80,8 +81,13 @@ class MLP:
                 h = np.tanh(h)
         return float(h[0])
 
-    def module(self, dtype=torch.float64) -> nn.Sequential:
-        """A torch module with these weights (for training and for bound propagation)."""
+    def module(self, dtype=None) -> "nn.Sequential":
+        """A torch module with these weights (for training and for bound propagation), in
+        `dtype` (default torch.float64)."""
+        import torch
+        from torch import nn
+
+        dtype = torch.float64 if dtype is None else dtype
         layers = []
         for l, (W, b) in enumerate(zip(self.weights, self.biases)):
             lin = nn.Linear(W.shape[1], W.shape[0]).to(dtype)
@@ -94,7 +100,9 @@ class MLP:
         return nn.Sequential(*layers)
 
     @classmethod
-    def from_module(cls, module: nn.Sequential, metadata: dict | None = None) -> "MLP":
+    def from_module(cls, module: "nn.Sequential", metadata: dict | None = None) -> "MLP":
+        from torch import nn
+
         lins = [m for m in module if isinstance(m, nn.Linear)]
         return cls(tuple(m.weight.detach().cpu().double().numpy().copy() for m in lins),
                    tuple(m.bias.detach().cpu().double().numpy().copy() for m in lins), dict(metadata or {}))

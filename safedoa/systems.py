@@ -21,6 +21,7 @@ import numpy as np
 import sympy as sp
 import torch
 
+from .catalog import CATALOG
 from .symbolic import FLOAT, TORCH, UnsupportedExpression, check_supported, evaluate
 
 ZERO_TOL = 1e-12  # |f(0)| above this is "origin not an equilibrium"
@@ -277,7 +278,7 @@ def _safe_float(v) -> float:
 
 # ---- the paper's systems (Section X) ------------------------------------------------------
 
-def van_der_pol(dt: float = 0.1) -> System:
+def van_der_pol(dt: float = CATALOG["van_der_pol"].dt) -> System:
     """Reversed Van der Pol oscillator, Euler step dt, obstacle of radius 1/4 at (1, 1)."""
     x1, x2 = sp.symbols("x1 x2")
     dt_ = sp.Float(dt)
@@ -285,14 +286,14 @@ def van_der_pol(dt: float = 0.1) -> System:
         name="van_der_pol",
         states=[x1, x2],
         f=[x1 - dt_ * x2, x2 + dt_ * (x1 + (x1**2 - 1) * x2)],
-        domain=[(-2.5, 2.5), (-3.5, 3.5)],
+        domain=list(CATALOG["van_der_pol"].domain),
         g=[1 + sp.Rational(1, 4) - ((x1 - 1) ** 2 + (x2 - 1) ** 2) / sp.Rational(1, 4)],
         dt=dt,
-        description="reversed Van der Pol oscillator (Section X-A), obstacle at (1, 1), radius 1/4",
+        description=CATALOG["van_der_pol"].description,
     )
 
 
-def two_machine(dt: float = 0.1) -> System:
+def two_machine(dt: float = CATALOG["two_machine"].dt) -> System:
     """Two-machine power system, Euler step dt, two obstacles of radius 1/8."""
     x1, x2 = sp.symbols("x1 x2")
     dt_ = sp.Float(dt)
@@ -304,17 +305,17 @@ def two_machine(dt: float = 0.1) -> System:
             x1 + dt_ * x2,
             x2 - dt_ * (x2 / 2 + sp.sin(x1 + sp.pi / 3) - sp.sin(sp.pi / 3)),
         ],
-        domain=[(-1.0, 1.0), (-0.5, 0.5)],
+        domain=list(CATALOG["two_machine"].domain),
         g=[
             1 + r2 - ((x1 - sp.Rational(1, 4)) ** 2 + (x2 - sp.Rational(1, 4)) ** 2),
             1 + r2 - ((x1 - sp.Rational(1, 4)) ** 2 + (x2 + sp.Rational(1, 4)) ** 2),
         ],
         dt=dt,
-        description="two-machine power system (Section X-B), obstacles at (0.25, +-0.25), radius 1/8",
+        description=CATALOG["two_machine"].description,
     )
 
 
-def power_4d(dt: float = 0.05) -> System:
+def power_4d(dt: float = CATALOG["power_4d"].dt) -> System:
     """4-D two-generator bus power system (Section X-C), no obstacle."""
     x1, x2, x3, x4 = sp.symbols("x1 x2 x3 x4")
     a1 = a2 = sp.Integer(1)
@@ -330,14 +331,14 @@ def power_4d(dt: float = 0.05) -> System:
         name="power_4d",
         states=[x1, x2, x3, x4],
         f=[x1 + dt_ * x2, x2 + dt_ * R2, x3 + dt_ * x4, x4 + dt_ * R4],
-        domain=[(-3.5, 3.5)] * 4,
+        domain=list(CATALOG["power_4d"].domain),
         dt=dt,
-        description="4-D two-generator bus power system (Section X-C), no obstacle",
+        description=CATALOG["power_4d"].description,
         lyapunov=L,
     )
 
 
-REGISTRY = {"van_der_pol": van_der_pol, "two_machine": two_machine, "power_4d": power_4d}
+REGISTRY = {"van_der_pol": van_der_pol, "two_machine": two_machine, "power_4d": power_4d}  # the makers of `CATALOG`
 
 
 def _from_file(spec: str):

@@ -59,13 +59,14 @@ def free_cores(sample_s: float = 0.1) -> float:
     return free
 
 
-def threads(setting: int | str | None = None) -> int:
+def threads(setting: int | str | None = None, measure: bool = True) -> int:
     """The thread count for `setting`: an int (at least 1); "auto" (one per core free now,
-    at least one); None reads `SAFEDOA_THREADS` (default "auto")."""
+    at least one; with `measure` False, one per core, without sampling the load); None reads
+    `SAFEDOA_THREADS` (default "auto")."""
     if setting is None:
         setting = os.environ.get(ENV, "auto")
     if isinstance(setting, str) and setting.strip().lower() == "auto":
-        return max(1, min(len(cores()), int(free_cores() + 0.5)))
+        return max(1, min(len(cores()), int(free_cores() + 0.5))) if measure else len(cores())
     try:
         n = int(setting)
     except (TypeError, ValueError):

@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse
 import torch
 from tqdm import tqdm
 
@@ -347,11 +346,13 @@ class ValueIteration:
     changes: list  # sup-norm change per iteration
 
 
-def interpolation_matrix(axes: list[np.ndarray], y: np.ndarray) -> tuple[scipy.sparse.csr_matrix, np.ndarray]:
+def interpolation_matrix(axes: list[np.ndarray], y: np.ndarray) -> tuple["scipy.sparse.csr_matrix", np.ndarray]:
     """Sparse M with (M w)[i] = multilinear interpolation of grid values w at y[i].
 
     Rows whose point lies outside the grid box are zero; the second output marks them.
     """
+    import scipy.sparse  # here: the certificate commands, which need lyapunov_matrix only, do not import it
+
     n = len(axes)
     lo = np.array([a[0] for a in axes])
     h = np.array([a[1] - a[0] for a in axes])

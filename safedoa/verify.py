@@ -31,6 +31,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from .defaults import BOXES, DEFAULT_BOXES, DEFAULT_STALL, by_dimension
+
 VERIFIED, FALSIFIED, UNKNOWN = "verified", "falsified", "unknown"
 
 
@@ -189,7 +191,7 @@ class Budget:
     so. `for_dimension` gives the defaults of a system's dimension."""
 
     time_s: float = math.inf
-    boxes: int = 50_000_000
+    boxes: int = BOXES
     stall: int = 0
     stall_tol: float = 1e-3
     batch: int = 65536
@@ -207,8 +209,8 @@ class Budget:
     def for_dimension(cls, n: int, **changes) -> "Budget":
         """The default budget of a level search in n dimensions (`DEFAULT_BOXES`, `DEFAULT_STALL`),
         with `changes`."""
-        k = min(n, max(DEFAULT_BOXES))
-        return cls(**{"boxes": DEFAULT_BOXES.get(k, Budget.boxes), "stall": DEFAULT_STALL.get(k, 0), **changes})
+        return cls(**{"boxes": by_dimension(DEFAULT_BOXES, n, BOXES), "stall": by_dimension(DEFAULT_STALL, n, 0),
+                      **changes})
 
     def rule(self) -> str:
         """The budget in words, as a search's summary and the command line print it."""
@@ -221,14 +223,6 @@ class Budget:
         return out
 
 
-# Per dimension, boxes per level search and the stall window (boxes). In up to 3 dimensions
-# the searches end at their tolerance well inside the box count (the book's numbers). In 4-D a
-# box of the neural conditions costs ~4 ms on 2 cores and the lower bound of (s) creeps
-# (power_4d, quick network: 0.2994 after 9.5 min and 50 million boxes asked for); 20000
-# boxes, what chapter 8 has always used, take about 25 s, and the stall rule stops a search
-# sooner where 5000 boxes raise its lower bound by less than 0.1%.
-DEFAULT_BOXES = {1: 50_000_000, 2: 50_000_000, 3: 50_000_000, 4: 20_000}
-DEFAULT_STALL = {4: 5_000}
 
 
 def _bounds(cond: Condition, lo, hi, names=None):

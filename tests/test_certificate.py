@@ -331,7 +331,8 @@ def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certifi
     # a certificate that claims nothing (no levels verified, no growth, no leaves) is kept too
     claims_nothing = {k: v for k, v in cert.items() if k not in ("growth", "lyapunov")} | {"verified": False}
     (tmp_path / "n.json").write_text(json.dumps(claims_nothing))
-    assert check.kept_check(tmp_path / "n.json") == check_certificate(tmp_path / "n.json")
+    untimed = lambda report: {k: v for k, v in report.items() if k != "times"}  # noqa: E731
+    assert untimed(check.kept_check(tmp_path / "n.json")) == untimed(check_certificate(tmp_path / "n.json"))
     assert not check.kept_check(tmp_path / "n.json")["valid"]
 
 

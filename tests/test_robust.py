@@ -104,12 +104,15 @@ def test_a_late_failure_keeps_the_model_and_the_levels(tmp_path, vdp_model, monk
 def test_bad_certify_options_are_refused_before_any_work(tmp_path):
     r = run("certify", "van_der_pol", "--out", tmp_path, "--no-grow")
     assert r.returncode == 2 and "is not a file path" in r.stderr
-    for bad, said in ((("--steps", "-3"), "steps >= 1"), (("--steps", "0"), "steps >= 1"),
-                      (("--cells", "-5"), "cells must be positive"), (("--cells", "0"), "cells must be positive"),
-                      (("--max-boxes", "0"), "--max-boxes must be positive"),
-                      (("--quad-max-boxes", "-1"), "--quad-max-boxes must be positive"),
-                      (("--stall", "-1"), "--stall must be at least 0"),
-                      (("--time-budget", "0"), "--time-budget must be positive")):
+    for bad, said in ((("--steps", "-3"), "--steps: must be positive"), (("--steps", "0"), "--steps: must be positive"),
+                      (("--cells", "-5"), "--cells: must be positive"), (("--cells", "0"), "--cells: must be positive"),
+                      (("--cells", "many"), "--cells: must be a number, got 'many'"),
+                      (("--max-boxes", "0"), "--max-boxes: must be positive"),
+                      (("--quad-max-boxes", "-1"), "--quad-max-boxes: must be positive"),
+                      (("--stall", "-1"), "--stall: must be at least 0"),
+                      (("--split", "7"), "split <= 6"),
+                      (("--time-budget", "0"), "--time-budget: must be positive"),
+                      (("--time-budget", "nan"), "--time-budget: must be positive")):
         r = run("certify", "van_der_pol", "--out", tmp_path / "c.json", *bad)
         assert r.returncode == 2 and said in r.stderr, (bad, r.stderr)
     assert not list(tmp_path.iterdir())  # nothing trained, nothing written

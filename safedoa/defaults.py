@@ -1,0 +1,28 @@
+"""The counts that bound the work by default, per dimension: plain numbers, importable without
+the engine (the command line's help and argument checks read them before anything runs).
+
+`safedoa.verify.Budget` and `safedoa.grow.Growth` take their defaults from here.
+"""
+
+BOXES = 50_000_000  # boxes of one search (`Budget().boxes`): a fixed-level proof, the quadratic certificate
+
+# Per dimension, boxes per level search and the stall window (boxes). In up to 3 dimensions
+# the searches end at their tolerance well inside the box count (the book's numbers). In 4-D a
+# box of the neural conditions costs ~4 ms on 2 cores and the lower bound of (s) creeps
+# (power_4d, quick network: 0.2994 after 9.5 min and 50 million boxes asked for); 20000
+# boxes, what chapter 8 has always used, take about 25 s, and the stall rule stops a search
+# sooner where 5000 boxes raise its lower bound by less than 0.1%.
+DEFAULT_BOXES = {1: BOXES, 2: BOXES, 3: BOXES, 4: 20_000}
+DEFAULT_STALL = {4: 5_000}
+
+# Default grid cells of the growth by dimension. In 4-D, 24^4: power_4d from its quadratic
+# core alone (quick network, c2 = 140.6) grows 42234 cells of 20^4 (about 55% of its safe DOA)
+# and 106328 of 24^4 (about 66%) in 127 s and 213 s of growth on 2 cores; `safedoa certify
+# power_4d` with no option took 422 s in all (growth 291 s from its quadratic and L cores).
+CELLS = {1: 400_000, 2: 400_000, 3: 400_000, 4: 331_776}
+
+
+def by_dimension(table: dict, n: int, default=None):
+    """The entry of `table` for an n-dimensional system (the largest dimension it lists for
+    n above them; `default` where it lists none)."""
+    return table.get(min(n, max(table)), default)
