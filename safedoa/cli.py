@@ -15,7 +15,7 @@ from .defaults import BOXES, CELLS, DEFAULT_BOXES, DEFAULT_STALL
 
 # Each command imports the engine (torch, sympy, the verifier) when it runs, so that --help,
 # `systems` and argument errors answer at once and `check` never imports torch
-# (tests/test_cli.py holds that; benchmarks/startup.py measures it).
+# (tests/test_startup.py holds that; benchmarks/startup.py measures it).
 
 
 def load_system(spec):
@@ -231,16 +231,16 @@ def _conditions(args, system, mlp, P, crown: bool) -> dict:
 
 
 def _cmd_verify(args) -> int:
-    from .verify import verify
-
-    startup = _startup_s()
     _w1(args)
-    if args.condition is not None:  # refused in one line before any import of the engine
+    if args.condition is not None:  # refused in one line, before the engine is imported
         has = ["s"] if args.form == "shell" else ["a", "b", "c"]
         has += ["L"] if args.lyapunov_level is not None else []
         if args.condition not in has:
             raise ValueError(f"--condition {args.condition}: the {args.form} form has ({'), ('.join(has)})"
                              + ("" if "L" in has else "; (L) needs --lyapunov-level"))
+    from .verify import verify
+
+    startup = _startup_s()
     start = time.perf_counter()
     system = _box(load_system(args.system), args.box)
     mlp, P = _network_and_P(system, args.weights)

@@ -1,7 +1,7 @@
 """`safedoa ARGS` as the tests run it: `safedoa.cli.main`, the function behind `python -m
 safedoa`, called in this process with its output captured. A new interpreter would spend
-about 5 s importing torch and sympy before each command; `test_cli.py` still runs the entry
-point itself once. torch's thread count, which a command sets (`--threads`), is restored
+about 3 s importing torch and sympy before each command that uses them; `test_cli.py` and
+`test_startup.py` still run the entry point itself. torch's thread count, which a command sets (`--threads`), is restored
 after it."""
 import contextlib
 import io

@@ -317,7 +317,8 @@ def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certifi
     (tmp_path / "k.leaves.npz").write_bytes(path.with_name(cert_leaves(path)).read_bytes())
     (tmp_path / "k.json").write_text(json.dumps(dict(cert, leaves_file="k.leaves.npz")))
     first = check.kept_check(tmp_path / "k.json")
-    assert first == json.loads(json.dumps(check_certificate(tmp_path / "k.json"))) and first["valid"]
+    untimed = lambda report: {k: v for k, v in report.items() if k != "times"}  # noqa: E731  (seconds differ)
+    assert untimed(first) == untimed(json.loads(json.dumps(check_certificate(tmp_path / "k.json")))) and first["valid"]
     assert (tmp_path / "k.check.json").is_file()
     real = check.check_certificate
     monkeypatch.setattr(check, "check_certificate", lambda *a: pytest.fail("checked again"))
@@ -331,7 +332,6 @@ def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certifi
     # a certificate that claims nothing (no levels verified, no growth, no leaves) is kept too
     claims_nothing = {k: v for k, v in cert.items() if k not in ("growth", "lyapunov")} | {"verified": False}
     (tmp_path / "n.json").write_text(json.dumps(claims_nothing))
-    untimed = lambda report: {k: v for k, v in report.items() if k != "times"}  # noqa: E731
     assert untimed(check.kept_check(tmp_path / "n.json")) == untimed(check_certificate(tmp_path / "n.json"))
     assert not check.kept_check(tmp_path / "n.json")["valid"]
 
