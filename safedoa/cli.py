@@ -11,7 +11,7 @@ import sys
 import textwrap
 import time
 
-from .defaults import BOXES, CELLS, DEFAULT_BOXES, DEFAULT_STALL
+from .defaults import BOXES, CELLS, DEFAULT_BOXES, DEFAULT_STALL, SPLIT
 
 # Each command imports the engine (torch, sympy, the verifier) when it runs, so that --help,
 # `systems` and argument errors answer at once and `check` never imports torch
@@ -678,8 +678,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "whose certified sublevel set is a core of the growth (default: the system's own, if any)")
     sp.add_argument("--no-lyapunov", action="store_true",
                     help="leave the system's own Lyapunov candidate out: the quadratic and neural cores only")
-    sp.add_argument("--split", type=_count(0), help=f"times the border cells that did not join are split in 2^n children "
-                                              f"and grown again (default 2 in up to 3-D, 0 above)")
+    sp.add_argument("--split", type=_count(0), help="times the border cells that did not join are split in 2^n children "
+                                                  "and grown again (default by dimension: "
+                                                  + ", ".join(f"{n}-D {k}" for n, k in SPLIT.items()) + ")")
     _search_options(sp)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_certify)

@@ -15,11 +15,14 @@ BOXES = 50_000_000  # boxes of one search (`Budget().boxes`): a fixed-level proo
 DEFAULT_BOXES = {1: BOXES, 2: BOXES, 3: BOXES, 4: 20_000}
 DEFAULT_STALL = {4: 5_000}
 
-# Default grid cells of the growth by dimension. In 4-D, 24^4: power_4d from its quadratic
-# core alone (quick network, c2 = 140.6) grows 42234 cells of 20^4 (about 55% of its safe DOA)
-# and 106328 of 24^4 (about 66%) in 127 s and 213 s of growth on 2 cores; `safedoa certify
-# power_4d` with no option took 422 s in all (growth 291 s from its quadratic and L cores).
-CELLS = {1: 400_000, 2: 400_000, 3: 400_000, 4: 331_776}
+# Default grid cells of the growth, and times the border cells that did not join are split in
+# 2^n children (`grow.default_split`), by dimension. In 4-D, 20^4 split once: power_4d from its
+# quadratic core alone (quick network, c2 = 133.6, 20000 Monte Carlo points) grows 42328 cells
+# of 20^4 (55%) and 330592 children (81.7% of its safe DOA in all) in 357 s of growth on
+# 2 cores, where 24^4 cells unsplit grew 66% in 213 s and 16^4 split once 10.6% (cells of 16^4
+# are too coarse for the affine enclosures to land in).
+CELLS = {1: 400_000, 2: 400_000, 3: 400_000, 4: 160_000}
+SPLIT = {1: 2, 2: 2, 3: 2, 4: 1}
 
 
 def by_dimension(table: dict, n: int, default=None):

@@ -38,7 +38,7 @@ import torch
 from tqdm import tqdm
 
 from .bounds import SymbolicFunction
-from .defaults import CELLS, by_dimension
+from .defaults import CELLS, SPLIT, by_dimension
 from .reach import Reach
 from .systems import System
 
@@ -136,14 +136,17 @@ def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
 
 
 def default_split(system: System) -> int:
-    """2 in up to 3 dimensions, 0 above: a split cell has 2^n children, each bounded again.
+    """`SPLIT` by dimension: 2 in up to 3 dimensions, 1 above (a split cell has 2^n children,
+    each bounded again; in 4-D a child stops stepping once it lands in the region of the
+    coarse grid, and only children whose centre reaches the core are bounded (`_screen`)).
     Measured (quick networks, Monte Carlo over 100000 points): Van der Pol, 400000 cells,
     split 0, 1, 2: 96.5%, 97.8%, 98.6% of the safe DOA, growth 11, 11, 16 s;
-    tests/user_systems.py:flow3, 100000 cells, split 0, 1, 2: 92.1%, 93.6%, 97.3%. The cells
+    tests/user_systems.py:flow3, 100000 cells, split 0, 1, 2: 92.1%, 93.6%, 97.3%; power_4d
+    from its quadratic core, 20^4 cells, split 0, 1: 55%, 81.7% (growth 66 s, 357 s). The cells
     that do not join lie in a layer one cell wide along the DOA's boundary, where
     trajectories are slow and a cell that straddles the boundary can never join; each split
     halves that layer."""
-    return 2 if system.n <= 3 else 0
+    return by_dimension(SPLIT, system.n)
 
 
 @dataclass
@@ -389,15 +392,19 @@ def _screen(system: System, sets, lo, hi, steps: int, hop: int) -> torch.Tensor:
     return arrived
 
 
-def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: torch.Tensor, bar=None):
+def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: torch.Tensor, bar=None,
+           marked: torch.Tensor | None = None):
     """The bounding stage on the cells `todo` (flat indices of the grid `shape`): the cells
     inside the core; the cells whose enclosure [f^j](B) reaches the core directly, with their
     j; and the candidates left, with the cell ranges their enclosures meet and which j are
     usable (safe so far and inside X). A cell stops stepping at the first j that reaches the
-    core, once it leaves S, or once its enclosure is wider than `width_cap` times the side of
-    X; with `screen`, only the cells whose centre `_screen` admits are stepped at all."""
+    core, or lands in cells already `marked` (the region of the coarser grids, on a split: the
+    first round joins it at that j, as the marks only grow), once it leaves S, or once its
+    enclosure is wider than `width_cap` times the side of X; with `screen`, only the cells
+    whose centre `_screen` admits are stepped at all."""
     t0 = time.perf_counter()
     grid, reach = _Grid(system, shape), Reach(system, affine=settings.affine)
+    S = grid.table(marked) if marked is not None and bool(marked.any()) else None
     sets = _functions(system, core)
     P = torch.as_tensor(np.asarray(core.P, dtype=np.float64))
     m, B = settings.steps, settings.batch
@@ -430,7 +437,8 @@ def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: tor
                 direct |= good & (aff.quadratic_max(P) <= core.c2 * (1 - V_MARGIN))
             best[idx[direct]] = j
             r0[idx, j - 1], r1[idx, j - 1], ok[idx, j - 1] = i0.to(itype), i1.to(itype), good
-            return direct | ~((U - L) <= cap).all(1)
+            landed = good & grid.covered(S, i0, i1) if S is not None else direct
+            return direct | landed | ~((U - L) <= cap).all(1)
 
         if flat.numel():
             reach.run(lo, hi, m, visit)
@@ -462,15 +470,16 @@ def _border(mask: torch.Tensor) -> torch.Tensor:
     return near & ~mask
 
 
-def _bound_all(system, core, settings, shape, todo, progress, cluster, s):
+def _bound_all(system, core, settings, shape, todo, progress, cluster, s, marked=None):
     """`_bound` on the cells `todo` here, or in `cluster.pieces` parts with `cluster.map` (on
     its workers); the parts joined."""
     if cluster is None:
         with tqdm(total=todo.numel(), desc=f"growth: cells bounded (split {s})", unit="cell",
                   disable=not progress) as bar:
-            parts = [_bound(system, core, settings, shape, todo, bar)]
+            parts = [_bound(system, core, settings, shape, todo, bar, marked)]
     else:
-        items = [(system, core, settings, shape, p) for p in torch.tensor_split(todo, min(cluster.pieces, todo.numel()))]
+        items = [(system, core, settings, shape, p, None, marked)
+                 for p in torch.tensor_split(todo, min(cluster.pieces, todo.numel()))]
         parts = cluster.map(_bound, items, f"growth: cell parts bounded (split {s})", progress)
     joined = [torch.cat(t) for t in list(zip(*parts))[:4]]
     joined += [_cat_steps(list(t)) for t in list(zip(*parts))[4:7]]
@@ -505,7 +514,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
             tb = time.perf_counter()
             try:
                 inner, fflat, fj, cand, R0, R1, usable, out, part_s = _bound_all(system, core, settings, grid.shape,
-                                                                                 todo, progress, cluster, s)
+                                                                                 todo, progress, cluster, s, marked)
             finally:
                 times["bound_s"] += time.perf_counter() - tb
             tr = time.perf_counter()

@@ -69,7 +69,7 @@ def test_check_re_proves_the_lyapunov_core_and_refuses_a_raised_level(tmp_path):
     mlp = MLP((rng.normal(size=(8, 4)), rng.normal(size=(1, 8))), (rng.normal(size=8) * 0.3, rng.normal(size=1)))
     model = mlp.save(tmp_path / "m.npz")
     out = tmp_path / "c.json"
-    r = run("certify", "power_4d", "--model", model, "--out", out, "--cells", "4000", "--max-boxes", "20000",
+    r = run("certify", "power_4d", "--model", model, "--out", out, "--cells", "4000", "--split", "0", "--max-boxes", "20000",
             "--quad-max-boxes", "20000", "--json")
     assert r.returncode == 0, r.stderr
     cert = json.loads(out.read_text())
