@@ -111,8 +111,6 @@ class Growth:
                                    split=default_split(system) if self.split is None else self.split)
 
 
-
-
 def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
     """m = max(8, ceil(1.2 / dt)): the steps of a cell cover 1.2 time units of a sampled
     flow, so that a finely sampled system (dt = 0.02: m = 60) reaches as far per round as the
