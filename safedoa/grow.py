@@ -435,8 +435,10 @@ def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: tor
                 direct |= good & (aff.quadratic_max(P) <= core.c2 * (1 - V_MARGIN))
             best[idx[direct]] = j
             r0[idx, j - 1], r1[idx, j - 1], ok[idx, j - 1] = i0.to(itype), i1.to(itype), good
-            landed = good & grid.covered(S, i0, i1) if S is not None else direct
-            return direct | landed | ~((U - L) <= cap).all(1)
+            stop = direct | ~((U - L) <= cap).all(1)
+            if S is not None:  # landed in the coarser grids' region: the first round joins it at j
+                stop |= good & grid.covered(S, i0, i1)
+            return stop
 
         if flat.numel():
             reach.run(lo, hi, m, visit)
