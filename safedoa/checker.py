@@ -77,15 +77,14 @@ class I:
     def power(self, k: int):
         if k < 0:
             return self.power(-k).recip()
-        out = I(np.ones_like(self.lo), np.ones_like(self.hi))
-        if k % 2 == 0 and k:
-            a = self.abs()
-            for _ in range(k):
-                out = out * a
-            return I(np.maximum(out.lo, 0), out.hi)
-        for _ in range(k):
-            out = out * self
-        return out
+        if k == 0:
+            return I(np.ones_like(self.lo), np.ones_like(self.hi))
+        a = self.abs() if k % 2 == 0 else self  # x^k is increasing on a: [lo^k, hi^k]
+        lo, hi = a.lo, a.hi
+        for _ in range(k - 1):  # k - 1 products, each within 2^-53 of its exact value
+            lo, hi = lo * a.lo, hi * a.hi
+        out = I(_dn(lo, k), _up(hi, k))
+        return I(np.maximum(out.lo, 0), out.hi) if k % 2 == 0 else out
 
     def recip(self):
         zero = (self.lo <= 0) & (self.hi >= 0)
@@ -628,17 +627,186 @@ def _lin_eval(expr, env, p):
     return fn(env, p)
 
 
+def _qr(H) -> I:
+    """Own interval of u^T H u over the cube [-1, 1]^m, H a stack (N, m, m) of symmetric
+    matrices: H_ii u_i^2 in [min(H_ii, 0), max(H_ii, 0)], the other terms in +-|H_ij|."""
+    m = H.shape[-1]
+    d = np.diagonal(H, axis1=-2, axis2=-1)
+    mag = np.abs(H).sum((-2, -1))
+    off = mag - np.abs(d).sum(-1)
+    s = _ub((2 * m * m + 8) * _EPS * mag, m * m)
+    return I(np.minimum(d, 0).sum(-1) - off - s, np.maximum(d, 0).sum(-1) + off + s)
+
+
+@dataclass
+class _Quad:
+    """An own second-order value {c + g . w + u^T H u + r : |w_k| <= 1, r in [r.lo, r.hi]},
+    u the first m symbols of w (the mathematics of `safedoa.taylor2`, written again over `I`
+    and numpy)."""
+
+    c: np.ndarray
+    g: np.ndarray
+    H: np.ndarray
+    r: I
+
+    def rad(self):
+        return _ub(np.abs(self.g).sum(-1), self.g.shape[-1])
+
+    def poly(self) -> I:
+        R = self.rad()
+        return I(_dn(self.c - R, 2), _up(self.c + R, 2)) + _qr(self.H)
+
+    def range(self) -> I:
+        return self.poly() + self.r
+
+    def _n(self):
+        return self.g.shape[-1] + self.H.shape[-1] ** 2
+
+    def __add__(self, o):
+        c, g, H = self.c + o.c, self.g + o.g, self.H + o.H
+        e = _ub(_EPS * (np.abs(c) + np.abs(g).sum(-1) + np.abs(H).sum((-2, -1))), self._n())
+        return _Quad(c, g, H, self.r + o.r + I(-e, e))
+
+    def scale(self, k: I):
+        """k self for an interval k: about its centre, the rest on the range."""
+        m, rr = _cr(k.lo, k.hi, 1)
+        c, g, H = m * self.c, m[:, None] * self.g, m[:, None, None] * self.H
+        e = _ub(_EPS * (np.abs(c) + np.abs(g).sum(-1) + np.abs(H).sum((-2, -1))), self._n())
+        return _Quad(c, g, H, I(m, m) * self.r + I(-rr, rr) * self.range() + I(-e, e))
+
+    def __mul__(self, o):
+        p, m = self.g.shape[-1], self.H.shape[-1]
+        ca, cb = self.c, o.c
+        ua, ub, wa, wb = self.g[..., :m], o.g[..., :m], self.g[..., m:], o.g[..., m:]
+        c = ca * cb
+        g = ca[:, None] * o.g + cb[:, None] * self.g
+        uu = ua[:, :, None] * ub[:, None, :]
+        H = ca[:, None, None] * o.H + cb[:, None, None] * self.H + (uu + np.swapaxes(uu, 1, 2)) / 2
+        e = _ub(_EPS * np.abs(c)
+                + 4 * _EPS * (np.abs(ca)[:, None] * np.abs(o.g) + np.abs(cb)[:, None] * np.abs(self.g)).sum(-1)
+                + 5 * _EPS * (np.abs(ca)[:, None, None] * np.abs(o.H) + np.abs(cb)[:, None, None] * np.abs(self.H)
+                              + np.abs(uu)).sum((-2, -1)), self._n())
+        Rw = [_ub(np.abs(v).sum(-1), p) for v in (wa, wb)]
+        Ru = [_ub(np.abs(v).sum(-1), m) for v in (ua, ub)]
+        RR = _ub(Rw[0] * Rw[1], p)
+        if o is self:  # (g_w . w)^2 in [0, R^2]
+            ww = I(np.zeros_like(c), RR)
+        else:
+            pr = wa * wb
+            off, slack = RR - np.abs(pr).sum(-1), _ub((2 * p + 8) * _EPS * RR, p)
+            ww = I(np.minimum(pr, 0).sum(-1) - off - slack, np.maximum(pr, 0).sum(-1) + off + slack)
+        uw = _ub(Ru[0] * Rw[1] + Rw[0] * Ru[1], 2)
+        la, lb = I(-self.rad(), self.rad()), I(-o.rad(), o.rad())
+        qa, qb = _qr(self.H), _qr(o.H)
+        rest = ww + I(-uw, uw) + (la + qa) * qb + qa * lb + self.poly() * o.r + o.range() * self.r
+        return _Quad(c, g, H, rest + I(-e, e))
+
+    def where(self, mask, o):
+        return _Quad(np.where(mask, self.c, o.c), np.where(mask[:, None], self.g, o.g),
+                     np.where(mask[:, None, None], self.H, o.H),
+                     I(np.where(mask, self.r.lo, o.r.lo), np.where(mask, self.r.hi, o.r.hi)))
+
+    def first(self) -> _Lin:
+        return _Lin(self.c, self.g, self.r + _qr(self.H))
+
+    @staticmethod
+    def of(v: _Lin, m):
+        return _Quad(v.c, v.g, np.zeros(v.c.shape + (m, m)), v.r)
+
+    def phi(self, f0: I, f1: I, f2: I, f3, fn):
+        """fn(self) by Taylor to second order about c with the third-order Lagrange
+        remainder f3(hull) [d]^3 / 6: f0, f1, f2 enclose fn, fn', fn'' at c, f3(J) encloses
+        fn''' on J, and fn(J) is the fallback."""
+        m, rng = self.H.shape[-1], self.range()
+        d = _Quad(np.zeros_like(self.c), self.g, self.H, self.r)
+        s = d.scale(f1) + (d * d).scale(I(f2.lo / 2, f2.hi / 2))
+        c0, e0 = _cr(f0.lo, f0.hi, 1)
+        c = c0 + s.c
+        e = _ub(_EPS * np.abs(c), 1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            hull = I(np.minimum(rng.lo, self.c), np.maximum(rng.hi, self.c))
+            t = f3(hull) * d.range().power(3)
+            E = _ub(e0 + e, 1)
+            out = _Quad(c, s.g, s.H, s.r + I(_dn(t.lo / 6), _up(t.hi / 6)) + I(-E, E))
+        ok = np.isfinite(out.r.lo) & np.isfinite(out.r.hi) & np.isfinite(c) & np.isfinite(s.g).all(-1) \
+            & np.isfinite(s.H).all((-2, -1))
+        return out if ok.all() else out.where(ok, _Quad.of(_Lin.of(fn(rng), self.g.shape[-1]), m))
+
+
+def _quad_fn(name: str, a: _Quad) -> _Quad:
+    """Own second-order sqrt, exp, log, sin and cos; tanh, atan and Abs in first order
+    (`_lin_fn`)."""
+    shape, pc = a.c.shape, I(a.c, a.c)
+    if name == "sqrt":
+        s = pc.mono(np.sqrt)
+        return a.phi(s, _k(0.5, shape) * s.recip(), _k(-0.25, shape) * s.power(3).recip(),
+                     lambda J: _k(0.375, J.lo.shape) * J.mono(np.sqrt).power(5).recip(), lambda J: J.mono(np.sqrt))
+    if name == "exp":
+        e = pc.mono(np.exp)
+        return a.phi(e, e, e, lambda J: J.mono(np.exp), lambda J: J.mono(np.exp))
+    if name == "log":
+        return a.phi(pc.mono(np.log), pc.recip(), -pc.power(2).recip(),
+                     lambda J: _k(2.0, J.lo.shape) * J.power(3).recip(), lambda J: J.mono(np.log))
+    if name in ("sin", "cos"):
+        s, c = (0.0, np.pi / 2) if name == "sin" else (np.pi / 2, np.pi)  # cos' = -sin = sin(x + pi)
+        return a.phi(pc.sincos(s), pc.sincos(c), -pc.sincos(s), lambda J: -J.sincos(c), lambda J: J.sincos(s))
+    return _Quad.of(_lin_fn(name, a.first()), a.H.shape[-1])
+
+
+def _quad_power(a: _Quad, k: int) -> _Quad:
+    shape, pc = a.c.shape, I(a.c, a.c)
+    if k == 0:
+        return _Quad(np.ones(shape), np.zeros_like(a.g), np.zeros_like(a.H), I(np.zeros(shape), np.zeros(shape)))
+    if k == 1:
+        return a
+    if k == 2:
+        return a * a
+    return a.phi(pc.power(k), _k(k, shape) * pc.power(k - 1), _k(k * (k - 1), shape) * pc.power(k - 2),
+                 lambda J: _k(k * (k - 1) * (k - 2), J.lo.shape) * J.power(k - 3), lambda J: J.power(k))
+
+
+class _QUADS:
+    """How `_compile` evaluates with own second-order values `_Quad` (ctx: (p, m))."""
+
+    what = "second-order"
+
+    @staticmethod
+    def const(c):
+        def const(env, ctx):
+            N, (p, m) = len(next(iter(env.values())).c), ctx
+            return _Quad(np.full(N, c), np.zeros((N, p)), np.zeros((N, m, m)),
+                         I(np.full(N, _dn(_dn(c) - c)), np.full(N, _up(_up(c) - c))))
+        return const
+
+    power = staticmethod(lambda v, k: _quad_power(v, k))
+    recip = staticmethod(lambda v: _quad_power(v, -1))
+    fn = staticmethod(lambda name, v: _quad_fn(name, v))
+
+
+_QUAD_COMPILED: dict = {}
+
+
+def _quad_eval(expr, env, p, m):
+    """The own second-order value of a sympy expression (its tree compiled once)."""
+    fn = _QUAD_COMPILED.get(expr)
+    if fn is None:
+        fn = _QUAD_COMPILED[expr] = _compile(expr, _QUADS)
+    return fn(env, (p, m))
+
+
 @dataclass
 class Taylor:
     """Own affine enclosures {c + A u + Q s : |u| <= 1, s in [slo, shi]} (first-order Taylor
-    models with the remainder kept in an orthogonal frame, Lohner's QR method): the same
-    mathematics as the growth's, written again over `_eval` and numpy."""
+    models with the remainder kept in an orthogonal frame, Lohner's QR method), or with H
+    second-order ones {c + A u + (u^T H_i u)_i + Q s}: the same mathematics as the
+    growth's, written again over `_eval` and numpy."""
 
     c: np.ndarray
     A: np.ndarray
     Q: np.ndarray
     slo: np.ndarray
     shi: np.ndarray
+    H: np.ndarray | None = None
 
     @classmethod
     def of_boxes(cls, lo, hi):
@@ -648,27 +816,43 @@ class Taylor:
         return cls((lo + hi) / 2, h[:, :, None] * np.eye(n), np.tile(np.eye(n), (N, 1, 1)), -e, e.copy())
 
     def take(self, k):
-        return Taylor(self.c[k], self.A[k], self.Q[k], self.slo[k], self.shi[k])
+        return Taylor(self.c[k], self.A[k], self.Q[k], self.slo[k], self.shi[k], None if self.H is None else self.H[k])
+
+    def _with_quad(self, y, rad):
+        """y and rad widened by the box of the quadratic parts (unchanged without H)."""
+        if self.H is None:
+            return y, rad
+        N, n = self.c.shape
+        q = _qr(self.H.reshape(N * n, n, n))
+        qm, qr = _cr(q.lo.reshape(N, n), q.hi.reshape(N, n), n)
+        y = y + qm
+        return y, _ub(rad + qr + _EPS * np.abs(y), n)
+
+    def _y(self):
+        """Centre and radius of a box holding Q S (and the quadratic parts, with H)."""
+        n = self.c.shape[1]
+        sm, sr = _cr(self.slo, self.shi, n)
+        ym, eym = _apply(self.Q, sm)
+        return self._with_quad(ym, _ub(_apply(np.abs(self.Q), sr)[0] + eym, n))
 
     def box(self):
         n = self.c.shape[1]
         sm, sr = _cr(self.slo, self.shi, n)
         y, ey = _apply(self.Q, sm)
-        rad = _ub(np.abs(self.A).sum(-1) + _apply(np.abs(self.Q), sr)[0] + ey, n)
+        y, rad = self._with_quad(y, _ub(np.abs(self.A).sum(-1) + _apply(np.abs(self.Q), sr)[0] + ey, n))
         lo, hi = _chain([self.c, y, -rad], False), _chain([self.c, y, rad], True)
         return np.where(np.isnan(lo), -_INF, lo), np.where(np.isnan(hi), _INF, hi)
 
     def vmax(self, P):
         """Above x^T P x on the enclosure (P positive semi-definite; its maximum is at a
-        vertex of the u-cube, plus a point of the box enclosure of Q S)."""
+        vertex of the u-cube, plus a point of the box enclosure of Q S and of the quadratic
+        parts)."""
         N, n = self.c.shape
         v = np.array([[(k >> d & 1) * 2.0 - 1 for d in range(n)] for k in range(2 ** n)])
-        sm, sr = _cr(self.slo, self.shi, n)
-        ym, eym = _apply(self.Q, sm)
-        yr = _ub(_apply(np.abs(self.Q), sr)[0] + eym, n)
-        q = (self.c + ym)[:, None, :] + np.einsum("bij,kj->bki", self.A, v)
+        yq, yr = self._y()
+        q = (self.c + yq)[:, None, :] + np.einsum("bij,kj->bki", self.A, v)
         r = _ub(yr[:, None] + ((n + 2) * _EPS * np.abs(self.A).sum(-1))[:, None]
-                + 2 * _EPS * (np.abs(self.c) + np.abs(ym))[:, None] + 2 * _EPS * np.abs(q), n)
+                + 2 * _EPS * (np.abs(self.c) + np.abs(yq))[:, None] + 2 * _EPS * np.abs(q), n)
         Pa = np.abs(P)
         Pq = q @ P.T
         out = (q * Pq).sum(-1) + (2 * n + 4) * _EPS * ((np.abs(q) @ Pa.T) * np.abs(q)).sum(-1) \
@@ -681,11 +865,15 @@ class Reach:
     """Own enclosures of f^j over boxes: the natural extension of each step intersected with
     the mean-value form of that step about the centre of its box, with the mean-value
     form of f^j, f^j(c) + J_j (B - c), J_j the interval product of the Jacobian enclosures
-    along the step enclosures, and with the hull of the affine enclosure (`Taylor`)."""
+    along the step enclosures, and with the hull of the affine enclosure (`Taylor`, of
+    first or second `order`)."""
 
-    def __init__(self, checker: Checker, affine: bool = True):
+    def __init__(self, checker: Checker, affine: bool = True, order: int = 1):
+        if order not in (1, 2):
+            raise ValueError(f"check: the Taylor order of the affine form is 1 or 2, got {order}")
         self.c = checker
         self.affine = affine
+        self.order = order
 
     def safe(self, lo, hi):
         ok = np.ones(len(lo), bool)
@@ -704,8 +892,13 @@ class Reach:
         Gq = t.Q * sr[:, None, :]
         e0 = _ub(ey + _EPS * np.abs(x0) + _EPS * np.abs(Gq).sum(-1), n)
         G = np.concatenate([t.A, Gq], 2)
-        env = {s: _Lin(x0[:, i], G[:, i], I(-e0[:, i], e0[:, i])) for i, s in enumerate(self.c.states)}
-        F = [_lin_eval(fi, env, 2 * n) for fi in self.c.f]
+        if self.order == 2:
+            H = t.H if t.H is not None else np.zeros((len(x0), n, n, n))
+            env = {s: _Quad(x0[:, i], G[:, i], H[:, i], I(-e0[:, i], e0[:, i])) for i, s in enumerate(self.c.states)}
+            F = [_quad_eval(fi, env, 2 * n, n) for fi in self.c.f]
+        else:
+            env = {s: _Lin(x0[:, i], G[:, i], I(-e0[:, i], e0[:, i])) for i, s in enumerate(self.c.states)}
+            F = [_lin_eval(fi, env, 2 * n) for fi in self.c.f]
         c1 = np.stack([v.c for v in F], 1)
         Gf = np.stack([v.g for v in F], 1)
         A1, T = Gf[:, :, :n], Gf[:, :, n:]
@@ -727,7 +920,8 @@ class Reach:
             zr = _ub(zr + neu[:, None], n)
             slo, shi = _chain([ze, -zr], False), _chain([ze, zr], True)
         bad = ~(np.isfinite(slo) & np.isfinite(shi)).all(1)
-        return Taylor(c1, A1, Q1, np.where(bad[:, None], -_INF, slo), np.where(bad[:, None], _INF, shi))
+        H1 = np.stack([v.H for v in F], 1) if self.order == 2 else None
+        return Taylor(c1, A1, Q1, np.where(bad[:, None], -_INF, slo), np.where(bad[:, None], _INF, shi), H1)
 
     def run(self, lo, hi, steps, P=None):
         """(X_j as (lo, hi), whether B and X_1 .. X_(j-1) are inside S, and a bound of
@@ -893,7 +1087,7 @@ def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: 
                 ok[rest] = checker.bounds(name, L[rest], U[rest]).hi <= top
         return ok
 
-    reach = Reach(checker, affine=g.get("affine", False))
+    reach = Reach(checker, affine=g.get("affine", False), order=int(g.get("order", 1)))
     order = np.argsort(rounds, kind="stable")
     marks = np.zeros([k << D for k in shape], bool)
     for r in np.unique(rounds):

@@ -338,7 +338,8 @@ def _cmd_certify(args) -> int:
     # everything that can be refused is refused before any work starts
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         raise ValueError(f"--out {out} is not a file path")
-    grow = None if args.no_grow else Growth(cells=args.cells, steps=args.steps, split=args.split)
+    grow = None if args.no_grow else Growth(cells=args.cells, steps=args.steps, split=args.split,
+                                            **({} if args.order is None else {"order": args.order}))
     budget, quad_budget = _budget(args, system.n), _budget(args, boxes="quad_max_boxes")
     _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow)
     if args.model:
@@ -681,6 +682,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--split", type=_count(0), help="times the border cells that did not join are split in 2^n children "
                                                   "and grown again (default by dimension: "
                                                   + ", ".join(f"{n}-D {k}" for n, k in SPLIT.items()) + ")")
+    sp.add_argument("--order", type=int, choices=(1, 2),
+                    help="Taylor order of the growth's affine form: 2 carries its quadratic terms from step to "
+                         "step (tighter, slower; default 1)")
     _search_options(sp)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_certify)

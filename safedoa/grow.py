@@ -55,7 +55,9 @@ class Growth:
     explicit margin: every enclosure is widened by pad times the side of X before it is
     tested, so that an independent checker whose rounding differs by ulps (an enclosure
     ending exactly on a cell's face, say) still finds it inside the same cells.
-    `affine`: carry the affine enclosure (`reach`) beside the box forms; `width_cap`: a cell
+    `affine`: carry the affine enclosure (`reach`) beside the box forms, a Taylor model of
+    `order` 1 or 2 (2: its terms quadratic in the cell's own symbols are carried from step to
+    step, `safedoa.taylor2`); `width_cap`: a cell
     stops stepping once its enclosure is wider than width_cap times the side of X along an
     axis; `screen`: only cells whose centre reaches the core in at most min(screen,
     rounds * steps) simulated steps, safely, never more than `steps` steps in a row outside
@@ -72,6 +74,7 @@ class Growth:
     shape: tuple | None = None
     pad: float = 1e-12  # enclosures widened by pad * (side of X): a margin over the rounding of other checkers
     affine: bool = True
+    order: int = 1
     width_cap: float = 0.5
     screen: int = 5000
     split: int | None = None
@@ -90,16 +93,17 @@ class Growth:
         if self.cells is not None and self.cells < 1:
             raise ValueError(f"growth: cells must be positive, got {self.cells}")
         if (self.steps is not None and self.steps < 1) or self.rounds < 0 or self.batch < 1 \
-                or self.screen < 0 or not self.width_cap > 0 or not (self.split is None or 0 <= self.split <= 6):
-            raise ValueError(f"growth: steps >= 1, rounds >= 0, batch >= 1, screen >= 0, width_cap > 0 and "
-                             f"0 <= split <= 6 "
+                or self.screen < 0 or not self.width_cap > 0 or not (self.split is None or 0 <= self.split <= 6) \
+                or self.order not in (1, 2):
+            raise ValueError(f"growth: steps >= 1, rounds >= 0, batch >= 1, screen >= 0, width_cap > 0, "
+                             f"0 <= split <= 6 and order 1 or 2 "
                              f"needed, got {self}")
 
     @classmethod
     def recorded(cls, summary: dict, **changes) -> "Growth":
         """The settings a certificate's growth ran with (its "growth" summary), with
         `changes` (for example another `shape`)."""
-        kept = {k: summary[k] for k in ("steps", "pad", "affine", "width_cap", "screen") if k in summary}
+        kept = {k: summary[k] for k in ("steps", "pad", "affine", "order", "width_cap", "screen") if k in summary}
         return cls(**{"shape": tuple(summary["shape"]), "split": summary.get("split", 0), **kept, **changes})
 
     def resolved(self, system: System) -> "Growth":
@@ -270,7 +274,7 @@ class GrownRegion:
     def summary(self) -> dict:
         c = self.cells
         return {"shape": list(c.shape), "lo": c.lo.tolist(), "hi": c.hi.tolist(), "steps": self.settings.steps,
-                "pad": self.settings.pad, "affine": self.settings.affine, "width_cap": self.settings.width_cap,
+                "pad": self.settings.pad, "affine": self.settings.affine, "order": self.settings.order, "width_cap": self.settings.width_cap,
                 "screen": self.settings.screen, "split": self.settings.split,
                 "cells_per_split": np.bincount(c.splits, minlength=self.settings.split + 1).tolist(),
                 "core_cells": int((c.round == 0).sum()), "grown_cells": c.grown(),
@@ -401,7 +405,7 @@ def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: tor
     enclosure is wider than `width_cap` times the side of X; with `screen`, only the cells
     whose centre `_screen` admits are stepped at all."""
     t0 = time.perf_counter()
-    grid, reach = _Grid(system, shape), Reach(system, affine=settings.affine)
+    grid, reach = _Grid(system, shape), Reach(system, affine=settings.affine, order=settings.order)
     S = grid.table(marked) if marked is not None and bool(marked.any()) else None
     sets = _functions(system, core)
     P = torch.as_tensor(np.asarray(core.P, dtype=np.float64))

@@ -48,6 +48,7 @@ from .affine import AFFINE, Lin
 from .bounds import INTERVAL, Interval, SymbolicFunction, _ulp, interval_extension
 from .symbolic import evaluate
 from .systems import System
+from .taylor2 import SECOND_ORDER, Quad, quad_range
 
 _U = 2.0 ** -52
 
@@ -110,15 +111,24 @@ def _mid_rad(lo, hi, n: int):
     return m, _up(torch.maximum(hi - m, m - lo), n)
 
 
+def _quad_box(H):
+    """(lo, hi) (N, n) enclosing u^T H_i u over the cube, component by component."""
+    N, n = H.shape[:2]
+    q = quad_range(H.reshape(N * n, n, n))
+    return q.lo.reshape(N, n), q.hi.reshape(N, n)
+
+
 @dataclass
 class Affine:
-    """A batch of affine enclosures {c + A u + Q s : u in [-1, 1]^n, s in [slo, shi]}."""
+    """A batch of affine enclosures {c + A u + Q s : u in [-1, 1]^n, s in [slo, shi]}, or,
+    with H, second-order ones {c + A u + (u^T H_i u)_i + Q s}."""
 
     c: torch.Tensor    # (N, n)
     A: torch.Tensor    # (N, n, n)
     Q: torch.Tensor    # (N, n, n)
     slo: torch.Tensor  # (N, n)
     shi: torch.Tensor  # (N, n)
+    H: torch.Tensor | None = None  # (N, n, n, n): H[:, i] the quadratic form of component i
 
     @classmethod
     def box(cls, lo, hi) -> "Affine":
@@ -134,19 +144,30 @@ class Affine:
         return cls(c, torch.diag_embed(h), eye, slo, shi)
 
     def take(self, k) -> "Affine":
-        return Affine(self.c[k], self.A[k], self.Q[k], self.slo[k], self.shi[k])
+        return Affine(self.c[k], self.A[k], self.Q[k], self.slo[k], self.shi[k],
+                      None if self.H is None else self.H[k])
+
+    def _y(self):
+        """Centre and radius of a box enclosing Q S (plus the quadratic part's box, with H)."""
+        n = self.c.shape[1]
+        sm, sr = _mid_rad(self.slo, self.shi, n)
+        ym, eym = _mv(self.Q, sm)
+        yr = _up(_mv(self.Q.abs(), sr)[0] + eym, n)
+        if self.H is not None:
+            qm, qr = _mid_rad(*_quad_box(self.H), n)
+            ym = ym + qm
+            yr = _up(yr + qr + _U * ym.abs(), n)
+        return ym, yr
 
     def quadratic_max(self, P: torch.Tensor) -> torch.Tensor:
         """An upper bound of x^T P x over each enclosure, P positive semi-definite. A convex
         function takes its maximum over c + A [-1, 1]^n + Y at c + A v + y for a vertex v of
-        the cube (2^n of them) and some y in Y, here the box enclosure of Q S; about q, the
-        float c + A v + mid(Y), with |e| <= r covering the rest,
-        (q + e)^T P (q + e) <= q^T P q + 2 |P q| . r + r^T |P| r."""
+        the cube (2^n of them) and some y in Y, here the box enclosure of Q S (and of the
+        quadratic parts, with H); about q, the float c + A v + mid(Y), with |e| <= r covering
+        the rest, (q + e)^T P (q + e) <= q^T P q + 2 |P q| . r + r^T |P| r."""
         N, n = self.c.shape
         v = torch.tensor([[(k >> d & 1) * 2.0 - 1 for d in range(n)] for k in range(2 ** n)], dtype=self.c.dtype)
-        sm, sr = _mid_rad(self.slo, self.shi, n)
-        ym, eym = _mv(self.Q, sm)
-        yr = _up(_mv(self.Q.abs(), sr)[0] + eym, n)
+        ym, yr = self._y()
         Av = torch.einsum("bij,kj->bki", self.A, v)  # (N, 2^n, n), exact up to rounding:
         eAv = _up((n + 2) * _U * self.A.abs().sum(-1), n)  # |A| |v| with |v| = 1
         q = (self.c + ym).unsqueeze(1) + Av
@@ -167,6 +188,10 @@ class Affine:
         sm, sr = _mid_rad(self.slo, self.shi, n)
         y, ey = _mv(self.Q, sm)
         rad = _up(self.A.abs().sum(-1) + _mv(self.Q.abs(), sr)[0] + ey, n)
+        if self.H is not None:
+            qm, qr = _mid_rad(*_quad_box(self.H), n)
+            y = y + qm
+            rad = _up(rad + qr + _U * y.abs(), n)
         lo, hi = _sum([self.c, y, -rad], False), _sum([self.c, y, rad], True)
         lo = torch.where(torch.isnan(lo), -torch.inf, lo)
         hi = torch.where(torch.isnan(hi), torch.inf, hi)
@@ -175,14 +200,19 @@ class Affine:
 
 class Reach:
     """Outward-rounded enclosures of f^j over batches of boxes (see the module docstring),
-    and safety of the enclosures. `affine=False` keeps the two box forms alone."""
+    and safety of the enclosures. `affine=False` keeps the two box forms alone; `order=2`
+    makes the affine form a second-order one (`safedoa.taylor2`: the terms quadratic in u
+    are carried from step to step, only the cubic ones go to the remainder)."""
 
-    def __init__(self, system: System, affine: bool = True):
+    def __init__(self, system: System, affine: bool = True, order: int = 1):
+        if order not in (1, 2):
+            raise ValueError(f"the Taylor order of the affine form is 1 or 2, got {order}")
         self.system = system
         self.n = system.n
         self.jac = [e for row in system.jacobian.tolist() for e in row]
         self.g = [SymbolicFunction(gj, system.states, f"g{j}") for j, gj in enumerate(system.g)]
         self.affine = affine
+        self.order = order
 
     def f_and_Df(self, lo, hi):
         vals = interval_extension([*self.system.f, *self.jac], self.system.states, lo, hi)
@@ -212,8 +242,14 @@ class Reach:
         Gq = a.Q * sr.unsqueeze(1)  # column k of Q times r_k
         e0 = _up(ey + _U * x0.abs() + _U * Gq.abs().sum(-1), n)
         G = torch.cat([a.A, Gq], 2)
-        xs = [Lin(x0[:, i], G[:, i], -e0[:, i], e0[:, i]) for i in range(n)]
-        F = evaluate(list(self.system.f), dict(zip(self.system.states, xs)), AFFINE, like=xs[0])
+        if self.order == 2:
+            H = a.H if a.H is not None else x0.new_zeros(N, n, n, n)
+            xs = [Quad(x0[:, i], G[:, i], H[:, i], -e0[:, i], e0[:, i]) for i in range(n)]
+            ops = SECOND_ORDER
+        else:
+            xs, ops = [Lin(x0[:, i], G[:, i], -e0[:, i], e0[:, i]) for i in range(n)], AFFINE
+        F = evaluate(list(self.system.f), dict(zip(self.system.states, xs)), ops, like=xs[0])
+        H1 = torch.stack([v.H for v in F], 1) if self.order == 2 else None
         c1 = torch.stack([v.c for v in F], 1)
         Gf = torch.stack([v.g for v in F], 1)  # (N, n, 2n)
         A1, T = Gf[:, :, :n], Gf[:, :, n:]
@@ -241,7 +277,7 @@ class Reach:
         slo, shi = _sum([ze, -zr], False), _sum([ze, zr], True)
         bad = ~(torch.isfinite(slo) & torch.isfinite(shi)).all(1)
         slo, shi = torch.where(bad.unsqueeze(1), -torch.inf, slo), torch.where(bad.unsqueeze(1), torch.inf, shi)
-        return Affine(c1, A1, Q1, slo, shi)
+        return Affine(c1, A1, Q1, slo, shi, H1)
 
     def run(self, lo, hi, steps: int, visit):
         """For j = 1..steps: visit(j, idx, L_j, U_j, safe_j, affine_j), with idx the indices (into the
@@ -293,15 +329,16 @@ class Reach:
                 aff = aff.take(go) if aff is not None else None
 
 
-def widths(system: System, lo, hi, steps: int, affine: bool = True) -> np.ndarray:
+def widths(system: System, lo, hi, steps: int, affine: bool = True, order: int = 1) -> np.ndarray:
     """The median over the boxes [lo, hi] (torch, float64) of the widest side of their
     enclosure of f^j, for j = 1..steps (NaN once no box steps any more: left S or no
-    longer finite): how fast enclosures wrap, with or without the affine form."""
+    longer finite): how fast enclosures wrap, with or without the affine form, of first or
+    second order."""
     out = np.full(steps, np.nan)
 
     def visit(j, idx, L, U, safe, aff):
         out[j - 1] = float((U - L).amax(1).median())
         return torch.zeros(idx.numel(), dtype=torch.bool)
 
-    Reach(system, affine=affine).run(lo, hi, steps, visit)
+    Reach(system, affine=affine, order=order).run(lo, hi, steps, visit)
     return out

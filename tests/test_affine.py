@@ -1,13 +1,15 @@
-"""Affine arithmetic (`safedoa.affine`, and the checker's own `_Lin`): every set encloses the
-exact values it stands for, and it keeps the correlations an interval loses."""
+"""Affine arithmetic (`safedoa.affine`, and the checker's own `_Lin`) and second-order Taylor
+models (`safedoa.taylor2`, the checker's `_Quad`): every set encloses the exact values it
+stands for, and it keeps the correlations an interval loses."""
 import numpy as np
 import pytest
 import sympy as sp
 import torch
 
 from safedoa.affine import AFFINE, Lin
-from safedoa.checker import I, _Lin, _lin_eval
+from safedoa.checker import I, _Lin, _Quad, _lin_eval, _quad_eval
 from safedoa.symbolic import FLOAT, evaluate
+from safedoa.taylor2 import SECOND_ORDER, Quad
 
 x, y = sp.symbols("x y")
 EXPRS = [x * y - 3 * x**2, sp.sin(x - y) * y, sp.cos(2 * x) + x**3, sp.exp(x) * sp.tanh(y), sp.atan(x * y),
@@ -66,3 +68,54 @@ def test_correlation_is_kept():
     assert abs(float(s.c) - np.sin(0.2)) < 1e-12
     sq = AFFINE.mul(a, a)  # a square is one-sided: (g . w)^2 >= 0
     assert float(sq.lo) >= -1e-12 and float(sq.hi) <= 0.6**2 + 1e-12
+
+
+def _quads(seed, m=2):
+    """Second-order sets of x and y: the affine sets of `_sets` with symmetric quadratic
+    parts in the first m noise symbols."""
+    c, g, lo, hi = _sets(seed)
+    H = np.random.default_rng(seed + 7).uniform(-0.1, 0.1, (2, c.shape[1], m, m))
+    return c, g, (H + np.swapaxes(H, -1, -2)) / 2, lo, hi
+
+
+@pytest.mark.parametrize("expr", EXPRS, ids=str)
+def test_second_order_sets_enclose_sampled_values(expr):
+    """`safedoa.taylor2` and the checker's own `_Quad`: c + g . w + u^T H u + r holds the
+    value at every sampled w (u its first m symbols) and remainder point."""
+    c, g, H, rlo, rhi = _quads(0)
+    N, p, m = c.shape[1], g.shape[2], H.shape[-1]
+    T = lambda a: torch.from_numpy(a)  # noqa: E731
+    t = {s: Quad(T(c[i]), T(g[i]), T(H[i]), T(rlo[i]), T(rhi[i])) for i, s in enumerate((x, y))}
+    out = evaluate(expr, t, SECOND_ORDER, like=t[x])
+    sets = {"engine": (out.c.numpy(), out.g.numpy(), out.H.numpy(), out.lo.numpy(), out.hi.numpy())}
+    if not expr.has(sp.tan):
+        own = _quad_eval(expr, {s: _Quad(c[i], g[i], H[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p, m)
+        sets["checker"] = (own.c, own.g, own.H, own.r.lo, own.r.hi)
+    rng = np.random.default_rng(1)
+    quad = lambda HH, u: np.einsum("...i,...ij,...j->...", u, HH, u)  # noqa: E731
+    for _ in range(200):
+        w = rng.uniform(-1, 1, (N, p))
+        w[: N // 4] = np.sign(w[: N // 4])
+        e = rlo + rng.uniform(0, 1, (2, N)) * (rhi - rlo)
+        e[:, ::7] = np.where(rng.uniform(size=(2, N)) < 0.5, rlo, rhi)[:, ::7]
+        u = w[:, :m]
+        xv = [c[i] + (g[i] * w).sum(-1) + quad(H[i], u) + e[i] for i in range(2)]
+        vals = np.array([float(evaluate(expr, {x: xv[0][n], y: xv[1][n]}, FLOAT)) for n in range(N)])
+        fine = np.isfinite(vals)
+        for name, (cc, gg, HH, lo, hi) in sets.items():
+            poly = cc + (gg * w).sum(-1) + quad(HH, u)
+            assert np.all(vals[fine] >= poly[fine] + lo[fine]), (name, expr)
+            assert np.all(vals[fine] <= poly[fine] + hi[fine]), (name, expr)
+
+
+def test_second_order_keeps_the_square_of_a_sum():
+    """(a + b)^2 with a, b linear in u: exactly a quadratic form in u, so the remainder is
+    rounding only, where first order leaves a remainder as wide as the square itself."""
+    z = torch.zeros(1, dtype=torch.float64)
+    g = torch.tensor([[0.3, -0.2, 0.1]], dtype=torch.float64)
+    a = Quad(torch.tensor([0.5], dtype=torch.float64), g, torch.zeros(1, 3, 3, dtype=torch.float64), z, z)
+    sq = SECOND_ORDER.pow_int(a, 2)
+    assert float(sq.hi - sq.lo) < 1e-14
+    assert torch.allclose(sq.H[0], g[0][:, None] * g[0][None, :])
+    first = AFFINE.pow_int(Lin(a.c, g, z, z), 2)
+    assert float(first.hi - first.lo) > 0.3**2

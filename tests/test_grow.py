@@ -104,16 +104,20 @@ def test_known_answer_split_cells_fill_the_boundary_layer_and_are_rechecked():
     assert not bad["ok"] and "overlap" in bad["reason"]
 
 
-def test_known_answer_split_cells_fill_the_boundary_layer_in_4d():
+@pytest.mark.parametrize("order", [1, 2])
+def test_known_answer_split_cells_fill_the_boundary_layer_in_4d(order):
     """The same in 4-D, split once: on (x + x^3) / 2 per coordinate, exact safe DOA (-1, 1)^4,
     the grid of 7^4 cells holds 3^4 inside it and its border cells' children (14^4) fill the
-    rest down to their own grid: 8^4 cells of 14^4, re-proved by `check_cells`."""
+    rest down to their own grid: 8^4 cells of 14^4, re-proved by `check_cells` with the
+    affine form of the recorded order, which refuses a cell whose recorded step count is
+    lowered."""
     from safedoa.checker import Checker, check_cells
     from safedoa.grow import grid_edges
 
     system = cubic(obstacle=False, n=4)
     q, core = quad_core(system)
-    region = grow_region(system, core, Growth(shape=(7,) * 4, steps=8, split=1))
+    region = grow_region(system, core, Growth(shape=(7,) * 4, steps=8, split=1, order=order))
+    assert region.summary()["order"] == order
     e = grid_edges(-1.5, 1.5, 14)
     inside = (e[:-1] > -1) & (e[1:] < 1)
     assert inside.sum() == 8 and region.summary()["cells_per_split"][1] > 0
@@ -122,6 +126,12 @@ def test_known_answer_split_cells_fill_the_boundary_layer_in_4d():
     checker = Checker(system.states, system.f, system.g, q.P, [], [])
     index, rounds, steps, splits = region.arrays()
     assert check_cells(checker, cert, system.domain, index, rounds, steps, has_W=False, splits=splits)["ok"]
+    fewer = steps.copy()
+    late = int(np.argmax(np.where(rounds > 0, steps, 0)))
+    assert steps[late] > 1
+    fewer[late] = 1
+    bad = check_cells(checker, cert, system.domain, index, rounds, fewer, has_W=False, splits=splits)
+    assert not bad["ok"] and "not re-proved" in bad["reason"]
 
 
 def test_known_answer_with_an_obstacle_is_safe_by_simulation():

@@ -36,8 +36,10 @@ SYSTEMS = [("power_4d", 0.35, 80), ("van_der_pol", 0.2, 30), ("two_machine", 0.1
            ("tests/user_systems.py:duffing4", 0.2, 80)]
 
 
+@pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("spec,side,steps", SYSTEMS)
-def test_enclosures_contain_sampled_trajectories_at_every_step(spec, side, steps):
+def test_enclosures_contain_sampled_trajectories_at_every_step(spec, side, steps, order):
+    """The affine form of first and of second order (`order`)."""
     system = load_system(spec)
     lo, hi, x = sampled_cells(system, side)
     P = torch.from_numpy(P_of(system))
@@ -57,11 +59,11 @@ def test_enclosures_contain_sampled_trajectories_at_every_step(spec, side, steps
         seen.append(idx.numel())
         return torch.zeros(idx.numel(), dtype=torch.bool)
 
-    Reach(system).run(lo, hi, steps, visit)
+    Reach(system, order=order).run(lo, hi, steps, visit)
     assert len(seen) == steps and seen[-1] > 0, "trajectories left S or the enclosures stopped early"
     # check's own enclosures, at the last step
     checker = Checker(system.states, system.f, system.g, P.numpy(), [], [])
-    (L, U), ok, vmax = CheckReach(checker).run(lo.numpy(), hi.numpy(), steps, P.numpy())
+    (L, U), ok, vmax = CheckReach(checker, order=order).run(lo.numpy(), hi.numpy(), steps, P.numpy())
     pts = x.reshape(CELLS, POINTS, system.n).numpy()
     # cells whose samples diverge (coupled_duffing_4d's beyond its saddles) have no finite
     # enclosure, and one that is NaN proves nothing: the others must be enclosed
@@ -109,3 +111,28 @@ def test_known_answer_every_inner_cell_of_a_slow_4d_rotation_joins_and_is_rechec
     fewer[late] = 1  # its recorded step count lowered: its enclosure does not reach the region in 1 step
     bad = check_cells(checker, cert, system.domain, index, rounds, fewer, has_W=False)
     assert not bad["ok"] and "not re-proved" in bad["reason"]
+
+
+@pytest.mark.parametrize("spec", ["power_4d", "tests/user_systems.py:duffing4"])
+def test_second_order_enclosures_are_tighter_and_the_checker_rederives_them(spec):
+    """On the 4-D systems the second-order form ends narrower than the first-order one, and
+    check's own second-order enclosures (`checker.Taylor` with `_Quad`) are the engine's up
+    to rounding."""
+    system = load_system(spec)
+    lo, hi, _ = sampled_cells(system, 0.1)
+    steps = 60
+    w1, w2 = widths(system, lo, hi, steps, order=1), widths(system, lo, hi, steps, order=2)
+    assert w2[-1] < 0.97 * w1[-1], (w1[-1], w2[-1])  # the median widest side at j = 60
+    last = {}
+
+    def visit(j, idx, L, U, safe, aff):
+        last.update(j=j, idx=idx, L=L.numpy(), U=U.numpy())
+        return torch.zeros(idx.numel(), dtype=torch.bool)
+
+    Reach(system, order=2).run(lo, hi, steps, visit)
+    assert last["j"] == steps
+    checker = Checker(system.states, system.f, system.g, P_of(system), [], [])
+    (L, U), _, _ = CheckReach(checker, order=2).run(lo.numpy(), hi.numpy(), steps)
+    k = last["idx"].numpy()
+    width = last["U"] - last["L"]
+    assert np.all(np.abs(L[k] - last["L"]) <= 1e-9 * width) and np.all(np.abs(U[k] - last["U"]) <= 1e-9 * width)
