@@ -8,7 +8,7 @@ to re-validate the shell certificate beside the time certify took. One JSON line
 system, then a table.
 
     .venv/bin/python benchmarks/growth.py --profile quick|paper [--systems van_der_pol benchmarks/user_systems.py:mine ...]
-        [--cells N] [--steps M] [--split S] [--samples K] [--boxes B] [--search-s S]
+        [--cells N] [--steps M] [--split S] [--order 1|2] [--samples K] [--boxes B] [--search-s S]
 
 Models are trained once into --out (or reused from there). Run it alone: two torch processes
 on a 2-core machine slow each other down many times over.
@@ -48,6 +48,7 @@ def main(argv=None):
     ap.add_argument("--cells", type=int, help="grid cells of the growth (default: by profile and dimension)")
     ap.add_argument("--steps", type=int, default=None, help="most steps of a grown cell (default: grow.default_steps)")
     ap.add_argument("--split", type=int, default=None, help="splits of border cells (default: grow.default_split)")
+    ap.add_argument("--order", type=int, choices=(1, 2), default=1, help="Taylor order of the affine form")
     ap.add_argument("--samples", type=int, default=200_000, help="Monte Carlo points in 3-D and more")
     ap.add_argument("--boxes", type=int, default=50_000_000, help="boxes per neural level search")
     ap.add_argument("--search-s", type=float, default=600.0, help="seconds per neural level search (a safety net)")
@@ -72,7 +73,7 @@ def main(argv=None):
         common = dict(model_file=str(model.resolve()), grid=grid, budget=budget, quadratic=q)
         paper, _ = certify(system, mlp, form="paper", **common)
         cells = args.cells or CELLS[args.profile][min(system.n, 4)]
-        shell, leaves = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps, split=args.split), **common)
+        shell, leaves = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps, split=args.split, order=args.order), **common)
         path = write_certificate(shell, leaves, Path(args.out) / f"{system.name}-{args.profile}-{args.seed}.json")
         start = time.perf_counter()
         checked = check_certificate(path)

@@ -1052,6 +1052,9 @@ def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: 
             or np.any(splits < 0) or np.any(splits > g.get("split", 0)):
         out["reason"] = "cell arrays differ in length, or a cell's splits are out of range"
         return out
+    if g.get("order", 1) not in (1, 2):
+        out["reason"] = f"the growth's Taylor order is 1 or 2, not {g.get('order')!r}"
+        return out
     D = int(splits.max()) if len(splits) else 0
     size = np.array([int(np.prod(shape)) << (n * int(t)) for t in splits])
     if np.any(index < 0) or np.any(index >= size):
@@ -1087,7 +1090,7 @@ def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: 
                 ok[rest] = checker.bounds(name, L[rest], U[rest]).hi <= top
         return ok
 
-    reach = Reach(checker, affine=g.get("affine", False), order=int(g.get("order", 1)))
+    reach = Reach(checker, affine=g.get("affine", False), order=g.get("order", 1))
     order = np.argsort(rounds, kind="stable")
     marks = np.zeros([k << D for k in shape], bool)
     for r in np.unique(rounds):

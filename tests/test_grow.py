@@ -132,6 +132,9 @@ def test_known_answer_split_cells_fill_the_boundary_layer_in_4d(order):
     fewer[late] = 1
     bad = check_cells(checker, cert, system.domain, index, rounds, fewer, has_W=False, splits=splits)
     assert not bad["ok"] and "not re-proved" in bad["reason"]
+    three = {**cert, "growth": {**cert["growth"], "order": 3}}  # an order check has no form for
+    bad = check_cells(checker, three, system.domain, index, rounds, steps, has_W=False, splits=splits)
+    assert not bad["ok"] and "Taylor order" in bad["reason"]
 
 
 def test_known_answer_with_an_obstacle_is_safe_by_simulation():
