@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import textwrap
 import time
@@ -158,6 +159,41 @@ def _box(system, spec):
     return dataclasses.replace(system, domain=[(v[2 * i], v[2 * i + 1]) for i in range(system.n)])
 
 
+def _interval(spec: str):
+    """--disturbance NAME=LO:HI (or NAME=V, the point V): (name, lo, hi), refused at once when
+    malformed or empty."""
+    name, eq, rng = spec.partition("=")
+    parts = rng.split(":")
+    try:
+        lo, hi = (float(parts[0]), float(parts[-1])) if eq and name and len(parts) in (1, 2) else (None, None)
+    except ValueError:
+        lo = hi = None
+    if lo is None or not (math.isfinite(lo) and math.isfinite(hi)):
+        raise argparse.ArgumentTypeError(f"expected NAME=LO:HI with finite numbers, got {spec!r}")
+    if lo > hi:
+        raise argparse.ArgumentTypeError(f"{name}: the interval [{lo:g}, {hi:g}] is empty (LO > HI)")
+    return name, lo, hi
+
+
+def _load(args):
+    """The command's system: SYSTEM, with --box and --disturbance applied. Where every
+    disturbance is narrowed to a point, the system at that point (no disturbances left)."""
+    system = _box(load_system(args.system), args.box)
+    given = getattr(args, "disturbance", None)
+    if given:
+        system = system.with_disturbances({name: (lo, hi) for name, lo, hi in given})
+        lo, hi = system.Theta
+        if (lo == hi).all():
+            return system.at(lo)
+    if system.disturbances:
+        where = ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in system.disturbances)
+        first = system.disturbances[0]
+        raise ValueError(f"system {system.name!r} has disturbances ({where}): this command works on a system "
+                         f"without them; --disturbance {first[0]}=V runs it at {first[0]} = V "
+                         "(safedoa.robust estimates the robust safe DOA)")
+    return system
+
+
 def _network_and_P(system, path):
     """The network of a model file and P: the file's own P (the authors' files hold one)
     or the solution of the discrete Lyapunov equation."""
@@ -197,7 +233,7 @@ def _cmd_evaluate(args) -> int:
     from .network import load_model
     from .learner import evaluate
 
-    system = _box(load_system(args.system), args.box)
+    system = _load(args)
     result = evaluate(system, load_model(args.model, system.n), grid=args.grid, progress=not args.json)
     if args.json:
         print(json.dumps(result))
@@ -242,7 +278,7 @@ def _cmd_verify(args) -> int:
 
     startup = _startup_s()
     start = time.perf_counter()
-    system = _box(load_system(args.system), args.box)
+    system = _load(args)
     mlp, P = _network_and_P(system, args.weights)
     conds = _conditions(args, system, mlp, P, crown=True)
     if args.condition is not None:
@@ -281,7 +317,7 @@ def _cmd_levels(args) -> int:
     from .certificate import find
     from .quadratic import quadratic_certificate
 
-    system = _box(load_system(args.system), args.box)
+    system = _load(args)
     mlp, P = _network_and_P(system, args.weights)
     budget = _budget(args, system.n)
     start = time.perf_counter()
@@ -325,7 +361,7 @@ def _cmd_certify(args) -> int:
     from .pipeline import _request, certify
     from .statement import Statement
 
-    system = _box(load_system(args.system), args.box)
+    system = _load(args)
     if args.lyapunov and args.no_lyapunov:
         raise ValueError("--lyapunov gives a Lyapunov candidate and --no-lyapunov drops it: use one of them")
     if args.lyapunov:
@@ -517,7 +553,7 @@ def _cmd_sweep(args) -> int:
 def _cmd_export(args) -> int:
     from .export import export
 
-    system = _box(load_system(args.system), args.box)
+    system = _load(args)
     mlp, P = _network_and_P(system, args.weights)
     w1 = _w1(args)
     conds = _conditions(args, system, mlp, P, crown=False)
@@ -596,6 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--model", required=True)
     sp.add_argument("--grid", type=int, default=201)
     sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+    sp.add_argument("--disturbance", type=_interval, action="append", metavar="NAME=LO:HI",
+                    help="narrow or widen a declared disturbance (NAME=V: the point V; every one a point: the "
+                         "system at that point)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_evaluate)
 
@@ -616,6 +655,9 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
         sp.add_argument("--eps", type=float, default=1e-6, help="(c): W_N(f(x)) - W_N(x) <= -eps (default 1e-6)")
         sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+        sp.add_argument("--disturbance", type=_interval, action="append", metavar="NAME=LO:HI",
+                        help="narrow or widen a declared disturbance (NAME=V: the point V; every one a point: the "
+                             "system at that point)")
         if name == "verify":
             sp.add_argument("--condition", choices=["a", "b", "c", "s", "L"],
                             help="check this one condition of the form (default: all of them), as a verifier "
@@ -653,6 +695,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--dtype", choices=["float32", "float64"], default="float64",
                     help="of the ONNX model (float32 warns where its rounding reaches the margins)")
     sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+    sp.add_argument("--disturbance", type=_interval, action="append", metavar="NAME=LO:HI",
+                    help="narrow or widen a declared disturbance (NAME=V: the point V; every one a point: the "
+                         "system at that point)")
     sp.add_argument("--out", required=True, help="folder to write (created if missing)")
     sp.set_defaults(run=_cmd_export)
 
@@ -664,6 +709,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", required=True, help="certificate to write (CERT.json; leaves in CERT.leaves.npz)")
     sp.add_argument("--eps", type=float, default=1e-6)
     sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+    sp.add_argument("--disturbance", type=_interval, action="append", metavar="NAME=LO:HI",
+                    help="narrow or widen a declared disturbance (NAME=V: the point V; every one a point: the "
+                         "system at that point)")
     sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
     sp.add_argument("--form", choices=["shell", "paper"], default="shell", help=FORM_HELP)
     sp.add_argument("--no-grow", action="store_true",

@@ -45,6 +45,12 @@ class System:
         description: one line for listings.
         lyapunov: optionally, a sympy expression L in `states`, a Lyapunov candidate whose
             certified sublevel set serves as a core of the growth (`safedoa.lyapunov`).
+        disturbances: optionally, {theta: (lo, hi), ...}: symbols of f that are not states,
+            each free to take any value in its interval at every step (x+ = f(x, theta),
+            theta in the box Theta); f(0, theta) = 0 on Theta. A system with disturbances is
+            evaluated at a given theta (`at`, `f_theta_torch`); the stages that need one
+            map x+ = f(x) ask for `at(theta)` or `nominal()` (`safedoa.robust`: the outer
+            estimate of the robust safe DOA).
     """
 
     name: str
@@ -55,6 +61,7 @@ class System:
     dt: float | None = None
     description: str = ""
     lyapunov: sp.Expr | None = None
+    disturbances: object = ()
 
     def __post_init__(self):
         object.__setattr__(self, "states", tuple(self.states))
@@ -85,7 +92,24 @@ class System:
                 self._fail(f"lyapunov must be a sympy expression ({exc})")
         object.__setattr__(self, "name", str(self.name))
         object.__setattr__(self, "description", str(self.description))
+        object.__setattr__(self, "disturbances", self._intervals(self.disturbances))
         self._validate()
+
+    def _intervals(self, spec) -> tuple:
+        """{theta: (lo, hi)} (or pairs (theta, (lo, hi))) as a tuple of (symbol, lo, hi)."""
+        try:
+            items = list(spec.items()) if hasattr(spec, "items") else [tuple(p) for p in spec]
+            out = []
+            for sym, bounds in items:
+                lo, hi = tuple(bounds)
+                out.append((sp.Symbol(sym) if isinstance(sym, str) else sym, lo, hi))
+        except (TypeError, ValueError):
+            self._fail(f"disturbances must be {{symbol: (lo, hi), ...}}, got {spec!r}")
+        for sym, lo, hi in out:
+            if not isinstance(sym, sp.Symbol):
+                self._fail(f"a disturbance must be a sympy symbol, got {sym!r}")
+        return tuple((sym, self._real(lo, f"disturbance {sym} lo"), self._real(hi, f"disturbance {sym} hi"))
+                     for sym, lo, hi in out)
 
     def _real(self, value, field: str) -> float:
         """`value` as a finite Python float, or an error naming `field`."""
@@ -115,9 +139,11 @@ class System:
         if len(self.domain) != n:
             self._fail(f"domain must be {n} pairs (lo, hi), one per state, got {len(self.domain)}")
         known = set(self.states)
+        if self.disturbances:
+            self._validate_disturbances()
         for label, exprs in (("f", self.f), ("g", self.g), ("lyapunov", () if self.lyapunov is None else (self.lyapunov,))):
             for j, e in enumerate(exprs):
-                extra = e.free_symbols - known
+                extra = e.free_symbols - known - (set(self.theta) if label == "f" else set())
                 if extra:
                     self._fail(f"{label}[{j}] uses symbols {sorted(map(str, extra))} that are not states")
                 try:
@@ -135,6 +161,14 @@ class System:
             self._fail(
                 f"the origin is not inside the box X: {self.states[i]} ranges over [{lo[i]}, {hi[i]}]"
             )
+        if self.disturbances:  # every check below, on the system at sampled theta
+            for theta in self.theta_samples():
+                try:
+                    self.at(theta)
+                except InvalidSystem as exc:
+                    where = ", ".join(f"{s} = {v:.6g}" for s, v in zip(self.theta, theta))
+                    self._fail(f"at {where}: {str(exc).split(': ', 1)[1]}")
+            return
         f0 = self.evaluate_point(np.zeros(n))
         if not np.all(np.isfinite(f0)):
             self._fail(f"f(0) is not finite: {f0.tolist()}")
@@ -154,6 +188,86 @@ class System:
             self._fail(
                 f"the linearisation A = Df(0) is not Schur: spectral radius {self.spectral_radius:.6g} >= 1"
             )
+
+    def _validate_disturbances(self):
+        names = [s for s, _, _ in self.disturbances]
+        if len(set(names)) != len(names):
+            self._fail(f"a disturbance is declared twice: {[str(s) for s in names]}")
+        for sym, lo, hi in self.disturbances:
+            if sym in set(self.states):
+                self._fail(f"the disturbance {sym} is also a state")
+            if lo > hi:
+                self._fail(f"the disturbance {sym} has an empty interval [{lo}, {hi}] (lo > hi)")
+        for label, exprs in (("g", self.g), ("lyapunov", () if self.lyapunov is None else (self.lyapunov,))):
+            for j, e in enumerate(exprs):
+                used = e.free_symbols & set(names)
+                if used:
+                    self._fail(f"{label}[{j}] uses the disturbance {sorted(map(str, used))}: the safe set and "
+                               "a Lyapunov candidate are functions of the states alone")
+
+    @property
+    def theta(self) -> tuple:
+        """The disturbance symbols (empty without disturbances)."""
+        return tuple(s for s, _, _ in self.disturbances)
+
+    @property
+    def Theta(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the disturbance box."""
+        return (np.array([lo for _, lo, _ in self.disturbances], float),
+                np.array([hi for _, _, hi in self.disturbances], float))
+
+    def theta_samples(self, random: int = 16) -> np.ndarray:
+        """Theta's vertices (up to 2^10), its centre and `random` points of a fixed sequence:
+        where a system with disturbances is checked."""
+        lo, hi = self.Theta
+        p = len(lo)
+        corners = np.array([[(c >> d) & 1 for d in range(min(p, 10))] for c in range(2 ** min(p, 10))], float)
+        corners = np.hstack([corners, np.full((len(corners), p - corners.shape[1]), 0.5)])
+        k = np.arange(1, random + 1)
+        u = np.stack([_radical_inverse(k, [2, 3, 5, 7, 11, 13][d % 6]) for d in range(p)], 1)
+        return np.unique(lo + np.vstack([corners, np.full((1, p), 0.5), u]) * (hi - lo), axis=0)
+
+    def at(self, theta) -> "System":
+        """The system x+ = f(x, theta) at one value of the disturbances (a sequence in the
+        order of `theta`, or {symbol or name: value}), without disturbances."""
+        if hasattr(theta, "items"):
+            given = {str(k): v for k, v in theta.items()}
+            unknown = set(given) - {str(s) for s in self.theta}
+            if unknown:
+                self._fail(f"unknown disturbance {sorted(unknown)}: the system has {[str(s) for s in self.theta]}")
+            theta = [given.get(str(s), (lo + hi) / 2) for s, lo, hi in self.disturbances]
+        values = [float(v) for v in theta]
+        if len(values) != len(self.theta):
+            self._fail(f"expected {len(self.theta)} disturbance values, got {len(values)}")
+        sub = dict(zip(self.theta, values))
+        return dataclasses.replace(self, f=[e.subs(sub) for e in self.f], disturbances=())
+
+    def nominal(self) -> "System":
+        """The system at the centre of Theta (the system itself without disturbances)."""
+        lo, hi = self.Theta
+        return self.at((lo + hi) / 2) if self.disturbances else self
+
+    def with_disturbances(self, changes: dict) -> "System":
+        """The system with some disturbance intervals replaced ({name: (lo, hi)}): an unknown
+        name is refused."""
+        known = {str(s): (s, lo, hi) for s, lo, hi in self.disturbances}
+        unknown = set(changes) - set(known)
+        if unknown:
+            self._fail(f"unknown disturbance {sorted(unknown)}: the system has {sorted(known) or 'none'}")
+        return dataclasses.replace(self, disturbances={s: changes.get(name, (lo, hi))
+                                                       for name, (s, lo, hi) in known.items()})
+
+    def f_theta_torch(self, x: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
+        """Batched f(x, theta): x (batch, n) and theta (batch, p) -> (batch, n)."""
+        self._check_batch(x)
+        env = {s: x[:, i] for i, s in enumerate(self.states)} | {s: theta[:, i] for i, s in enumerate(self.theta)}
+        return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
+
+    def _nominal_only(self, what: str):
+        if self.disturbances:
+            where = ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in self.disturbances)
+            self._fail(f"it has disturbances ({where}): {what} needs a value of them, "
+                       "System.at(theta) or System.nominal()")
 
     def _check_finite_on_X(self, samples: int = 4096):
         """f and g must be finite on X: evaluated at its corners (2^n, up to 10 axes), its
@@ -197,11 +311,13 @@ class System:
 
     @cached_property
     def jacobian(self) -> sp.Matrix:
+        self._nominal_only("Df")
         return sp.Matrix(self.f).jacobian(self.states)
 
     @cached_property
     def hessians(self) -> list[sp.Matrix]:
         """Hessian of each component f_i, as sympy matrices."""
+        self._nominal_only("the Hessians of f")
         return [sp.hessian(e, self.states) for e in self.f]
 
     @cached_property
@@ -217,9 +333,12 @@ class System:
         return float(np.max(np.abs(np.linalg.eigvals(self.A))))
 
     # ---- evaluation -------------------------------------------------------------------
-    def evaluate_point(self, x) -> np.ndarray:
-        """f(x) at one point in plain float64 arithmetic (the reference evaluation)."""
-        env = dict(zip(self.states, map(float, x)))
+    def evaluate_point(self, x, theta=None) -> np.ndarray:
+        """f(x) (with disturbances: f(x, theta)) at one point in plain float64 arithmetic (the
+        reference evaluation)."""
+        if theta is None:
+            self._nominal_only("f(x)")
+        env = dict(zip(self.states, map(float, x))) | dict(zip(self.theta, map(float, () if theta is None else theta)))
         return np.array([_safe_float(evaluate(e, env, FLOAT)) for e in self.f])
 
     def g_point(self, x) -> float:
@@ -229,6 +348,7 @@ class System:
 
     def f_torch(self, x: torch.Tensor) -> torch.Tensor:
         """Batched f: x of shape (batch, n) -> (batch, n), same dtype and device as x."""
+        self._nominal_only("f(x)")
         self._check_batch(x)
         env = {s: x[:, i] for i, s in enumerate(self.states)}
         return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
@@ -255,7 +375,8 @@ class System:
             )
 
     def __repr__(self):
-        return f"System({self.name!r}, n={self.n}, obstacles={len(self.g)}, box={list(self.domain)})"
+        theta = f", disturbances={[(str(s), lo, hi) for s, lo, hi in self.disturbances]}" if self.disturbances else ""
+        return f"System({self.name!r}, n={self.n}, obstacles={len(self.g)}, box={list(self.domain)}{theta})"
 
 
 def _radical_inverse(k: np.ndarray, base: int) -> np.ndarray:

@@ -1,0 +1,130 @@
+"""Systems with disturbances, x+ = f(x, theta) with theta in a box Theta free at every step
+(safedoa/systems.py), and the outer estimate of their robust safe DOA by adversaries
+(safedoa/robust.py): bad declarations refused in one line, Theta a point is the nominal
+system, and known answers of a switched linear map."""
+import numpy as np
+import pytest
+import sympy as sp
+import torch
+
+from command import run  # safedoa ARGS in this process (tests/command.py)
+from safedoa import System
+from safedoa.robust import adversaries, counterexample, outer_estimate
+from safedoa.systems import InvalidSystem, load_system
+
+x1, x2, mu, nu = sp.symbols("x1 x2 mu nu")
+DT = sp.Float(0.1)
+F_VDP = [x1 - DT * x2, x2 + DT * (x1 + mu * (x1**2 - 1) * x2)]
+
+VDP_MU = '''import sympy as sp
+from safedoa import System
+
+x1, x2, mu = sp.symbols("x1 x2 mu")
+dt = sp.Float(0.1)
+vdp_mu = System("vdp_mu", (x1, x2), [x1 - dt * x2, x2 + dt * (x1 + mu * (x1**2 - 1) * x2)],
+                [(-3, 3), (-3, 3)], dt=0.1, disturbances={mu: (0.8, 1.2)})
+'''
+
+
+def vdp_mu(**changes):
+    kw = dict(name="vdp_mu", states=(x1, x2), f=F_VDP, domain=[(-3, 3), (-3, 3)], dt=0.1,
+              g=[1 + sp.Rational(1, 4) - ((x1 - 1) ** 2 + (x2 - 1) ** 2) / sp.Rational(1, 4)],
+              disturbances={mu: (0.8, 1.2)})
+    return System(**(kw | changes))
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"disturbances": {mu: (1.2, 0.8)}}, "the disturbance mu has an empty interval [1.2, 0.8] (lo > hi)"),
+    ({"disturbances": {x1: (0, 1)}}, "the disturbance x1 is also a state"),
+    ({"f": [F_VDP[0] + (mu - 1) / 100, F_VDP[1]]}, "at mu = 0.8: the origin is not an equilibrium"),
+    ({"disturbances": {mu: (-30, 1)}}, "at mu = -30: the linearisation A = Df(0) is not Schur"),
+    ({"g": [mu * x1**2]}, "g[0] uses the disturbance ['mu']"),
+    ({"f": [F_VDP[0] + nu * x1 / 100, F_VDP[1]]}, "f[0] uses symbols ['nu'] that are not states"),
+    ({"disturbances": {mu: (0.8, float("nan"))}}, "disturbance mu hi must be finite"),
+])
+def test_bad_disturbances_are_refused_in_one_line_naming_them(change, message):
+    with pytest.raises(InvalidSystem) as exc:
+        vdp_mu(**change)
+    assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_system_with_disturbances_needs_a_theta_and_theta_a_point_is_the_nominal_system():
+    s = vdp_mu()
+    assert s.theta == (mu,) and s.Theta[0].tolist() == [0.8] and s.Theta[1].tolist() == [1.2]
+    with pytest.raises(InvalidSystem, match=r"disturbances \(mu in \[0.8, 1.2\]\): f\(x\) needs a value"):
+        s.f_torch(torch.zeros(1, 2, dtype=torch.float64))
+    nominal, vdp = s.nominal(), load_system("van_der_pol")
+    assert not nominal.disturbances
+    assert all(sp.simplify(a - b) == 0 for a, b in zip(nominal.f, vdp.f))
+    x = torch.rand(50, 2, dtype=torch.float64) * 6 - 3
+    assert torch.equal(s.f_theta_torch(x, torch.ones(50, 1, dtype=torch.float64)), vdp.f_torch(x))
+    with pytest.raises(InvalidSystem, match=r"unknown disturbance \['nu'\]"):
+        s.with_disturbances({"nu": (0, 1)})
+    assert s.with_disturbances({"mu": (0.9, 1.1)}).Theta[1].tolist() == [1.1]
+
+
+def test_the_command_line_refuses_disturbances_until_narrowed_to_a_point(tmp_path):
+    (tmp_path / "vdp_mu.py").write_text(VDP_MU)
+    spec = f"{tmp_path / 'vdp_mu.py'}:vdp_mu"
+    out = run("certify", spec, "--out", tmp_path / "c.json")
+    assert out.returncode == 2 and "has disturbances (mu in [0.8, 1.2])" in out.stderr
+    assert "--disturbance mu=V" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    for bad, said in (("mu=1.2:0.8", "is empty (LO > HI)"), ("mu", "expected NAME=LO:HI"),
+                      ("nu=1", "unknown disturbance ['nu']")):
+        out = run("certify", spec, "--disturbance", bad, "--out", tmp_path / "c.json")
+        assert out.returncode == 2 and said in out.stderr, out.stderr
+    assert not (tmp_path / "c.json").exists()
+
+
+def switched(rho):
+    """x+ = rho [[1, theta], [1 - theta, 1]] x, theta in [0, 1], S the open unit disc: with
+    rho = 1/2 every A(theta) has ||A(theta)||_2 <= rho (1 + sqrt 5) / 2 < 1 (the norm is
+    convex in theta, largest at the vertices), so |x|^2 is a common Lyapunov function and the
+    robust safe DOA is S itself; with rho = 0.65 each A(theta) is Schur (constant theta:
+    every trajectory converges, a few near the boundary leaving S on the way, as
+    ||A(0)||_2 > 1) but switching between the vertices multiplies by
+    rho^2 [[2, 1], [1, 1]], spectral radius 1.106 > 1 every two steps."""
+    x, y, t = sp.symbols("x y theta")
+    r = sp.nsimplify(rho)
+    return System(f"switched_{rho}", (x, y), [r * (x + t * y), r * ((1 - t) * x + y)], [(-1.5, 1.5)] * 2,
+                  g=[x**2 + y**2], disturbances={t: (0, 1)})
+
+
+POINTS = np.random.default_rng(0).uniform(-1.5, 1.5, (3000, 2))
+IN_S = (POINTS**2).sum(1) < 1
+
+
+def test_known_answer_a_common_lyapunov_function_no_adversary_breaks_a_point_of_S():
+    out = outer_estimate(switched(0.5), POINTS, steps=200)
+    assert np.array_equal(out.broken, ~IN_S)
+    assert np.all(out.step[~IN_S] == 0) and not out.undecided.any()
+
+
+def test_known_answer_switching_breaks_what_constant_thetas_keep():
+    system = switched(0.65)
+    out = outer_estimate(system, POINTS, steps=300)
+    constant = [name for name in out.adversaries if name.startswith("constant")]
+    outside = int((~IN_S).sum())  # broken at step 0 by every adversary
+    assert len(constant) == 3 and all(0 <= out.counts[name] - outside < 0.05 * IN_S.sum() for name in constant)
+    assert out.broken[IN_S].mean() > 0.99  # the robust DOA is {0}: greedy drives the rest out
+    i = int(np.nonzero(IN_S & out.broken)[0][0])
+    adversary = next(a for a in adversaries(system) if a.name == out.by[i])
+    ce = counterexample(system, POINTS[i], adversary, steps=300)
+    # replayed in plain float arithmetic: safe until the last state, which is outside S
+    assert all(system.g_point(s) < 1 for s in ce["states"][:-1]) and system.g_point(ce["states"][-1]) >= 1
+    assert set(np.unique(ce["thetas"])) <= {0.0, 1.0} and len(ce["thetas"]) == ce["step"]
+
+
+def test_theta_a_point_gives_the_nominal_systems_safe_set_of_trajectories():
+    """Theta = {1}: every adversary is the nominal map, and the broken points are those whose
+    nominal trajectory leaves S."""
+    s = vdp_mu(disturbances={mu: (1, 1)})
+    pts = np.random.default_rng(1).uniform(-3, 3, (2000, 2))
+    out = outer_estimate(s, pts, steps=400)
+    vdp = load_system("van_der_pol")
+    x = torch.from_numpy(pts)
+    left = ~(vdp.g_torch(x) < 1)
+    for _ in range(400):
+        x = vdp.f_torch(x)
+        left |= ~(torch.isfinite(x).all(1) & (vdp.g_torch(x) < 1))
+    assert np.array_equal(out.broken, left.numpy())
