@@ -237,3 +237,109 @@ def with_leaves(system: System, q: QuadraticCertificate, budget: Budget = Budget
         raise ValueError(f"{system.name}: the quadratic certificate given (c2 = {q.c2:.6g}) is not proved again at "
                          f"its level ({res.status}: {res.reason or res.counterexample})")
     return dataclasses.replace(q, leaf_boxes=res.leaf_boxes)
+
+
+# ---- disturbances: one P for every theta ---------------------------------------------------
+
+@dataclass
+class CommonLyapunov:
+    """Whether A(theta)^T P A(theta) - P < 0 for every theta in Theta (A(theta) = D_x f(0,
+    theta)): "verified" (every box of `boxes` proved), "falsified" (`counterexample`: a
+    theta and an x with V_P(A(theta) x) > V_P(x), re-checked in floats) or "undecided" (a
+    box still open at the depth or box budget)."""
+
+    status: str
+    boxes: int
+    counterexample: dict | None = None
+
+    def summary(self) -> dict:
+        out = {"status": self.status, "boxes": self.boxes}
+        if self.counterexample is not None:
+            out["counterexample"] = {k: np.asarray(v).tolist() for k, v in self.counterexample.items()}
+        return out
+
+
+def _negative_definite(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """For each interval symmetric matrix [lo, hi] (N, n, n): is every matrix in it negative
+    definite? By congruence (Sylvester's law of inertia): with V the float eigenvectors of the
+    centre, V^T M V is enclosed in interval arithmetic and proved strictly diagonally
+    dominant with a negative diagonal (which also proves V nonsingular)."""
+    N, n, _ = lo.shape
+    u = 2.0 ** -52
+    Mc = (lo + hi) / 2
+    Mr = np.maximum(hi - Mc, Mc - lo) * (1 + 4 * u) + 1e-300
+    V = np.linalg.eigh((Mc + np.swapaxes(Mc, 1, 2)) / 2)[1]
+    aV = np.abs(V)
+    Vt = np.swapaxes(V, 1, 2)
+    Nc = Vt @ Mc @ V
+    g = (2 * n + 4) * u
+    rad = (np.swapaxes(aV, 1, 2) @ (Mr + g * np.abs(Mc)) @ aV) * (1 + g) + 1e-300
+    row = (np.abs(Nc) + rad).sum(2)  # the whole row of |N|: every float error below is a small share of it
+    diag = np.diagonal(Nc, axis1=1, axis2=2) + np.diagonal(rad, axis1=1, axis2=2)
+    off = row - np.abs(np.diagonal(Nc, axis1=1, axis2=2)) - np.diagonal(rad, axis1=1, axis2=2)
+    # Gershgorin: every eigenvalue of N is below max_i N_ii + sum_(j != i) |N_ij|; the sums
+    # and differences above err by at most (n + 6) 2^-52 |row|
+    bound = diag + off + 2 * g * row + 1e-300
+    return np.all(bound < 0, axis=1) & np.all(np.isfinite(bound), axis=1)
+
+
+def common_lyapunov(system: System, P: np.ndarray, depth: int = 16, budget: int = 4096) -> CommonLyapunov:
+    """Branch and bound over boxes of Theta: on each box, A(theta)^T P A(theta) - P is
+    enclosed by the natural interval extension of its entries (sympy expressions in theta,
+    expanded once) and proved negative definite (`_negative_definite`); a box that is not is
+    bisected along its widest side, after checking its centre for a counterexample: an
+    eigenvector x of a positive eigenvalue, kept when V_P(A(theta) x) - V_P(x) > 0 in plain
+    floats. At most `depth` bisections and `budget` boxes."""
+    P = np.asarray(P, float)
+    n, theta = system.n, system.theta
+    A = sp.Matrix(system.f).jacobian(system.states).subs({s: 0 for s in system.states})
+    M = (A.T * sp.Matrix(P.tolist()) * A - sp.Matrix(P.tolist())).applyfunc(sp.expand)
+    entries = [M[i, j] for i in range(n) for j in range(n)]
+    lo_T, hi_T = system.Theta
+    if not theta:
+        lo_T, hi_T = np.zeros(0), np.zeros(0)
+    todo = [(lo_T.copy(), hi_T.copy(), 0)]
+    proved = 0
+    while todo:
+        if proved + len(todo) > budget:
+            return CommonLyapunov("undecided", proved + len(todo))
+        blo = torch.from_numpy(np.array([b[0] for b in todo]).reshape(len(todo), -1))
+        bhi = torch.from_numpy(np.array([b[1] for b in todo]).reshape(len(todo), -1))
+        iv = [interval_extension(e, theta, blo, bhi) if e.free_symbols else None for e in entries]
+        lo = np.stack([v.lo.numpy() if v is not None else np.full(len(todo), float(e))
+                       for v, e in zip(iv, entries)], 1).reshape(-1, n, n)
+        hi = np.stack([v.hi.numpy() if v is not None else np.full(len(todo), float(e))
+                       for v, e in zip(iv, entries)], 1).reshape(-1, n, n)
+        ok = _negative_definite(lo, hi)
+        proved += int(ok.sum())
+        nxt = []
+        for (blo_k, bhi_k, d), good in zip(todo, ok):
+            if good:
+                continue
+            c = (blo_k + bhi_k) / 2
+            cex = _increase_at(system, A, P, c)
+            if cex is not None:
+                return CommonLyapunov("falsified", proved + len(todo), cex)
+            if d >= depth or len(c) == 0:
+                return CommonLyapunov("undecided", proved + len(todo))
+            k = int(np.argmax(bhi_k - blo_k))
+            left_hi, right_lo = bhi_k.copy(), blo_k.copy()
+            left_hi[k] = right_lo[k] = c[k]
+            nxt += [(blo_k, left_hi, d + 1), (right_lo, bhi_k, d + 1)]
+        todo = nxt
+    return CommonLyapunov("verified", proved)
+
+
+def _increase_at(system: System, A: sp.Matrix, P: np.ndarray, theta: np.ndarray) -> dict | None:
+    """An x with V_P(A(theta) x) > V_P(x) at this theta, re-checked in floats, or None."""
+    At = np.array(A.subs(dict(zip(system.theta, map(float, theta)))).tolist(), dtype=float)
+    w, V = np.linalg.eigh(At.T @ P @ At - P)
+    if w[-1] <= 0:
+        return None
+    x = V[:, -1] / np.abs(V[:, -1]).max()
+    y = At @ x
+    increase = float(y @ P @ y - x @ P @ x)
+    scale = float(np.abs(P).sum() * (np.abs(At).sum() + 1) ** 2)
+    if increase <= 1e-9 * scale:  # not clear of the rounding: let the bisection go on
+        return None
+    return {"theta": theta, "x": x, "increase": increase}

@@ -128,3 +128,23 @@ def test_theta_a_point_gives_the_nominal_systems_safe_set_of_trajectories():
         x = vdp.f_torch(x)
         left |= ~(torch.isfinite(x).all(1) & (vdp.g_torch(x) < 1))
     assert np.array_equal(out.broken, left.numpy())
+
+
+def test_known_answer_one_P_for_every_theta_proved_below_the_switching_limit_refused_past_it():
+    """The switched map's vertices multiply to rho^2 [[2, 1], [1, 1]]: its robust stability
+    limit is rho = 2 / (1 + sqrt 5) = 0.618, where ||A(theta)||_2 <= rho (1 + sqrt 5) / 2
+    reaches 1. Just below it |x|^2 is a common Lyapunov function over all of Theta, proved by
+    branch and bound on theta; just past it every A(theta) is still Schur, and the
+    quadratic stage refuses with a theta and an x that V_P(A(theta) x) > V_P(x), re-checked
+    here by plain evaluation of f."""
+    from safedoa.quadratic import common_lyapunov
+
+    assert common_lyapunov(switched(0.61), np.eye(2)).status == "verified"
+    system = switched(0.63)
+    out = common_lyapunov(system, np.eye(2))
+    assert out.status == "falsified", out.summary()
+    theta, x = out.counterexample["theta"], out.counterexample["x"]
+    assert 0 <= theta[0] <= 1
+    assert system.at(theta).spectral_radius < 1  # Schur there: only switching breaks it
+    y = system.evaluate_point(x, theta)  # f is linear: f(x, theta) = A(theta) x
+    assert y @ y > x @ x
