@@ -16,6 +16,9 @@ measured against it is a lower bound of the true share. The adversaries (`advers
 - greedy: at each step the candidate theta (Theta's vertices and centre) that maximises
   V_P(f(x, theta)) (away from the origin), or g(f(x, theta)) (towards the obstacle).
 
+`robust_value_iteration` is the second estimate, on a grid (2-D): the robust Zubov equation
+iterated with the sup over a grid of theta.
+
 A point is broken when its trajectory under some adversary leaves S or stops being finite
 within `steps` steps; it stops being followed once |x|_inf <= `near` (close to the origin:
 a point there is not broken, which keeps the estimate an over-approximation whatever
@@ -177,3 +180,23 @@ def counterexample(system: System, x0, adversary: Adversary, steps: int = 3000, 
     if np.all(np.isfinite(last)) and system.g_point(last) < 1:
         raise RuntimeError("the replayed theta sequence does not break the point in plain float evaluation")
     return {"thetas": np.array(seq), "states": np.array(states), "step": int(k[0]), "adversary": adversary.name}
+
+
+def robust_value_iteration(system: System, grid: int, per_axis: int = 11, **kwargs):
+    """The second estimate (2-D and small grids): the robust Zubov equation
+    W(x) = sup_theta [1 - (1 - W(f(x, theta))) exp(-alpha(x))] iterated on a grid over X,
+    the sup over `per_axis` values of each disturbance (end points included), W(f)
+    interpolated (`values.value_iteration` with its boundary conditions; xi, gamma, alpha
+    of the states alone, P of the system at Theta's centre). {W < 1} estimates D_Theta: not
+    a bound either way (a finite theta grid and interpolation), beside the outer estimate."""
+    from .values import ValueFunctions, value_iteration
+
+    lo, hi = system.Theta
+    mesh = np.meshgrid(*[np.linspace(a, b, per_axis if b > a else 1) for a, b in zip(lo, hi)], indexing="ij")
+    thetas = np.stack([m.ravel() for m in mesh], 1) if len(lo) else np.zeros((1, 0))
+
+    def images(x):
+        return [system.f_theta_torch(x, torch.as_tensor(t, dtype=x.dtype).expand(len(x), -1)).numpy()
+                for t in thetas]
+
+    return value_iteration(ValueFunctions(system.nominal()), grid, images=images, **kwargs)

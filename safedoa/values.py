@@ -377,8 +377,26 @@ def interpolation_matrix(axes: list[np.ndarray], y: np.ndarray) -> tuple["scipy.
     return M, outside
 
 
+def _operator(values: ValueFunctions, axes: list, y: np.ndarray):
+    """(M, const) with M w + const the grid values w at the images y, interpolated, under
+    the two boundary conditions of `value_iteration`."""
+    M, outside = interpolation_matrix(axes, np.nan_to_num(y, nan=np.inf, posinf=np.inf, neginf=-np.inf))
+    r0 = 2 * max(a[1] - a[0] for a in axes)
+    near = ~outside & (np.linalg.norm(y, axis=1) <= r0)
+    gamma0 = float(values.gamma(torch.zeros(1, values.system.n, dtype=torch.float64))[0])
+    local = -np.expm1(-gamma0 * values.scale * np.einsum("bi,ij,bj->b", y[near], values.P, y[near]))
+    M = M.tolil()
+    M[np.nonzero(near)[0]] = 0
+    M = M.tocsr()
+    const = np.zeros(len(y))
+    const[outside] = 1.0
+    const[near] = local
+    return M, const
+
+
 def value_iteration(values: ValueFunctions, grid: int, w0: float | np.ndarray = 0.0,
-                    tol: float = 1e-9, max_iter: int = 20000, progress: bool = False) -> ValueIteration:
+                    tol: float = 1e-9, max_iter: int = 20000, progress: bool = False,
+                    images=None) -> ValueIteration:
     """Iterate w <- xi + (1 - xi) w(f(.)) on a grid over X until the sup-norm change < tol.
 
     w(f(x)) is interpolated multilinearly. Two boundary conditions make the fixed point
@@ -386,31 +404,26 @@ def value_iteration(values: ValueFunctions, grid: int, w0: float | np.ndarray = 
     exact when the safe DOA is invariant inside X, as for the Van der Pol example); within
     two grid cells of the origin, w is the local solution 1 - exp(-gamma(0) a x^T P x), which
     is what continuity at 0 with W(0) = 0 (the uniqueness theorem of Section VII) selects.
+
+    `images`: a function of the grid points (N, n) returning a list of arrays of images,
+    for a map with disturbances f(x, theta_k) at each theta_k of a grid; the iteration is
+    then w <- xi + (1 - xi) max_k w(f(., theta_k)), the robust Zubov equation
+    (`safedoa.robust.robust_value_iteration`).
     """
     system = values.system
     axes = grid_axes(system, grid)
     x = grid_points(axes)
     xt = torch.from_numpy(x)
-    y = system.f_torch(xt).numpy()
     xi = values.xi(xt).numpy()
-    M, outside = interpolation_matrix(axes, np.nan_to_num(y, nan=np.inf, posinf=np.inf, neginf=-np.inf))
-    r0 = 2 * max(a[1] - a[0] for a in axes)
-    near = ~outside & (np.linalg.norm(y, axis=1) <= r0)
-    gamma0 = float(values.gamma(torch.zeros(1, system.n, dtype=torch.float64))[0])
-    local = -np.expm1(-gamma0 * values.scale * np.einsum("bi,ij,bj->b", y[near], values.P, y[near]))
-    M = M.tolil()
-    M[np.nonzero(near)[0]] = 0
-    M = M.tocsr()
-    const = np.zeros(len(x))
-    const[outside] = 1.0
-    const[near] = local
+    ops = [_operator(values, axes, y) for y in (images(xt) if images else [system.f_torch(xt).numpy()])]
+    M, const = ops[0]
     w = np.broadcast_to(np.asarray(w0, dtype=float), (len(x),)).astype(float).copy() \
         if np.ndim(w0) == 0 else np.asarray(w0, dtype=float).ravel().copy()
     changes = []
     converged = False
     bar = tqdm(range(max_iter), desc="value iteration", disable=not progress)
     for _ in bar:
-        new = xi + (1 - xi) * (M @ w + const)
+        new = xi + (1 - xi) * (M @ w + const if len(ops) == 1 else np.max([M @ w + c for M, c in ops], axis=0))
         change = float(np.max(np.abs(new - w)))
         changes.append(change)
         w = new

@@ -27,7 +27,7 @@ vdp_mu = System("vdp_mu", (x1, x2), [x1 - dt * x2, x2 + dt * (x1 + mu * (x1**2 -
 
 
 def vdp_mu(**changes):
-    kw = dict(name="vdp_mu", states=(x1, x2), f=F_VDP, domain=[(-3, 3), (-3, 3)], dt=0.1,
+    kw = dict(name="vdp_mu", states=(x1, x2), f=F_VDP, domain=load_system("van_der_pol").domain, dt=0.1,
               g=[1 + sp.Rational(1, 4) - ((x1 - 1) ** 2 + (x2 - 1) ** 2) / sp.Rational(1, 4)],
               disturbances={mu: (0.8, 1.2)})
     return System(**(kw | changes))
@@ -148,3 +148,19 @@ def test_known_answer_one_P_for_every_theta_proved_below_the_switching_limit_ref
     assert system.at(theta).spectral_radius < 1  # Schur there: only switching breaks it
     y = system.evaluate_point(x, theta)  # f is linear: f(x, theta) = A(theta) x
     assert y @ y > x @ x
+
+
+def test_robust_value_iteration_is_the_nominal_one_on_a_point_and_above_it_on_an_interval():
+    """The robust Zubov equation on a grid: with Theta = {1} it is `value_iteration` of the
+    nominal system exactly; with mu in [0.8, 1.2] its sup over mu (the nominal mu among
+    them) is a monotone operator above the nominal one, so its fixed point W is too."""
+    from safedoa.robust import robust_value_iteration
+    from safedoa.values import ValueFunctions, value_iteration
+
+    kw = dict(max_iter=2000, tol=1e-8)
+    nominal = value_iteration(ValueFunctions(load_system("van_der_pol")), 41, **kw)
+    point = robust_value_iteration(vdp_mu(disturbances={mu: (1, 1)}), 41, **kw)
+    assert np.array_equal(point.W, nominal.W) and point.iterations == nominal.iterations
+    robust = robust_value_iteration(vdp_mu(), 41, **kw)
+    assert robust.converged and np.all(robust.W >= nominal.W - 1e-12)
+    assert (robust.W < 0.99).sum() < (nominal.W < 0.99).sum()  # a smaller estimate of the DOA
