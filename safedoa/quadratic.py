@@ -66,12 +66,31 @@ def _abs_max(iv: Interval) -> float:
     return float(torch.maximum(iv.lo.abs(), iv.hi.abs()).max())
 
 
+def _boxes_with_theta(system: System, R: np.ndarray):
+    """Sub-boxes of B x Theta, B = [-R, R] (B alone without disturbances), and the symbols
+    of their axes."""
+    lo_T, hi_T = system.Theta if system.disturbances else (np.zeros(0), np.zeros(0))
+    n, p = system.n, len(lo_T)
+    k = _per_axis(n + p)
+    edges = [np.linspace(-r, r, k + 1) for r in R] + [np.linspace(a, b, k + 1) for a, b in zip(lo_T, hi_T)]
+    lows = np.meshgrid(*[e[:-1] for e in edges], indexing="ij")
+    highs = np.meshgrid(*[e[1:] for e in edges], indexing="ij")
+    lo = torch.from_numpy(np.stack([m.ravel() for m in lows], 1))
+    hi = torch.from_numpy(np.stack([m.ravel() for m in highs], 1))
+    return (*system.states, *system.theta), lo, hi
+
+
 def eta(system: System, R: np.ndarray) -> np.ndarray:
-    """eta_B for B = [-R, R]: eta_i = |M_i|_2, M_i >= |Hessian of f_i| entrywise on B."""
-    lo, hi = _sub_boxes(R, _per_axis(system.n))
+    """eta_B for B = [-R, R]: eta_i = |M_i|_2, M_i >= |Hessian of f_i in x| entrywise on B
+    (on B x Theta, with disturbances)."""
+    if system.disturbances:
+        symbols, lo, hi = _boxes_with_theta(system, R)
+        hessians = [sp.hessian(e, system.states) for e in system.f]
+    else:
+        (symbols, (lo, hi)), hessians = (system.states, _sub_boxes(R, _per_axis(system.n))), system.hessians
     out = []
-    for H in system.hessians:
-        M = np.array([[_abs_max(interval_extension(H[j, k], system.states, lo, hi)) if H[j, k] != 0 else 0.0
+    for H in hessians:
+        M = np.array([[_abs_max(interval_extension(H[j, k], symbols, lo, hi)) if H[j, k] != 0 else 0.0
                        for k in range(system.n)] for j in range(system.n)])
         out.append(np.linalg.norm(M, 2))
     return np.array(out)
@@ -86,15 +105,17 @@ def box_is_safe(system: System, R: np.ndarray) -> bool:
 
 
 def c1_closed_form(P: np.ndarray, A: np.ndarray, eta_B: np.ndarray, R: np.ndarray,
-                   Q: np.ndarray | None = None, eps_c1: float = 1e-3) -> tuple[float, float, float]:
-    """(c1, a1, a2) of Section IX-A."""
+                   Q: np.ndarray | None = None, eps_c1: float = 1e-3, q_min: float | None = None,
+                   A_norm: float | None = None) -> tuple[float, float, float]:
+    """(c1, a1, a2) of Section IX-A. With disturbances, `q_min` <= lambda_min(Q(theta)) and
+    `A_norm` >= |P^1/2 A(theta) P^-1/2| over Theta take the place of those of Q and A."""
     Q = np.eye(len(A)) if Q is None else Q
-    d = float(np.linalg.eigvalsh(Q)[0]) - eps_c1
+    d = (float(np.linalg.eigvalsh(Q)[0]) if q_min is None else q_min) - eps_c1
     lam = np.linalg.eigvalsh(P)
     Ph = scipy.linalg.sqrtm(P).real
     Phi = np.linalg.inv(Ph)
     alpha = np.linalg.norm(P, 2) * float(eta_B @ eta_B) / (4 * lam[0])
-    beta = np.linalg.norm(np.abs(Ph) @ eta_B) * np.linalg.norm(Ph @ A @ Phi, 2)
+    beta = np.linalg.norm(np.abs(Ph) @ eta_B) * (np.linalg.norm(Ph @ A @ Phi, 2) if A_norm is None else A_norm)
     if alpha == 0:  # linear system: any box is a local ROA as far as a1 goes
         a1 = math.inf
     else:
@@ -121,6 +142,7 @@ class QuadraticCertificate:
     times: dict = field(default_factory=dict)
     boxes: int = 0
     leaf_boxes: tuple | None = field(default=None, repr=False)  # (lo, hi, kind): they prove c1 <= V_P <= c2 => ...
+    theta: dict | None = None  # with disturbances: Theta, the proof of one P for all theta, q_min, A_norm
 
     @classmethod
     def of(cls, summary: dict) -> "QuadraticCertificate":
@@ -133,11 +155,14 @@ class QuadraticCertificate:
                 "c2": self.c2, "c2_upper": self.c2_upper, "eps": self.eps, "B_radius": self.B_radius,
                 "method": self.method, "status": self.status, "leaves": self.leaves,
                 "min_margin": self.min_margin, "counterexample": self.counterexample,
-                "boxes": self.boxes, "time_s": self.times.get("total_s"), "times": self.times}
+                "boxes": self.boxes, "time_s": self.times.get("total_s"), "times": self.times} \
+            | ({"theta": self.theta} if self.theta is not None else {})
 
 
-def best_c1(system: System, P: np.ndarray, eps_c1: float = 1e-3, samples: int = 40):
-    """Choose B = [-s r, -s r], r = sqrt(diag(P^-1)), inside S, maximising c1. Returns (c1, R)."""
+def best_c1(system: System, P: np.ndarray, eps_c1: float = 1e-3, samples: int = 40, robust: dict | None = None):
+    """Choose B = [-s r, -s r], r = sqrt(diag(P^-1)), inside S, maximising c1. Returns (c1, R).
+    `robust`: {"A": A(theta_0), "q_min": ..., "A_norm": ...} for a system with disturbances
+    (`c1_closed_form`)."""
     r = np.sqrt(np.diag(np.linalg.inv(P)))
     # the largest safe s, by bisection on a rigorous check (geometric bracket first)
     s_hi = float(np.max(np.abs(system.domain))) / float(r.min()) * 4
@@ -157,24 +182,34 @@ def best_c1(system: System, P: np.ndarray, eps_c1: float = 1e-3, samples: int = 
     best = (0.0, None)
     for s in np.geomspace(s_cap * 1e-3, s_cap, samples):
         R = s * r
-        c1, _, _ = c1_closed_form(P, system.A, eta(system, R), R, eps_c1=eps_c1)
+        if robust is None:
+            c1, _, _ = c1_closed_form(P, system.A, eta(system, R), R, eps_c1=eps_c1)
+        else:
+            c1, _, _ = c1_closed_form(P, robust["A"], eta(system, R), R, eps_c1=eps_c1, q_min=robust["q_min"],
+                                      A_norm=robust["A_norm"])
         if c1 > best[0]:
             best = (c1, R)
     return best
 
 
 def quadratic_condition(system: System, P: np.ndarray, c1: float, eps: float) -> Condition:
-    """c1 <= V_P(x) (and a level added by the caller) => dV(x) <= -eps and every g_j(x) < 1."""
+    """c1 <= V_P(x) (and a level added by the caller) => dV(x) <= -eps and every g_j(x) < 1.
+    With disturbances the boxes are X x Theta: dV = V_P(f(x, theta)) - V_P(x) for every theta
+    (the premise and g depend on x alone)."""
     V = quadratic_form(P, system.states)
     fx = dict(zip(system.states, system.f))
     dV = V.xreplace(fx) - V  # no expansion: the tree stays small and so do the enclosures
-    functions = {"V": SymbolicFunction(V, system.states, "V_P"),
-                 "dV": SymbolicFunction(dV, system.states, "V_P(f(x)) - V_P(x)")}
+    symbols = (*system.states, *system.theta)
+    lo, hi = system.lo, system.hi
+    if system.disturbances:
+        lo, hi = np.concatenate([lo, system.Theta[0]]), np.concatenate([hi, system.Theta[1]])
+    functions = {"V": SymbolicFunction(V, symbols, "V_P"),
+                 "dV": SymbolicFunction(dV, symbols, "V_P(f(x)) - V_P(x)")}
     conclusion = [Limit("dV", hi=-eps)]
     for j, gj in enumerate(system.g):
-        functions[f"g{j}"] = SymbolicFunction(gj, system.states, f"g{j}")
+        functions[f"g{j}"] = SymbolicFunction(gj, symbols, f"g{j}")
         conclusion.append(Limit(f"g{j}", hi=1.0, strict=True))
-    return Condition(functions, system.lo, system.hi, [Limit("V", lo=c1)], conclusion,
+    return Condition(functions, lo, hi, [Limit("V", lo=c1)], conclusion,
                      name=f"{system.name}: c1 <= V_P <= c2 => dV_P <= -eps, g < 1")
 
 
@@ -190,8 +225,21 @@ def quadratic_certificate(system: System, method: str = "direct", eps: float = 1
     if method not in ("direct", "bisection"):
         raise ValueError(f"method must be 'direct' or 'bisection', got {method!r}")
     t0 = time.perf_counter()
-    P = lyapunov_matrix(system.A)
-    c1, R = best_c1(system, P)
+    theta, robust = None, None
+    if system.disturbances and np.array_equal(*system.Theta):  # Theta a point: the system there
+        system = system.at(system.Theta[0])
+    if system.disturbances:  # one P for every theta, c1 from its worst case, the levels on X x Theta
+        A0 = system.nominal().A
+        P = lyapunov_matrix(A0)
+        common = common_lyapunov(system, P)
+        if common.status != "verified":
+            raise ValueError(f"{system.name}: V_P is not proved a Lyapunov function for every theta: {common.why()}")
+        robust = {"A": A0, "q_min": common.q_min, "A_norm": _A_norm(system, P)}
+        theta = {"Theta": [[str(t), lo, hi] for t, lo, hi in system.disturbances],
+                 "common_lyapunov": common.summary(), "q_min": common.q_min, "A_norm": robust["A_norm"]}
+    else:
+        P = lyapunov_matrix(system.A)
+    c1, R = best_c1(system, P, robust=robust)
     if R is None or c1 <= 0:
         raise ValueError(f"{system.name}: no box B around 0 inside the safe set gives c1 > 0")
     cmax = c2_max(P, system.lo, system.hi)
@@ -215,7 +263,8 @@ def quadratic_certificate(system: System, method: str = "direct", eps: float = 1
     return QuadraticCertificate(
         system=system.name, P=P, c1=c1, c2_max=cmax, c2=c2, eps=eps, B_radius=R.tolist(),
         method=method, status=status, leaves=leaves, min_margin=margin,
-        c2_upper=lv.upper, counterexample=lv.counterexample, times=times, boxes=boxes, leaf_boxes=leaf_boxes)
+        c2_upper=lv.upper, counterexample=lv.counterexample, times=times, boxes=boxes, leaf_boxes=leaf_boxes,
+        theta=theta)
 
 
 PROOF_BOXES = 5_000_000  # at least this many boxes to prove a given certificate's level again: a count
@@ -251,19 +300,29 @@ class CommonLyapunov:
     status: str
     boxes: int
     counterexample: dict | None = None
+    q_min: float = -math.inf  # verified: lambda_min(P - A(theta)^T P A(theta)) >= q_min > 0 on Theta
+
+    def why(self) -> str:
+        c = self.counterexample
+        if c is None:
+            return f"{self.status} after {self.boxes} theta boxes"
+        return (f"at theta = {np.round(c['theta'], 6).tolist()}, x = {np.round(c['x'], 6).tolist()}: "
+                f"V_P(A(theta) x) - V_P(x) = {c['increase']:.4g} > 0")
 
     def summary(self) -> dict:
-        out = {"status": self.status, "boxes": self.boxes}
+        out = {"status": self.status, "boxes": self.boxes, "q_min": self.q_min}
         if self.counterexample is not None:
             out["counterexample"] = {k: np.asarray(v).tolist() for k, v in self.counterexample.items()}
         return out
 
 
-def _negative_definite(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def _negative_definite(lo: np.ndarray, hi: np.ndarray):
     """For each interval symmetric matrix [lo, hi] (N, n, n): is every matrix in it negative
-    definite? By congruence (Sylvester's law of inertia): with V the float eigenvectors of the
-    centre, V^T M V is enclosed in interval arithmetic and proved strictly diagonally
-    dominant with a negative diagonal (which also proves V nonsingular)."""
+    definite, and an upper bound of its largest eigenvalue. By congruence (Sylvester's law of
+    inertia): with V the float eigenvectors of the centre, N = V^T M V is enclosed in
+    interval arithmetic and proved strictly diagonally dominant with a negative diagonal
+    (which also proves V nonsingular); then x^T M x = y^T N y <= lambda_max(N) |y|^2 <=
+    lambda_max(N) |x|^2 / ||V||_2^2 for x = V y."""
     N, n, _ = lo.shape
     u = 2.0 ** -52
     Mc = (lo + hi) / 2
@@ -280,7 +339,11 @@ def _negative_definite(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     # Gershgorin: every eigenvalue of N is below max_i N_ii + sum_(j != i) |N_ij|; the sums
     # and differences above err by at most (n + 6) 2^-52 |row|
     bound = diag + off + 2 * g * row + 1e-300
-    return np.all(bound < 0, axis=1) & np.all(np.isfinite(bound), axis=1)
+    ok = np.all(bound < 0, axis=1) & np.all(np.isfinite(bound), axis=1)
+    G = Vt @ V  # ||V||_2^2 = lambda_max(V^T V) <= its largest row sum of |V^T V|, rounding included
+    vn = (np.abs(G) + (n + 2) * u * (np.swapaxes(aV, 1, 2) @ aV)).sum(2).max(1) * (1 + (2 * n + 8) * u) + 1e-300
+    top = np.where(ok, bound.max(1) / vn * (1 - 4 * u), np.inf)
+    return ok, top
 
 
 def common_lyapunov(system: System, P: np.ndarray, depth: int = 16, budget: int = 4096) -> CommonLyapunov:
@@ -299,7 +362,7 @@ def common_lyapunov(system: System, P: np.ndarray, depth: int = 16, budget: int 
     if not theta:
         lo_T, hi_T = np.zeros(0), np.zeros(0)
     todo = [(lo_T.copy(), hi_T.copy(), 0)]
-    proved = 0
+    proved, worst = 0, -np.inf  # worst: the largest bound of lambda_max(A^T P A - P) over the proved boxes
     while todo:
         if proved + len(todo) > budget:
             return CommonLyapunov("undecided", proved + len(todo))
@@ -310,8 +373,9 @@ def common_lyapunov(system: System, P: np.ndarray, depth: int = 16, budget: int 
                        for v, e in zip(iv, entries)], 1).reshape(-1, n, n)
         hi = np.stack([v.hi.numpy() if v is not None else np.full(len(todo), float(e))
                        for v, e in zip(iv, entries)], 1).reshape(-1, n, n)
-        ok = _negative_definite(lo, hi)
+        ok, top = _negative_definite(lo, hi)
         proved += int(ok.sum())
+        worst = max(worst, float(top[ok].max(initial=-np.inf)))
         nxt = []
         for (blo_k, bhi_k, d), good in zip(todo, ok):
             if good:
@@ -327,7 +391,7 @@ def common_lyapunov(system: System, P: np.ndarray, depth: int = 16, budget: int 
             left_hi[k] = right_lo[k] = c[k]
             nxt += [(blo_k, left_hi, d + 1), (right_lo, bhi_k, d + 1)]
         todo = nxt
-    return CommonLyapunov("verified", proved)
+    return CommonLyapunov("verified", proved, q_min=-worst)
 
 
 def _increase_at(system: System, A: sp.Matrix, P: np.ndarray, theta: np.ndarray) -> dict | None:
@@ -343,3 +407,31 @@ def _increase_at(system: System, A: sp.Matrix, P: np.ndarray, theta: np.ndarray)
     if increase <= 1e-9 * scale:  # not clear of the rounding: let the bisection go on
         return None
     return {"theta": theta, "x": x, "increase": increase}
+
+
+def _A_norm(system: System, P: np.ndarray, per_axis: int = 16) -> float:
+    """An upper bound of |P^1/2 A(theta) P^-1/2|_2 over Theta: on each of per_axis^p boxes of
+    Theta, A(theta) in Ac +- Ar (interval entries), and |Ph A Phi| <= |Ph Ac Phi| +
+    | |Ph| Ar |Phi| | (float norms, as in `c1_closed_form`)."""
+    lo_T, hi_T = system.Theta
+    A = sp.Matrix(system.f).jacobian(system.states).subs({s: 0 for s in system.states})
+    edges = [np.linspace(a, b, per_axis + 1) for a, b in zip(lo_T, hi_T)]
+    lows = np.meshgrid(*[e[:-1] for e in edges], indexing="ij")
+    highs = np.meshgrid(*[e[1:] for e in edges], indexing="ij")
+    blo = torch.from_numpy(np.stack([m.ravel() for m in lows], 1))
+    bhi = torch.from_numpy(np.stack([m.ravel() for m in highs], 1))
+    n = system.n
+    Alo, Ahi = np.zeros((len(blo), n, n)), np.zeros((len(blo), n, n))
+    for i in range(n):
+        for j in range(n):
+            e = A[i, j]
+            if e.free_symbols:
+                iv = interval_extension(e, system.theta, blo, bhi)
+                Alo[:, i, j], Ahi[:, i, j] = iv.lo.numpy(), iv.hi.numpy()
+            else:
+                Alo[:, i, j] = Ahi[:, i, j] = float(e)
+    Ph = scipy.linalg.sqrtm(P).real
+    Phi = np.linalg.inv(Ph)
+    Ac, Ar = (Alo + Ahi) / 2, (Ahi - Alo) / 2
+    return float(max(np.linalg.norm(Ph @ Ac[k] @ Phi, 2) + np.linalg.norm(np.abs(Ph) @ Ar[k] @ np.abs(Phi), 2)
+                     for k in range(len(Ac))) * (1 + 1e-12))

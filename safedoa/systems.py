@@ -96,12 +96,14 @@ class System:
         self._validate()
 
     def _intervals(self, spec) -> tuple:
-        """{theta: (lo, hi)} (or pairs (theta, (lo, hi))) as a tuple of (symbol, lo, hi)."""
+        """{theta: (lo, hi)} (or pairs (theta, (lo, hi)), or triples (theta, lo, hi), as
+        `disturbances` holds them) as a tuple of (symbol, lo, hi)."""
         try:
             items = list(spec.items()) if hasattr(spec, "items") else [tuple(p) for p in spec]
             out = []
-            for sym, bounds in items:
-                lo, hi = tuple(bounds)
+            for item in items:
+                sym, *bounds = item
+                lo, hi = tuple(bounds[0]) if len(bounds) == 1 else bounds
                 out.append((sp.Symbol(sym) if isinstance(sym, str) else sym, lo, hi))
         except (TypeError, ValueError):
             self._fail(f"disturbances must be {{symbol: (lo, hi), ...}}, got {spec!r}")

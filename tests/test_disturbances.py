@@ -164,3 +164,39 @@ def test_robust_value_iteration_is_the_nominal_one_on_a_point_and_above_it_on_an
     robust = robust_value_iteration(vdp_mu(), 41, **kw)
     assert robust.converged and np.all(robust.W >= nominal.W - 1e-12)
     assert (robust.W < 0.99).sum() < (nominal.W < 0.99).sum()  # a smaller estimate of the DOA
+
+
+def test_the_robust_quadratic_roa_holds_against_every_adversary_and_a_point_is_the_nominal_one():
+    """quadratic_certificate with disturbances: P of the centre, proved common to all of
+    Theta, c1 from the worst case over Theta, c2 by the level search on X x Theta. No
+    adversary breaks a point of {V_P <= c2}; Theta = {1} gives the nominal certificate."""
+    from safedoa.quadratic import quadratic_certificate
+
+    nominal = quadratic_certificate(load_system("van_der_pol"))
+    point = quadratic_certificate(vdp_mu(disturbances={mu: (1, 1)}))
+    assert (point.c1, point.c2, point.theta) == (nominal.c1, nominal.c2, None)
+    q = quadratic_certificate(vdp_mu())
+    assert q.status == "verified" and q.theta["common_lyapunov"]["status"] == "verified"
+    assert 0 < q.c1 < nominal.c1 and q.c2 > q.c1
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-2.5, 2.5, (20000, 2))
+    x = x[np.einsum("bi,ij,bj->b", x, q.P, x) <= q.c2][:2000]
+    out = outer_estimate(vdp_mu(), x, steps=500, P=q.P)
+    assert len(x) == 2000 and not out.broken.any()
+
+
+def test_known_answer_a_common_lyapunov_function_certifies_up_to_the_box_and_past_the_limit_is_refused():
+    """The switched map without an obstacle on [-1, 1]^2: with rho = 1/2 the centre's V_P
+    decreases for every theta everywhere, so the certified level reaches c2_max (the largest
+    ellipse in X); with rho = 0.63 the quadratic stage refuses, naming a theta and an x."""
+    from safedoa.quadratic import quadratic_certificate
+
+    def free(rho):
+        s = switched(rho)
+        return System(s.name, s.states, s.f, [(-1, 1)] * 2, disturbances=s.disturbances)
+
+    q = quadratic_certificate(free(0.5))
+    assert q.status == "verified" and q.c2 >= 0.99 * q.c2_max
+    with pytest.raises(ValueError, match=r"not proved a Lyapunov function for every theta: at theta = \[[0-9.]+\], "
+                                         r"x = \[.+\]: V_P\(A\(theta\) x\) - V_P\(x\) = .+ > 0"):
+        quadratic_certificate(free(0.63))
