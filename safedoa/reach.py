@@ -42,6 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import sympy as sp
 import torch
 
 from .affine import AFFINE, Lin
@@ -209,18 +210,32 @@ class Reach:
             raise ValueError(f"the Taylor order of the affine form is 1 or 2, got {order}")
         self.system = system
         self.n = system.n
-        self.jac = [e for row in system.jacobian.tolist() for e in row]
+        self.p = len(system.theta)  # disturbances: a fresh theta in Theta at every step
+        self.symbols = (*system.states, *system.theta)
+        Dx = sp.Matrix(system.f).jacobian(system.states) if self.p else system.jacobian
+        self.jac = [e for row in Dx.tolist() for e in row]
         self.g = [SymbolicFunction(gj, system.states, f"g{j}") for j, gj in enumerate(system.g)]
         self.affine = affine
         self.order = order
+        lo_T, hi_T = system.Theta if self.p else (np.zeros(0), np.zeros(0))
+        self.theta_lo, self.theta_hi = torch.from_numpy(lo_T), torch.from_numpy(hi_T)
+
+    def _boxes(self, lo, hi):
+        """The boxes [lo, hi] of X, times Theta with disturbances."""
+        if not self.p:
+            return lo, hi
+        N = lo.shape[0]
+        return (torch.cat([lo, self.theta_lo.to(lo).expand(N, -1)], 1),
+                torch.cat([hi, self.theta_hi.to(hi).expand(N, -1)], 1))
 
     def f_and_Df(self, lo, hi):
-        vals = interval_extension([*self.system.f, *self.jac], self.system.states, lo, hi)
+        """[f](X, Theta) and [D_x f](X, Theta) (Theta: without disturbances, nothing)."""
+        vals = interval_extension([*self.system.f, *self.jac], self.symbols, *self._boxes(lo, hi))
         F, D = vals[: self.n], vals[self.n:]
         return F, [D[i * self.n:(i + 1) * self.n] for i in range(self.n)]
 
     def f(self, lo, hi):
-        return interval_extension(list(self.system.f), self.system.states, lo, hi)
+        return interval_extension(list(self.system.f), self.symbols, *self._boxes(lo, hi))
 
     def safe(self, lo, hi) -> torch.Tensor:
         """Is every box inside S (all g_j < 1)? (NaN: no.)"""
@@ -242,13 +257,23 @@ class Reach:
         Gq = a.Q * sr.unsqueeze(1)  # column k of Q times r_k
         e0 = _up(ey + _U * x0.abs() + _U * Gq.abs().sum(-1), n)
         G = torch.cat([a.A, Gq], 2)
+        p = self.p
+        if p:  # theta = its centre + its radius times a fresh symbol of its own, one per disturbance
+            tc = (self.theta_lo + self.theta_hi).to(x0) / 2
+            tr = _up(torch.maximum(self.theta_hi.to(x0) - tc, tc - self.theta_lo.to(x0)), 1)
+            te = _U * tc.abs() + 1e-300  # the rounding of the centre
+            G = torch.cat([G, x0.new_zeros(N, n, p)], 2)
+            Gt = torch.cat([x0.new_zeros(N, p, 2 * n), torch.diag_embed(tr.expand(N, p))], 2)
         if self.order == 2:
             H = a.H if a.H is not None else x0.new_zeros(N, n, n, n)
             xs = [Quad(x0[:, i], G[:, i], H[:, i], -e0[:, i], e0[:, i]) for i in range(n)]
+            ts = [Quad(tc[k].expand(N), Gt[:, k], x0.new_zeros(N, n, n), -te[k].expand(N), te[k].expand(N))
+                  for k in range(p)] if p else []
             ops = SECOND_ORDER
         else:
             xs, ops = [Lin(x0[:, i], G[:, i], -e0[:, i], e0[:, i]) for i in range(n)], AFFINE
-        F = evaluate(list(self.system.f), dict(zip(self.system.states, xs)), ops, like=xs[0])
+            ts = [Lin(tc[k].expand(N), Gt[:, k], -te[k].expand(N), te[k].expand(N)) for k in range(p)] if p else []
+        F = evaluate(list(self.system.f), dict(zip(self.symbols, xs + ts)), ops, like=xs[0])
         H1 = torch.stack([v.H for v in F], 1) if self.order == 2 else None
         c1 = torch.stack([v.c for v in F], 1)
         Gf = torch.stack([v.g for v in F], 1)  # (N, n, 2n)
@@ -257,7 +282,7 @@ class Reach:
         # the new frame: QR of T (its columns already scaled by the radii of S), columns by
         # decreasing length
         order = torch.argsort(-torch.linalg.vector_norm(T, dim=1), dim=1)
-        Wm = torch.gather(T, 2, order.unsqueeze(1).expand(N, n, n))
+        Wm = torch.gather(T, 2, order.unsqueeze(1).expand(N, n, T.shape[2]))
         Q1 = torch.linalg.qr(torch.nan_to_num(Wm))[0]
         Qi = Q1.transpose(1, 2)
         P, eP = _mm(Qi, Q1)

@@ -11,6 +11,7 @@ from command import run  # safedoa ARGS in this process (tests/command.py)
 from safedoa import System
 from safedoa.robust import adversaries, counterexample, outer_estimate
 from safedoa.systems import InvalidSystem, load_system
+from safedoa.values import lyapunov_matrix
 
 x1, x2, mu, nu = sp.symbols("x1 x2 mu nu")
 DT = sp.Float(0.1)
@@ -200,3 +201,46 @@ def test_known_answer_a_common_lyapunov_function_certifies_up_to_the_box_and_pas
     with pytest.raises(ValueError, match=r"not proved a Lyapunov function for every theta: at theta = \[[0-9.]+\], "
                                          r"x = \[.+\]: V_P\(A\(theta\) x\) - V_P\(x\) = .+ > 0"):
         quadratic_certificate(free(0.63))
+
+
+kappa = sp.Symbol("kappa")
+
+
+@pytest.mark.parametrize("order", [1, 2])
+@pytest.mark.parametrize("which", ["mu", "mu and kappa"])
+def test_enclosures_with_a_fresh_theta_each_step_contain_switched_trajectories(which, order):
+    """reach.Reach with disturbances: [f](X_j, Theta), the mean-value forms over Theta and
+    the affine form with a new symbol per disturbance and step hold 10000 trajectories of
+    20 cells under theta chosen at random at every step (half of them at the vertices)."""
+    from safedoa.reach import Reach
+
+    if which == "mu":
+        system = vdp_mu()
+    else:
+        f = [F_VDP[0], x2 + DT * (kappa * x1 + mu * (x1**2 - 1) * x2)]
+        system = vdp_mu(f=f, disturbances={mu: (0.8, 1.2), kappa: (0.9, 1.1)})
+    g = torch.Generator().manual_seed(0)
+    c = (torch.rand(20, 2, generator=g, dtype=torch.float64) - 0.5) * 2.5
+    lo, hi = c - 0.1, c + 0.1
+    x = (lo.unsqueeze(1) + torch.rand(20, 500, 2, generator=g, dtype=torch.float64) * 0.2).reshape(-1, 2)
+    tlo, thi = (torch.from_numpy(t) for t in system.Theta)
+    P = torch.from_numpy(lyapunov_matrix(system.nominal().A))
+    misses, seen = {"meet": 0, "affine": 0, "V": 0}, []
+
+    def visit(j, idx, L, U, safe, aff):
+        nonlocal x
+        u = torch.rand(len(x), len(tlo), generator=g, dtype=torch.float64)
+        u[: len(x) // 2] = u[: len(x) // 2].round()
+        x = system.f_theta_torch(x, tlo + (thi - tlo) * u)
+        pts = x.reshape(20, 500, 2)[idx]
+        inside = lambda a, b: ((pts >= a[:, None]) & (pts <= b[:, None])).all(-1)  # noqa: E731
+        misses["meet"] += int((~inside(L, U)).sum())
+        misses["affine"] += int((~inside(*aff.hull())).sum())
+        V = torch.einsum("bki,ij,bkj->bk", pts, P, pts).amax(1)
+        misses["V"] += int((V > aff.quadratic_max(P)).sum())
+        seen.append(idx.numel())
+        return torch.zeros(idx.numel(), dtype=torch.bool)
+
+    Reach(system, order=order).run(lo, hi, 40, visit)
+    assert len(seen) >= 20 and seen[-1] > 0
+    assert misses == {"meet": 0, "affine": 0, "V": 0}
