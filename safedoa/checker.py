@@ -223,8 +223,9 @@ def net_bounds(weights, biases, x: I):
 class Checker:
     """The scalar functions of the conditions, with natural + mean-value interval bounds."""
 
-    def __init__(self, states, f, g, P, weights, biases, lyapunov=None, h=None):
+    def __init__(self, states, f, g, P, weights, biases, lyapunov=None, h=None, theta=()):
         self.states, self.f, self.g = states, list(f), list(g)
+        self.theta = tuple(theta)  # disturbances (symbol, lo, hi): f's other symbols, free at every step
         self.W, self.b = weights, biases
         V = sp.expand((sp.Matrix(states).T * sp.Matrix(P.tolist()) * sp.Matrix(states))[0])
         self.sym = {"V": V, **{f"g{j}": gj for j, gj in enumerate(g)}, **{f"f{i}": fi for i, fi in enumerate(f)}}
@@ -881,30 +882,43 @@ class Reach:
             ok &= self.c.bounds(f"g{j}", lo, hi).hi < 1
         return ok
 
+    def _theta(self, N) -> dict:
+        """The disturbances as interval batches: a fresh theta in Theta at every step."""
+        return {t: I(np.full(N, float(lo)), np.full(N, float(hi))) for t, lo, hi in self.c.theta}
+
     def taylor_step(self, t: Taylor) -> Taylor:
         """f over the set t in own affine arithmetic (`_Lin`): x = x0 + A u + (Q diag(r)) w,
         x0 = c + Q m, S = m + [-r, r]; the part in u is the new A, T w + e goes into the new
-        frame."""
-        n = t.c.shape[1]
+        frame (with disturbances, each theta = its centre + its radius times a new symbol, whose
+        coefficients go there too)."""
+        n, N, p = t.c.shape[1], len(t.c), len(self.c.theta)
         sm, sr = _cr(t.slo, t.shi, n)
         y, ey = _apply(t.Q, sm)
         x0 = t.c + y
         Gq = t.Q * sr[:, None, :]
         e0 = _ub(ey + _EPS * np.abs(x0) + _EPS * np.abs(Gq).sum(-1), n)
-        G = np.concatenate([t.A, Gq], 2)
+        G = np.concatenate([t.A, Gq, np.zeros((N, n, p))], 2)
+        tc = np.array([(lo + hi) / 2 for _, lo, hi in self.c.theta])
+        tr = _ub(np.array([max(hi - c, c - lo) for (_, lo, hi), c in zip(self.c.theta, tc)]), 1)
+        te = _EPS * np.abs(tc) + _TINY
+        Gt = np.concatenate([np.zeros((N, p, 2 * n)), np.tile(np.diag(tr).reshape(1, p, p), (N, 1, 1))], 2)             if p else None
+        syms = [*self.c.states, *(s for s, _, _ in self.c.theta)]
         if self.order == 2:
-            H = t.H if t.H is not None else np.zeros((len(x0), n, n, n))
-            env = {s: _Quad(x0[:, i], G[:, i], H[:, i], I(-e0[:, i], e0[:, i])) for i, s in enumerate(self.c.states)}
-            F = [_quad_eval(fi, env, 2 * n, n) for fi in self.c.f]
+            H = t.H if t.H is not None else np.zeros((N, n, n, n))
+            vals = [_Quad(x0[:, i], G[:, i], H[:, i], I(-e0[:, i], e0[:, i])) for i in range(n)] \
+                + [_Quad(np.full(N, tc[k]), Gt[:, k], np.zeros((N, n, n)), I(np.full(N, -te[k]), np.full(N, te[k])))
+                   for k in range(p)]
+            F = [_quad_eval(fi, dict(zip(syms, vals)), 2 * n + p, n) for fi in self.c.f]
         else:
-            env = {s: _Lin(x0[:, i], G[:, i], I(-e0[:, i], e0[:, i])) for i, s in enumerate(self.c.states)}
-            F = [_lin_eval(fi, env, 2 * n) for fi in self.c.f]
+            vals = [_Lin(x0[:, i], G[:, i], I(-e0[:, i], e0[:, i])) for i in range(n)] \
+                + [_Lin(np.full(N, tc[k]), Gt[:, k], I(np.full(N, -te[k]), np.full(N, te[k]))) for k in range(p)]
+            F = [_lin_eval(fi, dict(zip(syms, vals)), 2 * n + p) for fi in self.c.f]
         c1 = np.stack([v.c for v in F], 1)
         Gf = np.stack([v.g for v in F], 1)
         A1, T = Gf[:, :, :n], Gf[:, :, n:]
         eplo, ephi = np.stack([v.r.lo for v in F], 1), np.stack([v.r.hi for v in F], 1)
         order = np.argsort(-np.linalg.norm(T, axis=1), axis=1, kind="stable")
-        Wm = np.take_along_axis(T, order[:, None, :], 2)
+        Wm = np.take_along_axis(T, order[:, None, :], 2)  # n x (n + p): its QR's Q is n x n
         Q1 = np.linalg.qr(np.nan_to_num(Wm))[0]
         Qi = np.swapaxes(Q1, 1, 2)
         Pm, eP = _prod(Qi, Q1)
@@ -942,14 +956,15 @@ class Reach:
         tm = Taylor.of_boxes(lo[act], hi[act]) if self.affine else None
         for j in range(1, int(steps.max(initial=0)) + 1):
             shape = (len(act),)
-            env = {s: X[i] for i, s in enumerate(self.c.states)}
+            th = self._theta(len(act))
+            env = {s: X[i] for i, s in enumerate(self.c.states)} | th
             F = [_eval(fi, env, shape) for fi in self.c.f]
             D = [[_eval(e, env, shape) for e in row] for row in self.c.Df]
             J = [[_dot([D[i][k] for k in range(n)], [J[k][q] for k in range(n)]) for q in range(n)] for i in range(n)]
-            C = [_eval(fi, {s: C[i] for i, s in enumerate(self.c.states)}, shape) for fi in self.c.f]
+            C = [_eval(fi, {s: C[i] for i, s in enumerate(self.c.states)} | th, shape) for fi in self.c.f]
             # one step's mean-value form about the centre m of X: f(m) + [Df](X) (X - m)
             m = [I((v.lo + v.hi) / 2, (v.lo + v.hi) / 2) for v in X]
-            Fm = [_eval(fi, {s: m[i] for i, s in enumerate(self.c.states)}, shape) for fi in self.c.f]
+            Fm = [_eval(fi, {s: m[i] for i, s in enumerate(self.c.states)} | th, shape) for fi in self.c.f]
             dm = [I(_dn(v.lo - w.lo), _up(v.hi - w.lo)) for v, w in zip(X, m)]
             X = [_meet(_meet(F[i], C[i] + _dot(J[i], r)), Fm[i] + _dot(D[i], dm)) for i in range(n)]
             if tm is not None:

@@ -133,7 +133,7 @@ def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
     1.5 times the time), and the rounds carry the cells there."""
     m = least if not system.dt else max(least, math.ceil(time / system.dt - 1e-9))
     if system.n >= 3:
-        m = max(m, math.ceil(2 / (1 - system.spectral_radius)))
+        m = max(m, math.ceil(2 / (1 - system.nominal().spectral_radius)))
     return m
 
 
@@ -375,6 +375,7 @@ def _screen(system: System, sets, lo, hi, steps: int, hop: int) -> torch.Tensor:
     x = (lo + hi) / 2
     idx = torch.arange(x.shape[0])
     tlo, thi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
+    f = system.nominal().f_torch  # with disturbances: theta at Theta's centre, one of the sequences a cell must survive
     out_for = torch.zeros(x.shape[0], dtype=torch.int64)  # consecutive steps outside X
     arrived = torch.zeros(x.shape[0], dtype=torch.bool)
     (V, c2), *rest = sets
@@ -390,7 +391,7 @@ def _screen(system: System, sets, lo, hi, steps: int, hop: int) -> torch.Tensor:
             idx, x, out_for = idx[go], x[go], out_for[go]
             if not idx.numel():
                 break
-            x = system.f_torch(x)
+            x = f(x)
     return arrived
 
 

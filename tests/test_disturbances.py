@@ -209,9 +209,10 @@ kappa = sp.Symbol("kappa")
 @pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("which", ["mu", "mu and kappa"])
 def test_enclosures_with_a_fresh_theta_each_step_contain_switched_trajectories(which, order):
-    """reach.Reach with disturbances: [f](X_j, Theta), the mean-value forms over Theta and
-    the affine form with a new symbol per disturbance and step hold 10000 trajectories of
-    20 cells under theta chosen at random at every step (half of them at the vertices)."""
+    """reach.Reach with disturbances, and check's own: [f](X_j, Theta), the mean-value forms
+    over Theta and the affine form with a new symbol per disturbance and step hold 10000
+    trajectories of 20 cells under theta chosen at random at every step (half of them at the
+    vertices)."""
     from safedoa.reach import Reach
 
     if which == "mu":
@@ -239,8 +240,18 @@ def test_enclosures_with_a_fresh_theta_each_step_contain_switched_trajectories(w
         V = torch.einsum("bki,ij,bkj->bk", pts, P, pts).amax(1)
         misses["V"] += int((V > aff.quadratic_max(P)).sum())
         seen.append(idx.numel())
+        last[:] = idx.tolist()
         return torch.zeros(idx.numel(), dtype=torch.bool)
 
+    last = []
     Reach(system, order=order).run(lo, hi, 40, visit)
-    assert len(seen) >= 20 and seen[-1] > 0
-    assert misses == {"meet": 0, "affine": 0, "V": 0}
+    assert len(seen) == 40 and len(last) >= 5
+    # check's own enclosures with theta (checker.Reach), at the last step
+    from safedoa.checker import Checker, Reach as CheckReach
+
+    checker = Checker(system.states, system.f, system.g, P.numpy(), [], [], theta=system.disturbances)
+    (L, U), _, vmax = CheckReach(checker, order=order).run(lo.numpy(), hi.numpy(), 40, P.numpy())
+    pts, L, U, vmax = x.reshape(20, 500, 2).numpy()[last], L[last], U[last], vmax[last]  # the cells still in S
+    misses["check"] = int((~((pts >= L[:, None]) & (pts <= U[:, None])).all(-1)).sum()) \
+        + int((np.einsum("bki,ij,bkj->bk", pts, P.numpy(), pts).max(1) > vmax).sum())
+    assert misses == {"meet": 0, "affine": 0, "V": 0, "check": 0}
