@@ -241,7 +241,7 @@ class System:
         values = [float(v) for v in theta]
         if len(values) != len(self.theta):
             self._fail(f"expected {len(self.theta)} disturbance values, got {len(values)}")
-        sub = dict(zip(self.theta, values))
+        sub = {t: _number(v) for t, v in zip(self.theta, values)}
         return dataclasses.replace(self, f=[e.subs(sub) for e in self.f], disturbances=())
 
     def nominal(self) -> "System":
@@ -392,6 +392,13 @@ def _radical_inverse(k: np.ndarray, base: int) -> np.ndarray:
     return out
 
 
+def _number(v: float) -> sp.Expr:
+    """v as sympy writes a coefficient: an integer or a short binary fraction exactly (so that
+    mu = 1 in mu * x is x itself, and 0.5 is 1/2), other values as floats."""
+    r = sp.Rational(v)
+    return r if r.q <= 2**20 else sp.Float(v)
+
+
 def _safe_float(v) -> float:
     try:
         return float(v)
@@ -436,6 +443,26 @@ def two_machine(dt: float = CATALOG["two_machine"].dt) -> System:
         dt=dt,
         description=CATALOG["two_machine"].description,
     )
+
+
+def van_der_pol_mu(delta: float = 0.2, dt: float = CATALOG["van_der_pol"].dt) -> System:
+    """`van_der_pol` with its damping coefficient mu a disturbance in [1 - delta, 1 + delta]:
+    x2+ = x2 + dt (x1 + mu (x1^2 - 1) x2). At mu = 1 it is `van_der_pol` itself."""
+    base, mu = van_der_pol(dt), sp.Symbol("mu")
+    x1, x2 = base.states
+    f = [base.f[0], x2 + sp.Float(dt) * (x1 + mu * (x1**2 - 1) * x2)]
+    return dataclasses.replace(base, name="van_der_pol_mu", f=f, disturbances={mu: (1 - delta, 1 + delta)},
+                               description=f"{base.description}; damping mu in [{1 - delta:g}, {1 + delta:g}]")
+
+
+def two_machine_damping(lo: float = 0.4, hi: float = 0.6, dt: float = CATALOG["two_machine"].dt) -> System:
+    """`two_machine` with its damping 1/2 a disturbance d in [lo, hi]:
+    x2+ = x2 - dt (d x2 + sin(x1 + pi/3) - sin(pi/3)). At d = 1/2 it is `two_machine` itself."""
+    base, d = two_machine(dt), sp.Symbol("d")
+    x1, x2 = base.states
+    f = [base.f[0], x2 - sp.Float(dt) * (d * x2 + sp.sin(x1 + sp.pi / 3) - sp.sin(sp.pi / 3))]
+    return dataclasses.replace(base, name="two_machine_damping", f=f, disturbances={d: (lo, hi)},
+                               description=f"{base.description}; damping in [{lo:g}, {hi:g}]")
 
 
 def power_4d(dt: float = CATALOG["power_4d"].dt) -> System:

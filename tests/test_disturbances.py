@@ -56,7 +56,7 @@ def test_a_system_with_disturbances_needs_a_theta_and_theta_a_point_is_the_nomin
         s.f_torch(torch.zeros(1, 2, dtype=torch.float64))
     nominal, vdp = s.nominal(), load_system("van_der_pol")
     assert not nominal.disturbances
-    assert all(sp.simplify(a - b) == 0 for a, b in zip(nominal.f, vdp.f))
+    assert nominal.f == vdp.f  # the same expressions: mu = 1 substituted as the integer 1
     x = torch.rand(50, 2, dtype=torch.float64) * 6 - 3
     assert torch.equal(s.f_theta_torch(x, torch.ones(50, 1, dtype=torch.float64)), vdp.f_torch(x))
     with pytest.raises(InvalidSystem, match=r"unknown disturbance \['nu'\]"):
@@ -255,3 +255,31 @@ def test_enclosures_with_a_fresh_theta_each_step_contain_switched_trajectories(w
     misses["check"] = int((~((pts >= L[:, None]) & (pts <= U[:, None])).all(-1)).sum()) \
         + int((np.einsum("bki,ij,bkj->bk", pts, P.numpy(), pts).max(1) > vmax).sum())
     assert misses == {"meet": 0, "affine": 0, "V": 0, "check": 0}
+
+
+def test_robust_growth_is_rechecked_holds_against_the_adversaries_and_a_widened_theta_is_refused():
+    """Van der Pol with mu in [0.8, 1.2]: the growth from the robust quadratic ROA, a fresh mu
+    at every step; check's own code re-proves every cell with theta, and refuses the same
+    cells when Theta is widened by hand to [0.5, 1.5]. No adversary breaks a certified point,
+    and the region holds most of what no adversary breaks."""
+    from safedoa.checker import Checker, check_cells
+    from safedoa.grow import Core, Growth, grow_region
+    from safedoa.quadratic import quadratic_certificate
+    from safedoa.systems import van_der_pol_mu
+
+    system = van_der_pol_mu(0.2)
+    assert system.nominal().f == load_system("van_der_pol").f
+    q = quadratic_certificate(system)
+    region = grow_region(system, Core(q.P, q.c2), Growth(cells=10000))
+    cert = {"growth": region.summary(), "c2_quadratic": q.c2, "w2": -np.inf, "P": q.P.tolist()}
+    args = (cert, system.domain, *region.arrays()[:3])
+    kw = dict(has_W=False, splits=region.arrays()[3])
+    assert check_cells(Checker(system.states, system.f, system.g, q.P, [], [], theta=system.disturbances), *args, **kw)["ok"]
+    wide = Checker(system.states, system.f, system.g, q.P, [], [], theta=((mu, 0.5, 1.5),))
+    bad = check_cells(wide, *args, **kw)
+    assert not bad["ok"] and "not re-proved" in bad["reason"]
+    x = system.lo + (system.hi - system.lo) * np.random.default_rng(0).random((5000, 2))
+    out = outer_estimate(system, x, steps=1000, P=q.P)
+    certified = region.cells.contains(x) | (np.einsum("bi,ij,bj->b", x, q.P, x) <= q.c2)
+    assert not (certified & out.broken).any()
+    assert (certified & ~out.broken).sum() > 0.8 * (~out.broken).sum()

@@ -1,0 +1,88 @@
+"""Benchmark: certified robust safe regions under bounded disturbances (the paper's future work,
+Section XI), against the outer estimate of the robust safe DOA.
+
+For each system and disturbance interval: the quadratic certificate with disturbances (P common
+to all theta, c1 from the worst case, c2 on X x Theta), the growth from it with a fresh theta
+at every step, both re-proved by check's own code (`checker.check_cells` with theta); uniform
+points of X (seed 0) against the adversaries of `safedoa.robust.outer_estimate` over --steps
+steps: the share of X no adversary breaks (an over-approximation of D_Theta), the certified
+share of it (a lower bound of the true share), the certified points some adversary breaks
+(0 for a sound region), and the nominal safe DOA's share beside it (delta = 0). The neural
+core is left out: its learner and its (s) are not robust yet. One JSON line per case, then a
+table.
+
+    .venv/bin/python benchmarks/robust.py [--deltas 0 0.1 0.2 0.3] [--cells N] [--samples K] [--steps M]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+
+from safedoa.checker import Checker, check_cells
+from safedoa.grow import Core, Growth, grow_region
+from safedoa.quadratic import quadratic_certificate
+from safedoa.robust import outer_estimate
+from safedoa.systems import two_machine_damping, van_der_pol_mu
+
+
+def case(system, cells, samples, steps) -> dict:
+    t0 = time.perf_counter()
+    q = quadratic_certificate(system)
+    t1 = time.perf_counter()
+    region = grow_region(system, Core(q.P, q.c2), Growth(cells=cells), progress=False)
+    t2 = time.perf_counter()
+    cert = {"growth": region.summary(), "c2_quadratic": q.c2, "w2": -np.inf, "P": q.P.tolist()}
+    checker = Checker(system.states, system.f, system.g, q.P, [], [], theta=system.disturbances)
+    index, rounds, steps_, splits = region.arrays()
+    checked = check_cells(checker, cert, system.domain, index, rounds, steps_, has_W=False, splits=splits)
+    t3 = time.perf_counter()
+    x = system.lo + (system.hi - system.lo) * np.random.default_rng(0).random((samples, system.n))
+    out = outer_estimate(system, x, steps=steps, P=q.P)
+    quad = np.einsum("bi,ij,bj->b", x, q.P, x) <= q.c2
+    certified = quad | region.cells.contains(x)
+    kept = ~out.broken
+    t4 = time.perf_counter()
+    return {"system": system.name, "Theta": [[str(s), lo, hi] for s, lo, hi in system.disturbances],
+            "c1": q.c1, "c2": q.c2, "grown_cells": region.cells.grown(), "check": checked["ok"],
+            "outer_share_of_X": float(kept.mean()), "certified_of_outer": float((certified & kept).sum() / kept.sum()),
+            "quadratic_of_outer": float((quad & kept).sum() / kept.sum()),
+            "certified_broken": int((certified & out.broken).sum()), "undecided": int(out.undecided.sum()),
+            "times": {"quadratic_s": t1 - t0, "growth_s": t2 - t1, "check_s": t3 - t2, "adversaries_s": t4 - t3}}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--deltas", type=float, nargs="*", default=[0.0, 0.1, 0.2, 0.3],
+                    help="Van der Pol's damping in [1 - delta, 1 + delta]")
+    ap.add_argument("--cells", type=int, default=None, help="growth cells (default: the dimension's)")
+    ap.add_argument("--samples", type=int, default=20_000)
+    ap.add_argument("--steps", type=int, default=3000, help="steps of each adversary")
+    args = ap.parse_args(argv)
+    print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+          f"{torch.get_num_threads()} threads")
+    systems = [van_der_pol_mu(d) for d in args.deltas] + [two_machine_damping(0.4, 0.6)]
+    rows = []
+    for s in systems:
+        r = case(s, args.cells, args.samples, args.steps)
+        print(json.dumps(r), flush=True)
+        rows.append(r)
+    head = ("system", "Theta", "c2", "outer share of X", "certified of outer", "quadratic of outer",
+            "certified broken", "check", "quadratic + growth s", "adversaries s")
+    print("| " + " | ".join(head) + " |\n|" + "---|" * len(head))
+    for r in rows:
+        t = r["times"]
+        cells = (r["system"], ", ".join(f"{n} in [{lo:g}, {hi:g}]" for n, lo, hi in r["Theta"]), f"{r['c2']:.3f}",
+                 f"{100 * r['outer_share_of_X']:.1f}%", f"{100 * r['certified_of_outer']:.1f}%",
+                 f"{100 * r['quadratic_of_outer']:.1f}%", str(r["certified_broken"]), "valid" if r["check"] else "REFUSED",
+                 f"{t['quadratic_s'] + t['growth_s']:.0f}", f"{t['adversaries_s']:.0f}")
+        print("| " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
