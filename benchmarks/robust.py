@@ -62,7 +62,7 @@ def main(argv=None):
                     help="Van der Pol's damping in [1 - delta, 1 + delta]")
     ap.add_argument("--cells", type=int, default=None, help="growth cells (default: the dimension's)")
     ap.add_argument("--samples", type=int, default=20_000)
-    ap.add_argument("--steps", type=int, default=3000, help="steps of each adversary")
+    ap.add_argument("--steps", type=int, default=20000, help="steps of each adversary")
     args = ap.parse_args(argv)
     print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads")

@@ -19,11 +19,15 @@ measured against it is a lower bound of the true share. The adversaries (`advers
 `robust_value_iteration` is the second estimate, on a grid (2-D): the robust Zubov equation
 iterated with the sup over a grid of theta.
 
-A point is broken when its trajectory under some adversary leaves S or stops being finite
-within `steps` steps; it stops being followed once |x|_inf <= `near` (close to the origin:
-a point there is not broken, which keeps the estimate an over-approximation whatever
-happens later). `counterexample` replays the adversary on one point and returns its theta
-sequence, re-checked by plain float evaluation of f(x, theta) and g.
+A point is broken when its trajectory under some adversary, within `steps` steps, leaves S
+or stops being finite ("left S"), settles elsewhere (a step shorter than STALL at least
+SETTLED from the origin: it is held at another equilibrium, "settled"), or goes beyond
+FAR times the box ("diverged"), the rules of the nominal simulation (`values.ValueFunctions`).
+It stops being followed once |x|_inf <= `near` (close to the origin: a point there is not
+broken, which keeps the estimate an over-approximation whatever happens later); a point
+neither broken nor near the origin after `steps` steps is "undecided", and kept.
+`counterexample` replays the adversary on one point and returns its theta sequence and
+states, the break re-checked by plain float evaluation of f(x, theta) and g.
 """
 from __future__ import annotations
 
@@ -35,6 +39,12 @@ from tqdm.auto import tqdm
 
 from .systems import System
 from .values import lyapunov_matrix
+
+NEAR = 1e-6     # |x|_inf at most this: near the origin, no longer followed
+STALL = 1e-10   # a step shorter than this ...
+SETTLED = 1e-3  # ... at least this far from the origin: settled at another equilibrium
+FAR = 1000.0    # |x|_inf beyond FAR times the largest |bound| of X: diverged
+REASONS = ("", "left S", "settled", "diverged")
 
 
 @dataclass(frozen=True)
@@ -80,6 +90,7 @@ class Outer:
     adversaries: tuple = ()
     steps: int = 0
     counts: dict = field(default_factory=dict)  # points broken by each adversary
+    why: list = field(default_factory=list)  # per point: how the first adversary broke it (REASONS)
 
 
 class _Chooser:
@@ -112,12 +123,22 @@ class _Chooser:
         return arg
 
 
+def _breaks(system: System, x, y) -> torch.Tensor:
+    """For each step x -> y: 0 (none), or the index in REASONS of how it breaks."""
+    far = FAR * float(np.max(np.abs(system.domain)))
+    size = torch.nan_to_num(y.abs().amax(1), nan=torch.inf)
+    why = torch.zeros(len(y), dtype=torch.int64)
+    why = torch.where(((y - x).abs().amax(1) < STALL) & (size >= SETTLED), 2, why)
+    why = torch.where(size > far, 3, why)
+    return torch.where(~(torch.isfinite(y).all(1) & (system.g_torch(y) < 1)), 1, why)
+
+
 def _follow(system: System, chooser, x: torch.Tensor, steps: int, near: float, record: bool = False):
-    """(broken, step, undecided[, thetas]) of the points x under one adversary."""
-    N = x.shape[0]
-    broken = ~(system.g_torch(x) < 1)
-    step = torch.where(broken, 0, -1)
-    alive = ~broken & (x.abs().amax(1) > near)
+    """(why, step, undecided[, thetas]) of the points x under one adversary (why: the index
+    in REASONS of how each broke, 0 for none)."""
+    why = torch.where(system.g_torch(x) < 1, 0, 1)
+    step = torch.where(why > 0, 0, -1)
+    alive = (why == 0) & (x.abs().amax(1) > near)
     thetas = []
     for k in range(1, steps + 1):
         idx = alive.nonzero()[:, 0]
@@ -127,22 +148,22 @@ def _follow(system: System, chooser, x: torch.Tensor, steps: int, near: float, r
         if record:
             thetas.append(theta)
         y = system.f_theta_torch(x[idx], theta)
-        out = ~(torch.isfinite(y).all(1) & (system.g_torch(y) < 1))
+        w = _breaks(system, x[idx], y)
         x = x.clone()
         x[idx] = y
-        hit = idx[out]
-        broken[hit], step[hit] = True, k
-        alive[hit] = False
-        alive[idx[~out]] = y[~out].abs().amax(1) > near
-    undecided = alive
-    return (broken, step, undecided, thetas) if record else (broken, step, undecided)
+        hit = w > 0
+        why[idx[hit]], step[idx[hit]] = w[hit], k
+        alive[idx[hit]] = False
+        alive[idx[~hit]] = y[~hit].abs().amax(1) > near
+    return (why, step, alive, thetas) if record else (why, step, alive)
 
 
-def outer_estimate(system: System, x0, steps: int = 3000, P=None, seed: int = 0, near: float = 1e-9,
+def outer_estimate(system: System, x0, steps: int = 20000, P=None, seed: int = 0, near: float = NEAR,
                    progress: bool = False) -> Outer:
     """The points of x0 (N, n) that no adversary of `adversaries` breaks in `steps` steps
-    (see the module docstring); P for the greedy V_P adversary (default: the Lyapunov
-    matrix of the linearisation at Theta's centre)."""
+    (see the module docstring; 20000 as the nominal simulation's `max_steps`: a machine that
+    slips poles drifts for thousands of steps before it is FAR); P for the greedy V_P
+    adversary (default: the Lyapunov matrix of the linearisation at Theta's centre)."""
     x = torch.as_tensor(np.asarray(x0, dtype=np.float64))
     if x.ndim != 2 or x.shape[1] != system.n:
         raise ValueError(f"outer_estimate: points of shape (N, {system.n}) needed, got {tuple(x.shape)}")
@@ -150,36 +171,41 @@ def outer_estimate(system: System, x0, steps: int = 3000, P=None, seed: int = 0,
     advs = adversaries(system, seed)
     N = x.shape[0]
     broken, step = np.zeros(N, bool), np.full(N, -1)
-    by, undecided, counts = [""] * N, np.zeros(N, bool), {}
+    by, why, undecided, counts = [""] * N, [""] * N, np.zeros(N, bool), {}
     for a in tqdm(advs, desc="robust DOA: adversaries", unit="adversary", disable=not progress):
-        b, k, u = (t.numpy() for t in _follow(system, _Chooser(system, a, P), x, steps, near))
+        w, k, u = (t.numpy() for t in _follow(system, _Chooser(system, a, P), x, steps, near))
+        b = w > 0
         counts[a.name] = int(b.sum())
         new = b & ~broken
         for i in np.nonzero(new)[0]:
-            by[i] = a.name
+            by[i], why[i] = a.name, REASONS[w[i]]
         step[new] = k[new]
         broken |= b
         undecided |= u
-    return Outer(broken, by, step, undecided & ~broken, tuple(a.name for a in advs), steps, counts)
+    return Outer(broken, by, step, undecided & ~broken, tuple(a.name for a in advs), steps, counts, why)
 
 
-def counterexample(system: System, x0, adversary: Adversary, steps: int = 3000, P=None, near: float = 1e-9):
-    """The theta sequence by which `adversary` drives x0 out of S, and the states, re-checked
-    by plain float evaluation of f(x, theta) (`System.evaluate_point`) and of g; None if it
-    does not break x0 within `steps`."""
+def counterexample(system: System, x0, adversary: Adversary, steps: int = 3000, P=None, near: float = NEAR):
+    """The theta sequence by which `adversary` breaks x0, the states and how ("why", one of
+    REASONS), re-checked by plain float evaluation of f(x, theta) (`System.evaluate_point`)
+    and of g; None if it does not break x0 within `steps`."""
     P = lyapunov_matrix(system.nominal().A) if P is None else np.asarray(P, float)
     x = torch.as_tensor(np.asarray(x0, dtype=np.float64))[None]
-    b, k, _, thetas = _follow(system, _Chooser(system, adversary, P), x, steps, near, record=True)
-    if not bool(b[0]):
+    w, k, _, thetas = _follow(system, _Chooser(system, adversary, P), x, steps, near, record=True)
+    if not int(w[0]):
         return None
     seq = [t[0].numpy().copy() for t in thetas]
     states = [np.asarray(x0, float)]
     for theta in seq:
         states.append(system.evaluate_point(states[-1], theta))
-    last = states[-1]
-    if np.all(np.isfinite(last)) and system.g_point(last) < 1:
+    S = np.array(states)
+    last = torch.from_numpy(S[-2:-1]) if len(S) > 1 else torch.from_numpy(S[-1:])
+    again = int(_breaks(system, last, torch.from_numpy(S[-1:]))[0]) if len(S) > 1 else \
+        int(not system.g_point(S[-1]) < 1)
+    if again != int(w[0]):
         raise RuntimeError("the replayed theta sequence does not break the point in plain float evaluation")
-    return {"thetas": np.array(seq), "states": np.array(states), "step": int(k[0]), "adversary": adversary.name}
+    return {"thetas": np.array(seq), "states": S, "step": int(k[0]), "adversary": adversary.name,
+            "why": REASONS[int(w[0])]}
 
 
 def robust_value_iteration(system: System, grid: int, per_axis: int = 11, **kwargs):

@@ -283,3 +283,20 @@ def test_robust_growth_is_rechecked_holds_against_the_adversaries_and_a_widened_
     certified = region.cells.contains(x) | (np.einsum("bi,ij,bj->b", x, q.P, x) <= q.c2)
     assert not (certified & out.broken).any()
     assert (certified & ~out.broken).sum() > 0.8 * (~out.broken).sum()
+
+
+def test_a_machine_that_slips_poles_is_undecided_on_a_short_horizon_and_diverged_on_a_long_one():
+    """two_machine_damping from (0.9, 0.45) with the damping held at 0.6: the angle runs off
+    (pole slipping), safely, for thousands of steps. Over 3000 steps the point is neither
+    broken nor near the origin (undecided, and kept in the outer estimate); over 20000 it
+    passes FAR times the box, which the replayed states show."""
+    from safedoa.robust import FAR, Adversary
+    from safedoa.systems import two_machine_damping
+
+    system, x0 = two_machine_damping(0.4, 0.6), np.array([[0.9, 0.45]])
+    held = Adversary("constant (0.6,)", "constant", (0.6,))
+    short = outer_estimate(system, x0, steps=3000)
+    assert short.undecided[0] and not short.broken[0]
+    ce = counterexample(system, x0[0], held, steps=20000)
+    assert ce["why"] == "diverged" and 3000 < ce["step"] < 20000
+    assert np.abs(ce["states"][-1]).max() > FAR * 1.0 and all(system.g_point(s) < 1 for s in ce["states"])
