@@ -229,6 +229,9 @@ def quadratic_certificate(system: System, method: str = "direct", eps: float = 1
     if system.disturbances and np.array_equal(*system.Theta):  # Theta a point: the system there
         system = system.at(system.Theta[0])
     if system.disturbances:  # one P for every theta, c1 from its worst case, the levels on X x Theta
+        at0 = [sp.simplify(e.subs({x: 0 for x in system.states})) for e in system.f]
+        if any(e != 0 for e in at0):  # c1's local argument needs f(0, theta) = 0 for every theta, not at samples
+            raise ValueError(f"{system.name}: f(0, theta) is not identically 0 on Theta: f(0, theta) = {at0}")
         A0 = system.nominal().A
         P = lyapunov_matrix(A0)
         common = common_lyapunov(system, P)

@@ -300,3 +300,14 @@ def test_a_machine_that_slips_poles_is_undecided_on_a_short_horizon_and_diverged
     ce = counterexample(system, x0[0], held, steps=20000)
     assert ce["why"] == "diverged" and 3000 < ce["step"] < 20000
     assert np.abs(ce["states"][-1]).max() > FAR * 1.0 and all(system.g_point(s) < 1 for s in ce["states"])
+
+
+def test_the_quadratic_stage_needs_f_0_theta_identically_0_not_only_at_the_sampled_theta():
+    """A term in mu alone that vanishes at every theta the definition samples, and nowhere
+    else: the definition accepts it, the quadratic stage's symbolic check refuses it."""
+    from safedoa.quadratic import quadratic_certificate
+
+    bump = sp.Mul(*[mu - sp.Float(t[0]) for t in vdp_mu().theta_samples()])
+    s = vdp_mu(f=[F_VDP[0] + bump, F_VDP[1]])
+    with pytest.raises(ValueError, match=r"f\(0, theta\) is not identically 0 on Theta"):
+        quadratic_certificate(s)
