@@ -24,36 +24,27 @@ import time
 import numpy as np
 import torch
 
-from safedoa.checker import Checker, check_cells
-from safedoa.grow import Core, Growth, grow_region
-from safedoa.quadratic import quadratic_certificate
+from safedoa.grow import Growth
+from safedoa.pipeline import certify_robust
 from safedoa.robust import outer_estimate
 from safedoa.systems import two_machine_damping, van_der_pol_mu
 
 
 def case(system, cells, samples, steps) -> dict:
+    r = certify_robust(system, Growth(cells=cells))
     t0 = time.perf_counter()
-    q = quadratic_certificate(system)
-    t1 = time.perf_counter()
-    region = grow_region(system, Core(q.P, q.c2), Growth(cells=cells), progress=False)
-    t2 = time.perf_counter()
-    cert = {"growth": region.summary(), "c2_quadratic": q.c2, "w2": -np.inf, "P": q.P.tolist()}
-    checker = Checker(system.states, system.f, system.g, q.P, [], [], theta=system.disturbances)
-    index, rounds, steps_, splits = region.arrays()
-    checked = check_cells(checker, cert, system.domain, index, rounds, steps_, has_W=False, splits=splits)
-    t3 = time.perf_counter()
     x = system.lo + (system.hi - system.lo) * np.random.default_rng(0).random((samples, system.n))
-    out = outer_estimate(system, x, steps=steps, P=q.P)
+    out = outer_estimate(system, x, steps=steps, P=r.quadratic.P)
+    q = r.quadratic
     quad = np.einsum("bi,ij,bj->b", x, q.P, x) <= q.c2
-    certified = quad | region.cells.contains(x)
+    certified = r.contains(x)
     kept = ~out.broken
-    t4 = time.perf_counter()
     return {"system": system.name, "Theta": [[str(s), lo, hi] for s, lo, hi in system.disturbances],
-            "c1": q.c1, "c2": q.c2, "grown_cells": region.cells.grown(), "check": checked["ok"],
+            "c1": q.c1, "c2": q.c2, "grown_cells": r.growth.cells.grown(), "check": r.checked["ok"],
             "outer_share_of_X": float(kept.mean()), "certified_of_outer": float((certified & kept).sum() / kept.sum()),
             "quadratic_of_outer": float((quad & kept).sum() / kept.sum()),
             "certified_broken": int((certified & out.broken).sum()), "undecided": int(out.undecided.sum()),
-            "times": {"quadratic_s": t1 - t0, "growth_s": t2 - t1, "check_s": t3 - t2, "adversaries_s": t4 - t3}}
+            "times": r.times | {"adversaries_s": time.perf_counter() - t0}}
 
 
 def main(argv=None):

@@ -16,6 +16,7 @@ parts:
   - caption: Beyond the paper
     chapters:
       - file: notebooks/11-grown-region
+      - file: notebooks/16-robust-doa
   - caption: Verification
     chapters:
       - file: notebooks/09-verification-times

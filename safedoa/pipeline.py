@@ -278,3 +278,47 @@ def certified(out, system: System, mlp: MLP, model_file, **options) -> tuple[dic
     cert, leaves = certify(system, mlp, model_file=str(Path(model_file).resolve()), **options)
     out = write_certificate(cert, leaves, out)
     return read_json(out), out  # as written: the files relative to it, as a rerun reads it
+
+
+# ---- with disturbances: the quadratic core and the growth ------------------------------
+
+@dataclasses.dataclass
+class RobustRegion:
+    """A certified robust safe region of a system with disturbances: {V_P <= c2} of the
+    quadratic certificate with theta (`quadratic`), and the cells grown from it with a fresh
+    theta at every step (`growth`), re-proved by check's own code (`checked`). Every point
+    of it stays safe and converges for every sequence of theta in Theta."""
+
+    system: System
+    quadratic: object
+    growth: object
+    checked: dict
+    times: dict
+
+    def contains(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        P, c2 = self.quadratic.P, self.quadratic.c2
+        return (np.einsum("bi,ij,bj->b", x, P, x) <= c2) | self.growth.cells.contains(x)
+
+
+def certify_robust(system: System, grow=None, progress: bool = False) -> RobustRegion:
+    """The quadratic certificate of `system` with its disturbances (`safedoa.quadratic`),
+    the growth from it (`grow`: `grow.Growth` settings, the dimension's defaults if None)
+    and check's re-proof of the cells with theta (`checker.check_cells`). The network's
+    core is not used: its training and its condition (s) are not robust yet."""
+    from .checker import Checker, check_cells
+    from .grow import Core, Growth, grow_region
+    from .quadratic import quadratic_certificate
+
+    t0 = time.perf_counter()
+    q = quadratic_certificate(system, progress=progress)
+    t1 = time.perf_counter()
+    region = grow_region(system, Core(q.P, q.c2), grow or Growth(), progress=progress)
+    t2 = time.perf_counter()
+    cert = {"growth": region.summary(), "c2_quadratic": q.c2, "w2": -np.inf, "P": q.P.tolist()}
+    checker = Checker(system.states, system.f, system.g, q.P, [], [], theta=system.disturbances)
+    index, rounds, steps, splits = region.arrays()
+    checked = check_cells(checker, cert, system.domain, index, rounds, steps, has_W=False, splits=splits)
+    t3 = time.perf_counter()
+    return RobustRegion(system, q, region, checked,
+                        {"quadratic_s": t1 - t0, "growth_s": t2 - t1, "check_s": t3 - t2})

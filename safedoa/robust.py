@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from .systems import System
 from .values import lyapunov_matrix
