@@ -42,7 +42,7 @@ AFTER = {"05-verified-roas": ["04-neural-solution"], "06-van-der-pol": ["04-neur
 
 
 # the chapters that take a minute or more in the quick profile (their seconds are printed at the end)
-LONG = {"06-van-der-pol", "07-two-machine", "08-power-4d", "10-authors-networks"}
+LONG = {"06-van-der-pol", "07-two-machine", "08-power-4d", "10-authors-networks", "16-robust-doa"}
 KERNEL_THREADS = "1"
 
 
