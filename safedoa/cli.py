@@ -194,6 +194,14 @@ def _load(args):
     return system
 
 
+def _system_options(sp):
+    """--box and --disturbance, read by `_load`."""
+    sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
+    sp.add_argument("--disturbance", type=_interval, action="append", metavar="NAME=LO:HI",
+                    help="narrow or widen a declared disturbance (NAME=V: the point V; every one a point: the "
+                         "system at that point)")
+
+
 def _network_and_P(system, path):
     """The network of a model file and P: the file's own P (the authors' files hold one)
     or the solution of the discrete Lyapunov equation."""
@@ -374,8 +382,7 @@ def _cmd_certify(args) -> int:
     # everything that can be refused is refused before any work starts
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         raise ValueError(f"--out {out} is not a file path")
-    grow = None if args.no_grow else Growth(cells=args.cells, steps=args.steps, split=args.split,
-                                            **({} if args.order is None else {"order": args.order}))
+    grow = None if args.no_grow else Growth(cells=args.cells, steps=args.steps, split=args.split, order=args.order)
     budget, quad_budget = _budget(args, system.n), _budget(args, boxes="quad_max_boxes")
     _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow)
     if args.model:
@@ -631,10 +638,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
     sp.add_argument("--model", required=True)
     sp.add_argument("--grid", type=int, default=201)
-    sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
-    sp.add_argument("--disturbance", type=_interval, action="append", metavar="NAME=LO:HI",
-                    help="narrow or widen a declared disturbance (NAME=V: the point V; every one a point: the "
-                         "system at that point)")
+    _system_options(sp)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_evaluate)
 
@@ -654,10 +658,7 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--method", choices=["direct", "bisection"], default="direct")
             sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
         sp.add_argument("--eps", type=float, default=1e-6, help="(c): W_N(f(x)) - W_N(x) <= -eps (default 1e-6)")
-        sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
-        sp.add_argument("--disturbance", type=_interval, action="append", metavar="NAME=LO:HI",
-                        help="narrow or widen a declared disturbance (NAME=V: the point V; every one a point: the "
-                             "system at that point)")
+        _system_options(sp)
         if name == "verify":
             sp.add_argument("--condition", choices=["a", "b", "c", "s", "L"],
                             help="check this one condition of the form (default: all of them), as a verifier "
@@ -694,10 +695,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--format", choices=["smt2", "vnnlib", "all"], default="all")
     sp.add_argument("--dtype", choices=["float32", "float64"], default="float64",
                     help="of the ONNX model (float32 warns where its rounding reaches the margins)")
-    sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
-    sp.add_argument("--disturbance", type=_interval, action="append", metavar="NAME=LO:HI",
-                    help="narrow or widen a declared disturbance (NAME=V: the point V; every one a point: the "
-                         "system at that point)")
+    _system_options(sp)
     sp.add_argument("--out", required=True, help="folder to write (created if missing)")
     sp.set_defaults(run=_cmd_export)
 
@@ -708,10 +706,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--out", required=True, help="certificate to write (CERT.json; leaves in CERT.leaves.npz)")
     sp.add_argument("--eps", type=float, default=1e-6)
-    sp.add_argument("--box", help="verification box lo1,hi1,lo2,hi2,... (default: the system's)")
-    sp.add_argument("--disturbance", type=_interval, action="append", metavar="NAME=LO:HI",
-                    help="narrow or widen a declared disturbance (NAME=V: the point V; every one a point: the "
-                         "system at that point)")
+    _system_options(sp)
     sp.add_argument("--tol", type=float, default=1e-3, help="accuracy of the levels of W_N (default 1e-3)")
     sp.add_argument("--form", choices=["shell", "paper"], default="shell", help=FORM_HELP)
     sp.add_argument("--no-grow", action="store_true",
@@ -730,7 +725,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--split", type=_count(0), help="times the border cells that did not join are split in 2^n children "
                                                   "and grown again (default by dimension: "
                                                   + ", ".join(f"{n}-D {k}" for n, k in SPLIT.items()) + ")")
-    sp.add_argument("--order", type=int, choices=(1, 2),
+    sp.add_argument("--order", type=int, choices=(1, 2), default=1,
                     help="Taylor order of the growth's affine form: 2 carries its quadratic terms from step to "
                          "step (tighter, slower; default 1)")
     _search_options(sp)
