@@ -57,7 +57,7 @@ class Certificate:
     path: Path | None
     data: dict
     statement: Statement
-    model: Path
+    model: Path | None  # None: a certificate without a network (no neural core)
     leaves: Path | None
 
     @property
@@ -171,7 +171,12 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
         raise NotACertificate(f"{name} lacks {', '.join(missing)}: not a safedoa certificate")
     statement = _statement(data, name, given)
     folder = path.parent if path is not None else None
-    model_path = _resolve(folder, data["model_file"], model, "model file", "--model")
+    if data["model_file"] is None and model is None:  # no network: nothing neural may be claimed
+        if data.get("verified"):
+            raise CertificateError(f"{name} claims verified neural levels and names no model file")
+        model_path = None
+    else:
+        model_path = _resolve(folder, data["model_file"], model, "model file", "--model")
     leaves = None
     if data.get("leaves_file") is not None:
         leaves = _resolve(folder, data["leaves_file"], None, "leaves file", None)
@@ -183,7 +188,7 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
         if sha256(file) != data[key]:
             raise CertificateError(f"{file} does not match the certificate's hash")
     if leaves is not None:
-        _check_evidence(data, leaves, statement.n)
+        _check_evidence(data, leaves, statement.n, len(statement.disturbances))
     out = Certificate(path, data, statement, model_path, leaves)
     if out.lyapunov and statement.lyapunov is None:
         raise CertificateError(f"{name} claims a Lyapunov core, and its statement has no Lyapunov candidate L")
@@ -227,9 +232,10 @@ def _resolve(folder: Path | None, recorded, passed, what: str, option: str | Non
     return file
 
 
-def _check_evidence(data: dict, leaves: Path, n: int) -> None:
+def _check_evidence(data: dict, leaves: Path, n: int, p: int = 0) -> None:
     """The arrays of the leaves file (their headers only) against the limits and against what
-    the certificate claims they hold, before any of them is loaded."""
+    the certificate claims they hold, before any of them is loaded. With p disturbances the
+    leaves of (q) are boxes of X x Theta (n + p columns)."""
     shapes = _npz_shapes(leaves)
     claims = data.get("evidence") or {}
     claimed = claims.get("leaves", {})
@@ -247,9 +253,10 @@ def _check_evidence(data: dict, leaves: Path, n: int) -> None:
         part, _, field = key.rpartition("_")
         rows = shape[0] if shape else 0
         limit = MAX_CELLS if part == "cells" else MAX_LEAVES
-        if rows > limit or (field in ("lo", "hi") and (len(shape) != 2 or shape[1] != n)):
+        cols = n + p if part == "q" else n
+        if rows > limit or (field in ("lo", "hi") and (len(shape) != 2 or shape[1] != cols)):
             raise CertificateError(f"the leaves file's {key} has shape {shape}, beyond the limits "
-                                   f"({limit} rows, {n} columns for boxes)")
+                                   f"({limit} rows, {cols} columns for boxes)")
         expect = cells if part == "cells" else claimed.get(part)
         if claims and expect is not None and rows != expect:
             raise CertificateError(f"the leaves file's {key} holds {rows} rows, the certificate claims {expect}")

@@ -226,6 +226,7 @@ class Checker:
     def __init__(self, states, f, g, P, weights, biases, lyapunov=None, h=None, theta=()):
         self.states, self.f, self.g = states, list(f), list(g)
         self.theta = tuple(theta)  # disturbances (symbol, lo, hi): f's other symbols, free at every step
+        self.axes = (*states, *(t for t, _, _ in self.theta))  # a box's columns: x, then theta (X x Theta)
         self.W, self.b = weights, biases
         V = sp.expand((sp.Matrix(states).T * sp.Matrix(P.tolist()) * sp.Matrix(states))[0])
         self.sym = {"V": V, **{f"g{j}": gj for j, gj in enumerate(g)}, **{f"f{i}": fi for i, fi in enumerate(f)}}
@@ -256,7 +257,7 @@ class Checker:
         self.step = {"h": float(h), "F": F, "H": [t for t in H if t[2] != 0]}
 
     def _env(self, lo, hi):
-        return {s: I(lo[:, i], hi[:, i]) for i, s in enumerate(self.states)}
+        return {s: I(lo[:, i], hi[:, i]) for i, s in enumerate(self.axes[:lo.shape[1]])}
 
     def _mv(self, nat: I, centre: I, grad: list, lo, hi):
         c = (lo + hi) / 2
@@ -287,9 +288,10 @@ class Checker:
             return _meet(out, _eval(self.sym["Ldiff"], env, shape))
         if name in self.sym:
             nat = _eval(self.sym[name], env, shape)
-            if name not in self.grad:
-                self.grad[name] = [sp.diff(self.sym[name], s) for s in self.states]
-            grad = [_eval(d, env, shape) for d in self.grad[name]]
+            key = (name, lo.shape[1])  # on boxes of X, or of X x Theta
+            if key not in self.grad:
+                self.grad[key] = [sp.diff(self.sym[name], s) for s in self.axes[:lo.shape[1]]]
+            grad = [_eval(d, env, shape) for d in self.grad[key]]
             return self._mv(nat, _eval(self.sym[name], cenv, shape), grad, lo, hi)
         Wx, gx = net_bounds(self.W, self.b, I(lo, hi))
         Wc, _ = net_bounds(self.W, self.b, I(c, c))
@@ -1186,27 +1188,32 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     if c.leaves is None:
         out["reason"] = "the certificate names no leaves file"
         return out
-    mlp = load_model(c.model, st.n)
+    mlp = None if c.model is None else load_model(c.model, st.n)
     if verified and cert.get("form", "paper") == "paper" and not cert["w1"] < cert["w2"]:
         out["reason"] = "levels do not satisfy w1 < w2"
         return out
-    checker = Checker(st.states, st.f, st.g, np.array(cert["P"]), mlp.weights, mlp.biases,
-                      lyapunov=st.lyapunov if ly else None, h=st.dt)
-    zero = np.zeros((1, st.n))
-    f0 = [checker.bounds(f"f{i}", zero, zero) for i in range(st.n)]
-    if not all(v.lo[0] <= 0 <= v.hi[0] for v in f0):
-        out["reason"] = "the origin is not an equilibrium of the statement's f"
+    if st.disturbances and (verified or ly):
+        out["reason"] = "with disturbances only the quadratic core and grown cells are checked, not (s), (a)-(c), (L)"
+        return out
+    checker = Checker(st.states, st.f, st.g, np.array(cert["P"]), mlp.weights if mlp else [], mlp.biases if mlp else [],
+                      lyapunov=st.lyapunov if ly else None, h=st.dt, theta=st.disturbances)
+    if not _equilibrium(checker):
+        out["reason"] = ("the origin is not an equilibrium of the statement's f"
+                         + (" for every theta (f(0, theta) is not identically 0)" if st.disturbances else ""))
         return out
     root_lo, root_hi = st.lo, st.hi
+    T_lo, T_hi = (np.array([b[k] for b in st.disturbances], float) for k in (1, 2))
     data = c.arrays()
     valid = True
     for k, (premise, conclusion) in conditions(cert, len(st.g), st.box).items():
         began = time.perf_counter()
+        # (q)'s leaves partition X x Theta (X without disturbances), the others' X
+        top = (np.concatenate([root_lo, T_lo]), np.concatenate([root_hi, T_hi])) if k == "q" else (root_lo, root_hi)
         if k == "q" and "q_lo" not in data:  # a certificate written before (q) had leaves: searched from X
-            lo, hi, d, b = root_lo[None], root_hi[None], SEARCH_DEPTH, SEARCH_BOXES
+            lo, hi, d, b = top[0][None], top[1][None], SEARCH_DEPTH, SEARCH_BOXES
         else:
             lo, hi, d, b = data[f"{k}_lo"], data[f"{k}_hi"], depth, budget
-        err = partition_error(lo, hi, root_lo, root_hi)
+        err = partition_error(lo, hi, *top)
         bad = None if err else check_condition(checker, premise, conclusion, lo, hi, d, b)
         if err is None and bad is None and k == "q":
             err = quadratic_core(checker, cert, st)
@@ -1229,6 +1236,16 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     if valid:
         out["claim"] = claim(cert, verified, ly, out.get("cells", {}).get("cells", 0), list(out["conditions"]))
     return out
+
+
+def _equilibrium(checker: Checker) -> bool:
+    """Is the origin an equilibrium of f: f(0) enclosed around 0 by own interval bounds, or,
+    with disturbances, f(0, theta) = 0 identically (sympy: c1's local argument needs it for
+    every theta, which no sample shows)."""
+    if checker.theta:
+        return all(sp.simplify(fi.xreplace({x: 0 for x in checker.states})) == 0 for fi in checker.f)
+    zero = np.zeros((1, len(checker.states)))
+    return all(v.lo[0] <= 0 <= v.hi[0] for v in (checker.bounds(f"f{i}", zero, zero) for i in range(len(checker.f))))
 
 
 SEARCH_DEPTH, SEARCH_BOXES = 80, 50_000_000  # (q) without leaves: bisections and sub-boxes from X (counts)
@@ -1254,30 +1271,70 @@ def quadratic_core(checker: Checker, cert: dict, st) -> str | None:
     # along x_i is sqrt(c (P^-1)_ii), compared in exact arithmetic); {V_P <= c1} needs only B
     if c2 > c1 and not all(Fraction(c2) * q <= Fraction(min(-a, b)) ** 2 for q, a, b in zip(Pinv, st.lo, st.hi)):
         return f"{{V_P <= {c2:.6g}}} does not lie in X"
-    zero = {s: I(np.zeros(1), np.zeros(1)) for s in st.states}
-    A = np.array([[float(np.mean([v.lo, v.hi])) for v in (_eval(e, zero, (1,)) for e in row)] for row in checker.Df])
-    rho = np.linalg.norm(A.T @ P @ A - P + np.eye(n), 2)
+    root, iroot = U @ np.diag(np.sqrt(lam)) @ U.T, U @ np.diag(1 / np.sqrt(lam)) @ U.T
+    T_lo, T_hi = (np.array([t[k] for t in checker.theta], float) for k in (1, 2))
+    if checker.theta:  # lambda_min(Q(theta)) and |P^1/2 A(theta) P^-1/2| bounded over Theta
+        q_min, A_norm = _over_theta(checker, P, root, iroot, T_lo, T_hi)
+    else:  # Q = I up to the residual rho of A^T P A - P = -Q
+        zero = {s: I(np.zeros(1), np.zeros(1)) for s in st.states}
+        A = np.array([[float(np.mean([v.lo, v.hi])) for v in (_eval(e, zero, (1,)) for e in row)] for row in checker.Df])
+        q_min, A_norm = 1 - np.linalg.norm(A.T @ P @ A - P + np.eye(n), 2), np.linalg.norm(root @ A @ iroot, 2)
     R = np.array(cert["quadratic"]["B_radius"], float) * (1 + INFLATE)
-    k = PER_AXIS.get(n, 3)
-    edges = [np.linspace(-r, r, k + 1) for r in R]
-    blo = np.stack([m.ravel() for m in np.meshgrid(*[e[:-1] for e in edges], indexing="ij")], 1)
-    bhi = np.stack([m.ravel() for m in np.meshgrid(*[e[1:] for e in edges], indexing="ij")], 1)
+    blo, bhi = _grid(-R, R, PER_AXIS.get(n, 3))
     if any(checker.bounds(f"g{j}", blo, bhi).hi.max() >= 1 for j in range(len(st.g))):
         return f"B = [-R, R], R = {R.tolist()}, is not inside S"
-    env, M = checker._env(blo, bhi), np.zeros((n, n, n))  # M_i >= |Hessian of f_i| entrywise on B
+    blo, bhi = _grid(np.concatenate([-R, T_lo]), np.concatenate([R, T_hi]), PER_AXIS.get(n + len(T_lo), 3))
+    env, M = checker._env(blo, bhi), np.zeros((n, n, n))  # M_i >= |Hessian of f_i| entrywise on B (x Theta)
     for i, a, b, H in checker.hessians():
         v = _eval(H, env, (len(blo),))
         M[i, a, b] = M[i, b, a] = np.max(np.maximum(np.abs(v.lo), np.abs(v.hi)))
     eta = np.array([np.linalg.norm(Mi, 2) for Mi in M]) * (1 + 1e-12)
-    root = U @ np.diag(np.sqrt(lam)) @ U.T
     alpha = np.linalg.norm(P, 2) * float(eta @ eta) / (4 * lam[0])
-    beta = np.linalg.norm(np.abs(root) @ eta) * np.linalg.norm(root @ A @ (U @ np.diag(1 / np.sqrt(lam)) @ U.T), 2)
-    d = 1 - rho - EPS_C1
+    beta = np.linalg.norm(np.abs(root) @ eta) * A_norm
+    d = q_min - EPS_C1
     a1 = math.inf if alpha == 0 else ((-beta + math.sqrt(beta**2 + 4 * alpha * d)) / (2 * alpha)) ** 2
     inside = all(Fraction(c1) * q <= Fraction(r) ** 2 for q, r in zip(Pinv, R))  # {V_P <= c1} in B, exactly
     if not (c1 <= a1 and inside):
         return f"c1 = {c1:.6g} is above the closed form of Section IX-A (a1 = {a1:.6g}, or {{V_P <= c1}} not in B)"
     return None
+
+
+def _grid(lo, hi, k: int):
+    """The k^d boxes of a grid over [lo, hi] (d = len(lo)), as (lo, hi) arrays."""
+    edges = [np.linspace(a, b, k + 1) for a, b in zip(lo, hi)]
+    return tuple(np.stack([m.ravel() for m in np.meshgrid(*[e[s] for e in edges], indexing="ij")], 1)
+                 for s in (slice(None, -1), slice(1, None)))
+
+
+THETA_PER_AXIS = {1: 32, 2: 16, 3: 6}  # boxes of Theta per axis for the bounds over it (3 beyond)
+
+
+def _over_theta(checker: Checker, P, root, iroot, T_lo, T_hi) -> tuple[float, float]:
+    """(q, a) with q <= lambda_min(P - A(theta)^T P A(theta)) and a >= |P^1/2 A(theta) P^-1/2|_2
+    for every theta in Theta, A(theta) = D_x f(0, theta): on each box of a grid of Theta, A's
+    entries are enclosed by own interval arithmetic, M = P - A^T P A by interval products,
+    and by Weyl's inequality lambda_min(M) >= lambda_min(M_c) - |M - M_c|_F, M_c its centre
+    (float eigenvalues, less a margin of their rounding); a = |P^1/2 A_c P^-1/2| +
+    | |P^1/2| A_r |P^-1/2| |_F, A in A_c +- A_r. A recorded q_min is not trusted: c1's closed
+    form is derived again from these."""
+    n = len(P)
+    lo, hi = _grid(T_lo, T_hi, THETA_PER_AXIS.get(len(T_lo), 3))
+    env = {t: I(lo[:, k], hi[:, k]) for k, (t, _, _) in enumerate(checker.theta)}
+    at0 = {x: 0 for x in checker.states}
+    A = [[_eval(e.xreplace(at0), env, (len(lo),)) for e in row] for row in checker.Df]
+    Pk = [[I(np.full(len(lo), v), np.full(len(lo), v)) for v in row] for row in P.tolist()]  # floats: exact
+    PA = [[_dot([Pk[i][k] for k in range(n)], [A[k][j] for k in range(n)]) for j in range(n)] for i in range(n)]
+    M = [[Pk[i][j] - _dot([A[k][i] for k in range(n)], [PA[k][j] for k in range(n)]) for j in range(n)]
+         for i in range(n)]
+    Mlo, Mhi = (np.stack([np.stack([getattr(v, e) for v in row], 1) for row in M], 1) for e in ("lo", "hi"))
+    Mc, Mr = (Mlo + Mhi) / 2, (Mhi - Mlo) / 2
+    Mc, Mr = (Mc + np.swapaxes(Mc, 1, 2)) / 2, np.maximum(Mr, np.swapaxes(Mr, 1, 2))
+    scale = np.linalg.norm(Mc, axis=(1, 2))
+    q = np.linalg.eigvalsh(Mc)[:, 0] - np.linalg.norm(Mr, axis=(1, 2)) * (1 + 1e-12) - 1e-12 * n * scale
+    Alo, Ahi = (np.stack([np.stack([getattr(v, e) for v in row], 1) for row in A], 1) for e in ("lo", "hi"))
+    Ac, Ar = (Alo + Ahi) / 2, _up((Ahi - Alo) / 2)
+    a = np.linalg.norm(root @ Ac @ iroot, 2, axis=(1, 2)) + np.linalg.norm(np.abs(root) @ Ar @ np.abs(iroot), axis=(1, 2))
+    return float(q.min()), float(a.max() * (1 + 1e-12))
 
 
 def _inverse_diagonal(P: np.ndarray):
@@ -1308,6 +1365,9 @@ def claim(cert: dict, verified: bool, ly, cells: int, proved: list) -> str:
         parts.append(f"{{x in X : L(x) <= {ly['level']:.6g}}}")
     if cells:
         parts.append(f"{cells} grown cells")
-    return (f"R = {' u '.join(parts)} is a safe ROA: every trajectory from R stays in S and converges to 0 "
+    theta = cert["statement"].get("disturbances") if isinstance(cert.get("statement"), dict) else None
+    every = ("for every sequence theta_k in Theta, " if theta else "")
+    return (f"R = {' u '.join(parts)} is a {'robust ' if theta else ''}safe ROA: {every}every trajectory from R "
+            "stays in S and converges to 0 "
             f"(re-proved here: {', '.join(f'({k})' for k in proved)}"
             f"{' and the cells' if cells else ''})")

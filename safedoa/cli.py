@@ -175,9 +175,10 @@ def _interval(spec: str):
     return name, lo, hi
 
 
-def _load(args):
+def _load(args, robust: bool = False):
     """The command's system: SYSTEM, with --box and --disturbance applied. Where every
-    disturbance is narrowed to a point, the system at that point (no disturbances left)."""
+    disturbance is narrowed to a point, the system at that point (no disturbances left);
+    one with an interval left is refused unless the command certifies it (`robust`)."""
     system = _box(load_system(args.system), args.box)
     given = getattr(args, "disturbance", None)
     if given:
@@ -185,12 +186,12 @@ def _load(args):
         lo, hi = system.Theta
         if (lo == hi).all():
             return system.at(lo)
-    if system.disturbances:
+    if system.disturbances and not robust:
         where = ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in system.disturbances)
         first = system.disturbances[0]
         raise ValueError(f"system {system.name!r} has disturbances ({where}): this command works on a system "
                          f"without them; --disturbance {first[0]}=V runs it at {first[0]} = V "
-                         "(safedoa.robust estimates the robust safe DOA)")
+                         "(safedoa certify certifies a robust safe ROA)")
     return system
 
 
@@ -369,12 +370,15 @@ def _cmd_certify(args) -> int:
     from .pipeline import _request, certify
     from .statement import Statement
 
-    system = _load(args)
+    system = _load(args, robust=True)
+    if system.disturbances and (args.model or args.lyapunov):
+        raise ValueError(f"system {system.name!r} has disturbances: its certificate has no neural core and no (L) "
+                         f"yet, so {'--model' if args.model else '--lyapunov'} is refused")
     if args.lyapunov and args.no_lyapunov:
         raise ValueError("--lyapunov gives a Lyapunov candidate and --no-lyapunov drops it: use one of them")
     if args.lyapunov:
         system = with_lyapunov(system, args.lyapunov)
-    if args.no_lyapunov:
+    if args.no_lyapunov or system.disturbances:  # (L) with theta is not built yet
         import dataclasses
 
         system = dataclasses.replace(system, lyapunov=None)
@@ -384,8 +388,11 @@ def _cmd_certify(args) -> int:
         raise ValueError(f"--out {out} is not a file path")
     grow = None if args.no_grow else Growth(cells=args.cells, steps=args.steps, split=args.split, order=args.order)
     budget, quad_budget = _budget(args, system.n), _budget(args, boxes="quad_max_boxes")
-    _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow)
-    if args.model:
+    _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow,
+             grid=args.grid)
+    if system.disturbances:  # no network: the quadratic core with theta, grown with theta
+        model, mlp = None, None
+    elif args.model:
         model = Path(args.model)
         mlp = load_model(model, system.n)
     else:
@@ -393,7 +400,8 @@ def _cmd_certify(args) -> int:
         mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model)
     record, partial = {}, out.with_name(out.stem + ".partial.json")
     try:
-        cert, leaves = certify(system, mlp, model_file=str(model.resolve()), eps=args.eps, tol=args.tol,
+        cert, leaves = certify(system, mlp, model_file=model and str(model.resolve()), eps=args.eps, tol=args.tol,
+                               grid=args.grid,
                                budget=budget, quad_budget=quad_budget, progress=not args.json, form=args.form, grow=grow,
                                record=record)
         write_certificate(cert, leaves, out)
@@ -401,12 +409,12 @@ def _cmd_certify(args) -> int:
     except (Exception, KeyboardInterrupt) as exc:
         what = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed ({type(exc).__name__}: {exc})"
         kept = {"format": FORMAT, "partial": True, "verified": False, "system": system.name,
-                "statement": Statement.of(system).to_json(), "model_file": str(model.resolve()),
+                "statement": Statement.of(system).to_json(), "model_file": model and str(model.resolve()),
                 "error": what, **record}
         atomic_write(partial, lambda fh: fh.write(json.dumps(kept, indent=1, default=str).encode()))
         done = [k for k in ("quadratic", "levels") if k in record]
-        raise Stopped(f"certify {what}; kept the model {model}" + (f" and the {' and '.join(done)} in {partial}"
-                                                                      if done else f"; notes in {partial}"),
+        kept = [f"the model {model}"] * bool(model) + [f"the {' and '.join(done)} in {partial}"] * bool(done)
+        raise Stopped(f"certify {what}; " + (f"kept {' and '.join(kept)}" if kept else f"notes in {partial}"),
                       130 if isinstance(exc, KeyboardInterrupt) else 2) from None
     stop = cert.get("growth", {}).get("stop", "")
     if stop.startswith(("interrupted", "failed")):
@@ -416,6 +424,18 @@ def _cmd_certify(args) -> int:
     if args.json:
         print(json.dumps({k: cert.get(k) for k in ("system", "form", "c1", "c2", "w1", "w2", "verified", "growth",
                                                    "areas", "times")}))
+    elif system.disturbances:
+        theta = " x ".join(f"{t} in [{lo:g}, {hi:g}]" for t, lo, hi in system.disturbances)
+        print(f"{system.name}: a robust safe ROA, for every sequence theta_k in Theta = {theta}; "
+              f"c1 = {cert['c1']:.4g}, c2 = {cert['c2_quadratic']:.6g} (one P for every theta), no neural core")
+        print(f"  budget: quadratic {quad_budget.rule()}")
+        print(f"  quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}% of the outer estimate "
+              f"{a['true_doa']:.4g} of the robust safe DOA)"
+              + (f", after growth {a['certified_roa']:.4g} ({100 * a['certified_coverage']:.1f}%, "
+                 f"{cert['growth']['grown_cells']} grown cells)" if "growth" in cert else "")
+              + f"; {cert['times']['total_s']:.1f} s; wrote {out}")
+        print(f"  (the outer estimate: what no adversary of safedoa.robust breaks, on a grid of {a['grid']} points "
+              "per axis; the true shares are at least these)")
     else:
         w1 = "" if cert["w1"] is None else f", w1 = {cert['w1']:.6g}"
         print(f"{system.name}: {cert['form']} form {'VERIFIED' if cert['verified'] else 'not verified'}; "
@@ -699,7 +719,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", required=True, help="folder to write (created if missing)")
     sp.set_defaults(run=_cmd_export)
 
-    sp = sub.add_parser("certify", help="the whole pipeline: train (or load), quadratic, neural levels, JSON")
+    sp = sub.add_parser("certify", help="the whole pipeline: train (or load), quadratic, neural levels, growth, "
+                                        "JSON (with disturbances: quadratic and growth for every theta)")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
     sp.add_argument("--model", help="model file (.npz); without it a network is trained")
     sp.add_argument("--profile", choices=["quick", "paper"], default="quick", help="training profile")
@@ -728,6 +749,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--order", type=int, choices=(1, 2), default=1,
                     help="Taylor order of the growth's affine form: 2 carries its quadratic terms from step to "
                          "step (tighter, slower; default 1)")
+    sp.add_argument("--grid", type=_count(2), help="points per axis of the grid the areas and shares are counted on "
+                                                 "(default 401 in 2-D, 15 beyond; with disturbances 101 and 11)")
     _search_options(sp)
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_certify)

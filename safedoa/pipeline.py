@@ -33,22 +33,29 @@ from .verify import VERIFIED, Budget
 
 # ---- the whole pipeline ----------------------------------------------------------------
 
-def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, grid: int, doa=None,
+def roa_areas(system: System, mlp: MLP | None, P: np.ndarray, c2: float, w2: float, grid: int, doa=None,
               cells=None, lyapunov=(None, -np.inf)) -> dict:
-    """Areas (volumes) on a grid over X of the neural ROA {W_N <= w2}, the quadratic ROA
-    {V_P <= c2}, their union (a certified safe ROA in both forms), the union with the grown
-    cells (`cells`, a `grow.Cells`, when given) and the true safe DOA, and the share of the
-    DOA each covers. A certified ROA lies inside the DOA; `*_outside_doa` counts grid points
-    where it does not (0 unless the grid's simulation misclassifies a point)."""
+    """Areas (volumes) on a grid over X of the neural ROA {W_N <= w2} (empty without a
+    network, `mlp` None), the quadratic ROA {V_P <= c2}, their union (a certified safe ROA in
+    both forms), the union with the grown cells (`cells`, a `grow.Cells`, when given) and the
+    true safe DOA, and the share of the DOA each covers. A certified ROA lies inside the DOA;
+    `*_outside_doa` counts grid points where it does not (0 unless the grid's simulation
+    misclassifies a point). For a system with disturbances the reference is the outer
+    estimate of its robust safe DOA (`robust.outer_grid`: what no adversary breaks), the
+    shares lower bounds of the true ones ("reference" says so; "true_doa" is its area)."""
     from .values import ValueFunctions, grid_axes, grid_points, safe_doa_grid
 
-    if doa is None:
+    if doa is None and system.disturbances:
+        from .robust import outer_grid
+
+        doa = outer_grid(system, grid, P=P)
+    elif doa is None:
         doa = safe_doa_grid(ValueFunctions(system), grid)
     if doa.system != system.name or doa.grid != grid:
         raise ValueError(f"the true safe DOA given is {doa.system}'s on a grid of {doa.grid}, not {system.name}'s on {grid}")
     x = grid_points(grid_axes(system, grid))
     with torch.no_grad():
-        W = mlp(torch.from_numpy(x)).numpy()
+        W = np.full(len(x), np.inf) if mlp is None else mlp(torch.from_numpy(x)).numpy()
     V = np.einsum("bi,ij,bj->b", x, P, x)
     inside = doa.inside.ravel()
     cell = doa.cell_volume
@@ -68,6 +75,8 @@ def roa_areas(system: System, mlp: MLP, P: np.ndarray, c2: float, w2: float, gri
     if has_L:
         out |= {"lyapunov_roa": area(energy), "lyapunov_coverage": area(energy & inside) / doa.area}
     out["certified_roa"], out["certified_coverage"] = out["union_roa"], out["union_coverage"]
+    if system.disturbances:
+        out["reference"] = "outer estimate of the robust safe DOA (what no adversary breaks)"
     if cells is not None:
         grown = union | cells.contains(x)
         out |= {"grown_roa": area(grown), "grown_coverage": area(grown & inside) / doa.area,
@@ -102,7 +111,7 @@ def _why_not(lv) -> str:
     return f"(b) needs c2 <= {lv.c2_b:.6g}; no levels were found; only the quadratic ROA is certified"
 
 
-def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float = 1e-6,
+def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps: float = 1e-6,
             quad_eps: float = 1e-4, grid: int | None = None, budget: Budget | None = None,
             tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
             levels_s: float | None = None, form: str = "shell", grow=None,
@@ -127,6 +136,12 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     `lyapunov`: where the system has a Lyapunov candidate (`System.lyapunov`), certify its
     largest level in condition (L) (`safedoa.lyapunov`) and grow from that core too.
 
+    `mlp` None: no network, so no neural core: the quadratic core (and L's) and the growth
+    from it. A system with disturbances is certified so, for every theta (the quadratic
+    stage with theta, the growth with a fresh theta at every step; its learner, (s) and (L)
+    are not robust yet, and are refused), with its areas counted against the outer estimate
+    of its robust safe DOA on a grid of `default_grid` points per axis.
+
     The request (what the certificate records of these options) is built and validated
     before any work starts. `record`, a dict, receives what each stage has certified as it
     ends (the quadratic certificate, the levels), so that a caller can keep it when a later
@@ -137,9 +152,15 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     from .quadratic import quadratic_certificate, with_leaves
 
     t0 = time.perf_counter()
+    if system.disturbances and mlp is not None:
+        raise ValueError(f"system {system.name!r} has disturbances: its neural core is not robust yet, so it is "
+                         "certified without a network (mlp None; the command line trains none)")
+    if system.disturbances and lyapunov and system.lyapunov is not None:
+        raise ValueError(f"system {system.name!r} has disturbances: condition (L) with theta is not built yet; "
+                         "certify it with lyapunov=False (--no-lyapunov)")
     record = {} if record is None else record
     given = quadratic = quadratic_of(quadratic)
-    grid = grid or (401 if system.n <= 2 else 15)
+    grid = grid or default_grid(system)
     budget, quad_budget = budgets(system, budget, quad_budget)
     request = _request(system, form=form, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
                        quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given)
@@ -148,31 +169,21 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
     q = with_leaves(system, quadratic, quad_budget, progress)  # the checker re-proves them
     record |= {"request": request, "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary()}
     t_q = time.perf_counter()
-    lv = find(system, mlp, q.P, q.c2, q.c1, form=form, eps=eps, tol=tol, budget=budget, progress=progress,
-              time_s=levels_s)
-    record |= {"c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "levels": lv.summary()}
-    t_l = time.perf_counter()
-    cert = {"format": FORMAT, "form": form, "region": FORMS[form], "system": system.name, "model_file": model_file,
-            "network": {"hidden": list(mlp.hidden), "n": mlp.n},
-            "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
-            "c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "c2_b": getattr(lv, "c2_b", None), "eps": eps,
-            "levels": lv.summary()}
-    leaves = {"q": q.leaf_boxes}
-    if lv.valid:
-        # the shell form's search recorded leaves that prove (s) at the w2 it returns; the
-        # paper form's levels come from rounds of three searches, verified together at the end
-        found = lv.search.verification(S_NAME) if form == "shell" else None
-        res = ({"s": found} if found is not None else
-               check_levels(system, mlp, q.P, lv.c2, lv.w1, lv.w2, eps=eps, budget=budget, progress=progress))
-        cert["conditions"] = {k: r.summary() for k, r in res.items()}
-        leaves |= {k: r.leaf_boxes for k, r in res.items() if r.leaf_boxes is not None}
-        cert["verified"] = all(r.status == VERIFIED for r in res.values())
+    if mlp is None:  # no network: the quadratic core (and L's) alone, grown
+        cert = {"format": FORMAT, "form": form, "region": FORMS[form], "system": system.name, "model_file": None,
+                "network": None, "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
+                "c2": q.c2, "w1": None, "w2": None, "c2_b": None, "eps": eps, "levels": {}, "conditions": {},
+                "verified": False, "reason": "no network: no neural core was certified"}
+        record |= {"c2": q.c2, "w1": None, "w2": None}
+        leaves, t_l = {"q": q.leaf_boxes}, time.perf_counter()
     else:
-        cert["conditions"] = {}
-        cert["verified"] = False
-        cert["reason"] = _why_not(lv)
+        lv = find(system, mlp, q.P, q.c2, q.c1, form=form, eps=eps, tol=tol, budget=budget, progress=progress,
+                  time_s=levels_s)
+        record |= {"c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "levels": lv.summary()}
+        t_l = time.perf_counter()
+        cert, leaves = _neural(system, mlp, q, lv, form, model_file, eps, budget, progress)
     t_v = time.perf_counter()
-    w2 = lv.w2 if cert["verified"] else -np.inf
+    w2 = cert["w2"] if cert["verified"] else -np.inf
     L, level = system.lyapunov if lyapunov else None, -np.inf
     if L is not None:  # the user's Lyapunov candidate, its certified level a core too
         from .lyapunov import find_lyapunov_level
@@ -196,7 +207,7 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
         cells = region.cells
         leaves["cells"] = region.arrays()
     t_g = time.perf_counter()
-    statement = Statement.of(system, alpha=mlp.metadata.get("alpha"), lyapunov=L is not None)
+    statement = Statement.of(system, alpha=mlp and mlp.metadata.get("alpha"), lyapunov=L is not None)
     cert["statement"], cert["statement_sha256"] = statement.to_json(), statement.digest
     cert["request"] = request
     cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, doa=doa, cells=cells, lyapunov=(L, level))
@@ -204,6 +215,38 @@ def certify(system: System, mlp: MLP, model_file: str | None = None, eps: float 
                      "lyapunov_s": t_L - t_v, "growth_s": t_g - t_L, "areas_s": time.perf_counter() - t_g,
                      "total_s": time.perf_counter() - t0}
     return cert, leaves
+
+
+def _neural(system: System, mlp: MLP, q, lv, form: str, model_file, eps: float, budget: Budget, progress: bool):
+    """The certificate's fields of the neural levels `lv` and their leaf boxes (with (q)'s)."""
+    cert = {"format": FORMAT, "form": form, "region": FORMS[form], "system": system.name, "model_file": model_file,
+            "network": {"hidden": list(mlp.hidden), "n": mlp.n},
+            "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
+            "c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "c2_b": getattr(lv, "c2_b", None), "eps": eps,
+            "levels": lv.summary()}
+    leaves = {"q": q.leaf_boxes}
+    if lv.valid:
+        # the shell form's search recorded leaves that prove (s) at the w2 it returns; the
+        # paper form's levels come from rounds of three searches, verified together at the end
+        found = lv.search.verification(S_NAME) if form == "shell" else None
+        res = ({"s": found} if found is not None else
+               check_levels(system, mlp, q.P, lv.c2, lv.w1, lv.w2, eps=eps, budget=budget, progress=progress))
+        cert["conditions"] = {k: r.summary() for k, r in res.items()}
+        leaves |= {k: r.leaf_boxes for k, r in res.items() if r.leaf_boxes is not None}
+        cert["verified"] = all(r.status == VERIFIED for r in res.values())
+    else:
+        cert["conditions"] = {}
+        cert["verified"] = False
+        cert["reason"] = _why_not(lv)
+    return cert, leaves
+
+
+def default_grid(system: System) -> int:
+    """Points per axis of a certificate's areas: 401 in 2-D, 15 beyond; with disturbances,
+    where every point is simulated under every adversary for 20000 steps, 101 and 11."""
+    if system.disturbances:
+        return 101 if system.n <= 2 else 11
+    return 401 if system.n <= 2 else 15
 
 
 LYAPUNOV_BOXES = 1_000_000  # at least this many boxes per fixed-level proof of (L): a count, never a clock
@@ -239,7 +282,7 @@ def _request(system: System, **options) -> dict:
     budget = lambda b: {"boxes": b.boxes, "stall": b.stall, "stall_tol": b.stall_tol, "time_s": b.time_s,  # noqa: E731
                         "batch": b.batch, "ascent": b.ascent, "rule": b.rule()}
     q, grow = quadratic_of(o["quadratic"]), o["grow"] and o["grow"].resolved(system)
-    request = {"form": o["form"], "grid": o["grid"] or (401 if system.n <= 2 else 15), "eps": o["eps"],
+    request = {"form": o["form"], "grid": o["grid"] or default_grid(system), "eps": o["eps"],
                "tol": o["tol"], "levels_s": o["levels_s"], "budget": budget(o["budget"]),
                "quadratic": ({"eps": o["quad_eps"], "budget": budget(o["quad_budget"])} if q is None
                              else {"given": {"c1": q.c1, "c2": q.c2, "P": np.asarray(q.P).tolist()}}),

@@ -103,7 +103,7 @@ def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int
     A, B, pts = _mesh(system, dims, res)
     axes = [A[:, 0], B[0]]
     with torch.no_grad():
-        Wv = W(torch.from_numpy(pts)).numpy().reshape(A.shape)
+        Wv = np.full(A.shape, np.inf) if W is None else W(torch.from_numpy(pts)).numpy().reshape(A.shape)
     V = np.einsum("bi,ij,bj->b", pts, P, pts).reshape(A.shape)
     draw_obstacles(ax, system, dims, res)
     axes_doa, inside = doa if doa is not None else slice_doa(system, dims, res, folder)
@@ -130,6 +130,34 @@ def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int
     label_axes(ax, system, dims)
     if system.n > 2:
         ax.set_title("slice through the origin", fontsize=9)
+    ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
+    return ax
+
+
+def draw_robust(ax, system: System, contains, P, c2, dims=(0, 1), res: int = 121, steps: int = 20000):
+    """Phase-plane panel of a robust certificate (a system with disturbances): obstacles, the
+    nominal safe DOA (at Theta's centre; grey), the outer estimate of the robust safe DOA
+    (what no adversary of `robust.outer_estimate` breaks in `steps` steps; blue), the
+    quadratic ROA {V_P <= c2} (dashed red) and the certified robust region (`contains`, a
+    function of points (k, n) -> mask; green)."""
+    from .robust import outer_estimate
+
+    A, B, pts = _mesh(system, dims, res)
+    axes = [A[:, 0], B[0]]
+    draw_obstacles(ax, system, dims, res)
+    nominal = outer_estimate(system.nominal(), pts, steps=steps, P=P).broken
+    outer = outer_estimate(system, pts, steps=steps, P=P).broken
+    draw_region(ax, axes, ~nominal.reshape(A.shape), label="nominal safe DOA (Theta's centre)", fill="0.85",
+                **TRUE_DOA)
+    draw_region(ax, axes, ~outer.reshape(A.shape), label="robust safe DOA, outer estimate", fill="#9ecae1",
+                colors="tab:blue", linewidths=1.0)
+    V = np.einsum("bi,ij,bj->b", pts, P, pts).reshape(A.shape)
+    draw_region(ax, axes, V <= c2, label=f"quadratic ROA ($V_P \\leq {c2:.4g}$)", colors="r", linestyles="--")
+    draw_region(ax, axes, contains(pts).reshape(A.shape), label="certified robust region", colors="g",
+                linewidths=1.8)
+    label_axes(ax, system, dims)
+    theta = ", ".join(f"${_tex(t).strip('$')} \\in [{lo:g}, {hi:g}]$" for t, lo, hi in system.disturbances)
+    ax.set_title(f"{system.name}: {theta}" + (" (slice through the origin)" if system.n > 2 else ""), fontsize=9)
     ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
     return ax
 
@@ -161,6 +189,18 @@ def certificate_figure(cert, grid: int = 201, doa=None, folder=None, model=None,
 
     region = load_region(cert, model=model, given=given)
     cert, system, P, mlp = region.cert, region.system, region.P, region.mlp
+    if mlp is None:  # no network (a robust certificate): the phase plane(s) alone
+        planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
+        fig, axs = plt.subplots(1, len(planes), figsize=(5.6 * len(planes), 4.8), squeeze=False)
+        for ax, dims in zip(axs[0], planes):
+            contains = lambda x: region.contains(x)[0]  # noqa: E731
+            if system.disturbances:
+                draw_robust(ax, system, contains, P, cert["c2_quadratic"], dims, min(grid, 121))
+            else:
+                draw_certificate(ax, system, None, P, cert["c2_quadratic"], None, None, dims, grid, cells=region.cells,
+                                 folder=folder, lyapunov=(region.lyapunov, region.level))
+        fig.tight_layout()
+        return fig
     w2 = cert["w2"] if cert.get("verified") else None
     planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
     fig = plt.figure(figsize=(5.2 * (len(planes) + 1), 4.6))

@@ -76,7 +76,9 @@ def load_region(cert, model=None, given=None) -> Region:
     file the certificate names is imported); the model and cells files are read from beside
     it (`certfile.read_certificate`: `model` and `given` as there), their sha256 checked
     (re-proving the cells is `safedoa check`'s business). The network is loaded in any case
-    (a figure draws it); it bounds the region only when the certificate is verified."""
+    (a figure draws it); it bounds the region only when the certificate is verified. A
+    certificate without a network (`model_file` null, as with disturbances) has no mlp. With
+    disturbances the region is robust: the system keeps them, so `Region.system.f` is f(x, theta)."""
     from .certfile import CertificateError, read_certificate
     from .grow import Cells
     from .network import load_model
@@ -84,7 +86,7 @@ def load_region(cert, model=None, given=None) -> Region:
     c = read_certificate(cert, given, model)
     cert, statement = c.data, c.statement
     system = statement.system()
-    mlp = load_model(c.model, system.n)
+    mlp = None if c.model is None else load_model(c.model, system.n)
     cells = None
     if "growth" in cert:
         if c.leaves is None:

@@ -38,7 +38,7 @@ import torch
 from tqdm import tqdm
 
 from .systems import System
-from .values import lyapunov_matrix
+from .values import GridDOA, grid_axes, grid_points, lyapunov_matrix
 
 NEAR = 1e-6     # |x|_inf at most this: near the origin, no longer followed
 STALL = 1e-10   # a step shorter than this ...
@@ -183,6 +183,17 @@ def outer_estimate(system: System, x0, steps: int = 20000, P=None, seed: int = 0
         broken |= b
         undecided |= u
     return Outer(broken, by, step, undecided & ~broken, tuple(a.name for a in advs), steps, counts, why)
+
+
+def outer_grid(system: System, grid: int, P=None, steps: int = 20000, progress: bool = False) -> GridDOA:
+    """The outer estimate on a grid of `grid` points per axis over X, as a `values.GridDOA`
+    (`inside`: what no adversary breaks; V: 0 there, inf elsewhere; `counts`: points broken by
+    each adversary), so that areas are counted as those of the true safe DOA are."""
+    axes = grid_axes(system, grid)
+    out = outer_estimate(system, grid_points(axes), steps=steps, P=P, progress=progress)
+    shape = (int(grid),) * system.n
+    return GridDOA(system=system.name, grid=int(grid), axes=axes, inside=~out.broken.reshape(shape),
+                   V=np.where(out.broken, np.inf, 0.0).reshape(shape), counts=out.counts, volume=system.volume)
 
 
 def counterexample(system: System, x0, adversary: Adversary, steps: int = 3000, P=None, near: float = NEAR):

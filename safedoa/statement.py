@@ -8,12 +8,16 @@ running any code the certificate names:
 - the states x_1 .. x_n and the equilibrium (the origin);
 - the map f, the obstacles g_j and, where a core uses one, the Lyapunov candidate L;
 - the box X, the step dt and the alpha(x) = a |x|^2 that W_N was trained for (no condition
-  depends on alpha: it says which Zubov equation (Section V, eq. (1)) the network solves).
+  depends on alpha: it says which Zubov equation (Section V, eq. (1)) the network solves);
+- where the system has disturbances, the box Theta of theta: the map is x+ = f(x, theta) and
+  every claim holds for every sequence (theta_k) in Theta (book, chapter 16). The key
+  "disturbances" is written only then, so that a nominal statement and its digest are as
+  they were before disturbances existed.
 
 Expressions are stored as a list of nodes, each a JSON list naming an operation and
 pointing to earlier nodes by index (a shared sub-expression is stored once):
 
-    ["sym", "x1"]          a state (declared in "states")
+    ["sym", "x1"]          a state (declared in "states") or a disturbance
     ["int", 3]             an integer          ["rat", 1, 4]      the rational 1/4
     ["float", "0x1.999999999999ap-4"]          a float64, exactly (`float.hex`)
     ["pi"], ["E"]          the constants
@@ -74,6 +78,7 @@ class Statement:
         dt: the discretisation step, or None for a map.
         alpha: alpha(x), the running cost W_N was trained for (informational).
         lyapunov: the Lyapunov candidate L of a core, or None.
+        disturbances: (theta, lo, hi) per disturbance (symbols of f only), or ().
     """
 
     name: str
@@ -84,6 +89,7 @@ class Statement:
     dt: float | None
     alpha: sp.Expr
     lyapunov: sp.Expr | None = None
+    disturbances: tuple = ()
 
     @classmethod
     def of(cls, system, alpha: float | None = None, lyapunov: bool = True) -> "Statement":
@@ -94,7 +100,8 @@ class Statement:
         return cls(system.name, tuple(system.states), tuple(system.f), tuple(system.g),
                    tuple((float(lo), float(hi)) for lo, hi in system.domain), system.dt,
                    sp.Float(float(a)) * sum(s**2 for s in system.states),
-                   system.lyapunov if lyapunov else None)
+                   system.lyapunov if lyapunov else None,
+                   tuple((s, float(lo), float(hi)) for s, lo, hi in system.disturbances))
 
     # ---- the data form ----------------------------------------------------------------------
     def to_json(self) -> dict:
@@ -113,9 +120,12 @@ class Statement:
 
         exprs = {"f": [walk(e) for e in self.f], "g": [walk(e) for e in self.g], "alpha": walk(self.alpha),
                  "lyapunov": None if self.lyapunov is None else walk(self.lyapunov)}
-        return {"format": FORMAT, "name": self.name, "states": [str(s) for s in self.states],
-                "equilibrium": [0] * len(self.states), "box": [list(b) for b in self.box], "dt": self.dt,
-                "nodes": nodes, **exprs}
+        out = {"format": FORMAT, "name": self.name, "states": [str(s) for s in self.states],
+               "equilibrium": [0] * len(self.states), "box": [list(b) for b in self.box], "dt": self.dt,
+               "nodes": nodes, **exprs}
+        if self.disturbances:
+            out["disturbances"] = [[str(s), lo, hi] for s, lo, hi in self.disturbances]
+        return out
 
     @cached_property
     def digest(self) -> str:
@@ -150,17 +160,18 @@ class Statement:
             raise StatementError(f"dt must be a positive finite number or null, got {_short(dt)}")
         if not isinstance(data["name"], str) or len(data["name"]) > 200:
             raise StatementError("the statement's name must be a string of at most 200 characters")
-        built = _build(data["nodes"], states)
+        theta = _disturbances(data.get("disturbances", []), states)
+        built = _build(data["nodes"], states + [t for t, _, _ in theta])
         f = _refs(data["f"], built, "f", n)
         g = _refs(data["g"], built, "g", None)
         alpha = _refs([data["alpha"]], built, "alpha", 1)[0]
         L = None if data["lyapunov"] is None else _refs([data["lyapunov"]], built, "lyapunov", 1)[0]
         symbols = set(sp.Symbol(s) for s in states)
         for label, exprs in (("f", f), ("g", g), ("alpha", [alpha]), ("lyapunov", [] if L is None else [L])):
-            for j, e in enumerate(exprs):
-                _check_built(e, f"{label}[{j}]", symbols)
+            for j, e in enumerate(exprs):  # only f is a function of theta
+                _check_built(e, f"{label}[{j}]", symbols | ({sp.Symbol(t) for t, _, _ in theta} if label == "f" else set()))
         out = cls(data["name"], tuple(sp.Symbol(s) for s in states), tuple(f), tuple(g), box,
-                  None if dt is None else float(dt), alpha, L)
+                  None if dt is None else float(dt), alpha, L, tuple((sp.Symbol(t), lo, hi) for t, lo, hi in theta))
         if out.to_json() != data:
             raise StatementError("the statement is not in its canonical form (the one certify writes): "
                                  "its digest would not name it")
@@ -170,6 +181,11 @@ class Statement:
     @property
     def n(self) -> int:
         return len(self.states)
+
+    @property
+    def theta(self) -> tuple:
+        """The disturbance symbols (empty without disturbances)."""
+        return tuple(s for s, _, _ in self.disturbances)
 
     @property
     def lo(self) -> np.ndarray:
@@ -183,7 +199,8 @@ class Statement:
         """The `safedoa.System` of this statement (validated as any system is)."""
         from .systems import System
 
-        return System(self.name, self.states, self.f, self.box, self.g, self.dt, lyapunov=self.lyapunov)
+        return System(self.name, self.states, self.f, self.box, self.g, self.dt, lyapunov=self.lyapunov,
+                      disturbances={s: (lo, hi) for s, lo, hi in self.disturbances})
 
     def mismatch(self, other: "Statement") -> str | None:
         """None if `other` states the same (the same states, f, g, L and dt: structurally,
@@ -192,6 +209,9 @@ class Statement:
             return f"the states differ: {', '.join(map(str, self.states))} here, {', '.join(map(str, other.states))} there"
         if self.dt != other.dt:
             return f"dt differs: {self.dt} here, {other.dt} there"
+        if self.disturbances != other.disturbances:
+            text = lambda d: ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in d) or "none"  # noqa: E731
+            return f"the disturbances differ: {text(self.disturbances)} here, {text(other.disturbances)} there"
         if len(self.g) != len(other.g):
             return f"the number of obstacles g differs: {len(self.g)} here, {len(other.g)} there"
         if (self.lyapunov is None) != (other.lyapunov is None):
@@ -209,7 +229,13 @@ class Statement:
         """The statement in words, as the paper writes it, at most `width` characters a line."""
         s = ", ".join(map(str, self.states))
         box = " x ".join(f"[{lo:g}, {hi:g}]" for lo, hi in self.box)
-        out = [f"system {self.name}: x+ = f(x), x = ({s}), equilibrium 0"]
+        if self.disturbances:
+            t = ", ".join(map(str, self.theta))
+            out = [f"system {self.name}: x+ = f(x, theta), x = ({s}), theta = ({t})",
+                   "  equilibrium 0 for every theta; theta_k is any point of Theta at every step, Theta = "
+                   + " x ".join(f"[{lo:g}, {hi:g}]" for _, lo, hi in self.disturbances)]
+        else:
+            out = [f"system {self.name}: x+ = f(x), x = ({s}), equilibrium 0"]
         out += [f"  {x}+ = {_text(e)}" for x, e in zip(self.states, self.f)]
         if self.g:
             out.append("safe set S = {x : g_j(x) < 1 for all j}")
@@ -321,7 +347,7 @@ def _shape(node, k: int, states: set) -> list:
     where = f"node {k} ({_short(op)})"
     if op == "sym":
         if len(a) != 1 or a[0] not in states:
-            raise StatementError(f"{where}: {_short(a[0] if a else None)} is not a declared state")
+            raise StatementError(f"{where}: {_short(a[0] if a else None)} is not a declared state or disturbance")
         return []
     if op == "int":
         if len(a) != 1 or not _int(a[0]):
@@ -404,6 +430,25 @@ def _box(box, n: int) -> tuple:
             raise StatementError(f"the box X along state {i} must be finite numbers lo < 0 < hi, "
                                  f"got {_short([lo, hi])}")
     return tuple((float(lo), float(hi)) for lo, hi in box)
+
+
+def _disturbances(spec, states: list) -> list:
+    """The recorded disturbances [[name, lo, hi], ...], refused where a name is not one, is
+    a state or is declared twice, or an interval is not finite lo <= hi."""
+    if not isinstance(spec, list) or len(spec) > MAX_STATES:
+        raise StatementError(f"the statement's disturbances must be a list of at most {MAX_STATES} [name, lo, hi]")
+    out = []
+    for d in spec:
+        if not (isinstance(d, list) and len(d) == 3 and isinstance(d[0], str) and len(d[0]) <= MAX_TEXT
+                and _NAME.match(d[0])):
+            raise StatementError(f"disturbance {_short(d)} is not [name, lo, hi]")
+        name, lo, hi = d
+        if name in states or name in [t for t, _, _ in out]:
+            raise StatementError(f"the disturbance {name} is also a state or declared twice")
+        if not (_real(lo) and _real(hi) and lo <= hi):
+            raise StatementError(f"the disturbance {name}'s interval must be finite numbers lo <= hi, got {_short([lo, hi])}")
+        out.append((name, float(lo), float(hi)))
+    return out
 
 
 def _int(v) -> bool:

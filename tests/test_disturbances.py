@@ -64,16 +64,18 @@ def test_a_system_with_disturbances_needs_a_theta_and_theta_a_point_is_the_nomin
     assert s.with_disturbances({"mu": (0.9, 1.1)}).Theta[1].tolist() == [1.1]
 
 
-def test_the_command_line_refuses_disturbances_until_narrowed_to_a_point(tmp_path):
+def test_the_command_line_refuses_disturbances_where_a_command_needs_a_point(tmp_path):
     (tmp_path / "vdp_mu.py").write_text(VDP_MU)
     spec = f"{tmp_path / 'vdp_mu.py'}:vdp_mu"
-    out = run("certify", spec, "--out", tmp_path / "c.json")
+    out = run("verify", spec, "--weights", tmp_path / "none.npz", "--c2", 1, "--w2", 0.5)
     assert out.returncode == 2 and "has disturbances (mu in [0.8, 1.2])" in out.stderr
     assert "--disturbance mu=V" in out.stderr and len(out.stderr.strip().splitlines()) == 1
     for bad, said in (("mu=1.2:0.8", "is empty (LO > HI)"), ("mu", "expected NAME=LO:HI"),
                       ("nu=1", "unknown disturbance ['nu']")):
         out = run("certify", spec, "--disturbance", bad, "--out", tmp_path / "c.json")
         assert out.returncode == 2 and said in out.stderr, out.stderr
+    out = run("certify", spec, "--model", tmp_path / "m.npz", "--out", tmp_path / "c.json")
+    assert out.returncode == 2 and "has disturbances" in out.stderr and "--model is refused" in out.stderr
     assert not (tmp_path / "c.json").exists()
 
 
@@ -311,3 +313,83 @@ def test_the_quadratic_stage_needs_f_0_theta_identically_0_not_only_at_the_sampl
     s = vdp_mu(f=[F_VDP[0] + bump, F_VDP[1]])
     with pytest.raises(ValueError, match=r"f\(0, theta\) is not identically 0 on Theta"):
         quadratic_certificate(s)
+
+
+def test_a_robust_certificate_file_states_theta_and_check_re_proves_it_from_the_file(tmp_path):
+    """certify writes the statement with Theta and no network; check rebuilds x+ = f(x, theta)
+    from the file, re-proves (q) on boxes of X x Theta (and c1's closed form from its own
+    bounds of A(theta) over Theta) and the cells with a fresh theta at every step; a
+    certified point holds against the adversaries; member and plot read it."""
+    import json
+
+    from safedoa.checker import check_certificate
+    from safedoa.region import load_region
+
+    (tmp_path / "vdp_mu.py").write_text(VDP_MU)
+    path = tmp_path / "c.json"
+    out = run("certify", f"{tmp_path / 'vdp_mu.py'}:vdp_mu", "--cells", 10000, "--grid", 31, "--out", path)
+    assert out.returncode == 0, out.stderr
+    assert "a robust safe ROA, for every sequence theta_k in Theta = mu in [0.8, 1.2]" in out.stdout
+    cert = json.loads(path.read_text())
+    assert cert["statement"]["disturbances"] == [["mu", 0.8, 1.2]] and cert["model_file"] is None
+    assert cert["areas"]["reference"].startswith("outer estimate") and cert["areas"]["grown_coverage"] > 0.8
+    report = check_certificate(path)
+    assert report["valid"], report
+    assert "robust safe ROA: for every sequence theta_k in Theta" in report["claim"]
+    assert any("theta_k is any point of Theta" in line for line in report["statement"])
+    region = load_region(path)
+    assert region.mlp is None and region.system.disturbances == ((mu, 0.8, 1.2),)
+    x = np.random.default_rng(1).uniform(-3, 3, (4000, 2))
+    inside, _ = region.contains(x)
+    assert inside.sum() > 500
+    assert not outer_estimate(region.system, x[inside], steps=300).broken.any()
+    out = run("plot", path, "--grid", 41, "--out", tmp_path / "c.png")
+    assert out.returncode == 0 and (tmp_path / "c.png").stat().st_size > 10000, out.stderr
+
+
+def test_a_robust_certificate_with_theta_widened_by_hand_is_refused(tmp_path):
+    """Theta widened in the file, the digest recomputed and (q)'s leaves stretched to partition
+    the wider X x Theta (all a forger can do without new proofs): check refuses it, naming a
+    leaf or a cell it cannot re-prove; a statement that names a state as a disturbance, an
+    inverted interval or an empty list is refused as data."""
+    import hashlib
+    import io
+    import json
+
+    from safedoa.certfile import read_certificate
+    from safedoa.checker import check_certificate
+    from safedoa.grow import Growth
+    from safedoa.pipeline import certify
+    from safedoa.certfile import write_certificate
+    from safedoa.statement import Statement, StatementError, digest_of
+
+    cert, leaves = certify(vdp_mu(), None, grow=Growth(cells=10000), grid=21)
+    path = write_certificate(cert, leaves, tmp_path / "c.json")
+    assert check_certificate(path)["valid"]
+    data = json.loads(path.read_text())
+    data["statement"]["disturbances"] = [["mu", 0.5, 1.5]]
+    data["statement_sha256"] = digest_of(data["statement"])
+    with np.load(tmp_path / "c.leaves.npz") as z:
+        arrays = {k: np.array(z[k]) for k in z.files}
+    for k in ("q_lo", "q_hi"):  # the theta column, mapped from [0.8, 1.2] onto [0.5, 1.5]
+        arrays[k][:, 2] = 0.5 + (arrays[k][:, 2] - 0.8) * 2.5
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    (tmp_path / "w.leaves.npz").write_bytes(buf.getvalue())
+    data["leaves_file"], data["leaves_sha256"] = "w.leaves.npz", hashlib.sha256(buf.getvalue()).hexdigest()
+    (tmp_path / "w.json").write_text(json.dumps(data))
+    report = check_certificate(tmp_path / "w.json")
+    assert not report["valid"]
+    reasons = [r.get("reason", "") for r in report["conditions"].values()] + [report.get("cells", {}).get("reason", "")]
+    assert any("is not re-proved" in r for r in reasons), report
+    st = data["statement"]
+    for change, said in (([["x1", 0.8, 1.2]], "is also a state"), ([["mu", 1.2, 0.8]], "lo <= hi"),
+                         ([], "'mu' is not a declared state or disturbance")):
+        with pytest.raises(StatementError, match=said):
+            Statement.of_json(st | {"disturbances": change})
+    nominal = Statement.of(load_system("van_der_pol")).to_json()
+    assert "disturbances" not in nominal and Statement.of_json(nominal).disturbances == ()
+    data = json.loads(path.read_text()) | {"verified": True}
+    (tmp_path / "v.json").write_text(json.dumps(data))
+    with pytest.raises(Exception, match="claims verified neural levels and names no model file"):
+        read_certificate(tmp_path / "v.json")
