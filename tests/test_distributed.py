@@ -15,7 +15,7 @@ from safedoa.checker import check_certificate, partition_error
 from safedoa.distributed import Cluster, pieces
 from safedoa.grow import Growth
 from safedoa.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition
-from safedoa.systems import load_system
+from safedoa.systems import load_system, van_der_pol_mu
 from safedoa.verify import FALSIFIED, VERIFIED, Budget, Limit, level_search, verify
 
 VDP = load_system("van_der_pol")
@@ -78,16 +78,18 @@ def test_a_certificate_on_two_workers_is_checked_and_matches(tmp_path, vdp_model
     assert report["valid"], report
 
 
-def test_growth_on_two_workers_gives_the_cells_of_one_process(cluster):
+@pytest.mark.parametrize("system", [VDP, van_der_pol_mu(0.2)], ids=["nominal", "disturbances"])
+def test_growth_on_two_workers_gives_the_cells_of_one_process(cluster, system):
     """The bounding stage split over the workers, the rounds here: the same cells, rounds,
-    steps and splits, in the same order, as the growth in this process."""
+    steps and splits, in the same order, as the growth in this process; with disturbances
+    too (mu in [0.8, 1.2], a fresh mu at every step on the workers as here)."""
     from safedoa.grow import Core, grow_region
     from safedoa.quadratic import quadratic_certificate
 
-    q = quadratic_certificate(VDP)
+    q = quadratic_certificate(system)
     settings = Growth(cells=4_000, steps=8, split=1)
-    here = grow_region(VDP, Core(q.P, q.c2), settings)
-    there = grow_region(VDP, Core(q.P, q.c2), settings, cluster=cluster)
+    here = grow_region(system, Core(q.P, q.c2), settings)
+    there = grow_region(system, Core(q.P, q.c2), settings, cluster=cluster)
     assert here.cells.grown() > 0 and here.summary()["cells_per_split"][1] > 0
     for a, b in zip(here.arrays(), there.arrays()):
         assert np.array_equal(a, b)
