@@ -140,7 +140,8 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     from it. A system with disturbances is certified so, for every theta (the quadratic
     stage with theta, the growth with a fresh theta at every step; its learner, (s) and (L)
     are not robust yet, and are refused), with its areas counted against the outer estimate
-    of its robust safe DOA on a grid of `default_grid` points per axis.
+    of its robust safe DOA on a grid of `default_grid` points per axis. Theta a point is the
+    nominal system at that point.
 
     The request (what the certificate records of these options) is built and validated
     before any work starts. `record`, a dict, receives what each stage has certified as it
@@ -152,6 +153,8 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     from .quadratic import quadratic_certificate, with_leaves
 
     t0 = time.perf_counter()
+    if system.disturbances and np.array_equal(*system.Theta):  # Theta a point: the nominal system there
+        system = system.at(system.Theta[0])
     if system.disturbances and mlp is not None:
         raise ValueError(f"system {system.name!r} has disturbances: its neural core is not robust yet, so it is "
                          "certified without a network (mlp None; the command line trains none)")

@@ -393,3 +393,18 @@ def test_a_robust_certificate_with_theta_widened_by_hand_is_refused(tmp_path):
     (tmp_path / "v.json").write_text(json.dumps(data))
     with pytest.raises(Exception, match="claims verified neural levels and names no model file"):
         read_certificate(tmp_path / "v.json")
+
+
+def test_delta_0_reproduces_the_nominal_certificate_to_the_cell():
+    """van_der_pol_mu(0), Theta = {1}, is certified as van_der_pol itself: the same P and
+    levels, a statement without disturbances, and the same grown cells to the cell."""
+    from safedoa.grow import Growth
+    from safedoa.pipeline import certify
+    from safedoa.systems import van_der_pol_mu
+
+    grow = Growth(cells=10000)
+    a, la = certify(load_system("van_der_pol"), None, grow=grow, grid=21)
+    b, lb = certify(van_der_pol_mu(0.0), None, grow=grow, grid=21)
+    assert a["P"] == b["P"] and (a["c1"], a["c2_quadratic"]) == (b["c1"], b["c2_quadratic"])
+    assert "disturbances" not in b["statement"] and a["areas"]["grown_roa"] == b["areas"]["grown_roa"]
+    assert all(np.array_equal(u, v) for u, v in zip(la["cells"], lb["cells"]))
