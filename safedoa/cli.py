@@ -580,18 +580,26 @@ def _cmd_sweep(args) -> int:
 def _cmd_export(args) -> int:
     from .export import export
 
-    system = _load(args)
-    mlp, P = _network_and_P(system, args.weights)
-    w1 = _w1(args)
-    conds = _conditions(args, system, mlp, P, crown=False)
     formats = ("smt2", "vnnlib") if args.format == "all" else (args.format,)
-    levels = f"c2 = {args.c2!r}, " + (f"w1 = {w1!r}, " if w1 is not None else "") + (
-        f"w2 = {args.w2!r}, eps = {args.eps!r}") + (
-        f", shell of (c) from {args.shell_from!r}" if args.shell_from is not None else "")
-    what = ("condition (s) (shell form)" if w1 is None else "conditions (a), (b), (c)") + (
-        f" and (L) at L <= {args.lyapunov_level!r}" if "L" in conds else "")
+    if args.quadratic:
+        system, conds, what, levels = _quadratic_export(args)
+    else:
+        missing = [o for o, v in (("--weights", args.weights), ("--w2", args.w2)) if v is None]
+        if missing or args.c1 is not None:
+            raise ValueError("export: " + (f"{' and '.join(missing)} needed for the neural conditions "
+                                           "(or --quadratic for (q))" if missing else "--c1 goes with --quadratic"))
+        args.eps = 1e-6 if args.eps is None else args.eps
+        system = _load(args)
+        mlp, P = _network_and_P(system, args.weights)
+        w1 = _w1(args)
+        conds = _conditions(args, system, mlp, P, crown=False)
+        levels = f"c2 = {args.c2!r}, " + (f"w1 = {w1!r}, " if w1 is not None else "") + (
+            f"w2 = {args.w2!r}, eps = {args.eps!r}") + (
+            f", shell of (c) from {args.shell_from!r}" if args.shell_from is not None else "")
+        what = ("condition (s) (shell form)" if w1 is None else "conditions (a), (b), (c)") + (
+            f" and (L) at L <= {args.lyapunov_level!r}" if "L" in conds else "")
     files = export(conds, args.out, formats, title=f"{system.name}: {what}",
-                   system=system.name, model=args.weights, levels=levels, dtype=args.dtype)
+                   system=system.name, model=args.weights or "none", levels=levels, dtype=args.dtype)
     for f in files:
         print(f)
     if args.dtype == "float32" and "vnnlib" in formats:
@@ -604,6 +612,30 @@ def _cmd_export(args) -> int:
                       f"condition's smallest sampled margin ({m['margin']:.2g}); a float32 verdict proves "
                       "little there: export in float64 (the default)", file=sys.stderr)
     return 0
+
+
+def _quadratic_export(args):
+    """(system, conditions, what, levels) of `export --quadratic`: (q) at --c1 and --c2 for the
+    system's P (the Lyapunov matrix of its linearisation, at Theta's centre with disturbances),
+    on X x Theta with disturbances."""
+    from .quadratic import quadratic_condition
+    from .values import lyapunov_matrix
+    from .verify import Limit
+
+    given = [o for o, v in (("--weights", args.weights), ("--w1", args.w1), ("--w2", args.w2),
+                            ("--lyapunov-level", args.lyapunov_level), ("--shell-from", args.shell_from)) if v is not None]
+    if given or args.c1 is None:
+        raise ValueError("export --quadratic: " + (f"{', '.join(given)} belong to the neural conditions"
+                                                   if given else "--c1 is needed"))
+    if not 0 < args.c1 <= args.c2:
+        raise ValueError(f"export --quadratic: 0 < c1 <= c2 needed, got c1 = {args.c1!r}, c2 = {args.c2!r}")
+    args.eps = 1e-4 if args.eps is None else args.eps
+    system = _load(args, robust=True)
+    P = lyapunov_matrix(system.nominal().A)
+    cond = quadratic_condition(system, P, args.c1, args.eps).with_premise(Limit("V", hi=args.c2))
+    theta = " x ".join(f"{t} in [{lo:g}, {hi:g}]" for t, lo, hi in system.disturbances)
+    what = "condition (q) of the quadratic certificate" + (f", for every theta: {theta}" if theta else "")
+    return system, {"q": cond}, what, f"c1 = {args.c1!r}, c2 = {args.c2!r}, eps = {args.eps!r}"
 
 
 FORM_HELP = ("certificate form: shell (default; ours: one condition (s), region {W_N <= w2} ∪ {V_P <= c2}) "
@@ -700,15 +732,22 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--scheduler", help="address of an existing Dask scheduler (instead of a local cluster)")
     sp.set_defaults(run=_cmd_sweep)
 
-    sp = sub.add_parser("export", help="conditions (a), (b), (c) as SMT2 (dReal) and VNN-LIB + ONNX (alpha-beta-CROWN)")
+    sp = sub.add_parser("export", help="conditions (a), (b), (c), (s) or the quadratic (q) as SMT2 (dReal) and "
+                                       "VNN-LIB + ONNX (alpha-beta-CROWN)")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
-    sp.add_argument("--weights", required=True, help="model file (.npz; its P is used if it has one)")
+    sp.add_argument("--weights", help="model file (.npz; its P is used if it has one); not with --quadratic")
+    sp.add_argument("--quadratic", action="store_true",
+                    help="export condition (q) of the quadratic certificate at --c1 and --c2: c1 <= V_P <= c2 => "
+                         "V_P(f) - V_P <= -eps, g < 1 (no network; with disturbances, theta are inputs after x, "
+                         "with their bounds: the condition holds for every theta)")
+    sp.add_argument("--c1", type=float, help="(q)'s inner level (--quadratic)")
     sp.add_argument("--form", choices=["shell", "paper"], default=None,
                     help=FORM_HELP + "; default: paper with --w1, else shell")
     sp.add_argument("--c2", type=float, required=True)
     sp.add_argument("--w1", type=float, help="the paper form's inner level (--form paper only)")
-    sp.add_argument("--w2", type=float, required=True)
-    sp.add_argument("--eps", type=float, default=1e-6, help="(c), (s): W_N(f(x)) - W_N(x) <= -eps; 0: strict < 0")
+    sp.add_argument("--w2", type=float, help="the neural level (needed without --quadratic)")
+    sp.add_argument("--eps", type=float, help="(c), (s): W_N(f(x)) - W_N(x) <= -eps (default 1e-6; 0: strict < 0); "
+                                              "(q): V_P(f(x)) - V_P(x) <= -eps (default 1e-4, the certificates')")
     sp.add_argument("--shell-from", type=float, help="start the shell of (c) at this level instead of w1")
     sp.add_argument("--lyapunov-level", type=float, help="also condition (L) of a Lyapunov core at this level")
     sp.add_argument("--lyapunov", metavar="FILE:NAME", help="the Lyapunov candidate of (L) (default: the system's)")

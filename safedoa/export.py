@@ -43,7 +43,7 @@ from .netbounds import NetworkFunction
 from .symbolic import evaluate
 from .verify import Condition, Limit
 
-ORDER = ("dW", "Wf", "W", "g", "V", "f", "dL", "L")  # output order: the authors' Y0 = dW, Y1 = W, then g, V
+ORDER = ("dW", "Wf", "W", "g", "V", "dV", "f", "dL", "L")  # output order: the authors' Y0 = dW, Y1 = W, then g, V
 
 
 def outputs(conditions) -> list[str]:
@@ -366,9 +366,11 @@ def float32_margins(conditions: dict, points: int = 4096, seed: int = 0, descend
 README = """# {title}
 
 Exported by `safedoa export` ({system}, model {model}). Each file asks for a counterexample
-of one condition of the neural certificate (the Proposition's (a), (b), (c) of paper Section
-IX-B, or (s) of safedoa's shell form): `unsat` / `safe` means the
-condition holds; a `sat` answer names a point to re-check with `safedoa verify`.
+of one condition of a certificate (the Proposition's (a), (b), (c) of paper Section IX-B, (s)
+of safedoa's shell form, or (q) of the quadratic certificate of Section IX-A): `unsat` /
+`safe` means the condition holds; a `sat` answer names a point to re-check with `safedoa
+verify`. Inputs after the states are disturbances theta, bounded by Theta: a counterexample
+may pick any theta there, so `unsat` proves the condition for every theta.
 
 | condition | SMT2 (dReal) | VNN-LIB (alpha-beta-CROWN) | alpha-beta-CROWN configuration |
 |---|---|---|---|

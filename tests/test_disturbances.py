@@ -408,3 +408,45 @@ def test_delta_0_reproduces_the_nominal_certificate_to_the_cell():
     assert a["P"] == b["P"] and (a["c1"], a["c2_quadratic"]) == (b["c1"], b["c2_quadratic"])
     assert "disturbances" not in b["statement"] and a["areas"]["grown_roa"] == b["areas"]["grown_roa"]
     assert all(np.array_equal(u, v) for u, v in zip(la["cells"], lb["cells"]))
+
+
+def test_the_exports_of_q_quantify_theta_as_inputs_with_their_bounds(tmp_path):
+    """export --quadratic writes (q) on X x Theta: theta an input after the states with its
+    bounds, the ONNX model equal to V_P(f(x, theta)) - V_P(x) evaluated in floats, and the
+    exported formulas agree with the condition at random points of X x Theta; above the
+    certified level the engine's counterexample (an x and a theta) satisfies both."""
+    import onnxruntime as ort
+
+    from safedoa.export import onnx_model, outputs, smt2_counterexample, vnnlib_counterexample
+    from safedoa.quadratic import quadratic_certificate, quadratic_condition
+    from safedoa.verify import FALSIFIED, Budget, Limit, verify
+
+    (tmp_path / "vdp_mu.py").write_text(VDP_MU)
+    spec = f"{tmp_path / 'vdp_mu.py'}:vdp_mu"
+    system = load_system(spec)
+    q = quadratic_certificate(system)
+    out = run("export", spec, "--quadratic", "--c1", q.c1, "--c2", 3 * q.c2, "--out", tmp_path / "e")
+    assert out.returncode == 0, out.stderr
+    smt, vnn = (tmp_path / "e" / "q.smt2").read_text(), (tmp_path / "e" / "q.vnnlib").read_text()
+    assert "(assert (<= 0.8 x2))" in smt and "(assert (<= x2 1.2))" in smt
+    assert "(assert (>= X_2 0.8))" in vnn and "(assert (<= X_2 1.2))" in vnn
+    cond = quadratic_condition(system, q.P, q.c1, 1e-4).with_premise(Limit("V", hi=3 * q.c2))
+    sess = ort.InferenceSession((tmp_path / "e" / "model.onnx").read_bytes())
+    run_onnx = lambda pts: np.concatenate([sess.run(None, {"X": p[None, :]})[0] for p in pts])  # noqa: E731
+    pts = np.random.default_rng(0).uniform(cond.lo, cond.hi, (200, 3))
+    names = outputs([cond])
+    y = run_onnx(pts)
+    V = lambda z: np.einsum("bi,ij,bj->b", z, q.P, z)  # noqa: E731
+    fx = np.stack([pts[:, 0] - 0.1 * pts[:, 1],
+                   pts[:, 1] + 0.1 * (pts[:, 0] + pts[:, 2] * (pts[:, 0] ** 2 - 1) * pts[:, 1])], 1)
+    np.testing.assert_allclose(y[:, names.index("dV")], V(fx) - V(pts[:, :2]), rtol=1e-9, atol=1e-9)
+    want = [cond.violates(p) for p in pts]
+    assert [smt2_counterexample(smt, p) for p in pts] == want
+    assert [vnnlib_counterexample(vnn, p, v) for p, v in zip(pts, y)] == want
+    assert 0 < sum(want) < len(pts)
+    r = verify(cond, Budget(boxes=1_000_000))
+    assert r.status == FALSIFIED and cond.lo[2] <= r.counterexample[2] <= cond.hi[2]
+    x = np.array(r.counterexample)
+    assert smt2_counterexample(smt, x) and vnnlib_counterexample(vnn, x, run_onnx(x[None])[0])
+    out = run("export", spec, "--quadratic", "--c2", q.c2, "--out", tmp_path / "f")
+    assert out.returncode == 2 and "--c1 is needed" in out.stderr and not (tmp_path / "f").exists()
