@@ -12,6 +12,10 @@ core is left out: its learner and its (s) are not robust yet. One JSON line per 
 table.
 
     .venv/bin/python benchmarks/robust.py [--deltas 0 0.1 0.2 0.3] [--cells N] [--samples K] [--steps M]
+        [--value van_der_pol_mu=MODEL.npz two_machine_damping=MODEL.npz]
+
+--value adds the value-guided adversary (theta maximising W(f(x, theta))) for a system, with
+W a network of its nominal system (for example chapter 6's and 7's quick networks).
 """
 from __future__ import annotations
 
@@ -30,11 +34,11 @@ from safedoa.robust import outer_estimate
 from safedoa.systems import two_machine_damping, van_der_pol_mu
 
 
-def case(system, cells, samples, steps) -> dict:
+def case(system, cells, samples, steps, W=None) -> dict:
     r = certify_robust(system, Growth(cells=cells))
     t0 = time.perf_counter()
     x = system.lo + (system.hi - system.lo) * np.random.default_rng(0).random((samples, system.n))
-    out = outer_estimate(system, x, steps=steps, P=r.quadratic.P)
+    out = outer_estimate(system, x, steps=steps, P=r.quadratic.P, W=W)
     q = r.quadratic
     quad = np.einsum("bi,ij,bj->b", x, q.P, x) <= q.c2
     certified = r.contains(x)
@@ -44,6 +48,7 @@ def case(system, cells, samples, steps) -> dict:
             "outer_share_of_X": float(kept.mean()), "certified_of_outer": float((certified & kept).sum() / kept.sum()),
             "quadratic_of_outer": float((quad & kept).sum() / kept.sum()),
             "certified_broken": int((certified & out.broken).sum()), "undecided": int(out.undecided.sum()),
+            "adversaries": list(out.adversaries),
             "times": r.times | {"adversaries_s": time.perf_counter() - t0}}
 
 
@@ -54,13 +59,21 @@ def main(argv=None):
     ap.add_argument("--cells", type=int, default=None, help="growth cells (default: the dimension's)")
     ap.add_argument("--samples", type=int, default=20_000)
     ap.add_argument("--steps", type=int, default=20000, help="steps of each adversary")
+    ap.add_argument("--value", nargs="*", default=[], metavar="SYSTEM=MODEL",
+                    help="a nominal network for the value-guided adversary of SYSTEM (its name)")
     args = ap.parse_args(argv)
+    from safedoa.network import load_model
+
+    values = {}
+    for item in args.value:
+        name, _, path = item.partition("=")
+        values[name] = load_model(path, 2)
     print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads")
     systems = [van_der_pol_mu(d) for d in args.deltas] + [two_machine_damping(0.4, 0.6)]
     rows = []
     for s in systems:
-        r = case(s, args.cells, args.samples, args.steps)
+        r = case(s, args.cells, args.samples, args.steps, values.get(s.name))
         print(json.dumps(r), flush=True)
         rows.append(r)
     head = ("system", "Theta", "c2", "outer share of X", "certified of outer", "quadratic of outer",

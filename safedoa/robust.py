@@ -14,7 +14,9 @@ measured against it is a lower bound of the true share. The adversaries (`advers
   theta is the special case whose DOA contains D_Theta);
 - switching: theta_k uniform in Theta, independently at every step (seeded);
 - greedy: at each step the candidate theta (Theta's vertices and centre) that maximises
-  V_P(f(x, theta)) (away from the origin), or g(f(x, theta)) (towards the obstacle).
+  V_P(f(x, theta)) (away from the origin), or g(f(x, theta)) (towards the obstacle);
+- value-guided, where a learned value W is given: the candidate that maximises
+  W(f(x, theta)), the robust Zubov equation's sup taken greedily.
 
 `robust_value_iteration` is the second estimate, on a grid (2-D): the robust Zubov equation
 iterated with the sup over a grid of theta.
@@ -50,7 +52,8 @@ REASONS = ("", "left S", "settled", "diverged")
 @dataclass(frozen=True)
 class Adversary:
     """One way of choosing theta_k: `kind` "constant" (`theta`), "switching" (`seed`) or
-    "greedy" (`score`: "V" for V_P(f(x, theta)), "g" for g(f(x, theta)))."""
+    "greedy" (`score`: "V" for V_P(f(x, theta)), "g" for g(f(x, theta)), "W" for a learned
+    value W(f(x, theta)), value-guided)."""
 
     name: str
     kind: str
@@ -65,8 +68,9 @@ def _vertices(system: System) -> np.ndarray:
     return np.array([[hi[d] if (k >> d) & 1 else lo[d] for d in range(p)] for k in range(2 ** p)])
 
 
-def adversaries(system: System, seed: int = 0) -> list[Adversary]:
-    """The constant vertices and centre, one random switching and the two greedy adversaries."""
+def adversaries(system: System, seed: int = 0, value: bool = False) -> list[Adversary]:
+    """The constant vertices and centre, one random switching and the two greedy adversaries
+    (and, with `value`, the value-guided one)."""
     lo, hi = system.Theta
     out = [Adversary(f"constant {tuple(float(v) for v in t)}", "constant", tuple(float(v) for v in t))
            for t in np.unique(np.vstack([_vertices(system), (lo + hi)[None] / 2]), axis=0)]
@@ -74,6 +78,8 @@ def adversaries(system: System, seed: int = 0) -> list[Adversary]:
     out.append(Adversary("greedy on V_P", "greedy", score="V"))
     if system.g:
         out.append(Adversary("greedy on g", "greedy", score="g"))
+    if value:
+        out.append(Adversary("greedy on W", "greedy", score="W"))
     return out
 
 
@@ -94,8 +100,10 @@ class Outer:
 
 
 class _Chooser:
-    def __init__(self, system: System, adversary: Adversary, P: np.ndarray, dtype=torch.float64):
-        self.s, self.a = system, adversary
+    def __init__(self, system: System, adversary: Adversary, P: np.ndarray, dtype=torch.float64, W=None):
+        if adversary.score == "W" and W is None:
+            raise ValueError(f"the adversary {adversary.name!r} needs a value W (a function of x)")
+        self.s, self.a, self.W = system, adversary, W
         self.P = torch.as_tensor(P, dtype=dtype)
         lo, hi = system.Theta
         self.lo, self.hi = torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype)
@@ -113,7 +121,11 @@ class _Chooser:
         for t in self.cands:
             theta = t.expand(N, -1)
             y = self.s.f_theta_torch(x, theta)
-            sc = torch.einsum("bi,ij,bj->b", y, self.P, y) if a.score == "V" else self.s.g_torch(y)
+            if a.score == "W":
+                with torch.no_grad():
+                    sc = self.W(y).reshape(-1).to(y.dtype)
+            else:
+                sc = torch.einsum("bi,ij,bj->b", y, self.P, y) if a.score == "V" else self.s.g_torch(y)
             sc = torch.nan_to_num(sc, nan=torch.inf)
             if best is None:
                 best, arg = sc, theta.clone()
@@ -159,21 +171,23 @@ def _follow(system: System, chooser, x: torch.Tensor, steps: int, near: float, r
 
 
 def outer_estimate(system: System, x0, steps: int = 20000, P=None, seed: int = 0, near: float = NEAR,
-                   progress: bool = False) -> Outer:
+                   progress: bool = False, W=None) -> Outer:
     """The points of x0 (N, n) that no adversary of `adversaries` breaks in `steps` steps
     (see the module docstring; 20000 as the nominal simulation's `max_steps`: a machine that
     slips poles drifts for thousands of steps before it is FAR); P for the greedy V_P
-    adversary (default: the Lyapunov matrix of the linearisation at Theta's centre)."""
+    adversary (default: the Lyapunov matrix of the linearisation at Theta's centre). `W`: a
+    learned value (a torch function of x, e.g. a network trained on Theta's centre), for the
+    value-guided adversary that picks the theta maximising W(f(x, theta))."""
     x = torch.as_tensor(np.asarray(x0, dtype=np.float64))
     if x.ndim != 2 or x.shape[1] != system.n:
         raise ValueError(f"outer_estimate: points of shape (N, {system.n}) needed, got {tuple(x.shape)}")
     P = lyapunov_matrix(system.nominal().A) if P is None else np.asarray(P, float)
-    advs = adversaries(system, seed)
+    advs = adversaries(system, seed, value=W is not None)
     N = x.shape[0]
     broken, step = np.zeros(N, bool), np.full(N, -1)
     by, why, undecided, counts = [""] * N, [""] * N, np.zeros(N, bool), {}
     for a in tqdm(advs, desc="robust DOA: adversaries", unit="adversary", disable=not progress):
-        w, k, u = (t.numpy() for t in _follow(system, _Chooser(system, a, P), x, steps, near))
+        w, k, u = (t.numpy() for t in _follow(system, _Chooser(system, a, P, W=W), x, steps, near))
         b = w > 0
         counts[a.name] = int(b.sum())
         new = b & ~broken
@@ -196,13 +210,14 @@ def outer_grid(system: System, grid: int, P=None, steps: int = 20000, progress: 
                    V=np.where(out.broken, np.inf, 0.0).reshape(shape), counts=out.counts, volume=system.volume)
 
 
-def counterexample(system: System, x0, adversary: Adversary, steps: int = 3000, P=None, near: float = NEAR):
+def counterexample(system: System, x0, adversary: Adversary, steps: int = 3000, P=None, near: float = NEAR,
+                   W=None):
     """The theta sequence by which `adversary` breaks x0, the states and how ("why", one of
     REASONS), re-checked by plain float evaluation of f(x, theta) (`System.evaluate_point`)
-    and of g; None if it does not break x0 within `steps`."""
+    and of g; None if it does not break x0 within `steps`. `W`: the value-guided adversary's."""
     P = lyapunov_matrix(system.nominal().A) if P is None else np.asarray(P, float)
     x = torch.as_tensor(np.asarray(x0, dtype=np.float64))[None]
-    w, k, _, thetas = _follow(system, _Chooser(system, adversary, P), x, steps, near, record=True)
+    w, k, _, thetas = _follow(system, _Chooser(system, adversary, P, W=W), x, steps, near, record=True)
     if not int(w[0]):
         return None
     seq = [t[0].numpy().copy() for t in thetas]

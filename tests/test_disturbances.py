@@ -450,3 +450,25 @@ def test_the_exports_of_q_quantify_theta_as_inputs_with_their_bounds(tmp_path):
     assert smt2_counterexample(smt, x) and vnnlib_counterexample(vnn, x, run_onnx(x[None])[0])
     out = run("export", spec, "--quadratic", "--c2", q.c2, "--out", tmp_path / "f")
     assert out.returncode == 2 and "--c1 is needed" in out.stderr and not (tmp_path / "f").exists()
+
+
+def test_the_value_guided_adversary_breaks_points_and_its_theta_sequence_replays(vdp_model):
+    """With the nominal Van der Pol network as the value W, the adversary that maximises
+    W(f(x, theta)) breaks points of mu in [0.7, 1.3] that the nominal system keeps, and the
+    theta sequence of one replays in plain float evaluation."""
+    from safedoa.robust import Adversary
+    from safedoa.systems import van_der_pol_mu
+
+    mlp, _ = vdp_model
+    system = van_der_pol_mu(0.3)
+    x = np.random.default_rng(2).uniform(system.lo, system.hi, (2000, 2))
+    out = outer_estimate(system, x, steps=3000, W=mlp)
+    assert "greedy on W" in out.adversaries
+    nominal = outer_estimate(system.nominal(), x, steps=3000)
+    guided = Adversary("greedy on W", "greedy", score="W")
+    kept = np.nonzero(~nominal.broken & out.broken)[0][:40]  # the nominal system keeps them
+    c = next(c for c in (counterexample(system, x[i], guided, steps=3000, W=mlp) for i in kept) if c is not None)
+    assert c["why"] in ("left S", "settled", "diverged") and c["adversary"] == "greedy on W"
+    assert np.all((c["thetas"] >= 0.7) & (c["thetas"] <= 1.3))
+    with pytest.raises(ValueError, match="needs a value W"):
+        counterexample(system, x[0], guided)
