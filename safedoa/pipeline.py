@@ -34,7 +34,7 @@ from .verify import VERIFIED, Budget
 # ---- the whole pipeline ----------------------------------------------------------------
 
 def roa_areas(system: System, mlp: MLP | None, P: np.ndarray, c2: float, w2: float, grid: int, doa=None,
-              cells=None, lyapunov=(None, -np.inf)) -> dict:
+              cells=None, lyapunov=(None, -np.inf), progress: bool = False) -> dict:
     """Areas (volumes) on a grid over X of the neural ROA {W_N <= w2} (empty without a
     network, `mlp` None), the quadratic ROA {V_P <= c2}, their union (a certified safe ROA in
     both forms), the union with the grown cells (`cells`, a `grow.Cells`, when given) and the
@@ -48,7 +48,7 @@ def roa_areas(system: System, mlp: MLP | None, P: np.ndarray, c2: float, w2: flo
     if doa is None and system.disturbances:
         from .robust import outer_grid
 
-        doa = outer_grid(system, grid, P=P)
+        doa = outer_grid(system, grid, P=P, progress=progress)
     elif doa is None:
         doa = safe_doa_grid(ValueFunctions(system), grid)
     if doa.system != system.name or doa.grid != grid:
@@ -213,7 +213,8 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     statement = Statement.of(system, alpha=mlp and mlp.metadata.get("alpha"), lyapunov=L is not None)
     cert["statement"], cert["statement_sha256"] = statement.to_json(), statement.digest
     cert["request"] = request
-    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, doa=doa, cells=cells, lyapunov=(L, level))
+    cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, doa=doa, cells=cells, lyapunov=(L, level),
+                              progress=progress)
     cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
                      "lyapunov_s": t_L - t_v, "growth_s": t_g - t_L, "areas_s": time.perf_counter() - t_g,
                      "total_s": time.perf_counter() - t0}
