@@ -274,10 +274,11 @@ class Checker:
         if name == "dL":
             h = I(np.full(shape, _dn(self.step["h"])), np.full(shape, _up(self.step["h"])))
             out = h * self.bounds("G", lo, hi)
-            if self.step["H"]:
+            if self.step["H"]:  # Y: the hull of the x part of the box and [f] (over Theta too)
+                n = len(self.states)
                 fx = [_eval(fi, env, shape) for fi in self.f]
-                ylo = np.minimum(lo, np.stack([v.lo for v in fx], 1))
-                yhi = np.maximum(hi, np.stack([v.hi for v in fx], 1))
+                ylo = np.minimum(lo[:, :n], np.stack([v.lo for v in fx], 1))
+                yhi = np.maximum(hi[:, :n], np.stack([v.hi for v in fx], 1))
                 Fv = [_eval(e, env, shape) for e in self.step["F"]]
                 yenv = self._env(ylo, yhi)
                 q = I(np.zeros(shape), np.zeros(shape))
@@ -1192,8 +1193,8 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     if verified and cert.get("form", "paper") == "paper" and not cert["w1"] < cert["w2"]:
         out["reason"] = "levels do not satisfy w1 < w2"
         return out
-    if st.disturbances and (verified or ly):
-        out["reason"] = "with disturbances only the quadratic core and grown cells are checked, not (s), (a)-(c), (L)"
+    if st.disturbances and verified:
+        out["reason"] = "with disturbances the neural conditions (s), (a)-(c) are not checked: no robust network exists"
         return out
     checker = Checker(st.states, st.f, st.g, np.array(cert["P"]), mlp.weights if mlp else [], mlp.biases if mlp else [],
                       lyapunov=st.lyapunov if ly else None, h=st.dt, theta=st.disturbances)
@@ -1207,8 +1208,9 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     valid = True
     for k, (premise, conclusion) in conditions(cert, len(st.g), st.box).items():
         began = time.perf_counter()
-        # (q)'s leaves partition X x Theta (X without disturbances), the others' X
-        top = (np.concatenate([root_lo, T_lo]), np.concatenate([root_hi, T_hi])) if k == "q" else (root_lo, root_hi)
+        # the leaves of (q) and (L) partition X x Theta (X without disturbances), the others' X
+        top = ((np.concatenate([root_lo, T_lo]), np.concatenate([root_hi, T_hi])) if k in ("q", "L")
+               else (root_lo, root_hi))
         if k == "q" and "q_lo" not in data:  # a certificate written before (q) had leaves: searched from X
             lo, hi, d, b = top[0][None], top[1][None], SEARCH_DEPTH, SEARCH_BOXES
         else:

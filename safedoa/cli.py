@@ -371,14 +371,14 @@ def _cmd_certify(args) -> int:
     from .statement import Statement
 
     system = _load(args, robust=True)
-    if system.disturbances and (args.model or args.lyapunov):
-        raise ValueError(f"system {system.name!r} has disturbances: its certificate has no neural core and no (L) "
-                         f"yet, so {'--model' if args.model else '--lyapunov'} is refused")
+    if system.disturbances and args.model:
+        raise ValueError(f"system {system.name!r} has disturbances: its certificate has no neural core yet, so "
+                         "--model is refused")
     if args.lyapunov and args.no_lyapunov:
         raise ValueError("--lyapunov gives a Lyapunov candidate and --no-lyapunov drops it: use one of them")
     if args.lyapunov:
         system = with_lyapunov(system, args.lyapunov)
-    if args.no_lyapunov or system.disturbances:  # (L) with theta is not built yet
+    if args.no_lyapunov:
         import dataclasses
 
         system = dataclasses.replace(system, lyapunov=None)
@@ -429,6 +429,7 @@ def _cmd_certify(args) -> int:
         print(f"{system.name}: a robust safe ROA, for every sequence theta_k in Theta = {theta}; "
               f"c1 = {cert['c1']:.4g}, c2 = {cert['c2_quadratic']:.6g} (one P for every theta), no neural core")
         print(f"  budget: quadratic {quad_budget.rule()}")
+        _print_lyapunov(cert, a, "the outer estimate")
         print(f"  quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}% of the outer estimate "
               f"{a['true_doa']:.4g} of the robust safe DOA)"
               + (f", after growth {a['certified_roa']:.4g} ({100 * a['certified_coverage']:.1f}%, "
@@ -444,11 +445,7 @@ def _cmd_certify(args) -> int:
         print(f"  budgets: quadratic {quad_budget.rule()}; each neural level search {budget.rule()}"
               + "".join(f"; ({k}) stopped: {v['stop']} ({v['boxes']} boxes, {v['time_s']:.0f} s)"
                         for k, v in searches.items() if v.get("stop")))
-        if "lyapunov" in cert:
-            ly = cert["lyapunov"]
-            print(f"  Lyapunov core {{L <= {ly['level']:.6g}}} ({ly['verifications']} proofs, {ly['boxes']} boxes)"
-                  + (f": {100 * a['lyapunov_coverage']:.1f}% of the safe DOA" if "lyapunov_coverage" in a else
-                     ": no level certified"))
+        _print_lyapunov(cert, a, "the safe DOA")
         print(f"  neural core {{W_N <= w2}} {a['neural_roa']:.4g} ({100 * a['neural_coverage']:.1f}% of the safe DOA "
               f"{a['true_doa']:.4g}), quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}%), "
               + (f"after growth {a['certified_roa']:.4g} ({100 * a['certified_coverage']:.1f}%, "
@@ -459,6 +456,15 @@ def _cmd_certify(args) -> int:
             print(f"  (shares counted on a grid of {a['grid']} points per axis, coarse in {system.n}-D; "
                   f"safedoa.montecarlo measures them with confidence intervals)")
     return 0 if cert["verified"] or "growth" in cert else 1
+
+
+def _print_lyapunov(cert: dict, a: dict, reference: str) -> None:
+    """certify's line on the Lyapunov core, where it has one."""
+    if "lyapunov" in cert:
+        ly = cert["lyapunov"]
+        print(f"  Lyapunov core {{L <= {ly['level']:.6g}}} ({ly['verifications']} proofs, {ly['boxes']} boxes)"
+              + (f": {100 * a['lyapunov_coverage']:.1f}% of {reference}" if "lyapunov_coverage" in a else
+                 ": no level certified"))
 
 
 def _given(args):

@@ -20,11 +20,16 @@ G = expand(grad L . F), whose terms cancel symbolically where the dynamics conse
 undamped swing), and Y ⊇ the segments [x, f(x)], the hull of X and [f](X). The level is found
 by bisection over fixed-level proofs (`verify.bisection`): the best-first level search stalls
 on such a function, whose decrease is small everywhere.
+
+With disturbances (x+ = f(x, theta), theta in Theta at every step) the boxes are X x Theta:
+F, G and f depend on theta, L and its Hessian on x alone (Y is the hull of the x part and of
+[f](X, Theta)), and (L) holding on X x Theta gives it for every theta_k, as the proof needs.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import sympy as sp
 import torch
 
@@ -46,7 +51,7 @@ class StepDifference:
     parts: dict = field(init=False, repr=False)
 
     def __post_init__(self):
-        s = self.system.states
+        s, axes = self.system.states, (*self.system.states, *self.system.theta)
         # exact arithmetic: every float constant as the rational it is, so that F and G are
         # (f(x) - x) / h and grad L . F exactly, not up to the rounding of their coefficients
         exact = lambda e: e.replace(lambda a: a.is_Float, lambda a: sp.Rational(a))  # noqa: E731
@@ -56,8 +61,9 @@ class StepDifference:
         G = sp.expand(sum(sp.diff(self.L, xi) * Fi for xi, Fi in zip(s, F)))
         H = [(k, l, sp.diff(self.L, s[k], s[l])) for k in range(len(s)) for l in range(k, len(s))]
         diff = self.L.subs(dict(zip(s, f)), simultaneous=True) - self.L
-        object.__setattr__(self, "parts", {"h": float(h), "F": F, "G": SymbolicFunction(G, s, "G"),
-                                           "H": [t for t in H if t[2] != 0], "diff": SymbolicFunction(diff, s, self.name)})
+        object.__setattr__(self, "parts", {"h": float(h), "F": F, "G": SymbolicFunction(G, axes, "G"), "axes": axes,
+                                           "H": [t for t in H if t[2] != 0],
+                                           "diff": SymbolicFunction(diff, axes, self.name)})
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         return self.parts["diff"](x)
@@ -70,16 +76,16 @@ class StepDifference:
         return L, U
 
     def bounds_and_widths(self, lo, hi):
-        p, s = self.parts, self.system.states
+        p, s, n = self.parts, self.system.states, self.system.n
         nat = p["diff"].natural(lo, hi)
         GL, GU, widths = p["G"].bounds_and_widths(lo, hi)
         h = INTERVAL.const(p["h"], Interval(lo[:, 0], hi[:, 0]))
         first = INTERVAL.mul(h, Interval(GL, GU))
         if p["H"]:
-            fx = interval_extension(list(self.system.f), s, lo, hi)
-            ylo = torch.minimum(lo, torch.stack([v.lo for v in fx], 1))
-            yhi = torch.maximum(hi, torch.stack([v.hi for v in fx], 1))
-            Fv = interval_extension(p["F"], s, lo, hi)
+            fx = interval_extension(list(self.system.f), p["axes"], lo, hi)
+            ylo = torch.minimum(lo[:, :n], torch.stack([v.lo for v in fx], 1))
+            yhi = torch.maximum(hi[:, :n], torch.stack([v.hi for v in fx], 1))
+            Fv = interval_extension(p["F"], p["axes"], lo, hi)
             Hv = interval_extension([e for *_, e in p["H"]], s, ylo, yhi)
             quad = None
             for (k, l, _), hkl in zip(p["H"], Hv):
@@ -93,13 +99,17 @@ class StepDifference:
 
 def lyapunov_functions(system: System, L: sp.Expr, P) -> dict:
     """The functions condition (L) refers to, by name."""
-    return {"L": SymbolicFunction(L, system.states, "L(x)"), "dL": StepDifference(L, system),
+    return {"L": SymbolicFunction(L, (*system.states, *system.theta), "L(x)"), "dL": StepDifference(L, system),
             **symbolic_functions(system, P)}
 
 
 def condition_L(system: System, fns: dict, c2: float, level: float | None = None, eps: float = 1e-6) -> Condition:
+    """(L) on X, or on X x Theta for a system with disturbances."""
     prem = [Limit("V", lo=c2)] + ([] if level is None else [Limit("L", hi=level)])
-    return Condition(fns, system.lo, system.hi, prem, decrease(system, eps, "dL"), name=L_NAME)
+    lo, hi = system.lo, system.hi
+    if system.disturbances:
+        lo, hi = np.concatenate([lo, system.Theta[0]]), np.concatenate([hi, system.Theta[1]])
+    return Condition(fns, lo, hi, prem, decrease(system, eps, "dL"), name=L_NAME)
 
 
 @dataclass

@@ -138,8 +138,9 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
 
     `mlp` None: no network, so no neural core: the quadratic core (and L's) and the growth
     from it. A system with disturbances is certified so, for every theta (the quadratic
-    stage with theta, the growth with a fresh theta at every step; its learner, (s) and (L)
-    are not robust yet, and are refused), with its areas counted against the outer estimate
+    stage and (L) on boxes of X x Theta, the growth with a fresh theta at every step; its
+    learner and (s) are not robust yet, and a network is refused), with its areas counted
+    against the outer estimate
     of its robust safe DOA on a grid of `default_grid` points per axis. Theta a point is the
     nominal system at that point.
 
@@ -158,9 +159,6 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     if system.disturbances and mlp is not None:
         raise ValueError(f"system {system.name!r} has disturbances: its neural core is not robust yet, so it is "
                          "certified without a network (mlp None; the command line trains none)")
-    if system.disturbances and lyapunov and system.lyapunov is not None:
-        raise ValueError(f"system {system.name!r} has disturbances: condition (L) with theta is not built yet; "
-                         "certify it with lyapunov=False (--no-lyapunov)")
     record = {} if record is None else record
     given = quadratic = quadratic_of(quadratic)
     grid = grid or default_grid(system)

@@ -347,42 +347,54 @@ def test_a_robust_certificate_file_states_theta_and_check_re_proves_it_from_the_
     assert out.returncode == 0 and (tmp_path / "c.png").stat().st_size > 10000, out.stderr
 
 
+def _widen(path, out, name, was, wide):
+    """The certificate at `path` with the disturbance `name` widened in its statement from
+    `was` to `wide` (the digest recomputed) and the theta column of its leaves of (q) and (L)
+    mapped onto `wide`, so that they partition the wider X x Theta: at `out`."""
+    import hashlib
+    import io
+    import json
+
+    from safedoa.statement import digest_of
+
+    data = json.loads(path.read_text())
+    data["statement"]["disturbances"] = [[name, *wide]]
+    data["statement_sha256"] = digest_of(data["statement"])
+    with np.load(path.with_name(data["leaves_file"])) as z:
+        arrays = {k: np.array(z[k]) for k in z.files}
+    for k in [k for k in arrays if k.endswith(("_lo", "_hi")) and k[:-3] in ("q", "L")]:
+        arrays[k][:, -1] = wide[0] + (arrays[k][:, -1] - was[0]) * (wide[1] - wide[0]) / (was[1] - was[0])
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    leaves = out.with_name(out.stem + ".leaves.npz")
+    leaves.write_bytes(buf.getvalue())
+    data["leaves_file"], data["leaves_sha256"] = leaves.name, hashlib.sha256(buf.getvalue()).hexdigest()
+    out.write_text(json.dumps(data))
+    return out
+
+
 def test_a_robust_certificate_with_theta_widened_by_hand_is_refused(tmp_path):
     """Theta widened in the file, the digest recomputed and (q)'s leaves stretched to partition
     the wider X x Theta (all a forger can do without new proofs): check refuses it, naming a
     leaf or a cell it cannot re-prove; a statement that names a state as a disturbance, an
     inverted interval or an empty list is refused as data."""
-    import hashlib
-    import io
     import json
 
-    from safedoa.certfile import read_certificate
+    from safedoa.certfile import read_certificate, write_certificate
     from safedoa.checker import check_certificate
     from safedoa.grow import Growth
     from safedoa.pipeline import certify
-    from safedoa.certfile import write_certificate
-    from safedoa.statement import Statement, StatementError, digest_of
+    from safedoa.statement import Statement, StatementError
 
     cert, leaves = certify(vdp_mu(), None, grow=Growth(cells=10000), grid=21)
     path = write_certificate(cert, leaves, tmp_path / "c.json")
     assert check_certificate(path)["valid"]
-    data = json.loads(path.read_text())
-    data["statement"]["disturbances"] = [["mu", 0.5, 1.5]]
-    data["statement_sha256"] = digest_of(data["statement"])
-    with np.load(tmp_path / "c.leaves.npz") as z:
-        arrays = {k: np.array(z[k]) for k in z.files}
-    for k in ("q_lo", "q_hi"):  # the theta column, mapped from [0.8, 1.2] onto [0.5, 1.5]
-        arrays[k][:, 2] = 0.5 + (arrays[k][:, 2] - 0.8) * 2.5
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    (tmp_path / "w.leaves.npz").write_bytes(buf.getvalue())
-    data["leaves_file"], data["leaves_sha256"] = "w.leaves.npz", hashlib.sha256(buf.getvalue()).hexdigest()
-    (tmp_path / "w.json").write_text(json.dumps(data))
+    _widen(path, tmp_path / "w.json", "mu", (0.8, 1.2), (0.5, 1.5))
     report = check_certificate(tmp_path / "w.json")
     assert not report["valid"]
     reasons = [r.get("reason", "") for r in report["conditions"].values()] + [report.get("cells", {}).get("reason", "")]
     assert any("is not re-proved" in r for r in reasons), report
-    st = data["statement"]
+    st = json.loads(path.read_text())["statement"]
     for change, said in (([["x1", 0.8, 1.2]], "is also a state"), ([["mu", 1.2, 0.8]], "lo <= hi"),
                          ([], "'mu' is not a declared state or disturbance")):
         with pytest.raises(StatementError, match=said):
@@ -472,3 +484,36 @@ def test_the_value_guided_adversary_breaks_points_and_its_theta_sequence_replays
     assert np.all((c["thetas"] >= 0.7) & (c["thetas"] <= 1.3))
     with pytest.raises(ValueError, match="needs a value W"):
         counterexample(system, x[0], guided)
+
+
+def pendulum_d(lo=0.4, hi=0.6):
+    """A damped pendulum with its damping d uncertain in [lo, hi], and its energy as L."""
+    h = sp.Rational(1, 20)
+    return System("pendulum_d", (x1, x2), [x1 + h * x2, x2 - h * (sp.sin(x1) + nu * x2)], [(-3, 3), (-3, 3)],
+                  dt=0.05, lyapunov=1 - sp.cos(x1) + x2**2 / 2, disturbances={nu: (lo, hi)})
+
+
+def test_a_lyapunov_core_for_every_theta_is_certified_checked_and_holds_against_the_adversaries(tmp_path):
+    """(L) on boxes of X x Theta: the energy's level is certified for every damping in
+    [0.4, 0.6], check re-proves (q) and (L) from the file, no adversary breaks a point of the
+    core, and the same leaves with Theta widened by hand to [0.1, 0.6] are refused."""
+    import json
+
+    from safedoa.bounds import SymbolicFunction
+    from safedoa.certfile import write_certificate
+    from safedoa.checker import check_certificate
+    from safedoa.pipeline import certify
+
+    system = pendulum_d()
+    cert, leaves = certify(system, None, grid=21)
+    level = cert["lyapunov"]["level"]
+    assert 1.0 < level < 2.0 and leaves["L"][0].shape[1] == 3  # boxes of X x Theta, below the separatrix (2)
+    path = write_certificate(cert, leaves, tmp_path / "c.json")
+    report = check_certificate(path)
+    assert report["valid"] and report["conditions"]["L"]["ok"], report
+    x = np.random.default_rng(3).uniform(-3, 3, (20000, 2))
+    core = SymbolicFunction(system.lyapunov, system.states)(torch.from_numpy(x)).numpy() <= level
+    assert core.sum() > 1000
+    assert not outer_estimate(system, x[core], steps=2000).broken.any()
+    report = check_certificate(_widen(path, tmp_path / "w.json", "nu", (0.4, 0.6), (0.1, 0.6)))
+    assert not report["valid"] and "is not re-proved" in report["conditions"]["L"].get("reason", ""), report
