@@ -235,7 +235,7 @@ def _resolve(folder: Path | None, recorded, passed, what: str, option: str | Non
 def _check_evidence(data: dict, leaves: Path, n: int, p: int = 0) -> None:
     """The arrays of the leaves file (their headers only) against the limits and against what
     the certificate claims they hold, before any of them is loaded. With p disturbances the
-    leaves of (q) and (L) are boxes of X x Theta (n + p columns)."""
+    leaves are boxes of X x Theta (n + p columns)."""
     shapes = _npz_shapes(leaves)
     claims = data.get("evidence") or {}
     claimed = claims.get("leaves", {})
@@ -253,7 +253,7 @@ def _check_evidence(data: dict, leaves: Path, n: int, p: int = 0) -> None:
         part, _, field = key.rpartition("_")
         rows = shape[0] if shape else 0
         limit = MAX_CELLS if part == "cells" else MAX_LEAVES
-        cols = n + p if part in ("q", "L") else n
+        cols = n + p  # every condition's leaves are boxes of X x Theta
         if rows > limit or (field in ("lo", "hi") and (len(shape) != 2 or shape[1] != cols)):
             raise CertificateError(f"the leaves file's {key} has shape {shape}, beyond the limits "
                                    f"({limit} rows, {cols} columns for boxes)")

@@ -56,9 +56,9 @@ def functions(system: System, mlp: MLP, P: np.ndarray, crown: bool | str = True)
     their cancellation: measured 1.2 to 2 times the time on the paper's 2-D networks,
     twice in 4-D); with `crown`, its tight stage takes the gradient of the difference
     from the Hessian of W_N on the segment [x, f(x)] (`netbounds.segment_gradient`)."""
-    s = system.states
-    return {"W": NetworkFunction(mlp, "W", s, crown=crown, name="W_N(x)"),
-            "dW": NetworkFunction(mlp, "dW", s, system.f, crown=bool(crown), name="W_N(f(x)) - W_N(x)"),
+    s, t = system.states, system.theta  # with disturbances, functions on boxes of X x Theta
+    return {"W": NetworkFunction(mlp, "W", s, crown=crown, name="W_N(x)", theta=t),
+            "dW": NetworkFunction(mlp, "dW", s, system.f, crown=bool(crown), name="W_N(f(x)) - W_N(x)", theta=t),
             **symbolic_functions(system, P)}
 
 
@@ -101,9 +101,11 @@ S_NAME = "(s) W_N <= w2, V_P >= c2 => W_N(f) - W_N <= -eps, g < 1, f in X"
 
 def condition_s(system, fns, c2, w2=None, eps: float = 1e-6) -> Condition:
     """The shell form's one condition. Its premise V_P >= c2 contains V_P > c2 (so verifying
-    it proves (s)); it is compact, which is what eps = 0 (strict decrease) needs."""
+    it proves (s)); it is compact, which is what eps = 0 (strict decrease) needs. With
+    disturbances it is proved on X x Theta: the level's key W_N and the premise depend on x
+    alone, so (s) then holds for every theta_k, and the shell form's proof reads the same."""
     prem = [Limit("V", lo=c2)] + ([] if w2 is None else [Limit("W", hi=w2)])
-    return Condition(fns, system.lo, system.hi, prem, decrease(system, eps), name=S_NAME)
+    return Condition(fns, *system.X_Theta, prem, decrease(system, eps), name=S_NAME)
 
 
 def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float | None, w2: float,

@@ -236,6 +236,7 @@ class Checker:
             self._step_difference(lyapunov, h)
         self.grad = {}  # name -> its gradient, derived where a bound first needs it
         self.Df = [[sp.diff(fi, s) for s in states] for fi in f]
+        self.Df_axes = [[sp.diff(fi, s) for s in self.axes] for fi in f]  # in x and theta
 
     def hessians(self) -> list:
         """The second derivatives of f that are not 0: (i, k, l, d^2 f_i / dx_k dx_l), k <= l."""
@@ -294,20 +295,23 @@ class Checker:
                 self.grad[key] = [sp.diff(self.sym[name], s) for s in self.axes[:lo.shape[1]]]
             grad = [_eval(d, env, shape) for d in self.grad[key]]
             return self._mv(nat, _eval(self.sym[name], cenv, shape), grad, lo, hi)
-        Wx, gx = net_bounds(self.W, self.b, I(lo, hi))
-        Wc, _ = net_bounds(self.W, self.b, I(c, c))
+        n, m = len(self.states), lo.shape[1]  # W_N reads the x columns of a box of X (x Theta)
+        Wx, gx = net_bounds(self.W, self.b, I(lo[:, :n], hi[:, :n]))
+        Wc, _ = net_bounds(self.W, self.b, I(c[:, :n], c[:, :n]))
+        zero = I(np.zeros(shape), np.zeros(shape))
+        gW = [I(gx.lo[:, i], gx.hi[:, i]) for i in range(n)] + [zero] * (m - n)  # W_N(x) is free of theta
         if name == "W":
-            return self._mv(Wx, Wc, [I(gx.lo[:, i], gx.hi[:, i]) for i in range(lo.shape[1])], lo, hi)
-        # dW = W(f(x)) - W(x): gradient (grad W)(f(x)) Df(x) - (grad W)(x)
+            return self._mv(Wx, Wc, gW, lo, hi)
+        # dW = W(f(x)) - W(x): gradient (grad W)(f(x)) Df(x) - (grad W)(x), over x and theta
         fx = [_eval(fi, env, shape) for fi in self.f]
         fc = [_eval(fi, cenv, shape) for fi in self.f]
         Wf, gf = net_bounds(self.W, self.b, I(np.stack([v.lo for v in fx], 1), np.stack([v.hi for v in fx], 1)))
         Wfc, _ = net_bounds(self.W, self.b, I(np.stack([v.lo for v in fc], 1), np.stack([v.hi for v in fc], 1)))
         grad = []
-        for i in range(lo.shape[1]):
-            gi = -I(gx.lo[:, i], gx.hi[:, i])
+        for i in range(m):
+            gi = -gW[i]
             for j in range(len(self.f)):
-                gi = gi + I(gf.lo[:, j], gf.hi[:, j]) * _eval(self.Df[j][i], env, shape)
+                gi = gi + I(gf.lo[:, j], gf.hi[:, j]) * _eval(self.Df_axes[j][i], env, shape)
             grad.append(gi)
         return self._mv(Wf - Wx, Wfc - Wc, grad, lo, hi)
 
@@ -1193,8 +1197,8 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     if verified and cert.get("form", "paper") == "paper" and not cert["w1"] < cert["w2"]:
         out["reason"] = "levels do not satisfy w1 < w2"
         return out
-    if st.disturbances and verified:
-        out["reason"] = "with disturbances the neural conditions (s), (a)-(c) are not checked: no robust network exists"
+    if st.disturbances and verified and cert.get("form") != "shell":
+        out["reason"] = "with disturbances the neural core is proved in the shell form (s) only"
         return out
     checker = Checker(st.states, st.f, st.g, np.array(cert["P"]), mlp.weights if mlp else [], mlp.biases if mlp else [],
                       lyapunov=st.lyapunov if ly else None, h=st.dt, theta=st.disturbances)
@@ -1208,9 +1212,7 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
     valid = True
     for k, (premise, conclusion) in conditions(cert, len(st.g), st.box).items():
         began = time.perf_counter()
-        # the leaves of (q) and (L) partition X x Theta (X without disturbances), the others' X
-        top = ((np.concatenate([root_lo, T_lo]), np.concatenate([root_hi, T_hi])) if k in ("q", "L")
-               else (root_lo, root_hi))
+        top = (np.concatenate([root_lo, T_lo]), np.concatenate([root_hi, T_hi]))  # X x Theta (X without theta)
         if k == "q" and "q_lo" not in data:  # a certificate written before (q) had leaves: searched from X
             lo, hi, d, b = top[0][None], top[1][None], SEARCH_DEPTH, SEARCH_BOXES
         else:

@@ -371,9 +371,6 @@ def _cmd_certify(args) -> int:
     from .statement import Statement
 
     system = _load(args, robust=True)
-    if system.disturbances and args.model:
-        raise ValueError(f"system {system.name!r} has disturbances: its certificate has no neural core yet, so "
-                         "--model is refused")
     if args.lyapunov and args.no_lyapunov:
         raise ValueError("--lyapunov gives a Lyapunov candidate and --no-lyapunov drops it: use one of them")
     if args.lyapunov:
@@ -390,11 +387,11 @@ def _cmd_certify(args) -> int:
     budget, quad_budget = _budget(args, system.n), _budget(args, boxes="quad_max_boxes")
     _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow,
              grid=args.grid)
-    if system.disturbances:  # no network: the quadratic core with theta, grown with theta
-        model, mlp = None, None
-    elif args.model:
+    if args.model:
         model = Path(args.model)
         mlp = load_model(model, system.n)
+    elif system.disturbances:  # no robust learner yet: no network unless --model gives one (proved by (s) with theta)
+        model, mlp = None, None
     else:
         model = out.with_name(out.stem + ".model.npz")
         mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model)
@@ -427,8 +424,14 @@ def _cmd_certify(args) -> int:
     elif system.disturbances:
         theta = " x ".join(f"{t} in [{lo:g}, {hi:g}]" for t, lo, hi in system.disturbances)
         print(f"{system.name}: a robust safe ROA, for every sequence theta_k in Theta = {theta}; "
-              f"c1 = {cert['c1']:.4g}, c2 = {cert['c2_quadratic']:.6g} (one P for every theta), no neural core")
-        print(f"  budget: quadratic {quad_budget.rule()}")
+              f"c1 = {cert['c1']:.4g}, c2 = {cert['c2_quadratic']:.6g} (one P for every theta)")
+        if mlp is None:
+            print(f"  budget: quadratic {quad_budget.rule()}; no network, so no neural core (--model gives one)")
+        else:
+            print(f"  neural core (s) for every theta {'VERIFIED' if cert['verified'] else 'not verified'}: "
+                  f"w2 = {cert['w2']:.6g}" + (f" ({100 * a['neural_coverage']:.1f}% of the outer estimate)"
+                                              if cert["verified"] else f"; {cert.get('reason', '')}"))
+            print(f"  budgets: quadratic {quad_budget.rule()}; the neural level search {budget.rule()}")
         _print_lyapunov(cert, a, "the outer estimate")
         print(f"  quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}% of the outer estimate "
               f"{a['true_doa']:.4g} of the robust safe DOA)"
@@ -767,7 +770,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("certify", help="the whole pipeline: train (or load), quadratic, neural levels, growth, "
                                         "JSON (with disturbances: quadratic and growth for every theta)")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
-    sp.add_argument("--model", help="model file (.npz); without it a network is trained")
+    sp.add_argument("--model", help="model file (.npz); without it a network is trained (a system with disturbances: "
+                                    "none, and a network given, of the nominal system, is proved by (s) for every theta)")
     sp.add_argument("--profile", choices=["quick", "paper"], default="quick", help="training profile")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--out", required=True, help="certificate to write (CERT.json; leaves in CERT.leaves.npz)")

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
 import sympy as sp
 import torch
 
@@ -106,10 +105,7 @@ def lyapunov_functions(system: System, L: sp.Expr, P) -> dict:
 def condition_L(system: System, fns: dict, c2: float, level: float | None = None, eps: float = 1e-6) -> Condition:
     """(L) on X, or on X x Theta for a system with disturbances."""
     prem = [Limit("V", lo=c2)] + ([] if level is None else [Limit("L", hi=level)])
-    lo, hi = system.lo, system.hi
-    if system.disturbances:
-        lo, hi = np.concatenate([lo, system.Theta[0]]), np.concatenate([hi, system.Theta[1]])
-    return Condition(fns, lo, hi, prem, decrease(system, eps, "dL"), name=L_NAME)
+    return Condition(fns, *system.X_Theta, prem, decrease(system, eps, "dL"), name=L_NAME)
 
 
 @dataclass

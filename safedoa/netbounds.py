@@ -329,6 +329,11 @@ class NetworkFunction:
     True for our CROWN (`crown_tanh`), "bound-propagation" for that package's, False for
     interval and mean-value bounds only. For "dW" any CROWN setting enables the tight stage
     `segment_gradient` (on our CROWN's pre-activation bounds), never CROWN on each term.
+
+    `theta`: disturbance symbols of f (x+ = f(x, theta)). The boxes are then boxes of
+    X x Theta (the states' columns first): W_N reads the x columns, f all of them, and the
+    mean-value form spans both (W_N(x) does not depend on theta). The segment stage is not
+    used there (its segment [x, f(x, theta)] would need theta's part of the Hessian's chain).
     """
 
     mlp: MLP
@@ -337,6 +342,7 @@ class NetworkFunction:
     f: tuple = ()
     crown: bool = True
     name: str = ""
+    theta: tuple = ()
     _T: dict = field(init=False, repr=False)  # device -> the weights as tensors there
     _f: tuple = field(init=False, repr=False)
     _Df: tuple = field(init=False, repr=False)
@@ -348,12 +354,14 @@ class NetworkFunction:
         if self.kind not in ("W", "Wf", "dW"):
             raise ValueError(f"kind must be 'W', 'Wf' or 'dW', got {self.kind!r}")
         object.__setattr__(self, "states", tuple(self.states))
+        object.__setattr__(self, "theta", tuple(self.theta))
         object.__setattr__(self, "f", tuple(sp.sympify(e) for e in self.f))
+        axes = self.axes
         if self.kind != "W" and len(self.f) != self.mlp.n:
             raise ValueError(f"{self.kind} needs f with {self.mlp.n} components, got {len(self.f)}")
         object.__setattr__(self, "_T", {})
-        object.__setattr__(self, "_f", tuple(SymbolicFunction(e, self.states, f"f{i}") for i, e in enumerate(self.f)))
-        object.__setattr__(self, "_Df", tuple(tuple(sp.diff(e, s) for s in self.states) for e in self.f))
+        object.__setattr__(self, "_f", tuple(SymbolicFunction(e, axes, f"f{i}") for i, e in enumerate(self.f)))
+        object.__setattr__(self, "_Df", tuple(tuple(sp.diff(e, s) for s in axes) for e in self.f))
         d = tuple(sp.expand(e - s) for e, s in zip(self.f, self.states))
         object.__setattr__(self, "_d", d)
         object.__setattr__(self, "_Dd", tuple(tuple(sp.diff(e, s) for s in self.states) for e in d))
@@ -366,6 +374,11 @@ class NetworkFunction:
             bm = BoundModelFactory().build(self.mlp.module())
         object.__setattr__(self, "_bound_module", bm)
 
+    @property
+    def axes(self) -> tuple:
+        """A box's columns: the states, then the disturbances."""
+        return (*self.states, *self.theta)
+
     def _tensors(self, x) -> _Tensors:
         key = str(x.device)
         if key not in self._T:
@@ -374,23 +387,24 @@ class NetworkFunction:
 
     # plain evaluations -------------------------------------------------------------------
     def _fx(self, x):
-        env = {s: x[:, i] for i, s in enumerate(self.states)}
+        env = {s: x[:, i] for i, s in enumerate(self.axes)}
         return torch.stack(evaluate(list(self.f), env, TORCH, like=x[:, 0]), 1)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        n = self.mlp.n
         if self.kind == "W":
-            return self.mlp(x)
+            return self.mlp(x[:, :n])
         wf = self.mlp(self._fx(x))
-        return wf if self.kind == "Wf" else wf - self.mlp(x)
+        return wf if self.kind == "Wf" else wf - self.mlp(x[:, :n])
 
     def point(self, x) -> float:
-        x = [float(v) for v in x]
+        x, n = [float(v) for v in x], self.mlp.n
         if self.kind == "W":
-            return self.mlp.point(x)
-        env = dict(zip(self.states, x))
+            return self.mlp.point(x[:n])
+        env = dict(zip(self.axes, x))
         fx = [float(evaluate(e, env, FLOAT)) for e in self.f]
         wf = self.mlp.point(fx)
-        return wf if self.kind == "Wf" else wf - self.mlp.point(x)
+        return wf if self.kind == "Wf" else wf - self.mlp.point(x[:n])
 
     # enclosures --------------------------------------------------------------------------
     def bounds(self, lo, hi, tight: bool = False):
@@ -420,35 +434,37 @@ class NetworkFunction:
         "dW", it intersects the gradient of the difference with `segment_gradient`."""
         c = (lo + hi) / 2
         _, r = _cr(lo, hi)
+        n, m = self.mlp.n, lo.shape[1]  # m = n + the disturbances' columns
+        pad = lambda g: g if m == n else torch.cat([g, torch.zeros(len(g), m - n, dtype=g.dtype, device=g.device)], 1)  # noqa: E731
         if self.kind == "W":
-            L, Up, gl, gh = self._net(lo, hi, tight)
-            cL, cU, _, _ = network_interval(self._tensors(c), c, c, gradient=False)
+            L, Up, gl, gh = self._net(lo[:, :n], hi[:, :n], tight)
+            gl, gh = pad(gl), pad(gh)
+            cL, cU, _, _ = network_interval(self._tensors(c), c[:, :n], c[:, :n], gradient=False)
         else:
             yl, yh = self._f_box(lo, hi)
             fL, fU, wgl, wgh = self._net(yl, yh, tight and self.kind == "Wf")
             # chain rule: grad W_N(f(x)) = grad W_N(f(x)) Df(x), all as intervals
-            Df = interval_extension([d for row in self._Df for d in row], self.states, lo, hi)
-            n = self.mlp.n
+            Df = interval_extension([d for row in self._Df for d in row], self.axes, lo, hi)
             gl = torch.zeros_like(lo)
             gh = torch.zeros_like(lo)
-            for i in range(n):  # d/dx_i = sum_j dW/dy_j * df_j/dx_i
+            for i in range(m):  # d/dx_i = sum_j dW/dy_j * df_j/dx_i (x_i a state or a disturbance)
                 for j in range(n):
-                    e = Df[j * n + i]
+                    e = Df[j * m + i]
                     pl, ph = _imul(wgl[:, j], wgh[:, j], e.lo, e.hi)
                     gl, gh = _add_col(gl, gh, i, pl, ph)
             fcl, fch = self._f_box(c, c)
             cL, cU, _, _ = network_interval(self._tensors(c), fcl, fch, gradient=False)
             L, Up = fL, fU
             if self.kind == "dW":
-                wL, wU, xgl, xgh = self._net(lo, hi, False)
+                wL, wU, xgl, xgh = self._net(lo[:, :n], hi[:, :n], False)
                 L, Up = _sub(fL, fU, wL, wU)
-                gl, gh = _sub(gl, gh, xgl, xgh)
-                if tight and self.has_tight:
+                gl, gh = _sub(gl, gh, pad(xgl), pad(xgh))
+                if tight and self.has_tight and not self.theta:
                     d = [interval_extension(e, self.states, lo, hi) for e in self._d]
                     Dd = [interval_extension(list(row), self.states, lo, hi) for row in self._Dd]
                     sl, sh = segment_gradient(self._tensors(lo), lo, hi, yl, yh, d, Dd)
                     gl, gh = torch.maximum(gl, sl), torch.minimum(gh, sh)
-                pL, pU, _, _ = network_interval(self._tensors(c), c, c, gradient=False)
+                pL, pU, _, _ = network_interval(self._tensors(c), c[:, :n], c[:, :n], gradient=False)
                 cL, cU = _sub(cL, cU, pL, pU)
         # mean-value form: F(c) + sum_i G_i [-r_i, r_i]
         spread = torch.maximum(gl.abs(), gh.abs()) * r

@@ -137,9 +137,10 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     largest level in condition (L) (`safedoa.lyapunov`) and grow from that core too.
 
     `mlp` None: no network, so no neural core: the quadratic core (and L's) and the growth
-    from it. A system with disturbances is certified so, for every theta (the quadratic
-    stage and (L) on boxes of X x Theta, the growth with a fresh theta at every step; its
-    learner and (s) are not robust yet, and a network is refused), with its areas counted
+    from it. A system with disturbances is certified for every theta: the quadratic stage,
+    (L) and, with a network, (s) (the shell form only) on boxes of X x Theta, the growth with
+    a fresh theta at every step. Its learner is not robust yet: a network given is one of the
+    nominal system (at Theta's centre, say), proved robust or not by (s). Its areas are counted
     against the outer estimate
     of its robust safe DOA on a grid of `default_grid` points per axis. Theta a point is the
     nominal system at that point.
@@ -156,9 +157,9 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     t0 = time.perf_counter()
     if system.disturbances and np.array_equal(*system.Theta):  # Theta a point: the nominal system there
         system = system.at(system.Theta[0])
-    if system.disturbances and mlp is not None:
-        raise ValueError(f"system {system.name!r} has disturbances: its neural core is not robust yet, so it is "
-                         "certified without a network (mlp None; the command line trains none)")
+    if system.disturbances and mlp is not None and form != "shell":
+        raise ValueError(f"system {system.name!r} has disturbances: its neural core is certified in the shell form "
+                         "(s) only, on boxes of X x Theta")
     record = {} if record is None else record
     given = quadratic = quadratic_of(quadratic)
     grid = grid or default_grid(system)

@@ -200,9 +200,7 @@ def quadratic_condition(system: System, P: np.ndarray, c1: float, eps: float) ->
     fx = dict(zip(system.states, system.f))
     dV = V.xreplace(fx) - V  # no expansion: the tree stays small and so do the enclosures
     symbols = (*system.states, *system.theta)
-    lo, hi = system.lo, system.hi
-    if system.disturbances:
-        lo, hi = np.concatenate([lo, system.Theta[0]]), np.concatenate([hi, system.Theta[1]])
+    lo, hi = system.X_Theta
     functions = {"V": SymbolicFunction(V, symbols, "V_P"),
                  "dV": SymbolicFunction(dV, symbols, "V_P(f(x)) - V_P(x)")}
     conclusion = [Limit("dV", hi=-eps)]

@@ -218,6 +218,13 @@ class System:
         return (np.array([lo for _, lo, _ in self.disturbances], float),
                 np.array([hi for _, _, hi in self.disturbances], float))
 
+    @property
+    def X_Theta(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the box the conditions are proved on: X, or X x Theta (the states'
+        columns first) with disturbances."""
+        lo_T, hi_T = self.Theta
+        return np.concatenate([self.lo, lo_T]), np.concatenate([self.hi, hi_T])
+
     def theta_samples(self, random: int = 16) -> np.ndarray:
         """Theta's vertices (up to 2^10), its centre and `random` points of a fixed sequence:
         where a system with disturbances is checked."""

@@ -517,3 +517,31 @@ def test_a_lyapunov_core_for_every_theta_is_certified_checked_and_holds_against_
     assert not outer_estimate(system, x[core], steps=2000).broken.any()
     report = check_certificate(_widen(path, tmp_path / "w.json", "nu", (0.4, 0.6), (0.1, 0.6)))
     assert not report["valid"] and "is not re-proved" in report["conditions"]["L"].get("reason", ""), report
+
+
+def test_a_nominal_network_is_proved_robust_by_s_on_X_x_Theta_and_check_re_proves_it(vdp_model, tmp_path):
+    """Chapter 6's network of the nominal Van der Pol system, given for mu in [0.8, 1.2]: (s)
+    is proved on boxes of X x Theta (W_N reads x, f(x, mu) every column), check re-proves its
+    leaves, no adversary breaks a point of {W_N <= w2}, and the same leaves with Theta
+    widened by hand are refused; the paper form is refused with disturbances."""
+    from safedoa.certfile import write_certificate
+    from safedoa.checker import check_certificate
+    from safedoa.pipeline import certify
+    from safedoa.systems import van_der_pol_mu
+
+    mlp, model = vdp_model
+    system = van_der_pol_mu(0.2)
+    cert, leaves = certify(system, mlp, model_file=str(model), grid=21)
+    assert cert["verified"] and cert["w2"] > 0.3 and leaves["s"][0].shape[1] == 3, cert.get("reason")
+    path = write_certificate(cert, leaves, tmp_path / "c.json")
+    report = check_certificate(path)
+    assert report["valid"] and report["conditions"]["s"]["ok"], report
+    x = np.random.default_rng(4).uniform(system.lo, system.hi, (20000, 2))
+    with torch.no_grad():
+        core = mlp(torch.from_numpy(x)).numpy() <= cert["w2"]
+    assert core.sum() > 2000 and not outer_estimate(system, x[core], steps=2000, W=mlp).broken.any()
+    report = check_certificate(_widen(path, tmp_path / "w.json", "mu", (0.8, 1.2), (0.2, 1.8)))
+    reasons = [r.get("reason", "") for r in report["conditions"].values()]
+    assert not report["valid"] and any("is not re-proved" in r for r in reasons), report
+    with pytest.raises(ValueError, match=r"shell form \(s\) only"):
+        certify(system, mlp, form="paper", grid=21)
