@@ -220,7 +220,7 @@ def _network_and_P(system, path):
 def _cmd_train(args) -> int:
     from .learner import settings_for, train
 
-    system = load_system(args.system)
+    system = _load(args)  # with disturbances, at a point: the learner is nominal
     settings = settings_for(system, args.profile).parse(args.set)
     if args.device:
         settings = settings.replace(device=args.device)
@@ -693,6 +693,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a setting by name (repeatable), e.g. --set epochs=5 --set hidden=20,20")
     sp.add_argument("--device", choices=["cpu", "cuda"], help="default: the profile's (cpu)")
     sp.add_argument("--resume", action="store_true", help="continue from OUT.ckpt")
+    _system_options(sp)
     sp.set_defaults(run=_cmd_train)
 
     sp = sub.add_parser("evaluate", help="residual, data error and IoU with the true safe DOA")

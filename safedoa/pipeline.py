@@ -157,9 +157,6 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     t0 = time.perf_counter()
     if system.disturbances and np.array_equal(*system.Theta):  # Theta a point: the nominal system there
         system = system.at(system.Theta[0])
-    if system.disturbances and mlp is not None and form != "shell":
-        raise ValueError(f"system {system.name!r} has disturbances: its neural core is certified in the shell form "
-                         "(s) only, on boxes of X x Theta")
     record = {} if record is None else record
     given = quadratic = quadratic_of(quadratic)
     grid = grid or default_grid(system)
@@ -281,6 +278,9 @@ def _request(system: System, **options) -> dict:
     options with its defaults, the quadratic certificate given (its levels) or how one is
     computed, and the library's code version."""
     o = _CERTIFY_DEFAULTS | options
+    if system.disturbances and o["form"] != "shell":
+        raise ValueError(f"system {system.name!r} has disturbances: its neural core is certified in the shell form "
+                         "(s) only, on boxes of X x Theta")
     o["budget"], o["quad_budget"] = budgets(system, o["budget"], o["quad_budget"])
     budget = lambda b: {"boxes": b.boxes, "stall": b.stall, "stall_tol": b.stall_tol, "time_s": b.time_s,  # noqa: E731
                         "batch": b.batch, "ascent": b.ascent, "rule": b.rule()}

@@ -74,9 +74,11 @@ def test_the_command_line_refuses_disturbances_where_a_command_needs_a_point(tmp
                       ("nu=1", "unknown disturbance ['nu']")):
         out = run("certify", spec, "--disturbance", bad, "--out", tmp_path / "c.json")
         assert out.returncode == 2 and said in out.stderr, out.stderr
-    out = run("certify", spec, "--model", tmp_path / "m.npz", "--out", tmp_path / "c.json")
-    assert out.returncode == 2 and "has disturbances" in out.stderr and "--model is refused" in out.stderr
-    assert not (tmp_path / "c.json").exists()
+    out = run("train", spec, "--out", tmp_path / "m.npz")
+    assert out.returncode == 2 and "has disturbances (mu in [0.8, 1.2])" in out.stderr, out.stderr
+    out = run("certify", spec, "--form", "paper", "--out", tmp_path / "c.json")
+    assert out.returncode == 2 and r"shell form (s) only" in out.stderr, out.stderr
+    assert not any(tmp_path.glob("c.*")) and not (tmp_path / "m.npz").exists()
 
 
 def switched(rho):
