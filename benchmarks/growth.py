@@ -37,7 +37,14 @@ from safedoa.learner import settings_for, train
 from safedoa.verify import Budget
 
 SYSTEMS = ["van_der_pol", "two_machine", "benchmarks/user_systems.py:mine", "tests/user_systems.py:flow3", "power_4d"]
-CELLS = {"quick": {2: 400_000, 3: 100_000, 4: 160_000}, "paper": {2: 1_000_000, 3: 400_000, 4: 1_679_616}}
+CELLS = {"quick": {2: 400_000, 3: 100_000, 4: 160_000}, "paper": {2: 1_000_000, 3: 400_000, 4: 614_656}}
+# The paper profile's 4-D growth: 28^4 cells, split once (the default), second-order Taylor
+# models. From the core of the book's power_4d-quick.json (c2 = 133.55 and its energy core) it
+# grew 90.23% +- 0.59% of the safe DOA (20000 Monte Carlo points, 0 certified outside it) in
+# 2001 s on 2 cores, partly shared; 24^4 the same way gave 88.31% +- 0.64% in 1861 s (shared),
+# 24^4 with first order 86.88% in 618 s, and 36^4 unsplit (this profile's grid before) does
+# not finish in an hour.
+ORDER = {"quick": {2: 1, 3: 1, 4: 1}, "paper": {2: 1, 3: 1, 4: 2}}
 
 
 def main(argv=None):
@@ -48,7 +55,8 @@ def main(argv=None):
     ap.add_argument("--cells", type=int, help="grid cells of the growth (default: by profile and dimension)")
     ap.add_argument("--steps", type=int, default=None, help="most steps of a grown cell (default: grow.default_steps)")
     ap.add_argument("--split", type=int, default=None, help="splits of border cells (default: grow.default_split)")
-    ap.add_argument("--order", type=int, choices=(1, 2), default=1, help="Taylor order of the affine form")
+    ap.add_argument("--order", type=int, choices=(1, 2), default=None,
+                    help="Taylor order of the affine form (default: by profile and dimension, ORDER)")
     ap.add_argument("--samples", type=int, default=200_000, help="Monte Carlo points in 3-D and more")
     ap.add_argument("--boxes", type=int, default=50_000_000, help="boxes per neural level search")
     ap.add_argument("--search-s", type=float, default=600.0, help="seconds per neural level search (a safety net)")
@@ -73,7 +81,9 @@ def main(argv=None):
         common = dict(model_file=str(model.resolve()), grid=grid, budget=budget, quadratic=q)
         paper, _ = certify(system, mlp, form="paper", **common)
         cells = args.cells or CELLS[args.profile][min(system.n, 4)]
-        shell, leaves = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps, split=args.split, order=args.order), **common)
+        order = args.order or ORDER[args.profile][min(system.n, 4)]
+        shell, leaves = certify(system, mlp, grow=Growth(cells=cells, steps=args.steps, split=args.split, order=order),
+                                **common)
         path = write_certificate(shell, leaves, Path(args.out) / f"{system.name}-{args.profile}-{args.seed}.json")
         start = time.perf_counter()
         checked = check_certificate(path)
