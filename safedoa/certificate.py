@@ -123,7 +123,10 @@ def check_levels(system: System, mlp: MLP, P: np.ndarray, c2: float, w1: float |
 def conditions(system: System, fns: dict, c2: float, w1: float | None, w2: float, eps: float = 1e-6,
                shell_from: float | None = None) -> dict:
     """The conditions at given levels: {"a": Condition, "b": ..., "c": ...} (Proposition), or
-    {"s": Condition} (shell form) when w1 is None."""
+    {"s": Condition} (shell form) when w1 is None; with disturbances the shell form only
+    (`paper_form_refused`)."""
+    if w1 is not None:
+        paper_form_refused(system)
     if w1 is None:
         if shell_from is not None:
             raise ValueError("shell_from is a level of condition (c); the shell form has no w1")
@@ -268,10 +271,19 @@ def find(system: System, mlp: MLP, P: np.ndarray, c2: float, c1: float = 0.0, fo
     """The levels of one form: `find_shell_level` ("shell") or `find_levels` ("paper")."""
     if form not in FORMS:
         raise ValueError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
+    if form == "paper":
+        paper_form_refused(system)
     if form == "shell":
         options.pop("time_s", None), options.pop("max_rounds", None)
         return find_shell_level(system, mlp, P, c2, **options)
     return find_levels(system, mlp, P, c2, c1, **options)
+
+
+def paper_form_refused(system: System) -> None:
+    """A system with disturbances is certified in the shell form (s) alone: an error otherwise."""
+    if system.disturbances:
+        raise ValueError(f"system {system.name!r} has disturbances: its neural core is certified in the shell form "
+                         "(s) only, on boxes of X x Theta")
 
 
 FORMS = {

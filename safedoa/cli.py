@@ -175,10 +175,9 @@ def _interval(spec: str):
     return name, lo, hi
 
 
-def _load(args, robust: bool = False):
+def _load(args):
     """The command's system: SYSTEM, with --box and --disturbance applied. Where every
-    disturbance is narrowed to a point, the system at that point (no disturbances left);
-    one with an interval left is refused unless the command certifies it (`robust`)."""
+    disturbance is narrowed to a point, the system at that point (no disturbances left)."""
     system = _box(load_system(args.system), args.box)
     given = getattr(args, "disturbance", None)
     if given:
@@ -186,12 +185,6 @@ def _load(args, robust: bool = False):
         lo, hi = system.Theta
         if (lo == hi).all():
             return system.at(lo)
-    if system.disturbances and not robust:
-        where = ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in system.disturbances)
-        first = system.disturbances[0]
-        raise ValueError(f"system {system.name!r} has disturbances ({where}): this command works on a system "
-                         f"without them; --disturbance {first[0]}=V runs it at {first[0]} = V "
-                         "(safedoa certify certifies a robust safe ROA)")
     return system
 
 
@@ -213,14 +206,14 @@ def _network_and_P(system, path):
 
     mlp = load_model(path, system.n)
     with np.load(path, allow_pickle=False) as data:
-        P = np.array(data["P"], dtype=float) if "P" in data.files else lyapunov_matrix(system.A)
+        P = np.array(data["P"], dtype=float) if "P" in data.files else lyapunov_matrix(system.nominal().A)
     return mlp, P
 
 
 def _cmd_train(args) -> int:
     from .learner import settings_for, train
 
-    system = _load(args)  # with disturbances, at a point: the learner is nominal
+    system = _load(args)  # with disturbances: the robust Zubov equation
     settings = settings_for(system, args.profile).parse(args.set)
     if args.device:
         settings = settings.replace(device=args.device)
@@ -323,10 +316,12 @@ def _w1(args):
 
 
 def _cmd_levels(args) -> int:
-    from .certificate import find
+    from .certificate import find, paper_form_refused
     from .quadratic import quadratic_certificate
 
     system = _load(args)
+    if args.form == "paper":
+        paper_form_refused(system)
     mlp, P = _network_and_P(system, args.weights)
     budget = _budget(args, system.n)
     start = time.perf_counter()
@@ -370,7 +365,7 @@ def _cmd_certify(args) -> int:
     from .pipeline import _request, certify
     from .statement import Statement
 
-    system = _load(args, robust=True)
+    system = _load(args)
     if args.lyapunov and args.no_lyapunov:
         raise ValueError("--lyapunov gives a Lyapunov candidate and --no-lyapunov drops it: use one of them")
     if args.lyapunov:
@@ -387,12 +382,14 @@ def _cmd_certify(args) -> int:
     budget, quad_budget = _budget(args, system.n), _budget(args, boxes="quad_max_boxes")
     _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow,
              grid=args.grid)
-    if args.model:
+    if args.model and args.no_network:
+        raise ValueError("--model gives a network and --no-network certifies without one: use one of them")
+    if args.no_network:
+        model, mlp = None, None
+    elif args.model:
         model = Path(args.model)
         mlp = load_model(model, system.n)
-    elif system.disturbances:  # no robust learner yet: no network unless --model gives one (proved by (s) with theta)
-        model, mlp = None, None
-    else:
+    else:  # with disturbances, trained on the robust Zubov equation
         model = out.with_name(out.stem + ".model.npz")
         mlp = train(system, settings_for(system, args.profile), seed=args.seed, out=model)
     record, partial = {}, out.with_name(out.stem + ".partial.json")
@@ -426,7 +423,7 @@ def _cmd_certify(args) -> int:
         print(f"{system.name}: a robust safe ROA, for every sequence theta_k in Theta = {theta}; "
               f"c1 = {cert['c1']:.4g}, c2 = {cert['c2_quadratic']:.6g} (one P for every theta)")
         if mlp is None:
-            print(f"  budget: quadratic {quad_budget.rule()}; no network, so no neural core (--model gives one)")
+            print(f"  no network (--no-network): no neural core; budget: quadratic {quad_budget.rule()}")
         else:
             print(f"  neural core (s) for every theta {'VERIFIED' if cert['verified'] else 'not verified'}: "
                   f"w2 = {cert['w2']:.6g}" + (f" ({100 * a['neural_coverage']:.1f}% of the outer estimate)"
@@ -442,8 +439,9 @@ def _cmd_certify(args) -> int:
               "per axis; the true shares are at least these)")
     else:
         w1 = "" if cert["w1"] is None else f", w1 = {cert['w1']:.6g}"
+        w2 = "no network (--no-network)" if mlp is None else f"w2 = {cert['w2']:.6g}"
         print(f"{system.name}: {cert['form']} form {'VERIFIED' if cert['verified'] else 'not verified'}; "
-              f"c1 = {cert['c1']:.4g}, c2 = {cert['c2']:.6g}{w1}, w2 = {cert['w2']:.6g}")
+              f"c1 = {cert['c1']:.4g}, c2 = {cert['c2']:.6g}{w1}, {w2}")
         searches = cert["levels"].get("searches", {})
         print(f"  budgets: quadratic {quad_budget.rule()}; each neural level search {budget.rule()}"
               + "".join(f"; ({k}) stopped: {v['stop']} ({v['boxes']} boxes, {v['time_s']:.0f} s)"
@@ -639,7 +637,7 @@ def _quadratic_export(args):
     if not 0 < args.c1 <= args.c2:
         raise ValueError(f"export --quadratic: 0 < c1 <= c2 needed, got c1 = {args.c1!r}, c2 = {args.c2!r}")
     args.eps = 1e-4 if args.eps is None else args.eps
-    system = _load(args, robust=True)
+    system = _load(args)
     P = lyapunov_matrix(system.nominal().A)
     cond = quadratic_condition(system, P, args.c1, args.eps).with_premise(Limit("V", hi=args.c2))
     theta = " x ".join(f"{t} in [{lo:g}, {hi:g}]" for t, lo, hi in system.disturbances)
@@ -684,7 +682,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     sp.set_defaults(run=_cmd_quadratic)
 
-    sp = sub.add_parser("train", help="train W_N on Zubov's equation (Section VIII)")
+    sp = sub.add_parser("train", help="train W_N on Zubov's equation (Section VIII; with disturbances the "
+                                      "robust one)")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
     sp.add_argument("--profile", choices=["quick", "paper"], default="quick")
     sp.add_argument("--seed", type=int, default=0)
@@ -769,10 +768,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(run=_cmd_export)
 
     sp = sub.add_parser("certify", help="the whole pipeline: train (or load), quadratic, neural levels, growth, "
-                                        "JSON (with disturbances: quadratic and growth for every theta)")
+                                        "JSON (with disturbances: every stage for every theta)")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
-    sp.add_argument("--model", help="model file (.npz); without it a network is trained (a system with disturbances: "
-                                    "none, and a network given, of the nominal system, is proved by (s) for every theta)")
+    sp.add_argument("--model", help="model file (.npz); without it a network is trained (with disturbances on the "
+                                    "robust Zubov equation; any network given is proved by (s) for every theta)")
+    sp.add_argument("--no-network", action="store_true",
+                    help="train none: certify the quadratic core (and the Lyapunov candidate's) and grow from it")
     sp.add_argument("--profile", choices=["quick", "paper"], default="quick", help="training profile")
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--out", required=True, help="certificate to write (CERT.json; leaves in CERT.leaves.npz)")

@@ -112,19 +112,21 @@ def _network_terms(mlp, inputs, ops):
 
 def function_term(fn, x, ops):
     """The scalar function `fn` (SymbolicFunction, NetworkFunction or the step difference of
-    a Lyapunov candidate, written as L(f(x)) - L(x)) as a term in the state terms x, in the
-    arithmetic of `ops` (which also provides `network(mlp, inputs)`)."""
+    a Lyapunov candidate, written as L(f(x)) - L(x)) as a term in the terms x of a box's
+    columns (the states, then any disturbances theta, which f alone reads), in the arithmetic
+    of `ops` (which also provides `network(mlp, inputs)`)."""
     if isinstance(fn, StepDifference):
         fn = fn.parts["diff"]
     if isinstance(fn, SymbolicFunction):
         return evaluate(fn.expr, dict(zip(fn.states, x)), ops)
     if isinstance(fn, NetworkFunction):
+        xs = x[:len(fn.states)]  # W_N reads the states
         if fn.kind == "W":
-            return ops.network(fn.mlp, x)
-        wf = ops.network(fn.mlp, evaluate(list(fn.f), dict(zip(fn.states, x)), ops))
+            return ops.network(fn.mlp, xs)
+        wf = ops.network(fn.mlp, evaluate(list(fn.f), dict(zip(fn.axes, x)), ops))
         if fn.kind == "Wf":
             return wf
-        return ops.add(wf, ops.mul(ops.const(-1.0), ops.network(fn.mlp, x)))
+        return ops.add(wf, ops.mul(ops.const(-1.0), ops.network(fn.mlp, xs)))
     raise TypeError(f"cannot export a function of type {type(fn).__name__}")
 
 
@@ -453,7 +455,7 @@ def export(conditions: dict, out, formats=("smt2", "vnnlib"), title="safedoa exp
     files["README.md"] = README.format(title=title, system=system, model=model, rows=rows, levels=levels,
                                        dtype=dtype, n=conds[0].lo.size, m=len(names), outputs=outs,
                                        commands="\n".join(commands), dtype_note=dtype_note,
-                                       states=", ".join(map(str, first.states))).encode()
+                                       states=", ".join(map(str, getattr(first, "axes", first.states)))).encode()
     written = []
     for name, data in files.items():
         written.append(atomic_write(out / name, lambda fh, d=data: fh.write(d)))

@@ -36,6 +36,15 @@ certified core {W_N <= w2} holds the largest share of X (on a grid; the model's 
 which: `guided_kept`, the epochs it had). `settings_for` turns 40 such rounds on for systems
 other than the paper's in 1-D and 2-D, and in 3-D 5 sampled rounds with `refine_weight` 0.
 
+`With disturbances (x+ = f(x, theta), theta in the box Theta at every step; ours, beyond the
+paper: DESIGN.md "A robust safe DOA") W_N learns the robust Zubov equation
+W(x) = sup_theta [1 - (1 - W(f(x, theta))) exp(-alpha(x))]: wherever W_N(f(x)) enters above,
+it is max_j W_N(f(x, theta_j)) over a theta set (`theta_set`: Theta's vertices and
+`theta_samples` uniform points, drawn afresh every epoch and round), and the data targets are
+those of the adversaries (`robust.adversarial_values`: 1 where one of them breaks z, else from
+the largest sum of alpha along their trajectories). On Theta = {theta0} the theta set is theta0
+alone and this is the nominal learner at theta0, number for number.
+
 `Settings` holds every knob, by name; `PROFILES` gives the paper's settings ("paper") and
 small ones for tests and CI ("quick"), both run by the same `train`. Training is
 deterministic for a seed on one machine (CPU), shows a progress bar per epoch, writes a
@@ -109,6 +118,7 @@ class Settings:
     guided_frontier: float = 0.2
     guided_steps: int = 800
     guided_weight: float = 0.2
+    theta_samples: int = 4
     device: str = "cpu"
     dtype: str = "float32"
 
@@ -123,7 +133,7 @@ class Settings:
                   "refine_weight": self.refine_weight >= 0, "refine_lr": self.refine_lr > 0,
                   "guided_rounds": self.guided_rounds >= 0, "guided_boxes": self.guided_boxes > 0,
                   "guided_frontier": self.guided_frontier > 0, "guided_steps": self.guided_steps > 0,
-                  "guided_weight": self.guided_weight >= 0,
+                  "guided_weight": self.guided_weight >= 0, "theta_samples": self.theta_samples >= 0,
                   "c_max": self.c_max > 0,
                   "alpha_scale": self.alpha_scale == "auto" or (isinstance(self.alpha_scale, (int, float))
                                                                 and self.alpha_scale > 0),
@@ -246,7 +256,7 @@ def auto_alpha_scale(system: System, s: Settings, seed: int = 0, points: int = 2
     k = max(200, min(points, s.data))
     lo, hi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
     z = lo + (hi - lo) * torch.rand(k, system.n, generator=gen, dtype=torch.float64)
-    sim = ValueFunctions(system, alpha_scale=1.0, mu=s.mu, max_steps=s.data_max_steps).simulate(z)
+    sim = ValueFunctions(system.nominal(), alpha_scale=1.0, mu=s.mu, max_steps=s.data_max_steps).simulate(z)
     V = sim.V[(sim.outcome == CONVERGED) & (sim.V > 0)]
     if V.numel() == 0:
         raise ValueError(f"{system.name}: none of {k} sampled trajectories converges safely in {s.data_max_steps} "
@@ -260,25 +270,65 @@ def resolve(system: System, s: Settings, seed: int = 0) -> Settings:
 
 
 def value_functions(system: System, s: Settings) -> ValueFunctions:
-    """The scaled value functions the network learns (alpha = mu * alpha_scale |x|^2)."""
+    """The scaled value functions the network learns (alpha = mu * alpha_scale |x|^2); with
+    disturbances, those of the system at Theta's centre (gamma, alpha and xi are of x alone)."""
     if s.alpha_scale == "auto":
         raise ValueError("alpha_scale 'auto' is chosen when training starts (train.resolve)")
-    return ValueFunctions(system, alpha_scale=s.alpha_scale, mu=s.mu, max_steps=s.data_max_steps)
+    return ValueFunctions(system.nominal(), alpha_scale=s.alpha_scale, mu=s.mu, max_steps=s.data_max_steps)
 
 
 def data_targets(system: System, s: Settings, z: torch.Tensor) -> torch.Tensor:
     """W_hat at the data points (Section VIII): 1 - exp(-mu V), or 1 when the trajectory
-    leaves S, diverges, is undecided, or has V > C_max (mu V > 40)."""
+    leaves S, diverges, is undecided, or has V > C_max (mu V > 40). With disturbances, V is
+    the largest of the adversaries' sums and the target 1 where any of them breaks z
+    (`robust.adversarial_values`)."""
     cap = s.mu * s.c_max  # above it the target is 1 however the trajectory ends: it stops there
-    sim = value_functions(system, s).simulate(z.double(), cap=cap)
+    vf = value_functions(system, s)
+    if system.disturbances:
+        from .robust import adversarial_values
+
+        V = adversarial_values(system, vf, z.double(), cap=cap)
+        return torch.where(V <= cap, -torch.expm1(-V), torch.ones_like(V))
+    sim = vf.simulate(z.double(), cap=cap)
     V = sim.V
     ok = (sim.outcome == CONVERGED) & (V <= cap)
     return torch.where(ok, -torch.expm1(-V), torch.ones_like(V))
 
 
+def theta_set(system: System, s: Settings, key: int = 0) -> torch.Tensor:
+    """The values theta_j (m, p) at which W_N(f(x, theta_j)) is taken, its max standing for
+    the sup over Theta of the robust Zubov equation: Theta's vertices (where a map affine in
+    theta is extreme) and `theta_samples` uniform points, drawn from a generator of their own
+    seeded by `key`, so that the rest of training draws the same numbers. Without
+    disturbances one empty row (f(x) itself); on Theta = {theta0}, theta0 alone."""
+    if not system.disturbances:
+        return torch.zeros(1, 0, dtype=torch.float64)
+    from .robust import vertices
+
+    lo, hi = (torch.from_numpy(b) for b in system.Theta)
+    u = torch.rand(s.theta_samples, len(lo), generator=torch.Generator().manual_seed(key), dtype=torch.float64)
+    return torch.unique(torch.cat([torch.from_numpy(vertices(system)), lo + (hi - lo) * u]), dim=0)
+
+
+def images(system: System, x: torch.Tensor, thetas: torch.Tensor) -> torch.Tensor:
+    """f(x, theta_j) for every row of x (N, n) and of `thetas` (m, p): (N, m, n); without
+    disturbances (p = 0) f(x) as (N, 1, n)."""
+    if not system.disturbances:
+        return system.f_torch(x)[:, None]
+    t = thetas.to(x.dtype)
+    return torch.stack([system.f_theta_torch(x, t[j].expand(len(x), -1)) for j in range(len(t))], 1)
+
+
+def next_value(net, fx):
+    """max_j W_N(f(x, theta_j)) from the images fx (N, m, n) of `images` (or f(x), (N, n))."""
+    fx = fx[:, None] if fx.ndim == 2 else fx
+    return net(fx.reshape(-1, fx.shape[-1]))[:, 0].reshape(fx.shape[:2]).amax(1)
+
+
 def zubov_residual(net, x, fx, xi):
-    """W_N(x) - W_N(f(x)) - xi(x) (1 - W_N(f(x))) at each point (equation (1))."""
-    w, wf = net(x)[:, 0], net(fx)[:, 0]
+    """W_N(x) - W_N(f(x)) - xi(x) (1 - W_N(f(x))) at each point (equation (1)); with images at
+    several theta (`images`), W_N(f(x)) their max: the robust Zubov equation's residual."""
+    w, wf = net(x)[:, 0], next_value(net, fx)
     return w - wf - xi * (1 - wf)
 
 
@@ -291,10 +341,13 @@ def decrease_loss(w, wf, xi, margin: float):
 def loss_terms(net, x, fx, xi, z, w_hat, s: Settings):
     """(total, residual, data, origin, decrease) losses of a batch. The network runs once, on
     x, f(x), the data points and the origin stacked (a tiny network's step costs what its
-    number of operations costs, not its batch size)."""
-    k, m = x.shape[0], z.shape[0]
-    out = net(torch.cat([x, fx, z, torch.zeros(1, x.shape[1], dtype=x.dtype, device=x.device)]))[:, 0]
-    w, wf, wz, zero = out[:k], out[k:2 * k], out[2 * k:2 * k + m], out[-1] ** 2
+    number of operations costs, not its batch size). fx: f(x) (k, n), or the images at the
+    theta set (k, j, n, `images`), W_N(f(x)) then their max."""
+    fx = fx[:, None] if fx.ndim == 2 else fx
+    (k, j, n), m = fx.shape, z.shape[0]
+    out = net(torch.cat([x, fx.reshape(-1, n), z, torch.zeros(1, n, dtype=x.dtype, device=x.device)]))[:, 0]
+    w, wf = out[:k], out[k:k + k * j].reshape(k, j).amax(1)
+    wz, zero = out[k + k * j:k + k * j + m], out[-1] ** 2
     res = (w - wf - xi * (1 - wf)).pow(2).mean()
     dat = (wz - w_hat).pow(2).mean() if m else torch.zeros((), dtype=x.dtype, device=x.device)
     with torch.set_grad_enabled(bool(s.decrease_weight) and torch.is_grad_enabled()):  # weight 0: recorded only
@@ -324,49 +377,50 @@ POINTS = ("x", "fx", "xi", "z", "w_hat")
 
 @dataclass
 class Dataset:
+    """The training points in float64 (cast to the network's dtype where they are used)."""
+
     x: torch.Tensor  # collocation points
-    fx: torch.Tensor
+    fx: torch.Tensor  # their images (N, m, n) at the theta set (`images`)
     xi: torch.Tensor
     z: torch.Tensor  # data points
     w_hat: torch.Tensor
     time_s: float
 
 
-def make_dataset(system: System, s: Settings, gen: torch.Generator) -> Dataset:
+def make_dataset(system: System, s: Settings, gen: torch.Generator, thetas: torch.Tensor) -> Dataset:
     """Uniform collocation and data points in X (a share `focus` of the collocation points
-    in focus_scale * X, where W is small and its decrease too); f, xi and targets once."""
+    in focus_scale * X, where W is small and its decrease too); f (at `thetas`), xi and
+    targets once."""
     t0 = time.perf_counter()
     lo, hi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
     x = lo + (hi - lo) * torch.rand(s.collocation, system.n, generator=gen, dtype=torch.float64)
     k = int(s.focus * s.collocation)  # a share of the points near the origin, in focus_scale * X
     x[:k] *= s.focus_scale
     z = lo + (hi - lo) * torch.rand(s.data, system.n, generator=gen, dtype=torch.float64)
-    vf = value_functions(system, s)
-    fx = system.f_torch(x)
-    xi = vf.xi(x)
-    w_hat = data_targets(system, s, z)
-    dt = getattr(torch, s.dtype)
-    return Dataset(x.to(dt), fx.to(dt), xi.to(dt), z.to(dt), w_hat.to(dt), time.perf_counter() - t0)
+    xi = value_functions(system, s).xi(x)
+    return Dataset(x, images(system, x, thetas), xi, z, data_targets(system, s, z), time.perf_counter() - t0)
 
 
 def counterexamples(system: System, net: torch.nn.Module, s: Settings, gen: torch.Generator,
-                    level: float | None = None, extra=None):
+                    level: float | None = None, extra=None, thetas: torch.Tensor | None = None):
     """Points for one refinement round: sample `refine_sample` points uniformly in X and keep,
     among those with W_N(x) < `level` (refine_level unless given), (1) where the decrease is short of the margin,
     (W_N(f(x)) - W_N(x)) / xi(x) + m (1 - W_N(f(x))) > 0 with x in S and f(x) in X, and (2)
     where x is outside S or f(x) outside X; at most `refine_max` of each (in sampled order),
     each repeated `refine_copies` times with Gaussian jitter of `refine_jitter` times the box
     width, clipped to X; `extra` points (a list) join the decrease points. Evaluated in
-    float64. Returns (decrease points, unsafe points, counts)."""
+    float64. With disturbances f(x) is taken at every theta of `thetas` (default
+    `theta_set`'s first): W_N(f(x)) their max, f(x) in X at all of them.
+    Returns (decrease points, unsafe points, counts)."""
     lo, hi = torch.from_numpy(system.lo), torch.from_numpy(system.hi)
     x = lo + (hi - lo) * torch.rand(s.refine_sample, system.n, generator=gen, dtype=torch.float64)
-    fx = system.f_torch(x)
+    fx = images(system, x, theta_set(system, s) if thetas is None else thetas)
     net64 = copy.deepcopy(net).to("cpu", torch.float64)
     with torch.no_grad():
-        w, wf = net64(x)[:, 0], net64(fx)[:, 0]
+        w, wf = net64(x)[:, 0], next_value(net64, fx)
     xi = value_functions(system, s).xi(x)
     below = w < (s.refine_level if level is None else level)
-    ok = (system.g_torch(x) < 1) & system.in_box(fx)
+    ok = (system.g_torch(x) < 1) & system.in_box(fx.reshape(-1, system.n)).reshape(fx.shape[:2]).all(1)
     short = (wf - w) / xi.clamp(min=1e-300) + s.decrease_margin * (1 - wf) > 0
     found = {"decrease": x[below & ok & short][:s.refine_max], "unsafe": x[below & ~ok][:s.refine_max]}
     if extra:
@@ -380,7 +434,8 @@ def counterexamples(system: System, net: torch.nn.Module, s: Settings, gen: torc
     return jitter(found["decrease"]), jitter(found["unsafe"]), {k: len(v) for k, v in found.items()}
 
 
-def guided_points(system: System, net: torch.nn.Module, s: Settings, gen: torch.Generator, quad):
+def guided_points(system: System, net: torch.nn.Module, s: Settings, gen: torch.Generator, quad,
+                  thetas: torch.Tensor | None = None):
     """Points for one round guided by the verifier: the shell form's level search for (s)
     (`certificate.find_shell_level`, `guided_boxes` boxes: a count) with the quadratic
     certificate `quad` certifies w2 for the network as `train` returns it (W_N(0) = 0) and
@@ -393,7 +448,7 @@ def guided_points(system: System, net: torch.nn.Module, s: Settings, gen: torch.
     cex = lv.search.counterexample
     met = lv.w2 if cex is None else lv.search.upper  # the counterexample's level: above w2 when the budget ran out
     xd, xu, found = counterexamples(system, net, s, gen, level=met + shift + s.guided_frontier,
-                                    extra=None if cex is None else [cex])
+                                    extra=None if cex is None else [cex[:system.n]], thetas=thetas)
     return xd, xu, found | {"w2": lv.w2, "core": core}
 
 
@@ -486,8 +541,9 @@ def _guided_steps(net, opt, points, guided, s: Settings, gen) -> list:
         dec = torch.zeros((), dtype=x.dtype, device=x.device)
         if gx.shape[0]:  # none when the search met no counterexample and the sample found none
             a = torch.randint(0, gx.shape[0], (s.batch,), generator=gen).to(x.device)
-            out = net(torch.cat([gx[a], gfx[a]]))[:, 0]
-            dec = decrease_loss(out[:s.batch], out[s.batch:], gxi[a], s.decrease_margin)
+            out = net(torch.cat([gx[a], gfx[a].reshape(-1, gx.shape[1])]))[:, 0]
+            wf = out[s.batch:].reshape(s.batch, gfx.shape[1]).amax(1)  # the max over the theta set
+            dec = decrease_loss(out[:s.batch], wf, gxi[a], s.decrease_margin)
         total = terms[0] + s.guided_weight * dec
         opt.zero_grad()
         total.backward()
@@ -531,7 +587,8 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         raise ValueError("device 'cuda' was asked for but CUDA is not available")
     dt = getattr(torch, s.dtype)
     gen = torch.Generator().manual_seed(seed)
-    data = make_dataset(system, s, gen)
+    thetas = lambda epoch: theta_set(system, s, key=100_003 * seed + epoch)  # noqa: E731  # afresh every epoch
+    data = make_dataset(system, s, gen, thetas(0))
     net = make_network(system.n, s.hidden, dt, gen).to(device)
     adam = lambda epoch: Adam(net.parameters(), lr=s.lr if epoch < s.epochs else s.refine_lr)  # noqa: E731
     opt = adam(0)
@@ -553,8 +610,13 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         history, start, times, added = state["history"], state["epoch"], state["times"], state["added"]
         best = state["best"]
     vf = value_functions(system, s)
-    joined = lambda: tuple(torch.cat([getattr(data, k), added[k]]).to(device) for k in POINTS)  # noqa: E731
-    x, fx, xi, z, w_hat = joined()
+
+    def joined(keys, epoch):  # the points with those added, on the device; with disturbances, f afresh
+        x, fx, *rest = (torch.cat([getattr(data, k, added[k][:0]), added[k]]) for k in keys)
+        if system.disturbances:
+            fx = images(system, x, thetas(epoch))
+        return tuple(v.to(device, dt) for v in (x, fx, *rest))
+
     total_epochs = s.epochs + s.refine_rounds + s.guided_rounds
     bar = tqdm(range(start, total_epochs), desc=f"train {system.name}", unit="epoch", disable=not progress,
                initial=start, total=total_epochs)
@@ -564,23 +626,24 @@ def train(system: System, settings: Settings, seed: int = 0, out: str | Path | N
         if epoch >= s.epochs:  # a refinement round: add the counterexamples of the current W_N
             if epoch == s.epochs:
                 opt = adam(epoch)
+            th = thetas(epoch)
             if epoch >= s.epochs + s.refine_rounds:  # guided by the verifier: its points train the decrease apart
                 quad = quad or quadratic_certificate(system)
-                xd, xu, found = guided_points(system, net, s, gen, quad)
+                xd, xu, found = guided_points(system, net, s, gen, quad, thetas=th)
                 if best is None or found["core"] > best["core"]:  # the network after `epoch` epochs
                     best = {"core": found["core"], "epochs": epoch, "net": copy.deepcopy(net.state_dict())}
-                new = {"gx": xd, "gfx": system.f_torch(xd), "gxi": vf.xi(xd)}
+                new = {"gx": xd, "gfx": images(system, xd, th), "gxi": vf.xi(xd)}
             else:
-                xd, xu, found = counterexamples(system, net, s, gen)
-                new = {"x": xd, "fx": system.f_torch(xd), "xi": vf.xi(xd)}
+                xd, xu, found = counterexamples(system, net, s, gen, thetas=th)
+                new = {"x": xd, "fx": images(system, xd, th), "xi": vf.xi(xd)}
                 ls = s.replace(decrease_weight=s.refine_weight)
             new |= {"z": xu, "w_hat": data_targets(system, s, xu)}
-            added = added | {k: torch.cat([added[k], v.to(dt)]) for k, v in new.items()}
-            x, fx, xi, z, w_hat = joined()
+            added = added | {k: torch.cat([added[k], v]) for k, v in new.items()}
+        points = joined(POINTS, epoch)
         if epoch >= s.epochs + s.refine_rounds:
-            mean = _guided_steps(net, opt, (x, fx, xi, z, w_hat), [added[k].to(device) for k in GUIDED], s, gen)
+            mean = _guided_steps(net, opt, points, joined(GUIDED, epoch), s, gen)
         else:
-            mean = _epoch(net, opt, (x, fx, xi, z, w_hat), ls, gen)
+            mean = _epoch(net, opt, points, ls, gen)
         history.append({"epoch": epoch + 1, "loss": mean[0], "residual": mean[1], "data": mean[2], "origin": mean[3],
                         "decrease": mean[4]} | ({"guided_decrease": mean[5]} if len(mean) > 5 else {})
                        | {(k if k in ("w2", "core") else f"counterexamples_{k}"): v for k, v in found.items()})
@@ -626,7 +689,8 @@ def pinned(mlp: MLP) -> MLP:
 
 def _metadata(system: System, s: Settings, settings: Settings, seed: int, history: list, times: dict) -> dict:
     """What a model file records of its training: `s` the resolved settings, `settings` as given."""
-    return {"system": system.name, "settings": dataclasses.asdict(s), "seed": seed, "history": list(history),
+    theta = {"disturbances": [[str(k), lo, hi] for k, lo, hi in system.disturbances]} if system.disturbances else {}
+    return theta | {"system": system.name, "settings": dataclasses.asdict(s), "seed": seed, "history": list(history),
             "wall_time_s": times["total_s"], "times": times, "mu": s.mu, "alpha_scale": s.alpha_scale,
             "alpha_scale_auto": settings.alpha_scale == "auto", "alpha": s.mu * s.alpha_scale,
             "versions": {"safedoa": _version(), "torch": torch.__version__, "numpy": np.__version__,
@@ -643,6 +707,7 @@ def _version():
 # ---- how good is a trained W_N -----------------------------------------------------------
 
 LEVELS = (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)
+THETA_GRID = 11  # values of each disturbance over which `evaluate` takes the robust residual's sup
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -655,7 +720,11 @@ def evaluate(system: System, mlp: MLP, settings: Settings | None = None, grid: i
     """Zubov residual (mean |r|, max |r|) on a grid over X, the error against the simulated
     targets W_hat there, the IoU of {W_N < level} with the true safe DOA for `LEVELS` and for
     the best level, and W_N(0). The scale of alpha is the model's (its recorded settings)
-    unless `settings` sets one. `doa` (a `values.GridDOA` on the same grid) saves simulating."""
+    unless `settings` sets one. `doa` (a `values.GridDOA` on the same grid) saves simulating.
+    With disturbances: the robust Zubov residual, its sup over a grid of `theta_grid` values
+    of each disturbance (end points included: the vertices), the targets of the adversaries
+    and, for the DOA, the outer estimate of the robust one (`robust.outer_grid`)."""
+    from .robust import outer_grid, theta_grid
     from .values import safe_doa_grid
 
     recorded = Settings.of(mlp.metadata.get("settings"))  # the scale of alpha the model was trained with
@@ -667,9 +736,12 @@ def evaluate(system: System, mlp: MLP, settings: Settings | None = None, grid: i
     vf = value_functions(system, s)
     net = mlp.module()
     with torch.no_grad():
-        r = zubov_residual(net, x, system.f_torch(x), vf.xi(x)).abs().numpy()
+        thetas = torch.from_numpy(theta_grid(system, THETA_GRID)) if system.disturbances else theta_set(system, s)
+        r = zubov_residual(net, x, images(system, x, thetas), vf.xi(x)).abs().numpy()
         w = net(x)[:, 0].numpy()
-    if doa is None:
+    if doa is None and system.disturbances:
+        doa = outer_grid(system, grid, progress=progress)
+    elif doa is None:
         doa = safe_doa_grid(ValueFunctions(system), grid, progress=progress)
     inside = doa.inside.ravel()
     w_hat = data_targets(system, s, x).numpy()

@@ -24,7 +24,7 @@ import torch
 
 from .bounds import SymbolicFunction
 from .certfile import FORMAT, read_json, sha256, write_certificate
-from .certificate import FORMS, S_NAME, ShellLevel, check_levels, find
+from .certificate import FORMS, S_NAME, ShellLevel, check_levels, find, paper_form_refused
 from .fileio import code_version
 from .network import MLP
 from .statement import Statement
@@ -278,9 +278,8 @@ def _request(system: System, **options) -> dict:
     options with its defaults, the quadratic certificate given (its levels) or how one is
     computed, and the library's code version."""
     o = _CERTIFY_DEFAULTS | options
-    if system.disturbances and o["form"] != "shell":
-        raise ValueError(f"system {system.name!r} has disturbances: its neural core is certified in the shell form "
-                         "(s) only, on boxes of X x Theta")
+    if o["form"] != "shell":
+        paper_form_refused(system)
     o["budget"], o["quad_budget"] = budgets(system, o["budget"], o["quad_budget"])
     budget = lambda b: {"boxes": b.boxes, "stall": b.stall, "stall_tol": b.stall_tol, "time_s": b.time_s,  # noqa: E731
                         "batch": b.batch, "ascent": b.ascent, "rule": b.rule()}
@@ -324,47 +323,3 @@ def certified(out, system: System, mlp: MLP, model_file, **options) -> tuple[dic
     cert, leaves = certify(system, mlp, model_file=str(Path(model_file).resolve()), **options)
     out = write_certificate(cert, leaves, out)
     return read_json(out), out  # as written: the files relative to it, as a rerun reads it
-
-
-# ---- with disturbances: the quadratic core and the growth ------------------------------
-
-@dataclasses.dataclass
-class RobustRegion:
-    """A certified robust safe region of a system with disturbances: {V_P <= c2} of the
-    quadratic certificate with theta (`quadratic`), and the cells grown from it with a fresh
-    theta at every step (`growth`), re-proved by check's own code (`checked`). Every point
-    of it stays safe and converges for every sequence of theta in Theta."""
-
-    system: System
-    quadratic: object
-    growth: object
-    checked: dict
-    times: dict
-
-    def contains(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        P, c2 = self.quadratic.P, self.quadratic.c2
-        return (np.einsum("bi,ij,bj->b", x, P, x) <= c2) | self.growth.cells.contains(x)
-
-
-def certify_robust(system: System, grow=None, progress: bool = False) -> RobustRegion:
-    """The quadratic certificate of `system` with its disturbances (`safedoa.quadratic`),
-    the growth from it (`grow`: `grow.Growth` settings, the dimension's defaults if None)
-    and check's re-proof of the cells with theta (`checker.check_cells`). The network's
-    core is not used: its training and its condition (s) are not robust yet."""
-    from .checker import Checker, check_cells
-    from .grow import Core, Growth, grow_region
-    from .quadratic import quadratic_certificate
-
-    t0 = time.perf_counter()
-    q = quadratic_certificate(system, progress=progress)
-    t1 = time.perf_counter()
-    region = grow_region(system, Core(q.P, q.c2), grow or Growth(), progress=progress)
-    t2 = time.perf_counter()
-    cert = {"growth": region.summary(), "c2_quadratic": q.c2, "w2": -np.inf, "P": q.P.tolist()}
-    checker = Checker(system.states, system.f, system.g, q.P, [], [], theta=system.disturbances)
-    index, rounds, steps, splits = region.arrays()
-    checked = check_cells(checker, cert, system.domain, index, rounds, steps, has_W=False, splits=splits)
-    t3 = time.perf_counter()
-    return RobustRegion(system, q, region, checked,
-                        {"quadratic_s": t1 - t0, "growth_s": t2 - t1, "check_s": t3 - t2})

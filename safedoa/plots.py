@@ -134,11 +134,13 @@ def draw_certificate(ax, system: System, W, P, c2, w1, w2, dims=(0, 1), res: int
     return ax
 
 
-def draw_robust(ax, system: System, contains, P, c2, dims=(0, 1), res: int = 121, steps: int = 20000):
+def draw_robust(ax, system: System, contains, P, c2, dims=(0, 1), res: int = 121, steps: int = 20000,
+                W=None, w2=None):
     """Phase-plane panel of a robust certificate (a system with disturbances): obstacles, the
     nominal safe DOA (at Theta's centre; grey), the outer estimate of the robust safe DOA
-    (what no adversary of `robust.outer_estimate` breaks in `steps` steps; blue), the
-    quadratic ROA {V_P <= c2} (dashed red) and the certified robust region (`contains`, a
+    (what no adversary of `robust.outer_estimate` breaks in `steps` steps; light blue), the
+    quadratic ROA {V_P <= c2} (dashed red), the neural ROA {W_N <= w2} where a network `W`
+    has a certified level `w2` (blue) and the certified robust region (`contains`, a
     function of points (k, n) -> mask; green)."""
     from .robust import outer_estimate
 
@@ -153,6 +155,10 @@ def draw_robust(ax, system: System, contains, P, c2, dims=(0, 1), res: int = 121
                 colors="tab:blue", linewidths=1.0)
     V = np.einsum("bi,ij,bj->b", pts, P, pts).reshape(A.shape)
     draw_region(ax, axes, V <= c2, label=f"quadratic ROA ($V_P \\leq {c2:.4g}$)", colors="r", linestyles="--")
+    if W is not None and w2 is not None and np.isfinite(w2):
+        with torch.no_grad():
+            neural = W(torch.from_numpy(pts)).numpy().reshape(A.shape) <= w2
+        draw_region(ax, axes, neural, label=f"neural ROA ($W_N \\leq {w2:.4g}$)", colors="b", linewidths=1.4)
     draw_region(ax, axes, contains(pts).reshape(A.shape), label="certified robust region", colors="g",
                 linewidths=1.8)
     label_axes(ax, system, dims)
@@ -189,20 +195,19 @@ def certificate_figure(cert, grid: int = 201, doa=None, folder=None, model=None,
 
     region = load_region(cert, model=model, given=given)
     cert, system, P, mlp = region.cert, region.system, region.P, region.mlp
-    if mlp is None:  # no network (a robust certificate): the phase plane(s) alone
-        planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
+    w2 = cert["w2"] if cert.get("verified") else None
+    planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
+    if mlp is None or system.disturbances:  # no network, or a robust certificate: the phase plane(s) alone
         fig, axs = plt.subplots(1, len(planes), figsize=(5.6 * len(planes), 4.8), squeeze=False)
         for ax, dims in zip(axs[0], planes):
             contains = lambda x: region.contains(x)[0]  # noqa: E731
             if system.disturbances:
-                draw_robust(ax, system, contains, P, cert["c2_quadratic"], dims, min(grid, 121))
+                draw_robust(ax, system, contains, P, cert["c2_quadratic"], dims, min(grid, 121), W=mlp, w2=w2)
             else:
                 draw_certificate(ax, system, None, P, cert["c2_quadratic"], None, None, dims, grid, cells=region.cells,
                                  folder=folder, lyapunov=(region.lyapunov, region.level))
         fig.tight_layout()
         return fig
-    w2 = cert["w2"] if cert.get("verified") else None
-    planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
     fig = plt.figure(figsize=(5.2 * (len(planes) + 1), 4.6))
     ax = fig.add_subplot(1, len(planes) + 1, 1, projection="3d")
     draw_surface(ax, system, mlp, planes[0], level=w2)

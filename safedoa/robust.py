@@ -18,6 +18,9 @@ measured against it is a lower bound of the true share. The adversaries (`advers
 - value-guided, where a learned value W is given: the candidate that maximises
   W(f(x, theta)), the robust Zubov equation's sup taken greedily.
 
+`adversarial_values` sums alpha along each adversary's trajectories: the learner's data
+targets (the largest sum is a lower bound of the robust V, which is a sup over all sequences).
+
 `robust_value_iteration` is the second estimate, on a grid (2-D): the robust Zubov equation
 iterated with the sup over a grid of theta.
 
@@ -62,7 +65,8 @@ class Adversary:
     score: str = ""
 
 
-def _vertices(system: System) -> np.ndarray:
+def vertices(system: System) -> np.ndarray:
+    """The 2^p vertices of Theta (p the number of disturbances), one per row."""
     lo, hi = system.Theta
     p = len(lo)
     return np.array([[hi[d] if (k >> d) & 1 else lo[d] for d in range(p)] for k in range(2 ** p)])
@@ -73,7 +77,7 @@ def adversaries(system: System, seed: int = 0, value: bool = False) -> list[Adve
     (and, with `value`, the value-guided one)."""
     lo, hi = system.Theta
     out = [Adversary(f"constant {tuple(float(v) for v in t)}", "constant", tuple(float(v) for v in t))
-           for t in np.unique(np.vstack([_vertices(system), (lo + hi)[None] / 2]), axis=0)]
+           for t in np.unique(np.vstack([vertices(system), (lo + hi)[None] / 2]), axis=0)]
     out.append(Adversary(f"switching (seed {seed})", "switching", seed=seed))
     out.append(Adversary("greedy on V_P", "greedy", score="V"))
     if system.g:
@@ -107,7 +111,7 @@ class _Chooser:
         self.P = torch.as_tensor(P, dtype=dtype)
         lo, hi = system.Theta
         self.lo, self.hi = torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype)
-        self.cands = torch.as_tensor(np.vstack([_vertices(system), (lo + hi)[None] / 2]), dtype=dtype)
+        self.cands = torch.as_tensor(np.vstack([vertices(system), (lo + hi)[None] / 2]), dtype=dtype)
         self.gen = torch.Generator().manual_seed(adversary.seed)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
@@ -234,6 +238,32 @@ def counterexample(system: System, x0, adversary: Adversary, steps: int = 3000, 
             "why": REASONS[int(w[0])]}
 
 
+def adversarial_values(system: System, values, z, cap: float = float("inf"), seed: int = 0) -> torch.Tensor:
+    """V at the points z (N, n) as the largest sum of gamma alpha along the trajectories of
+    the adversaries of `adversaries` (`values`: a `values.ValueFunctions` of the system at
+    Theta's centre, whose gamma, alpha and rules of simulation are those of the states; the
+    greedy V_P adversary takes its P): inf where any of them leaves S, diverges, settles
+    elsewhere, stays undecided or passes `cap`. The robust V is the sup over all sequences,
+    so a finite value here is a lower bound of it, and inf means z is not in D_Theta (or
+    its V is above `cap`)."""
+    V = None
+    for a in adversaries(system, seed):
+        choose = _Chooser(system, a, values.P, dtype=z.dtype)
+        sim = values.simulate(z, cap=cap, step=lambda x: system.f_theta_torch(x, choose(x)))
+        V = sim.V if V is None else torch.maximum(V, sim.V)
+    return V
+
+
+def theta_grid(system: System, per_axis: int) -> np.ndarray:
+    """`per_axis` equally spaced values of each disturbance, end points included (one where
+    its interval is a point), as the rows of their product grid; one empty row without any."""
+    lo, hi = system.Theta
+    if not len(lo):
+        return np.zeros((1, 0))
+    mesh = np.meshgrid(*[np.linspace(a, b, per_axis if b > a else 1) for a, b in zip(lo, hi)], indexing="ij")
+    return np.stack([m.ravel() for m in mesh], 1)
+
+
 def robust_value_iteration(system: System, grid: int, per_axis: int = 11, **kwargs):
     """The second estimate (2-D and small grids): the robust Zubov equation
     W(x) = sup_theta [1 - (1 - W(f(x, theta))) exp(-alpha(x))] iterated on a grid over X,
@@ -243,9 +273,7 @@ def robust_value_iteration(system: System, grid: int, per_axis: int = 11, **kwar
     a bound either way (a finite theta grid and interpolation), beside the outer estimate."""
     from .values import ValueFunctions, value_iteration
 
-    lo, hi = system.Theta
-    mesh = np.meshgrid(*[np.linspace(a, b, per_axis if b > a else 1) for a, b in zip(lo, hi)], indexing="ij")
-    thetas = np.stack([m.ravel() for m in mesh], 1) if len(lo) else np.zeros((1, 0))
+    thetas = theta_grid(system, per_axis)
 
     def images(x):
         return [system.f_theta_torch(x, torch.as_tensor(t, dtype=x.dtype).expand(len(x), -1)).numpy()

@@ -140,15 +140,18 @@ class ValueFunctions:
     def beta(self, x: torch.Tensor) -> torch.Tensor:
         return torch.expm1(self.gamma_alpha(x))
 
-    def simulate(self, x: torch.Tensor, cap: float = float("inf")) -> Simulation:
+    def simulate(self, x: torch.Tensor, cap: float = float("inf"), step=None) -> Simulation:
         """Simulate every row of x (batch, n) until it converges, leaves S or diverges, or,
         for a caller to whom every V above `cap` is the same (the training targets, 1 above
         C_max), until its running sum passes `cap`: the sum only grows (gamma alpha >= 0),
         so V > cap then, and the trajectory stops (outcome CAPPED, V = inf) at the next step
         that is a multiple of 16 (fewer steps with bookkeeping; an outcome decided before that
         step stands: any V > cap is the same to the caller). Each row is simulated on its
-        own: the others' outcomes change none of its values."""
+        own: the others' outcomes change none of its values. `step` (a function of the
+        running states, default f) gives the next states: an adversary's f(x, theta(x)) for a
+        system with disturbances (`robust.adversarial_values`)."""
         self.system._check_batch(x)
+        step = step or self.system.f_torch
         if not torch.isfinite(x).all():
             raise ValueError("initial states must be finite")
         batch = x.shape[0]
@@ -172,7 +175,7 @@ class ValueFunctions:
             ga = self.gamma_alpha(cur)
             unsafe = ~torch.isfinite(ga)
             Vc = Vc + ga
-            nxt = self.system.f_torch(cur)
+            nxt = step(cur)
             bad = ~torch.isfinite(nxt).all(1) & ~unsafe
             if bad.any():
                 p = cur[bad][0].tolist()

@@ -61,6 +61,16 @@ def vdp_model(artifacts):
 
 
 @pytest.fixture(scope="session")
+def vdp_mu_model(artifacts):
+    """Chapter 16's network of van_der_pol_mu(0.2) (mu in [0.8, 1.2]), trained on the robust
+    Zubov equation with chapter 6's settings (quick profile, seed 0): (MLP, path)."""
+    from safedoa.systems import load_system, van_der_pol_mu
+    from safedoa.learner import cached_model, settings_for
+
+    return cached_model(van_der_pol_mu(0.2), settings_for(load_system("van_der_pol"), "quick"), 0, artifacts)
+
+
+@pytest.fixture(scope="session")
 def vdp_certificates(artifacts, vdp_model):
     """Chapter 6's certificates of that network, made as it makes them (grid 201): {"paper":
     (cert, path), "shell": (cert, path)}, the shell form with 200000 cells of growth."""

@@ -64,20 +64,22 @@ def test_a_system_with_disturbances_needs_a_theta_and_theta_a_point_is_the_nomin
     assert s.with_disturbances({"mu": (0.9, 1.1)}).Theta[1].tolist() == [1.1]
 
 
-def test_the_command_line_refuses_disturbances_where_a_command_needs_a_point(tmp_path):
+def test_the_command_line_refuses_bad_disturbances_and_the_paper_form_with_them(tmp_path):
+    """Every command takes a system with disturbances; a malformed, empty or unknown
+    --disturbance and the paper form (a)-(c) with disturbances are refused in one line,
+    before any work and without writing anything."""
     (tmp_path / "vdp_mu.py").write_text(VDP_MU)
     spec = f"{tmp_path / 'vdp_mu.py'}:vdp_mu"
-    out = run("verify", spec, "--weights", tmp_path / "none.npz", "--c2", 1, "--w2", 0.5)
-    assert out.returncode == 2 and "has disturbances (mu in [0.8, 1.2])" in out.stderr
-    assert "--disturbance mu=V" in out.stderr and len(out.stderr.strip().splitlines()) == 1
     for bad, said in (("mu=1.2:0.8", "is empty (LO > HI)"), ("mu", "expected NAME=LO:HI"),
                       ("nu=1", "unknown disturbance ['nu']")):
-        out = run("certify", spec, "--disturbance", bad, "--out", tmp_path / "c.json")
-        assert out.returncode == 2 and said in out.stderr, out.stderr
-    out = run("train", spec, "--out", tmp_path / "m.npz")
-    assert out.returncode == 2 and "has disturbances (mu in [0.8, 1.2])" in out.stderr, out.stderr
-    out = run("certify", spec, "--form", "paper", "--out", tmp_path / "c.json")
-    assert out.returncode == 2 and r"shell form (s) only" in out.stderr, out.stderr
+        for cmd in (("certify", spec, "--out", tmp_path / "c.json"), ("train", spec, "--out", tmp_path / "m.npz")):
+            out = run(*cmd, "--disturbance", bad)
+            assert out.returncode == 2 and said in out.stderr, out.stderr
+    for cmd in (("certify", spec, "--form", "paper", "--out", tmp_path / "c.json"),
+                ("levels", spec, "--form", "paper", "--weights", tmp_path / "none.npz")):
+        out = run(*cmd)
+        assert out.returncode == 2 and r"shell form (s) only" in out.stderr, out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1
     assert not any(tmp_path.glob("c.*")) and not (tmp_path / "m.npz").exists()
 
 
@@ -329,7 +331,8 @@ def test_a_robust_certificate_file_states_theta_and_check_re_proves_it_from_the_
 
     (tmp_path / "vdp_mu.py").write_text(VDP_MU)
     path = tmp_path / "c.json"
-    out = run("certify", f"{tmp_path / 'vdp_mu.py'}:vdp_mu", "--cells", 10000, "--grid", 31, "--out", path)
+    out = run("certify", f"{tmp_path / 'vdp_mu.py'}:vdp_mu", "--no-network", "--cells", 10000, "--grid", 31,
+              "--out", path)
     assert out.returncode == 0, out.stderr
     assert "a robust safe ROA, for every sequence theta_k in Theta = mu in [0.8, 1.2]" in out.stdout
     cert = json.loads(path.read_text())
@@ -547,3 +550,98 @@ def test_a_nominal_network_is_proved_robust_by_s_on_X_x_Theta_and_check_re_prove
     assert not report["valid"] and any("is not re-proved" in r for r in reasons), report
     with pytest.raises(ValueError, match=r"shell form \(s\) only"):
         certify(system, mlp, form="paper", grid=21)
+
+
+# ---- the robust learner: W_N on the robust Zubov equation -----------------------------------
+
+TINY = dict(hidden=(8, 8), collocation=512, data=64, epochs=3, batch=64, refine_rounds=2, refine_sample=4000,
+            refine_copies=3, alpha_scale=1.0)
+
+
+def test_the_robust_learner_on_theta_a_point_is_the_nominal_learner_number_for_number():
+    """Theta = {1} runs the robust code (images at the theta set, the adversaries' targets,
+    the max in every loss) and trains, weight for weight, the network that the nominal
+    learner trains for van_der_pol, refinement rounds included."""
+    from safedoa.learner import Settings, train
+    from safedoa.systems import van_der_pol_mu
+
+    s = Settings(**TINY)
+    point = van_der_pol_mu(0.0)
+    assert point.disturbances
+    a, b = train(load_system("van_der_pol"), s, progress=False), train(point, s, progress=False)
+    assert all(np.array_equal(p, q) for p, q in zip(a.weights + a.biases, b.weights + b.biases))
+    assert b.metadata["disturbances"] == [["mu", 1.0, 1.0]] and "disturbances" not in a.metadata
+
+
+def test_the_robust_losses_take_the_max_over_the_theta_set_and_targets_the_worst_adversary():
+    """The theta set holds Theta's vertices and fresh samples; the loss's W_N(f(x)) is the max
+    over it (against a plain evaluation of f(x, theta) and W_N point by point); a target is at
+    least the one of every constant theta, so the robust targets dominate the nominal ones."""
+    from safedoa.learner import Settings, data_targets, images, loss_terms, make_network, theta_set, value_functions
+    from safedoa.network import MLP
+    from safedoa.systems import van_der_pol_mu
+
+    system, s = van_der_pol_mu(0.3), Settings(**TINY)
+    thetas = theta_set(system, s, key=3)
+    assert thetas.shape == (2 + s.theta_samples, 1) and {0.7, 1.3} <= set(thetas[:, 0].tolist())
+    assert not torch.equal(thetas, theta_set(system, s, key=4)) and torch.equal(thetas, theta_set(system, s, key=3))
+    gen = torch.Generator().manual_seed(1)
+    net = make_network(2, (6, 5), torch.float64, gen)
+    W = MLP.from_module(net).point
+    x = torch.rand(40, 2, dtype=torch.float64, generator=gen) * 4 - 2
+    fx, xi = images(system, x, thetas), value_functions(system, s).xi(x)
+    with torch.no_grad():
+        res = loss_terms(net, x, fx, xi, x[:0], x[:0, 0], s)[1]
+    wf = [max(W(system.evaluate_point(p, t)) for t in thetas.numpy()) for p in x.numpy()]
+    r = [W(p) - b - c * (1 - b) for p, b, c in zip(x.numpy(), wf, xi.tolist())]
+    assert float(res) == pytest.approx(np.mean(np.square(r)), rel=1e-10)
+    z = torch.from_numpy(np.random.default_rng(2).uniform(system.lo, system.hi, (300, 2)))
+    robust = data_targets(system, s, z)
+    for t in system.Theta:
+        assert (robust >= data_targets(system.at(t), s, z) - 1e-12).all()
+    assert robust.mean() > data_targets(system.nominal(), s, z).mean()
+
+
+def test_the_robust_zubov_residual_of_the_trained_network_is_below_the_chapters_figure(vdp_mu_model):
+    """Chapter 16's network of van_der_pol_mu(0.2), trained on the robust Zubov equation: on a
+    grid over X that is none of its training points, the mean robust residual (its sup over
+    11 values of mu) is below 0.02, the bound chapter 16 states."""
+    from safedoa.learner import evaluate
+    from safedoa.systems import van_der_pol_mu
+
+    mlp, _ = vdp_mu_model
+    system = van_der_pol_mu(0.2)
+    e = evaluate(system, mlp, grid=51)
+    assert e["residual_mean"] < 0.02, e
+
+
+def test_the_exports_of_s_quantify_theta_and_agree_with_the_network(vdp_mu_model, tmp_path):
+    """export of (s) for a system with disturbances: theta an input after the states with its
+    bounds, the ONNX model's W_N(f(x, theta)) - W_N(x) equal to the network's, and the SMT2 and
+    VNN-LIB formulas agree with the condition at random points of X x Theta."""
+    import onnxruntime as ort
+
+    from safedoa.certificate import condition_s, functions
+    from safedoa.export import outputs, smt2_counterexample, vnnlib_counterexample
+    from safedoa.quadratic import quadratic_certificate
+    from safedoa.systems import van_der_pol_mu
+
+    mlp, model = vdp_mu_model
+    (tmp_path / "vdp_mu.py").write_text("from safedoa.systems import van_der_pol_mu\nvdp_mu = van_der_pol_mu(0.2)\n")
+    system, q = van_der_pol_mu(0.2), quadratic_certificate(van_der_pol_mu(0.2))
+    out = run("export", f"{tmp_path / 'vdp_mu.py'}:vdp_mu", "--weights", model, "--c2", q.c2, "--w2", 0.6,
+              "--out", tmp_path / "e")
+    assert out.returncode == 0, out.stderr
+    smt, vnn = (tmp_path / "e" / "s.smt2").read_text(), (tmp_path / "e" / "s.vnnlib").read_text()
+    assert "(assert (<= 0.8 x2))" in smt and "(assert (>= X_2 0.8))" in vnn and "(assert (<= X_2 1.2))" in vnn
+    cond = condition_s(system, functions(system, mlp, q.P, crown=False), q.c2, 0.6, 1e-6)
+    sess = ort.InferenceSession((tmp_path / "e" / "model.onnx").read_bytes())
+    pts = np.random.default_rng(1).uniform(cond.lo, cond.hi, (300, 3))
+    y = np.concatenate([sess.run(None, {"X": p[None, :]})[0] for p in pts])
+    x, theta = torch.from_numpy(pts[:, :2]), torch.from_numpy(pts[:, 2:])
+    with torch.no_grad():
+        dW = (mlp(system.f_theta_torch(x, theta)) - mlp(x)).numpy()
+    np.testing.assert_allclose(y[:, outputs([cond]).index("dW")], dW, rtol=1e-9, atol=1e-9)
+    want = [cond.violates(p) for p in pts]
+    assert [smt2_counterexample(smt, p) for p in pts] == want
+    assert [vnnlib_counterexample(vnn, p, v) for p, v in zip(pts, y)] == want

@@ -112,7 +112,8 @@ def test_bad_certify_options_are_refused_before_any_work(tmp_path):
                       (("--stall", "-1"), "--stall: must be at least 0"),
                       (("--split", "7"), "split <= 6"),
                       (("--time-budget", "0"), "--time-budget: must be positive"),
-                      (("--time-budget", "nan"), "--time-budget: must be positive")):
+                      (("--time-budget", "nan"), "--time-budget: must be positive"),
+                      (("--no-network", "--model", "m.npz"), "use one of them")):
         r = run("certify", "van_der_pol", "--out", tmp_path / "c.json", *bad)
         assert r.returncode == 2 and said in r.stderr, (bad, r.stderr)
     assert not list(tmp_path.iterdir())  # nothing trained, nothing written
