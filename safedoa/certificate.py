@@ -65,7 +65,7 @@ def functions(system: System, mlp: MLP, P: np.ndarray, crown: bool | str = True)
 def symbolic_functions(system: System, P: np.ndarray) -> dict:
     """V_P, every g_j and every f_i as bounded functions, by name: of x, or, with
     disturbances, of (x, theta) (boxes of X x Theta; f_i alone depends on theta)."""
-    s = (*system.states, *system.theta)
+    s = system.axes
     return {"V": SymbolicFunction(quadratic_form(P, system.states), s, "V_P(x)"),
             **{f"g{j}": SymbolicFunction(gj, s, f"g{j}(x)") for j, gj in enumerate(system.g)},
             **{f"f{i}": SymbolicFunction(fi, s, f"f{i}(x)") for i, fi in enumerate(system.f)}}

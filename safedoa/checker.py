@@ -227,6 +227,7 @@ class Checker:
         self.states, self.f, self.g = states, list(f), list(g)
         self.theta = tuple(theta)  # disturbances (symbol, lo, hi): f's other symbols, free at every step
         self.axes = (*states, *(t for t, _, _ in self.theta))  # a box's columns: x, then theta (X x Theta)
+        self.Theta = tuple(np.array([b[k] for b in self.theta], float) for k in (1, 2))  # (lo, hi), empty without
         self.W, self.b = weights, biases
         V = sp.expand((sp.Matrix(states).T * sp.Matrix(P.tolist()) * sp.Matrix(states))[0])
         self.sym = {"V": V, **{f"g{j}": gj for j, gj in enumerate(g)}, **{f"f{i}": fi for i, fi in enumerate(f)}}
@@ -1207,7 +1208,7 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
                          + (" for every theta (f(0, theta) is not identically 0)" if st.disturbances else ""))
         return out
     root_lo, root_hi = st.lo, st.hi
-    T_lo, T_hi = (np.array([b[k] for b in st.disturbances], float) for k in (1, 2))
+    T_lo, T_hi = checker.Theta
     data = c.arrays()
     valid = True
     for k, (premise, conclusion) in conditions(cert, len(st.g), st.box).items():
@@ -1276,7 +1277,7 @@ def quadratic_core(checker: Checker, cert: dict, st) -> str | None:
     if c2 > c1 and not all(Fraction(c2) * q <= Fraction(min(-a, b)) ** 2 for q, a, b in zip(Pinv, st.lo, st.hi)):
         return f"{{V_P <= {c2:.6g}}} does not lie in X"
     root, iroot = U @ np.diag(np.sqrt(lam)) @ U.T, U @ np.diag(1 / np.sqrt(lam)) @ U.T
-    T_lo, T_hi = (np.array([t[k] for t in checker.theta], float) for k in (1, 2))
+    T_lo, T_hi = checker.Theta
     if checker.theta:  # lambda_min(Q(theta)) and |P^1/2 A(theta) P^-1/2| bounded over Theta
         q_min, A_norm = _over_theta(checker, P, root, iroot, T_lo, T_hi)
     else:  # Q = I up to the residual rho of A^T P A - P = -Q

@@ -50,7 +50,7 @@ class StepDifference:
     parts: dict = field(init=False, repr=False)
 
     def __post_init__(self):
-        s, axes = self.system.states, (*self.system.states, *self.system.theta)
+        s, axes = self.system.states, self.system.axes
         # exact arithmetic: every float constant as the rational it is, so that F and G are
         # (f(x) - x) / h and grad L . F exactly, not up to the rounding of their coefficients
         exact = lambda e: e.replace(lambda a: a.is_Float, lambda a: sp.Rational(a))  # noqa: E731
@@ -98,7 +98,7 @@ class StepDifference:
 
 def lyapunov_functions(system: System, L: sp.Expr, P) -> dict:
     """The functions condition (L) refers to, by name."""
-    return {"L": SymbolicFunction(L, (*system.states, *system.theta), "L(x)"), "dL": StepDifference(L, system),
+    return {"L": SymbolicFunction(L, system.axes, "L(x)"), "dL": StepDifference(L, system),
             **symbolic_functions(system, P)}
 
 

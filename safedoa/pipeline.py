@@ -155,14 +155,13 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     from .quadratic import quadratic_certificate, with_leaves
 
     t0 = time.perf_counter()
-    if system.disturbances and np.array_equal(*system.Theta):  # Theta a point: the nominal system there
-        system = system.at(system.Theta[0])
+    system = at_point(system)
     record = {} if record is None else record
     given = quadratic = quadratic_of(quadratic)
     grid = grid or default_grid(system)
     budget, quad_budget = budgets(system, budget, quad_budget)
     request = _request(system, form=form, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
-                       quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given)
+                       quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given, lyapunov=lyapunov)
     if quadratic is None:
         quadratic = quadratic_certificate(system, eps=quad_eps, budget=quad_budget, progress=progress)
     q = with_leaves(system, quadratic, quad_budget, progress)  # the checker re-proves them
@@ -241,6 +240,13 @@ def _neural(system: System, mlp: MLP, q, lv, form: str, model_file, eps: float, 
     return cert, leaves
 
 
+def at_point(system: System) -> System:
+    """The system, or, where Theta is a point, the nominal system there (what is certified)."""
+    if system.disturbances and np.array_equal(*system.Theta):
+        return system.at(system.Theta[0])
+    return system
+
+
 def default_grid(system: System) -> int:
     """Points per axis of a certificate's areas: 401 in 2-D, 15 beyond; with disturbances,
     where every point is simulated under every adversary for 20000 steps, 101 and 11."""
@@ -298,13 +304,15 @@ def reusable(path, system: System, model_file, **options) -> dict | None:
     """The certificate at `path` if `certify` made it for `system` (its statement: the same
     f, g, L, dt and box) from this very model file (its sha256) with these options
     (`certify`'s keywords) and this version of the library, else None."""
+    system = at_point(system)
     try:
         cert = read_json(path)
         recorded = Statement.of_json(cert["statement"])
     except (OSError, ValueError, KeyError):  # none there, unreadable or of an older format: compute it
         return None
     options = {k: v for k, v in options.items() if k not in ("progress", "doa")}  # not what is computed
-    same = (cert.get("request") == _request(system, **options) and cert.get("model_sha256") == sha256(model_file)
+    model = None if model_file is None else sha256(model_file)  # None: a certificate without a network
+    same = (cert.get("request") == _request(system, **options) and cert.get("model_sha256") == model
             and recorded.box == tuple(system.domain) and recorded.mismatch(Statement.of(system, lyapunov=recorded.lyapunov is not None)) is None)
     return cert if same else None
 
@@ -315,11 +323,12 @@ def certified(out, system: System, mlp: MLP, model_file, **options) -> tuple[dic
     written to `out`. The book's chapters certify through it, so that a chapter executed again
     (nbval, a reader's rerun) reads what its first run computed, and a chapter certifying a
     network as another did uses that certificate. `quadratic` may be a certificate (its
-    dict), whose quadratic part is then reused."""
+    dict), whose quadratic part is then reused. `mlp` and `model_file` None: a certificate
+    without a network."""
     cert = reusable(out, system, model_file, **options)
     if cert is not None:
         return cert, Path(out)
     options["quadratic"] = quadratic_of(options.get("quadratic"))
-    cert, leaves = certify(system, mlp, model_file=str(Path(model_file).resolve()), **options)
+    cert, leaves = certify(system, mlp, model_file=model_file and str(Path(model_file).resolve()), **options)
     out = write_certificate(cert, leaves, out)
     return read_json(out), out  # as written: the files relative to it, as a rerun reads it

@@ -77,7 +77,7 @@ def _boxes_with_theta(system: System, R: np.ndarray):
     highs = np.meshgrid(*[e[1:] for e in edges], indexing="ij")
     lo = torch.from_numpy(np.stack([m.ravel() for m in lows], 1))
     hi = torch.from_numpy(np.stack([m.ravel() for m in highs], 1))
-    return (*system.states, *system.theta), lo, hi
+    return system.axes, lo, hi
 
 
 def eta(system: System, R: np.ndarray) -> np.ndarray:
@@ -199,7 +199,7 @@ def quadratic_condition(system: System, P: np.ndarray, c1: float, eps: float) ->
     V = quadratic_form(P, system.states)
     fx = dict(zip(system.states, system.f))
     dV = V.xreplace(fx) - V  # no expansion: the tree stays small and so do the enclosures
-    symbols = (*system.states, *system.theta)
+    symbols = system.axes
     lo, hi = system.X_Theta
     functions = {"V": SymbolicFunction(V, symbols, "V_P"),
                  "dV": SymbolicFunction(dV, symbols, "V_P(f(x)) - V_P(x)")}

@@ -211,7 +211,7 @@ class Reach:
         self.system = system
         self.n = system.n
         self.p = len(system.theta)  # disturbances: a fresh theta in Theta at every step
-        self.symbols = (*system.states, *system.theta)
+        self.symbols = system.axes
         Dx = sp.Matrix(system.f).jacobian(system.states) if self.p else system.jacobian
         self.jac = [e for row in Dx.tolist() for e in row]
         self.g = [SymbolicFunction(gj, system.states, f"g{j}") for j, gj in enumerate(system.g)]

@@ -213,6 +213,11 @@ class System:
         return tuple(s for s, _, _ in self.disturbances)
 
     @property
+    def axes(self) -> tuple:
+        """The symbols of a box's columns, those of `X_Theta`: the states, then the disturbances."""
+        return (*self.states, *self.theta)
+
+    @property
     def Theta(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) of the disturbance box."""
         return (np.array([lo for _, lo, _ in self.disturbances], float),

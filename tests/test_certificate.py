@@ -196,6 +196,28 @@ def test_a_certificate_is_reused_only_when_made_the_same_way(vdp_certificate, vd
     assert C.reusable(path, VDP, model, grid=201, form="paper") is None  # other code
 
 
+def test_a_certificate_without_a_network_or_without_its_candidate_is_reused_and_says_so(tmp_path, monkeypatch):
+    """A certificate made without the system's Lyapunov candidate records that in its request
+    (so a rerun reads it back, and one with the candidate does not), as does one made without
+    a network; Theta a point is read back as the nominal system it is certified as."""
+    import sympy as sp
+
+    import safedoa.pipeline as C
+    from safedoa import System
+    from safedoa.systems import van_der_pol_mu
+
+    x1, x2 = sp.symbols("x1 x2")
+    pend = System("pend", (x1, x2), [x1 + sp.Float(0.05) * x2, x2 + sp.Float(0.05) * (-sp.sin(x1) - x2 / 2)],
+                  [(-2, 2), (-2, 2)], dt=0.05, lyapunov=1 - sp.cos(x1) + x2**2 / 2)
+    cert, path = C.certified(tmp_path / "c.json", pend, None, None, grid=21, lyapunov=False)
+    assert cert["request"]["lyapunov"] is None and "lyapunov" not in cert and cert["model_file"] is None
+    point, point_path = C.certified(tmp_path / "p.json", van_der_pol_mu(0.0), None, None, grid=21)
+    monkeypatch.setattr(C, "certify", lambda *a, **k: pytest.fail("computed again"))
+    assert C.certified(path, pend, None, None, grid=21, lyapunov=False)[0] == json.loads(path.read_text())
+    assert C.reusable(path, pend, None, grid=21) is None  # with the candidate: another request
+    assert C.certified(point_path, van_der_pol_mu(0.0), None, None, grid=21)[0] == json.loads(point_path.read_text())
+
+
 def test_certified_roa_is_safe_and_attractive(vdp_certificate):
     path, cert, mlp = vdp_certificate
     assert cert["verified"], cert.get("reason")
