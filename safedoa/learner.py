@@ -36,7 +36,7 @@ certified core {W_N <= w2} holds the largest share of X (on a grid; the model's 
 which: `guided_kept`, the epochs it had). `settings_for` turns 40 such rounds on for systems
 other than the paper's in 1-D and 2-D, and in 3-D 5 sampled rounds with `refine_weight` 0.
 
-`With disturbances (x+ = f(x, theta), theta in the box Theta at every step; ours, beyond the
+With disturbances (x+ = f(x, theta), theta in the box Theta at every step; ours, beyond the
 paper: DESIGN.md "A robust safe DOA") W_N learns the robust Zubov equation
 W(x) = sup_theta [1 - (1 - W(f(x, theta))) exp(-alpha(x))]: wherever W_N(f(x)) enters above,
 it is max_j W_N(f(x, theta_j)) over a theta set (`theta_set`: Theta's vertices and
