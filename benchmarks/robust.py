@@ -15,7 +15,10 @@ also the network's robust Zubov residual (`learner.evaluate`, grid 101, sup over
 each disturbance) and the share of its core {W_N <= w2}. One JSON line per case, then a table.
 
     .venv/bin/python benchmarks/robust.py [--deltas 0 0.1 0.2 0.3] [--cells N] [--samples K] [--steps M]
-        [--learn] [--value van_der_pol_mu=MODEL.npz two_machine_damping=MODEL.npz]
+        [--learn] [--certified K] [--value van_der_pol_mu=MODEL.npz two_machine_damping=MODEL.npz]
+
+--certified K adds K uniform points of the certified region, each run against every adversary
+for --steps steps (soundness: none should break).
 
 --value adds the value-guided adversary (theta maximising W(f(x, theta))) for a system, with
 W a network given (for example chapter 6's and 7's quick networks of the nominal systems).
@@ -43,7 +46,16 @@ from safedoa.robust import outer_estimate
 from safedoa.systems import two_machine_damping, van_der_pol_mu
 
 
-def case(system, cells, samples, steps, folder: Path, learn: bool = False, W=None) -> dict:
+def certified_points(region, k: int, seed: int = 7) -> np.ndarray:
+    """k uniform points of the certified region (rejection from uniform points of X)."""
+    s, rng, pts = region.system, np.random.default_rng(seed), []
+    while sum(map(len, pts)) < k:
+        x = s.lo + (s.hi - s.lo) * rng.random((200_000, s.n))
+        pts.append(x[region.contains(x)[0]])
+    return np.concatenate(pts)[:k]
+
+
+def case(system, cells, samples, steps, folder: Path, learn: bool = False, W=None, sound: int = 0) -> dict:
     t0 = time.perf_counter()
     model = folder / f"{system.name}-{system.Theta[0][0]:g}.npz"
     mlp = train(system, settings_for(system), out=model, progress=False) if learn else None
@@ -68,6 +80,11 @@ def case(system, cells, samples, steps, folder: Path, learn: bool = False, W=Non
            "adversaries": list(out.adversaries),
            "times": cert["times"] | {"train_s": t1 - t0, "certify_s": t2 - t1, "check_s": t3 - t2,
                                      "adversaries_s": time.perf_counter() - t3}}
+    if sound:  # soundness: points of the certified region, against every adversary
+        y = certified_points(load_region(path), sound)
+        broken = outer_estimate(system, y, steps=steps, P=np.array(cert["P"]), W=W or mlp)
+        row |= {"certified_points": len(y), "certified_points_broken": int(broken.broken.sum()),
+                "certified_points_broken_by": broken.counts}
     if learn:
         e = evaluate(system, mlp, grid=101)
         row |= {"residual_mean": e["residual_mean"], "residual_max": e["residual_max"], "best_iou": e["best_iou"]}
@@ -81,6 +98,8 @@ def main(argv=None):
     ap.add_argument("--cells", type=int, default=None, help="growth cells (default: the dimension's)")
     ap.add_argument("--samples", type=int, default=20_000)
     ap.add_argument("--steps", type=int, default=20000, help="steps of each adversary")
+    ap.add_argument("--certified", type=int, default=0,
+                    help="also this many uniform points of the certified region against every adversary")
     ap.add_argument("--learn", action="store_true",
                     help="train the network on the robust Zubov equation (the defaults) and certify its core too")
     ap.add_argument("--value", nargs="*", default=[], metavar="SYSTEM=MODEL",
@@ -98,7 +117,8 @@ def main(argv=None):
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         for s in systems:
-            r = case(s, args.cells, args.samples, args.steps, Path(folder), args.learn, values.get(s.name))
+            r = case(s, args.cells, args.samples, args.steps, Path(folder), args.learn, values.get(s.name),
+                     args.certified)
             print(json.dumps(r), flush=True)
             rows.append(r)
     head = ("system", "Theta", "c2", "w2", "outer share of X", "certified of outer", "neural of outer",
