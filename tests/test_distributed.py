@@ -28,8 +28,10 @@ def cluster():
 
 
 def _quadratic(system):
-    P = lyapunov_matrix(system.A)
-    c1, _ = best_c1(system, P)
+    """(q) of the system's P (at Theta's centre with disturbances, on X x Theta there), with
+    the nominal system's c1, and the largest level of V_P in X."""
+    P = lyapunov_matrix(system.nominal().A)
+    c1, _ = best_c1(system.nominal(), P)
     return quadratic_condition(system, P, c1, 1e-4), c2_max(P, system.lo, system.hi)
 
 
@@ -41,15 +43,17 @@ def test_pieces_partition_the_box():
         assert partition_error(np.array([a for a, _ in p]), np.array([b for _, b in p]), lo, hi) is None
 
 
-def test_a_level_search_on_two_workers_agrees_with_the_in_process_one(cluster):
-    cond, cap = _quadratic(VDP)
+@pytest.mark.parametrize("system", [VDP, van_der_pol_mu(0.2)], ids=["nominal", "disturbances"])
+def test_a_level_search_on_two_workers_agrees_with_the_in_process_one(cluster, system):
+    """The level search split over the workers; with disturbances on boxes of X x Theta."""
+    cond, cap = _quadratic(system)
     here = level_search(cond, "V", cap, rel_tol=1e-3)
     there = level_search(cond, "V", cap, rel_tol=1e-3, budget=Budget(cluster=cluster))
     assert abs(there.lower - here.lower) <= 1e-3 * here.upper, (there.lower, here.lower)
-    assert cond.violates(there.counterexample)
+    assert cond.violates(there.counterexample) and len(there.counterexample) == len(system.axes)
     assert there.lower < there.upper == cond.functions["V"].point(there.counterexample)
     lo, hi, kind = there.leaf_boxes
-    assert partition_error(lo, hi, VDP.lo, VDP.hi) is None
+    assert partition_error(lo, hi, *system.X_Theta) is None
     assert len(there.pieces) == 8 and sum(p["boxes"] for p in there.pieces) == there.stats.boxes
     assert {p["worker"] for p in there.pieces} <= set(cluster.client.scheduler_info()["workers"])
 
