@@ -139,11 +139,11 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     `mlp` None: no network, so no neural core: the quadratic core (and L's) and the growth
     from it. A system with disturbances is certified for every theta: the quadratic stage,
     (L) and, with a network, (s) (the shell form only) on boxes of X x Theta, the growth with
-    a fresh theta at every step. Its learner is not robust yet: a network given is one of the
-    nominal system (at Theta's centre, say), proved robust or not by (s). Its areas are counted
-    against the outer estimate
-    of its robust safe DOA on a grid of `default_grid` points per axis. Theta a point is the
-    nominal system at that point.
+    a fresh theta at every step. The network may be any: one trained on the robust Zubov
+    equation (`learner.train` on the system), or one of the nominal system, proved robust or
+    not by (s). Its areas are counted against the outer estimate of its robust safe DOA on a
+    grid of `default_grid` points per axis. Theta a point is the nominal system at that point
+    (`at_point`).
 
     The request (what the certificate records of these options) is built and validated
     before any work starts. `record`, a dict, receives what each stage has certified as it
