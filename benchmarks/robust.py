@@ -57,17 +57,19 @@ def certified_points(region, k: int, seed: int = 7) -> np.ndarray:
 
 def case(system, cells, samples, steps, folder: Path, learn: bool = False, W=None, sound: int = 0) -> dict:
     t0 = time.perf_counter()
-    model = folder / f"{system.name}-{system.Theta[0][0]:g}.npz"
+    stem = f"{system.name}-{system.Theta[0][0]:g}"
+    model = folder / f"{stem}.npz"
     mlp = train(system, settings_for(system), out=model, progress=False) if learn else None
     t1 = time.perf_counter()
     cert, leaves = certify(system, mlp, model_file=learn and str(model), grow=Growth(cells=cells), grid=41)
-    path = write_certificate(cert, leaves, folder / f"{system.name}-{system.Theta[0][0]:g}.json")
+    path = write_certificate(cert, leaves, folder / f"{stem}.json")
     t2 = time.perf_counter()
     valid = check_certificate(path)["valid"]
     t3 = time.perf_counter()
     x = system.lo + (system.hi - system.lo) * np.random.default_rng(0).random((samples, system.n))
     out = outer_estimate(system, x, steps=steps, P=np.array(cert["P"]), W=W or mlp)
-    parts = load_region(path).parts(x)
+    region = load_region(path)
+    parts = region.parts(x)
     certified = np.logical_or.reduce(list(parts.values()))
     kept = ~out.broken
     share = lambda m: float((m & kept).sum() / kept.sum())  # noqa: E731
@@ -81,7 +83,7 @@ def case(system, cells, samples, steps, folder: Path, learn: bool = False, W=Non
            "times": cert["times"] | {"train_s": t1 - t0, "certify_s": t2 - t1, "check_s": t3 - t2,
                                      "adversaries_s": time.perf_counter() - t3}}
     if sound:  # soundness: points of the certified region, against every adversary
-        y = certified_points(load_region(path), sound)
+        y = certified_points(region, sound)
         broken = outer_estimate(system, y, steps=steps, P=np.array(cert["P"]), W=W or mlp)
         row |= {"certified_points": len(y), "certified_points_broken": int(broken.broken.sum()),
                 "certified_points_broken_by": broken.counts}

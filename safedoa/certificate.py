@@ -125,12 +125,11 @@ def conditions(system: System, fns: dict, c2: float, w1: float | None, w2: float
     """The conditions at given levels: {"a": Condition, "b": ..., "c": ...} (Proposition), or
     {"s": Condition} (shell form) when w1 is None; with disturbances the shell form only
     (`paper_form_refused`)."""
-    if w1 is not None:
-        paper_form_refused(system)
     if w1 is None:
         if shell_from is not None:
             raise ValueError("shell_from is a level of condition (c); the shell form has no w1")
         return {"s": condition_s(system, fns, c2, w2, eps)}
+    paper_form_refused(system)
     if not w1 < w2:
         raise ValueError(f"levels must satisfy w1 < w2, got w1 = {w1}, w2 = {w2}")
     return {"a": condition_a(system, fns, c2, w1), "b": condition_b(system, fns, c2, w2),
