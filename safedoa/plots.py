@@ -199,8 +199,8 @@ def certificate_figure(cert, grid: int = 201, doa=None, folder=None, model=None,
     planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
     if mlp is None or system.disturbances:  # no network, or a robust certificate: the phase plane(s) alone
         fig, axs = plt.subplots(1, len(planes), figsize=(5.6 * len(planes), 4.8), squeeze=False)
+        contains = lambda x: region.contains(x)[0]  # noqa: E731
         for ax, dims in zip(axs[0], planes):
-            contains = lambda x: region.contains(x)[0]  # noqa: E731
             if system.disturbances:
                 draw_robust(ax, system, contains, P, cert["c2_quadratic"], dims, min(grid, 121), W=mlp, w2=w2)
             else:

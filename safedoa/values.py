@@ -149,7 +149,9 @@ class ValueFunctions:
         step stands: any V > cap is the same to the caller). Each row is simulated on its
         own: the others' outcomes change none of its values. `step` (a function of the
         running states, default f) gives the next states: an adversary's f(x, theta(x)) for a
-        system with disturbances (`robust.adversarial_values`)."""
+        system with disturbances (`robust.adversarial_values`); one that draws random numbers
+        (random switching) draws them for the rows still running, so there a row's values do
+        depend on the others."""
         self.system._check_batch(x)
         step = step or self.system.f_torch
         if not torch.isfinite(x).all():
