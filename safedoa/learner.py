@@ -338,16 +338,24 @@ def decrease_loss(w, wf, xi, margin: float):
     return torch.relu((wf - w) / xi.clamp(min=1e-12) + margin * (1 - wf)).pow(2).mean()
 
 
+def values_at(net, x, fx, more=None):
+    """W_N(x), W_N(f(x)) (with images at a theta set, (k, j, n) as `images` gives, their max)
+    and W_N at the points `more`, from one pass of the network over them stacked."""
+    fx = fx[:, None] if fx.ndim == 2 else fx
+    (k, j, n) = fx.shape
+    more = x[:0] if more is None else more
+    out = net(torch.cat([x, fx.reshape(-1, n), more]))[:, 0]
+    return out[:k], out[k:k + k * j].reshape(k, j).amax(1), out[k + k * j:]
+
+
 def loss_terms(net, x, fx, xi, z, w_hat, s: Settings):
     """(total, residual, data, origin, decrease) losses of a batch. The network runs once, on
     x, f(x), the data points and the origin stacked (a tiny network's step costs what its
     number of operations costs, not its batch size). fx: f(x) (k, n), or the images at the
     theta set (k, j, n, `images`), W_N(f(x)) then their max."""
-    fx = fx[:, None] if fx.ndim == 2 else fx
-    (k, j, n), m = fx.shape, z.shape[0]
-    out = net(torch.cat([x, fx.reshape(-1, n), z, torch.zeros(1, n, dtype=x.dtype, device=x.device)]))[:, 0]
-    w, wf = out[:k], out[k:k + k * j].reshape(k, j).amax(1)
-    wz, zero = out[k + k * j:k + k * j + m], out[-1] ** 2
+    w, wf, rest = values_at(net, x, fx, torch.cat([z, torch.zeros(1, x.shape[1], dtype=x.dtype, device=x.device)]))
+    m = z.shape[0]
+    wz, zero = rest[:m], rest[-1] ** 2
     res = (w - wf - xi * (1 - wf)).pow(2).mean()
     dat = (wz - w_hat).pow(2).mean() if m else torch.zeros((), dtype=x.dtype, device=x.device)
     with torch.set_grad_enabled(bool(s.decrease_weight) and torch.is_grad_enabled()):  # weight 0: recorded only
@@ -541,9 +549,8 @@ def _guided_steps(net, opt, points, guided, s: Settings, gen) -> list:
         dec = torch.zeros((), dtype=x.dtype, device=x.device)
         if gx.shape[0]:  # none when the search met no counterexample and the sample found none
             a = torch.randint(0, gx.shape[0], (s.batch,), generator=gen).to(x.device)
-            out = net(torch.cat([gx[a], gfx[a].reshape(-1, gx.shape[1])]))[:, 0]
-            wf = out[s.batch:].reshape(s.batch, gfx.shape[1]).amax(1)  # the max over the theta set
-            dec = decrease_loss(out[:s.batch], wf, gxi[a], s.decrease_margin)
+            w, wf, _ = values_at(net, gx[a], gfx[a])
+            dec = decrease_loss(w, wf, gxi[a], s.decrease_margin)
         total = terms[0] + s.guided_weight * dec
         opt.zero_grad()
         total.backward()
