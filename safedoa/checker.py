@@ -391,13 +391,13 @@ def partition_error(lo, hi, root_lo, root_hi, max_depth: int = 200) -> str | Non
     return "partition deeper than the check allows"
 
 
-def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = 4096):
+def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = 4096, tick=None):
     """Prove `test(lo, hi, own)` (a boolean per box; `own`: the index of the box each one
     was bisected from) on every box, bisecting a box it cannot decide along its widest side
     relative to its leaf, one coordinate at a time, up to `depth` times and `budget`
     sub-boxes per leaf. Memory stays bounded (depth first, at
     most `chunk` boxes bounded at a time). Returns the index of the first box not proved,
-    or None."""
+    or None. `tick(k)`, if given, is told each time k more boxes are proved (a progress bar)."""
     spent = np.zeros(len(lo), np.int64)
     for s in range(0, len(lo), chunk):
         stop = min(s + chunk, len(lo))
@@ -422,10 +422,12 @@ def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = 4096):
             h1[rows, d], l2[rows, d] = mid, mid
             stack.append((np.concatenate([blo, l2]), np.concatenate([h1, bhi]),
                           np.concatenate([own, own]), np.concatenate([dep, dep]) + 1))
+        if tick:
+            tick(stop - s)
     return None
 
 
-def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 16, budget: int = 2048):
+def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 16, budget: int = 2048, tick=None):
     """Re-prove "premise impossible or conclusion holds" on every box; returns the index
     of the first leaf that could not be re-proved, or None."""
     cost = lambda lim: {"W": 1, "dW": 2}.get(lim[0], 0)  # noqa: E731  symbolic functions first
@@ -445,7 +447,7 @@ def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 
         ok[idx] = True
         return ok
 
-    return prove(test, lo, hi, depth, budget)
+    return prove(test, lo, hi, depth, budget, tick=tick)
 
 
 # ---- grown cells (verified backward reachability) ------------------------------------------
@@ -1058,13 +1060,14 @@ def _fine_mask(index, shape, s: int, D: int) -> np.ndarray:
 
 
 def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: bool, depth: int = 16,
-                budget: int = 2048, level: float | None = None, splits=None) -> dict:
+                budget: int = 2048, level: float | None = None, splits=None, tick=None) -> dict:
     """Re-validate the grown cells in the order of their rounds: a round-0 cell lies in the
     core {V_P <= c2} ∪ {x in X : W_N <= w2}; a cell of round r >= 1 with steps j lies in S,
     so do its enclosures [f^i] for i < j, and [f^j] lies in X and in the core or in cells of
     rounds < r (the core also {x in X : L(x) <= level} with a certified Lyapunov level). A
     cell split s times (`splits`) is a cell of the grid shape * 2^s over the box X (`box`,
-    the statement's); no two cells overlap. Returns {"ok": bool, "cells": count, "reason": ...}."""
+    the statement's); no two cells overlap. Returns {"ok": bool, "cells": count, "reason": ...}.
+    `tick(k)`: told as k more cells are re-proved."""
     g = cert["growth"]
     shape, box = tuple(g["shape"]), np.array(box, float)
     lo_X, hi_X = box[:, 0], box[:, 1]
@@ -1121,7 +1124,7 @@ def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: 
         # a round's cells step together, each to its own steps
         test = (lambda blo, bhi, own: core(blo, bhi)) if r == 0 else \
             _reaches(reach, steps[sel], _table(marks), fine, lo_X, hi_X, core, np.array(cert["P"], float), c2)
-        k = prove(test, clo[sel], chi[sel], depth, budget)
+        k = prove(test, clo[sel], chi[sel], depth, budget, tick=tick)
         if k is not None:
             i = int(sel[k])
             out["reason"] = (f"cell {int(index[i])} (split {int(splits[i])}, round {int(rounds[i])}, "
@@ -1152,7 +1155,8 @@ def kept_check(cert_path) -> dict:
     return cached_json(path.with_name(path.stem + ".check.json"), key, lambda: check_certificate(path))
 
 
-def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None, model=None) -> dict:
+def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None, model=None,
+                      progress: bool = False) -> dict:
     """Re-validate CERT.json: its statement (rebuilt from its data, its digest checked), the
     hashes of its model and leaf files, the partition of X by the leaves of each condition,
     each leaf, and each grown cell (`check_cells`). Returns {"valid": bool, "statement": its
@@ -1162,7 +1166,8 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None
     sub-boxes allowed per leaf or cell. `given` (a `statement.Statement`) and `model`: what a
     reviewer ties the certificate to, or passes from outside its folder
     (`certfile.read_certificate`). A file that is not a certificate at all is an error
-    (`certfile.NotACertificate`), not a verdict."""
+    (`certfile.NotACertificate`), not a verdict. `progress`: a bar per condition and one for
+    the cells (tqdm, on stderr)."""
     cert_path = Path(cert_path)
     start = time.perf_counter()
     out = {"certificate": str(cert_path), "conditions": {}, "valid": False, "times": {}}
@@ -1175,14 +1180,14 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None
     out |= {"statement": c.statement.lines(76), "statement_sha256": c.statement.digest}  # printed indented by 4
     out["times"]["read_s"] = time.perf_counter() - start
     try:
-        return _check(c, out, depth, budget)
+        return _check(c, out, depth, budget, progress)
     except KeyError as exc:
         return out | {"reason": f"certificate {cert_path} lacks {exc}: not a safedoa certificate"}
     finally:
         out["times"]["total_s"] = time.perf_counter() - start
 
 
-def _check(c, out: dict, depth: int, budget: int) -> dict:
+def _check(c, out: dict, depth: int, budget: int, progress: bool = False) -> dict:
     from .network import load_model
 
     cert, st = c.data, c.statement
@@ -1219,7 +1224,8 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
         else:
             lo, hi, d, b = data[f"{k}_lo"], data[f"{k}_hi"], depth, budget
         err = partition_error(lo, hi, *top)
-        bad = None if err else check_condition(checker, premise, conclusion, lo, hi, d, b)
+        with _bar(len(lo), f"check ({k}): leaves re-proved", "leaf", progress) as bar:
+            bad = None if err else check_condition(checker, premise, conclusion, lo, hi, d, b, tick=bar.update)
         if err is None and bad is None and k == "q":
             err = quadratic_core(checker, cert, st)
         ok = err is None and bad is None
@@ -1232,15 +1238,23 @@ def _check(c, out: dict, depth: int, budget: int) -> dict:
         valid &= ok
     if growth:
         began = time.perf_counter()
-        out["cells"] = check_cells(checker, cert, st.box, data["cells_index"], data["cells_round"], data["cells_steps"],
-                                   has_W=verified, depth=depth, budget=budget, level=ly["level"] if ly else None,
-                                   splits=data["cells_splits"] if "cells_splits" in data else None)
+        with _bar(len(data["cells_index"]), "check: grown cells re-proved", "cell", progress) as bar:
+            out["cells"] = check_cells(checker, cert, st.box, data["cells_index"], data["cells_round"],
+                                       data["cells_steps"], has_W=verified, depth=depth, budget=budget,
+                                       level=ly["level"] if ly else None,
+                                       splits=data["cells_splits"] if "cells_splits" in data else None, tick=bar.update)
         out["times"]["cells_s"] = time.perf_counter() - began
         valid &= out["cells"]["ok"]
     out["valid"] = bool(valid)
     if valid:
         out["claim"] = claim(cert, verified, ly, out.get("cells", {}).get("cells", 0), list(out["conditions"]))
     return out
+
+
+def _bar(total: int, desc: str, unit: str, progress: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, leave=False)
 
 
 def _equilibrium(checker: Checker) -> bool:

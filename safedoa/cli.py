@@ -534,7 +534,7 @@ def _cmd_check(args) -> int:
 
     startup = _startup_s()
     report = check_certificate(args.certificate, depth=args.depth, budget=args.budget, given=_given(args),
-                               model=args.model)
+                               model=args.model, progress=not args.json)
     report["times"]["startup_s"] = startup
     if args.json:
         print(json.dumps(report))

@@ -65,7 +65,7 @@ def test_bad_systems_are_refused_in_one_line_naming_the_problem(change, message)
 
 def test_a_system_written_with_sympy_rationals_certifies_and_checks(tmp_path):
     """The pendulum of a user who writes dt = Rational(1, 10): trained, certified with
-    growth and checked from the command line."""
+    growth and checked from the command line, which shows its progress."""
     spec = tmp_path / "pend.py"
     spec.write_text(PENDULUM)
     out = tmp_path / "pend.json"
@@ -77,7 +77,8 @@ def test_a_system_written_with_sympy_rationals_certifies_and_checks(tmp_path):
     assert r.returncode in (0, 1), r.stderr
     cert = json.loads(out.read_text())
     assert cert["request"]["grow"]["steps"] == 12 and cert["growth"]["grown_cells"] > 0
-    assert run("check", out).returncode == 0
+    r = run("check", out)  # long work shows progress: a bar per condition and one for the cells
+    assert r.returncode == 0 and "check (q): leaves re-proved" in r.stderr and "check: grown cells re-proved" in r.stderr
 
 
 def test_a_late_failure_keeps_the_model_and_the_levels(tmp_path, vdp_model, monkeypatch):
