@@ -43,7 +43,10 @@ CELLS = {"quick": {2: 400_000, 3: 100_000, 4: 160_000}, "paper": {2: 1_000_000, 
 # grew 90.23% +- 0.59% of the safe DOA (20000 Monte Carlo points, 0 certified outside it) in
 # 2001 s on 2 cores, partly shared; 24^4 the same way gave 88.31% +- 0.64% in 1861 s (shared),
 # 24^4 with first order 86.88% in 618 s, and 36^4 unsplit (this profile's grid before) does
-# not finish in an hour.
+# not finish in an hour. End to end, `safedoa certify power_4d --model M --cells 614656
+# --order 2` (the book's quick network, default budgets; nothing else running) took 1574 s
+# (8.1 GB): c2 = 140.64, L <= 3.0456, 862460 grown cells, 90.23% +- 0.59%, 0 outside the DOA;
+# `safedoa check` re-proved it in 1675 s (one core, 1.1 GB).
 ORDER = {"quick": {2: 1, 3: 1, 4: 1}, "paper": {2: 1, 3: 1, 4: 2}}
 
 
