@@ -1179,8 +1179,9 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None
         return out | {"reason": str(exc)}
     out |= {"statement": c.statement.lines(76), "statement_sha256": c.statement.digest}  # printed indented by 4
     out["times"]["read_s"] = time.perf_counter() - start
-    try:
-        return _check(c, out, depth, budget, progress)
+    try:  # an enclosure that overflows is inf (NaN: unproved, `I`), which proves nothing: no warning
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _check(c, out, depth, budget, progress)
     except KeyError as exc:
         return out | {"reason": f"certificate {cert_path} lacks {exc}: not a safedoa certificate"}
     finally:
