@@ -364,6 +364,22 @@ def _functions(system: System, core: Core) -> list:
     return sets
 
 
+def _quadratic_inside(aff, P: torch.Tensor, level: float, which: torch.Tensor) -> torch.Tensor:
+    """Which of the affine enclosures `which` lie in {x^T P x <= level}, by
+    `Affine.quadratic_max`. That bound is at least V_P at a point of the set, c + Q mid(S),
+    so an enclosure whose point has V_P above the level (with a relative 1e-6 for rounding)
+    cannot pass it, and is not bounded: most enclosures, far from the core; the answer is
+    the same."""
+    out = torch.zeros_like(which)
+    if level > 0 and bool(which.any()):
+        k = which.nonzero()[:, 0]
+        x = aff.c[k] + torch.einsum("bij,bj->bi", aff.Q[k], (aff.slo[k] + aff.shi[k]) / 2)
+        k = k[((x @ P) * x).sum(1) <= level * (1 + 1e-6)]
+        if k.numel():
+            out[k] = aff.take(k).quadratic_max(P) <= level
+    return out
+
+
 def _screen(system: System, sets, lo, hi, steps: int, hop: int) -> torch.Tensor:
     """Which cells' centres reach the core in plain float64 simulation within `steps` steps,
     safe all along (g < 1 at every state before) and never more than `hop` steps in a row
@@ -437,7 +453,7 @@ def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: tor
             good = safe & inX
             direct = good & _in_core(sets, L, U)
             if aff is not None:  # the affine form itself inside {V_P <= c2}: tighter than its hull
-                direct |= good & (aff.quadratic_max(P) <= core.c2 * (1 - V_MARGIN))
+                direct |= _quadratic_inside(aff, P, core.c2 * (1 - V_MARGIN), good & ~direct)
             best[idx[direct]] = j
             r0[idx, j - 1], r1[idx, j - 1], ok[idx, j - 1] = i0.to(itype), i1.to(itype), good
             stop = direct | ~((U - L) <= cap).all(1)
