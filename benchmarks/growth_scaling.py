@@ -25,7 +25,7 @@ import time
 import numpy as np
 import torch
 
-from safedoa.distributed import Cluster
+from safedoa.cluster import Cluster
 from safedoa.grow import Growth, grow_region
 from safedoa.region import load_region
 from scaling import lpt  # benchmarks/scaling.py

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from safedoa import load_system
-from safedoa.distributed import Cluster
+from safedoa.cluster import Cluster
 from safedoa.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition
 from safedoa.verify import Budget, level_search
 

@@ -450,6 +450,29 @@ def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 
     return prove(test, lo, hi, depth, budget, tick=tick)
 
 
+LEAVES_PER_TASK = 100_000  # leaves of a condition re-proved by one task on a cluster (a count)
+
+
+def check_leaves(checker: Checker, premise, conclusion, lo, hi, depth: int = 16, budget: int = 2048, tick=None,
+                 cluster=None):
+    """`check_condition` on the leaves [lo, hi], here or, with a `cluster`, in parts of at
+    most `LEAVES_PER_TASK` leaves on its workers (the same proofs: each leaf is re-proved on
+    its own). Returns the index of the first leaf not re-proved, or None."""
+    if cluster is None or len(lo) <= LEAVES_PER_TASK:
+        return check_condition(checker, premise, conclusion, lo, hi, depth, budget, tick)
+    on = cluster.scatter(checker)
+    starts = range(0, len(lo), LEAVES_PER_TASK)
+    items = [(on, premise, conclusion, lo[a:a + LEAVES_PER_TASK], hi[a:a + LEAVES_PER_TASK], depth, budget)
+             for a in starts]
+    bad = cluster.map(_leaves_part, items, sizes=[len(it[3]) for it in items], tick=tick, window=2 * cluster.workers)
+    return next((a + k for a, k in zip(starts, bad) if k is not None), None)
+
+
+def _leaves_part(checker, *args):
+    with np.errstate(over="ignore", invalid="ignore"):  # as `check_certificate`, on a worker
+        return check_condition(checker, *args)
+
+
 # ---- grown cells (verified backward reachability) ------------------------------------------
 
 def _meet(a: I, b: I) -> I:
@@ -1059,18 +1082,92 @@ def _fine_mask(index, shape, s: int, D: int) -> np.ndarray:
     return m
 
 
+CELLS_PER_TASK = 20_000  # cells of one round re-proved by one task on a cluster (a count)
+
+
+@dataclass(frozen=True)
+class GrownCells:
+    """What the re-proof of the grown cells reads: the growth's grid over the box X (`lo_X`,
+    `hi_X`), its cells (flat `index` on the grid shape * 2^`splits`, `rounds`, `steps`), the
+    core {V_P <= c2} ∪ {x in X : W_N <= w2} (`has_W`) ∪ {x in X : L <= level}, and the
+    enclosures' form (`affine`, `order`)."""
+
+    shape: tuple
+    lo_X: np.ndarray
+    hi_X: np.ndarray
+    index: np.ndarray
+    rounds: np.ndarray
+    steps: np.ndarray
+    splits: np.ndarray
+    P: np.ndarray
+    c2: float
+    w2: float
+    has_W: bool
+    level: float | None
+    affine: bool
+    order: int
+
+    @property
+    def D(self) -> int:
+        return int(self.splits.max()) if len(self.splits) else 0
+
+    def boxes(self, sel):
+        """(lo, hi) of the cells `sel`."""
+        n, lo, hi = len(self.shape), np.zeros((len(sel), len(self.shape))), np.zeros((len(sel), len(self.shape)))
+        for t in np.unique(self.splits[sel]):
+            k = self.splits[sel] == t
+            sub = np.stack(np.unravel_index(self.index[sel[k]], [m << int(t) for m in self.shape]), 1)
+            e = [_edges(self.lo_X[d], self.hi_X[d], self.shape[d] << int(t)) for d in range(n)]
+            lo[k] = np.stack([e[d][sub[:, d]] for d in range(n)], 1)
+            hi[k] = np.stack([e[d][sub[:, d] + 1] for d in range(n)], 1)
+        return lo, hi
+
+    def marks(self, r: int) -> np.ndarray:
+        """The cells of the rounds before r, as a mask of the finest grid."""
+        out = np.zeros([k << self.D for k in self.shape], bool)
+        before = self.rounds < r
+        for t in np.unique(self.splits[before]):
+            out |= _fine_mask(self.index[before & (self.splits == t)], self.shape, int(t), self.D)
+        return out
+
+
+def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, budget: int, tick=None):
+    """Re-prove the cells `sel`, all of round r: round 0 inside the core; round r >= 1 with
+    steps j in S, so their enclosures [f^i] for i < j, and [f^j] in X and in the core or in
+    the cells of rounds < r. Returns the position (in `cells`) of the first cell not re-proved,
+    or None. Depends on the cells of earlier rounds only through their record, so rounds and
+    parts of a round can be re-proved in any order, or at once on a cluster."""
+    n = len(cells.shape)
+
+    def core(L, U):  # the boxes lie in X (the callers make sure of it)
+        ok = checker.bounds("V", L, U).hi <= cells.c2
+        for name, top in (("W", cells.w2 if cells.has_W else None), ("L", cells.level)):
+            if top is not None and not ok.all():
+                rest = ~ok
+                ok[rest] = checker.bounds(name, L[rest], U[rest]).hi <= top
+        return ok
+
+    if r == 0:
+        test = lambda blo, bhi, own: core(blo, bhi)  # noqa: E731
+    else:
+        fine = [_edges(cells.lo_X[d], cells.hi_X[d], cells.shape[d] << cells.D) for d in range(n)]
+        reach = Reach(checker, affine=cells.affine, order=cells.order)
+        test = _reaches(reach, cells.steps[sel], _table(cells.marks(r)), fine, cells.lo_X, cells.hi_X, core,
+                        cells.P, cells.c2)
+    k = prove(test, *cells.boxes(sel), depth, budget, tick=tick)
+    return None if k is None else int(sel[k])
+
+
 def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: bool, depth: int = 16,
-                budget: int = 2048, level: float | None = None, splits=None, tick=None) -> dict:
-    """Re-validate the grown cells in the order of their rounds: a round-0 cell lies in the
-    core {V_P <= c2} ∪ {x in X : W_N <= w2}; a cell of round r >= 1 with steps j lies in S,
-    so do its enclosures [f^i] for i < j, and [f^j] lies in X and in the core or in cells of
-    rounds < r (the core also {x in X : L(x) <= level} with a certified Lyapunov level). A
-    cell split s times (`splits`) is a cell of the grid shape * 2^s over the box X (`box`,
-    the statement's); no two cells overlap. Returns {"ok": bool, "cells": count, "reason": ...}.
-    `tick(k)`: told as k more cells are re-proved."""
+                budget: int = 2048, level: float | None = None, splits=None, tick=None, cluster=None) -> dict:
+    """Re-validate the grown cells round by round (`prove_cells`; the core also
+    {x in X : L(x) <= level} with a certified Lyapunov level). A cell split s times
+    (`splits`) is a cell of the grid shape * 2^s over the box X (`box`, the statement's); no
+    two cells overlap. With a `cluster` (`safedoa.cluster.Cluster`), the rounds' parts of at
+    most `CELLS_PER_TASK` cells are re-proved on its workers, the same proofs. Returns
+    {"ok": bool, "cells": count, "reason": ...}. `tick(k)`: told as k more cells are re-proved."""
     g = cert["growth"]
     shape, box = tuple(g["shape"]), np.array(box, float)
-    lo_X, hi_X = box[:, 0], box[:, 1]
     n = len(shape)
     out = {"ok": False, "cells": int(len(index))}
     splits = np.zeros(len(index), np.int64) if splits is None else np.asarray(splits, np.int64)
@@ -1089,16 +1186,9 @@ def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: 
     if np.any(rounds < 0) or np.any(steps < 0) or np.any(steps > g["steps"]) or np.any((rounds == 0) != (steps == 0)):
         out["reason"] = "a cell's round or steps are out of range"
         return out
-    fine = [_edges(lo_X[d], hi_X[d], shape[d] << D) for d in range(n)]
-    sub = np.zeros((len(index), n), np.int64)
-    clo, chi = np.zeros((len(index), n)), np.zeros((len(index), n))
     count = np.zeros([k << D for k in shape], np.int8)
     for t in np.unique(splits):
         sel = splits == t
-        sub[sel] = np.stack(np.unravel_index(index[sel], [k << int(t) for k in shape]), 1)
-        e = [_edges(lo_X[d], hi_X[d], shape[d] << int(t)) for d in range(n)]
-        clo[sel] = np.stack([e[d][sub[sel, d]] for d in range(n)], 1)
-        chi[sel] = np.stack([e[d][sub[sel, d] + 1] for d in range(n)], 1)
         if len(np.unique(index[sel])) != int(sel.sum()):
             out["reason"] = "a cell is recorded twice"
             return out
@@ -1106,34 +1196,36 @@ def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: 
     if count.max(initial=0) > 1:
         out["reason"] = "cells overlap (a cell recorded beside one of its children)"
         return out
-    c2, w2 = cert["c2_quadratic"], cert["w2"]  # the core: {V_P <= c2_quadratic} ∪ {x in X : W_N <= w2}
-
-    def core(L, U):  # the boxes lie in X (the callers make sure of it)
-        ok = checker.bounds("V", L, U).hi <= c2
-        for name, top in (("W", w2 if has_W else None), ("L", level)):
-            if top is not None and not ok.all():
-                rest = ~ok
-                ok[rest] = checker.bounds(name, L[rest], U[rest]).hi <= top
-        return ok
-
-    reach = Reach(checker, affine=g.get("affine", False), order=g.get("order", 1))
-    order = np.argsort(rounds, kind="stable")
-    marks = np.zeros([k << D for k in shape], bool)
-    for r in np.unique(rounds):
-        sel = order[rounds[order] == r]
-        # a round's cells step together, each to its own steps
-        test = (lambda blo, bhi, own: core(blo, bhi)) if r == 0 else \
-            _reaches(reach, steps[sel], _table(marks), fine, lo_X, hi_X, core, np.array(cert["P"], float), c2)
-        k = prove(test, clo[sel], chi[sel], depth, budget, tick=tick)
-        if k is not None:
-            i = int(sel[k])
-            out["reason"] = (f"cell {int(index[i])} (split {int(splits[i])}, round {int(rounds[i])}, "
-                             f"{int(steps[i])} steps) {clo[i].tolist()} .. {chi[i].tolist()} is not re-proved")
-            return out
-        for t in np.unique(splits[sel]):
-            marks |= _fine_mask(index[sel[splits[sel] == t]], shape, int(t), D)
+    del count
+    cells = GrownCells(shape, box[:, 0], box[:, 1], np.asarray(index, np.int64), np.asarray(rounds, np.int64),
+                       np.asarray(steps, np.int64), splits, np.array(cert["P"], float), cert["c2_quadratic"],
+                       cert["w2"], has_W, level, g.get("affine", False), g.get("order", 1))
+    order = np.argsort(cells.rounds, kind="stable")
+    parts = []
+    for r in np.unique(cells.rounds):
+        sel = order[cells.rounds[order] == r]
+        step = CELLS_PER_TASK if cluster is not None else len(sel)
+        parts += [(int(r), sel[a:a + step]) for a in range(0, len(sel), step)]
+    if cluster is None:
+        bad = (prove_cells(checker, cells, r, sel, depth, budget, tick) for r, sel in parts)
+    else:
+        on = cluster.scatter((checker, cells))
+        bad = cluster.map(_prove_part, [(on, r, sel, depth, budget) for r, sel in parts],
+                          sizes=[len(sel) for _, sel in parts], tick=tick, window=2 * cluster.workers)
+    i = next((k for k in bad if k is not None), None)  # the first cell not re-proved, in the order of rounds
+    if i is not None:
+        lo, hi = cells.boxes(np.array([i]))
+        out["reason"] = (f"cell {int(index[i])} (split {int(splits[i])}, round {int(rounds[i])}, "
+                         f"{int(steps[i])} steps) {lo[0].tolist()} .. {hi[0].tolist()} is not re-proved")
+        return out
     out["ok"] = True
     return out
+
+
+def _prove_part(on, r, sel, depth, budget):
+    checker, cells = on
+    with np.errstate(over="ignore", invalid="ignore"):  # as `check_certificate`, on a worker
+        return prove_cells(checker, cells, r, sel, depth, budget)
 
 
 def kept_check(cert_path) -> dict:
@@ -1156,7 +1248,7 @@ def kept_check(cert_path) -> dict:
 
 
 def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None, model=None,
-                      progress: bool = False) -> dict:
+                      progress: bool = False, cluster=None) -> dict:
     """Re-validate CERT.json: its statement (rebuilt from its data, its digest checked), the
     hashes of its model and leaf files, the partition of X by the leaves of each condition,
     each leaf, and each grown cell (`check_cells`). Returns {"valid": bool, "statement": its
@@ -1167,7 +1259,8 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None
     reviewer ties the certificate to, or passes from outside its folder
     (`certfile.read_certificate`). A file that is not a certificate at all is an error
     (`certfile.NotACertificate`), not a verdict. `progress`: a bar per condition and one for
-    the cells (tqdm, on stderr)."""
+    the cells (tqdm, on stderr). `cluster` (`safedoa.cluster.Cluster`): the leaves and cells
+    are re-proved in parts on its workers, the same proofs and the same verdict."""
     cert_path = Path(cert_path)
     start = time.perf_counter()
     out = {"certificate": str(cert_path), "conditions": {}, "valid": False, "times": {}}
@@ -1181,14 +1274,14 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None
     out["times"]["read_s"] = time.perf_counter() - start
     try:  # an enclosure that overflows is inf (NaN: unproved, `I`), which proves nothing: no warning
         with np.errstate(over="ignore", invalid="ignore"):
-            return _check(c, out, depth, budget, progress)
+            return _check(c, out, depth, budget, progress, cluster)
     except KeyError as exc:
         return out | {"reason": f"certificate {cert_path} lacks {exc}: not a safedoa certificate"}
     finally:
         out["times"]["total_s"] = time.perf_counter() - start
 
 
-def _check(c, out: dict, depth: int, budget: int, progress: bool = False) -> dict:
+def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluster=None) -> dict:
     from .network import load_model
 
     cert, st = c.data, c.statement
@@ -1226,7 +1319,7 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False) -> dic
             lo, hi, d, b = data[f"{k}_lo"], data[f"{k}_hi"], depth, budget
         err = partition_error(lo, hi, *top)
         with _bar(len(lo), f"check ({k}): leaves re-proved", "leaf", progress) as bar:
-            bad = None if err else check_condition(checker, premise, conclusion, lo, hi, d, b, tick=bar.update)
+            bad = None if err else check_leaves(checker, premise, conclusion, lo, hi, d, b, bar.update, cluster)
         if err is None and bad is None and k == "q":
             err = quadratic_core(checker, cert, st)
         ok = err is None and bad is None
@@ -1243,7 +1336,8 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False) -> dic
             out["cells"] = check_cells(checker, cert, st.box, data["cells_index"], data["cells_round"],
                                        data["cells_steps"], has_W=verified, depth=depth, budget=budget,
                                        level=ly["level"] if ly else None,
-                                       splits=data["cells_splits"] if "cells_splits" in data else None, tick=bar.update)
+                                       splits=data["cells_splits"] if "cells_splits" in data else None, tick=bar.update,
+                                       cluster=cluster)
         out["times"]["cells_s"] = time.perf_counter() - began
         valid &= out["cells"]["ok"]
     out["valid"] = bool(valid)

@@ -11,6 +11,7 @@ import math
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 from .defaults import BOXES, CELLS, DEFAULT_BOXES, DEFAULT_STALL, SPLIT
 
@@ -97,7 +98,7 @@ def _budget(args, n: int | None = None, boxes: str = "max_boxes"):
 
         device = "cuda" if torch.cuda.is_available() else "cpu"
     if args.workers is not None or args.scheduler:
-        from .distributed import Cluster
+        from .cluster import Cluster
 
         if getattr(args, "cluster", None) is None:
             args.cluster = Cluster.start(args.workers, args.scheduler, args.pieces)
@@ -529,18 +530,47 @@ def _cmd_member(args) -> int:
     return 0
 
 
+CHECK_ALONE = 200_000  # leaves and cells a certificate's check re-proves in this process by default
+
+
+def _check_cluster(args):
+    """Where `check` re-proves: the Dask cluster at --scheduler, a local one of --workers
+    (1: this process), and by default a local one of 2 workers (at most the cores) once the
+    certificate records more than CHECK_ALONE leaves and cells, else this process. The
+    certificate's own counts decide; one that cannot be read is left to the checker."""
+    workers = args.workers
+    if workers is None and not args.scheduler:
+        try:
+            evidence = json.loads(Path(args.certificate).read_text()).get("evidence", {})
+            work = sum(evidence.get("leaves", {}).values()) + evidence.get("cells", 0)
+        except (OSError, ValueError, AttributeError, TypeError):
+            work = 0
+        from .threads import cores
+
+        workers = min(2, len(cores())) if work > CHECK_ALONE else 1
+    if workers == 1 and not args.scheduler:
+        return None
+    from .cluster import Cluster
+
+    args.cluster = Cluster.start(workers, args.scheduler)
+    return args.cluster
+
+
 def _cmd_check(args) -> int:
     from .checker import check_certificate
 
     startup = _startup_s()
+    cluster = _check_cluster(args)
     report = check_certificate(args.certificate, depth=args.depth, budget=args.budget, given=_given(args),
-                               model=args.model, progress=not args.json)
+                               model=args.model, progress=not args.json, cluster=cluster)
     report["times"]["startup_s"] = startup
+    report["workers"] = 1 if cluster is None else len(cluster.client.scheduler_info()["workers"])
     if args.json:
         print(json.dumps(report))
     else:
         print(f"{args.certificate}: {'VALID' if report['valid'] else 'INVALID'}"
-              + (f" ({report['reason']})" if "reason" in report else ""))
+              + (f" ({report['reason']})" if "reason" in report else "")
+              + (f" (re-proved on {report['workers']} Dask workers)" if report["workers"] > 1 else ""))
         if "statement" in report:
             print("  the statement, as the certificate records it:")
             for line in report["statement"]:
@@ -819,6 +849,11 @@ def build_parser() -> argparse.ArgumentParser:
     _certificate_options(sp)
     sp.add_argument("--depth", type=_count(0), default=16, help="bisections allowed per leaf or cell, one coordinate at a time (default 16)")
     sp.add_argument("--budget", type=_count(), default=2048, help="sub-boxes allowed per leaf or cell (default 2048)")
+    sp.add_argument("--workers", type=_count(), default=None,
+                    help="re-prove on a local Dask cluster of N workers (1: in this process; default: 2, at most the "
+                         f"cores, for a certificate of more than {CHECK_ALONE} leaves and cells, else 1); the verdict "
+                         "is the same")
+    sp.add_argument("--scheduler", help="re-prove on the Dask cluster at this address")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(run=_cmd_check)
 

@@ -13,8 +13,8 @@ upper bound through a `distributed.Variable`: a piece prunes every box whose low
 fn reaches it, as the in-process search does with its own. Sharing only prunes; the bound
 is backed by a counterexample that the driver re-checks before it reports it.
 
-Where the work runs is a `Cluster`: a local `distributed.LocalCluster` by default, or the
-user's own cluster given its scheduler's address. A worker lost during a run has its pieces
+Where the work runs is a `safedoa.cluster.Cluster`: a local `distributed.LocalCluster` by
+default, or the user's own cluster given its scheduler's address. A worker lost during a run has its pieces
 recomputed by Dask (a task is only dropped after `distributed.scheduler.allowed-failures`
 losses, and then the search fails, saying so): nothing is silently left out. The pieces'
 answers depend on when they see each other's bounds, so a distributed level agrees with the
@@ -24,10 +24,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 import uuid
-from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -35,88 +33,6 @@ from tqdm import tqdm
 
 from .verify import (FALSIFIED, UNKNOWN, VERIFIED, Budget, Condition, LevelResult, Result, Stats,
                      _below, level_search as _level_search, verify as _verify)
-
-
-@dataclass
-class Cluster:
-    """A Dask client and how to use it: the root box is cut into `pieces` pieces, and each
-    task runs torch with `threads` threads (workers times threads at most the cores)."""
-
-    client: object
-    pieces: int = 16
-    threads: int = 1
-    owned: bool = field(default=False, repr=False)  # a local cluster we started: closed by close()
-    environ: dict | None = field(default=None, repr=False)  # this process's environment before it
-
-    @classmethod
-    def start(cls, workers: int | None = None, scheduler: str | None = None, pieces: int = 16) -> "Cluster":
-        """The cluster at `scheduler`, or a local one of `workers` single-threaded worker
-        processes (default: 2, at most the cores), each task using its share of the cores."""
-        import dask
-        from distributed import Client, LocalCluster
-
-        from .threads import cores
-
-        if pieces < 1:
-            raise ValueError(f"pieces must be positive, got {pieces}")
-        if scheduler:
-            client = Client(scheduler)
-            info = client.scheduler_info()["workers"]
-            per = min((w.get("nthreads", 1) for w in info.values()), default=1)
-            return cls(client, pieces, max(1, per))
-        if workers is not None and workers < 1:
-            raise ValueError(f"workers must be positive, got {workers}")
-        n = workers or min(2, len(cores()))
-        saved = dict(os.environ)  # a LocalCluster sets OMP_NUM_THREADS=1 (and more) in this process
-        try:
-            # Dask's nannies set MALLOC_TRIM_THRESHOLD_=65536 in their workers (and so in the
-            # kernels a worker starts): glibc then hands memory back at every large free, and
-            # the allocation-heavy torch work here ran 3.4x slower (the growth of 50000 cells
-            # of Van der Pol: 17.4 s, 9.3 s of it in the kernel, against 5.1 s). Unset it.
-            with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
-                local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
-        finally:
-            _restore(saved)
-        return cls(Client(local), pieces, max(1, len(cores()) // n), owned=True, environ=saved)
-
-    def verify(self, cond: Condition, budget: Budget, **options) -> Result:
-        """`verify.verify` over the pieces of the root box (`verify` below)."""
-        return verify(cond, budget, **options)
-
-    def level_search(self, cond: Condition, fn: str, cap: float, budget: Budget, **options) -> LevelResult:
-        """`verify.level_search` over the pieces of the root box (`level_search` below)."""
-        return level_search(cond, fn, cap, budget, **options)
-
-    def map(self, task, items: list, desc: str = "", progress: bool = False) -> list:
-        """[task(*item) for item in items], each on a worker with `threads` torch threads; in
-        the order of `items`."""
-        from distributed import as_completed
-
-        futures = [self.client.submit(_threaded, task, self.threads, *item, pure=False) for item in items]
-        with tqdm(total=len(futures), desc=desc, unit="part", disable=not progress) as bar:
-            for _ in as_completed(futures):
-                bar.update(1)
-        return [f.result() for f in futures]
-
-    def close(self):
-        cluster = getattr(self.client, "cluster", None)
-        self.client.close()
-        if self.owned and cluster is not None:
-            cluster.close()
-        if self.environ is not None:  # as it was before the cluster (a restarted worker sets it again)
-            _restore(self.environ)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-
-def _restore(environ: dict):
-    for k in set(os.environ) - set(environ):
-        del os.environ[k]
-    os.environ.update(environ)
 
 
 def pieces(lo, hi, k: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -164,11 +80,6 @@ def _piece(cond: Condition, lo, hi) -> Condition:
     return Condition(cond.functions, lo, hi, cond.premise, cond.conclusion, cond.name)
 
 
-def _threaded(task, threads: int, *args):
-    torch.set_num_threads(threads)
-    return task(*args)
-
-
 def _on_worker(threads: int):
     torch.set_num_threads(threads)
     from distributed import get_worker
@@ -201,7 +112,7 @@ def _join(leaf_boxes: list):
     return tuple(np.concatenate([p[i] for p in parts]) for i in range(3)) if parts else None
 
 
-def _run(cluster: Cluster, task, cond, boxes, args, desc, progress, on_result=None):
+def _run(cluster, task, cond, boxes, args, desc, progress, on_result=None):
     """Submit one task per piece and gather (result, piece info) in piece order; `on_result`
     may return True to stop early (the other pieces are cancelled)."""
     from distributed import as_completed

@@ -512,7 +512,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
     """Grow the certified core over a grid of cells by verified backward reachability (see the
     module docstring), then, `settings.split` times, over the children of the border cells
     that did not join. Deterministic: bounded by counts (cells, steps, rounds), not by time.
-    With a `cluster` (`safedoa.distributed.Cluster`, or any object with `pieces` and an
+    With a `cluster` (`safedoa.cluster.Cluster`, or any object with `pieces` and an
     ordered `map(task, items, desc, progress)`), the bounding stage (every cell's enclosures,
     most of the work) runs in `cluster.pieces` parts through its `map`, on its Dask
     workers; the rounds, table lookups on the grid, run here. The result is the same."""

@@ -239,7 +239,7 @@ def sweep(notebook, grid: dict, out, profile: str = "quick", workers: int | None
     bar = tqdm(total=len(combos), initial=len(results), desc="sweep", unit="run", disable=not progress)
     failed = 0
     if todo:
-        from .distributed import Cluster
+        from .cluster import Cluster
 
         cluster = Cluster.start(workers, scheduler)
         client, threads = cluster.client, cluster.threads

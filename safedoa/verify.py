@@ -180,7 +180,7 @@ class Budget:
     starts from (0: sampling only), the torch device of the boxes ("cuda" where present;
     counterexamples are re-checked on the CPU in plain float64 either way), and the Dask
     cluster the search is split over (an object with `verify` and `level_search` methods such
-    as `safedoa.distributed.Cluster`; none: in this process;
+    as `safedoa.cluster.Cluster`; none: in this process;
     the box limit then bounds each piece of the root box).
 
     The box count is what bounds a search by default, so that a result is the same on a busy
@@ -197,7 +197,7 @@ class Budget:
     batch: int = 65536
     ascent: int = 256  # boxes per batch from whose centre gradient ascent looks for a counterexample
     device: str = "cpu"  # where boxes are bounded: "cpu" or "cuda"
-    cluster: object = field(default=None, compare=False)  # a safedoa.distributed.Cluster, or None
+    cluster: object = field(default=None, compare=False)  # a safedoa.cluster.Cluster, or None
 
     def __post_init__(self):
         if not (self.boxes >= 1 and self.stall >= 0 and self.stall_tol >= 0 and self.time_s >= 0 and self.batch >= 1):

@@ -12,7 +12,8 @@ import pytest
 from safedoa.certfile import write_certificate
 from safedoa.pipeline import certify
 from safedoa.checker import check_certificate, partition_error
-from safedoa.distributed import Cluster, pieces
+from safedoa.cluster import Cluster
+from safedoa.distributed import pieces
 from safedoa.grow import Growth
 from safedoa.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition
 from safedoa.systems import load_system, van_der_pol_mu
@@ -80,6 +81,50 @@ def test_a_certificate_on_two_workers_is_checked_and_matches(tmp_path, vdp_model
         assert cert["growth"]["grown_cells"] == here["growth"]["grown_cells"]
     report = check_certificate(write_certificate(cert, leaves, tmp_path / "vdp.json"))
     assert report["valid"], report
+
+
+def test_check_on_two_workers_gives_the_verdicts_and_reasons_of_one_process(tmp_path, vdp_model, cluster,
+                                                                            monkeypatch):
+    """`check_certificate(cluster=...)`: the leaves and the cells re-proved in parts on the
+    workers (parts of 500 leaves and 300 cells here, so that every condition and round is
+    cut), the same report as in this process; a certificate with a cell's steps lowered is
+    refused on the workers with the same reason, naming the same cell."""
+    import json
+
+    from safedoa import checker
+
+    monkeypatch.setattr(checker, "LEAVES_PER_TASK", 500)
+    monkeypatch.setattr(checker, "CELLS_PER_TASK", 300)
+    mlp, model = vdp_model
+    cert, leaves = certify(VDP, mlp, model_file=str(model), grid=101, grow=Growth(cells=40_000, steps=8))
+    path = write_certificate(cert, leaves, tmp_path / "vdp.json")
+    here, there = check_certificate(path), check_certificate(path, cluster=cluster)
+    drop = lambda r: {k: v for k, v in r.items() if k != "times"}  # noqa: E731
+    assert here["valid"] and drop(here) == drop(there)
+    assert max(r["leaves"] for r in here["conditions"].values()) > 2 * 500 and here["cells"]["cells"] > 2 * 300
+    from command import run  # safedoa ARGS in this process (tests/command.py)
+
+    r = run("check", str(path), "--workers", "2", "--json")
+    assert r.returncode == 0 and json.loads(r.stdout)["workers"] == 2, r.stderr
+    assert drop(json.loads(r.stdout)) == drop(here) | {"workers": 2}
+    r = run("check", str(path), "--workers", "0")
+    assert r.returncode == 2 and "must be positive" in r.stderr
+    from safedoa import cli
+    from safedoa.threads import cores
+
+    assert json.loads(run("check", str(path), "--json").stdout)["workers"] == 1  # small: in this process
+    monkeypatch.setattr(cli, "CHECK_ALONE", 100)  # the default's threshold, below this certificate's work
+    assert json.loads(run("check", str(path), "--json").stdout)["workers"] == min(2, len(cores()))
+    data = dict(np.load(tmp_path / "vdp.leaves.npz"))
+    late = int(np.argmax(data["cells_steps"]))
+    data["cells_steps"][late] = 1  # its enclosure does not reach the region in one step
+    np.savez(tmp_path / "vdp.leaves.npz", **data)
+    meta = json.loads(path.read_text())
+    meta["leaves_sha256"] = checker.sha256(tmp_path / "vdp.leaves.npz")
+    path.write_text(json.dumps(meta))
+    here, there = check_certificate(path), check_certificate(path, cluster=cluster)
+    assert not here["valid"] and "not re-proved" in here["cells"]["reason"]
+    assert drop(here) == drop(there)
 
 
 @pytest.mark.parametrize("system", [VDP, van_der_pol_mu(0.2)], ids=["nominal", "disturbances"])

@@ -77,7 +77,7 @@ def run(names, profile: str, overrides: dict, out: Path = OUT, jobs: int = 1, af
                 for src in tqdm(names, desc=f"notebooks ({profile})", unit="nb")}
     from distributed import wait
 
-    from safedoa.distributed import Cluster
+    from safedoa.cluster import Cluster
 
     stems = {src.stem: src for src in names}
     # a chapter others wait for first, then the longest (`LONG`), so that the two runs end together
