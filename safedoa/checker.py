@@ -391,7 +391,10 @@ def partition_error(lo, hi, root_lo, root_hi, max_depth: int = 200) -> str | Non
     return "partition deeper than the check allows"
 
 
-def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = 4096, tick=None):
+CHUNK = 4096  # boxes `prove` bounds at a time
+
+
+def prove(test, lo, hi, depth: int = 16, budget: int = 2048, chunk: int = CHUNK, tick=None):
     """Prove `test(lo, hi, own)` (a boolean per box; `own`: the index of the box each one
     was bisected from) on every box, bisecting a box it cannot decide along its widest side
     relative to its leaf, one coordinate at a time, up to `depth` times and `budget`
@@ -450,14 +453,17 @@ def check_condition(checker: Checker, premise, conclusion, lo, hi, depth: int = 
     return prove(test, lo, hi, depth, budget, tick=tick)
 
 
-LEAVES_PER_TASK = 100_000  # leaves of a condition re-proved by one task on a cluster (a count)
+# Leaves of a condition re-proved by one task on a cluster, a whole number of `prove`'s chunks:
+# the parts then meet the same chunks in the same order as one process, and a refusal names
+# the same first leaf.
+LEAVES_PER_TASK = 24 * CHUNK
 
 
 def check_leaves(checker: Checker, premise, conclusion, lo, hi, depth: int = 16, budget: int = 2048, tick=None,
                  cluster=None):
     """`check_condition` on the leaves [lo, hi], here or, with a `cluster`, in parts of at
     most `LEAVES_PER_TASK` leaves on its workers (the same proofs: each leaf is re-proved on
-    its own). Returns the index of the first leaf not re-proved, or None."""
+    its own, and the same verdict). Returns the index of the first leaf not re-proved, or None."""
     if cluster is None or len(lo) <= LEAVES_PER_TASK:
         return check_condition(checker, premise, conclusion, lo, hi, depth, budget, tick)
     on = cluster.scatter(checker)
@@ -1082,7 +1088,7 @@ def _fine_mask(index, shape, s: int, D: int) -> np.ndarray:
     return m
 
 
-CELLS_PER_TASK = 20_000  # cells of one round re-proved by one task on a cluster (a count)
+CELLS_PER_TASK = 5 * CHUNK  # cells of a round re-proved by one task on a cluster (as LEAVES_PER_TASK)
 
 
 @dataclass(frozen=True)
