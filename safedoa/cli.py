@@ -356,8 +356,6 @@ class Stopped(Exception):
 
 
 def _cmd_certify(args) -> int:
-    from pathlib import Path
-
     from .certfile import FORMAT, write_certificate
     from .fileio import atomic_write
     from .grow import Growth
@@ -564,7 +562,7 @@ def _cmd_check(args) -> int:
     report = check_certificate(args.certificate, depth=args.depth, budget=args.budget, given=_given(args),
                                model=args.model, progress=not args.json, cluster=cluster)
     report["times"]["startup_s"] = startup
-    report["workers"] = 1 if cluster is None else len(cluster.client.scheduler_info()["workers"])
+    report["workers"] = 1 if cluster is None else cluster.workers
     if args.json:
         print(json.dumps(report))
     else:
