@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from fractions import Fraction
 from pathlib import Path
 
@@ -1078,10 +1079,11 @@ def _reaches(reach: Reach, steps, S, edges, lo_X, hi_X, core, P, c2):
     return test
 
 
-def _fine_mask(index, shape, s: int, D: int) -> np.ndarray:
-    """The cells `index` of the grid shape * 2^s as a mask of the grid shape * 2^D."""
-    m = np.zeros(int(np.prod(shape)) << (len(shape) * s), bool)
-    m[index] = True
+def _fine_mask(index, shape, s: int, D: int, values=True, fill=False) -> np.ndarray:
+    """The cells `index` of the grid shape * 2^s as a mask of the grid shape * 2^D (or, with
+    `values`, those values there and `fill` elsewhere)."""
+    m = np.full(int(np.prod(shape)) << (len(shape) * s), fill, np.asarray(values).dtype)
+    m[index] = values
     m = m.reshape([k << s for k in shape])
     for d in range(len(shape)):
         m = m.repeat(2 ** (D - s), axis=d)
@@ -1128,13 +1130,19 @@ class GrownCells:
             hi[k] = np.stack([e[d][sub[:, d] + 1] for d in range(n)], 1)
         return lo, hi
 
+    @cached_property
+    def round_of(self) -> np.ndarray:
+        """The round of the cell over each cell of the finest grid (-1: none; cells do not
+        overlap), worked out once for all the rounds' marks."""
+        out = np.full([k << self.D for k in self.shape], -1, np.int64)
+        for t in np.unique(self.splits):
+            sel = self.splits == t
+            out = np.maximum(out, _fine_mask(self.index[sel], self.shape, int(t), self.D, self.rounds[sel], -1))
+        return out
+
     def marks(self, r: int) -> np.ndarray:
         """The cells of the rounds before r, as a mask of the finest grid."""
-        out = np.zeros([k << self.D for k in self.shape], bool)
-        before = self.rounds < r
-        for t in np.unique(self.splits[before]):
-            out |= _fine_mask(self.index[before & (self.splits == t)], self.shape, int(t), self.D)
-        return out
+        return (self.round_of >= 0) & (self.round_of < r)
 
 
 def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, budget: int, tick=None):
