@@ -415,8 +415,9 @@ def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: tor
            marked: torch.Tensor | None = None):
     """The bounding stage on the cells `todo` (flat indices of the grid `shape`): the cells
     inside the core; the cells whose enclosure [f^j](B) reaches the core directly, with their
-    j; and the candidates left, with the cell ranges their enclosures meet and which j are
-    usable (safe so far and inside X). A cell stops stepping at the first j that reaches the
+    j; and the candidates left, as their usable steps (safe so far and inside X): for each,
+    the cell, j and the cell ranges [f^j](B) meets (ragged: only the usable steps are
+    kept, the memory of the rounds). A cell stops stepping at the first j that reaches the
     core, or lands in cells already `marked` (the region of the coarser grids, on a split: the
     first round joins it at that j, as the marks only grow), once it leaves S, or once its
     enclosure is wider than `width_cap` times the side of X; with `screen`, only the cells
@@ -430,7 +431,8 @@ def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: tor
     side = torch.from_numpy(system.hi - system.lo)
     pad, cap = settings.pad * side, settings.width_cap * side
     itype = torch.int16 if max(grid.shape) < 2**15 else torch.int32  # memory
-    inner, first, cand, R0, R1, usable, screened = [], [], [], [], [], [], 0
+    ctype = torch.int32 if grid.size < 2**31 else torch.int64
+    inner, first, steps, screened = [], [], [], 0
     for s in range(0, todo.numel(), B):
         flat = todo[s:s + B]
         lo, hi = grid.boxes(flat)
@@ -465,20 +467,18 @@ def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: tor
             reach.run(lo, hi, m, visit)
         hit = best > 0
         first.append((flat[hit], best[hit]))
-        alive = ~hit & ok.any(1)
-        k = int(ok.any(0).nonzero().max()) + 1 if ok.any() else 1  # the steps any cell of the batch made: memory
-        cand.append(flat[alive]); R0.append(r0[alive, :k]); R1.append(r1[alive, :k]); usable.append(ok[alive, :k])
+        ok[hit] = False  # a cell that reached the core directly is no candidate
+        row, j = ok.nonzero(as_tuple=True)  # by cell, then by step
+        steps.append((flat[row].to(ctype), (j + 1).to(torch.int16), r0[row, j], r1[row, j]))
         if bar is not None:
             bar.update(int(keep.numel()))
     return (torch.cat(inner), torch.cat([f for f, _ in first]), torch.cat([j for _, j in first]),
-            torch.cat(cand), _cat_steps(R0), _cat_steps(R1), _cat_steps(usable), screened, time.perf_counter() - t0)
+            _cat(steps), screened, time.perf_counter() - t0)
 
 
-def _cat_steps(parts: list) -> torch.Tensor:
-    """Concatenate per-batch arrays (cells, steps, ...) whose step axes differ, padding with 0
-    (False: unusable)."""
-    k = max(p.shape[1] for p in parts)
-    return torch.cat([torch.nn.functional.pad(p, [0, 0] * (p.dim() - 2) + [0, k - p.shape[1]]) for p in parts])
+def _cat(parts: list) -> tuple:
+    """Tuples of tensors joined field by field."""
+    return tuple(torch.cat(t) for t in zip(*parts))
 
 
 def _border(mask: torch.Tensor) -> torch.Tensor:
@@ -502,9 +502,8 @@ def _bound_all(system, core, settings, shape, todo, progress, cluster, s, marked
         items = [(system, core, settings, shape, p, None, marked)
                  for p in torch.tensor_split(todo, min(cluster.pieces, todo.numel()))]
         parts = cluster.map(_bound, items, f"growth: cell parts bounded (split {s})", progress)
-    joined = [torch.cat(t) for t in list(zip(*parts))[:4]]
-    joined += [_cat_steps(list(t)) for t in list(zip(*parts))[4:7]]
-    return (*joined, sum(p[7] for p in parts), [p[8] for p in parts])
+    joined = [torch.cat(t) for t in list(zip(*parts))[:3]]
+    return (*joined, _cat([p[3] for p in parts]), sum(p[4] for p in parts), [p[5] for p in parts])
 
 
 def grow_region(system: System, core: Core, settings: Growth = Growth(), progress: bool = False,
@@ -534,8 +533,8 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
                 break
             tb = time.perf_counter()
             try:
-                inner, fflat, fj, cand, R0, R1, usable, out, part_s = _bound_all(system, core, settings, grid.shape,
-                                                                                 todo, progress, cluster, s, marked)
+                inner, fflat, fj, steps, out, part_s = _bound_all(system, core, settings, grid.shape, todo,
+                                                                  progress, cluster, s, marked)
             finally:
                 times["bound_s"] += time.perf_counter() - tb
             tr = time.perf_counter()
@@ -556,28 +555,23 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
                 if r >= settings.rounds:
                     stop = f"round limit ({settings.rounds}) reached before the fixed point"
                     break
-                S = grid.table(marked)
-                added = torch.zeros(cand.shape[0], dtype=torch.int16)
-                for a in range(0, cand.shape[0], 4 * B):
-                    sl = slice(a, a + 4 * B)
-                    for j in range(usable.shape[1]):
-                        todo_j = (added[sl] == 0) & usable[sl, j]
-                        if not todo_j.any():
-                            continue
-                        idx = todo_j.nonzero()[:, 0]
-                        cov = grid.covered(S, R0[sl][idx, j], R1[sl][idx, j])
-                        added[sl][idx[cov]] = j + 1
-                new = added > 0
-                if not new.any():
+                S, (cell, j, i0, i1) = grid.table(marked), steps
+                none = torch.iinfo(torch.int16).max
+                added = torch.full((grid.size,), none, dtype=torch.int16)  # each cell's first covered j
+                for a in range(0, cell.numel(), 4 * B):
+                    cov = grid.covered(S, i0[a:a + 4 * B], i1[a:a + 4 * B])
+                    added.scatter_reduce_(0, cell[a:a + 4 * B][cov].long(), j[a:a + 4 * B][cov], "amin")
+                new = (added < none).nonzero()[:, 0]
+                if not new.numel():
                     fixed = True
                     break
-                steps_of[cand[new]] = added[new]
-                round_of[cand[new]] = r + 1  # one operation: a round joins whole or not at all
-                marked[cand[new]] = True
+                steps_of[new] = added[new]
+                round_of[new] = r + 1  # one operation: a round joins whole or not at all
+                marked[new] = True
                 r += 1
-                per_round.append(int(new.sum()))
-                keep = ~new
-                cand, R0, R1, usable = cand[keep], R0[keep], R1[keep], usable[keep]
+                per_round.append(int(new.numel()))
+                keep = ~marked[cell.long()]  # the steps of the candidates left
+                steps = tuple(t[keep] for t in steps)
                 if progress:
                     tqdm.write(f"growth round {r} (split {s}): {per_round[-1]} cells added")
             times["rounds_s"] += time.perf_counter() - tr
