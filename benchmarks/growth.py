@@ -46,6 +46,10 @@ CELLS = {"quick": {2: 400_000, 3: 100_000, 4: 160_000}, "paper": {2: 1_000_000, 
 # not finish in an hour. End to end, `safedoa certify power_4d --model M --cells 614656
 # --order 2` (the book's quick network, default budgets; nothing else running) took 1574 s
 # (8.1 GB): c2 = 140.64, L <= 3.0456, 862460 grown cells, 90.23% +- 0.59%, 0 outside the DOA;
+# since the rounds keep only each candidate's usable steps, the same command gives the same
+# cells in at most 3.6 GiB (772 s, on a machine of this kind that ran the default certify of
+# power_4d --no-lyapunov in 193 s where the first took 346 s; at the quick profile, on one
+# machine, the growth's peak fell from 4.05 to 1.87 GiB);
 # `safedoa check` re-proved it in 1675 s in one process (1.1 GB), and in 936 s on its default
 # 2 local Dask workers (1.6 GB in all).
 ORDER = {"quick": {2: 1, 3: 1, 4: 1}, "paper": {2: 1, 3: 1, 4: 2}}
