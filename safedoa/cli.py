@@ -13,7 +13,7 @@ import textwrap
 import time
 from pathlib import Path
 
-from .defaults import BOXES, CELLS, DEFAULT_BOXES, DEFAULT_STALL, SPLIT
+from .defaults import CELLS, DEFAULT_BOXES, DEFAULT_STALL, QUAD_BOXES, SPLIT
 
 # Each command imports the engine (torch, sympy, the verifier) when it runs, so that --help,
 # `systems` and argument errors answer at once and `check` never imports torch
@@ -82,16 +82,17 @@ def _cmd_quadratic(args) -> int:
     return 0 if cert.status == "verified" else 1
 
 
-def _budget(args, n: int | None = None, boxes: str = "max_boxes"):
-    """The search budget of a command: --max-boxes per search (or the option `boxes` names),
+def _budget(args, n: int | None = None, quadratic: bool = False):
+    """The search budget of a command: --max-boxes per search (`quadratic`: --quad-max-boxes),
     and the stall rule --stall, by default those of a level search on an n-dimensional system
-    (`Budget.for_dimension(n)`; n None: `Budget()`'s, for fixed-level proofs), --time-budget
+    (`Budget.for_dimension(n)`; `quadratic`: `Budget.for_quadratic(n)`; n None: `Budget()`'s,
+    for fixed-level proofs), --time-budget
     seconds as a safety net (none by default), on --device
     (auto: CUDA if torch sees a CUDA device, else the CPU), split over a Dask cluster with
     --workers or --scheduler (kept in args.cluster, closed by `main`)."""
     from .verify import Budget
 
-    count, stall = getattr(args, boxes), args.stall
+    count, stall = args.quad_max_boxes if quadratic else args.max_boxes, args.stall
     device = args.device
     if device == "auto":
         import torch
@@ -103,7 +104,7 @@ def _budget(args, n: int | None = None, boxes: str = "max_boxes"):
         if getattr(args, "cluster", None) is None:
             args.cluster = Cluster.start(args.workers, args.scheduler, args.pieces)
     changes = {k: v for k, v in (("boxes", count), ("stall", stall)) if v is not None}
-    make = Budget if n is None else lambda **kw: Budget.for_dimension(n, **kw)
+    make = Budget if n is None else lambda **kw: (Budget.for_quadratic if quadratic else Budget.for_dimension)(n, **kw)
     return make(time_s=args.time_budget if args.time_budget is not None else float("inf"),
                                 device=device, cluster=getattr(args, "cluster", None), **changes)
 
@@ -378,7 +379,7 @@ def _cmd_certify(args) -> int:
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         raise ValueError(f"--out {out} is not a file path")
     grow = None if args.no_grow else Growth(cells=args.cells, steps=args.steps, split=args.split, order=args.order)
-    budget, quad_budget = _budget(args, system.n), _budget(args, boxes="quad_max_boxes")
+    budget, quad_budget = _budget(args, system.n), _budget(args, system.n, quadratic=True)
     _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow,
              grid=args.grid)
     if args.model and args.no_network:
@@ -814,8 +815,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--cells", type=_count(), help="grid cells of the growth, in all (default by dimension: "
                                               + ", ".join(f"{n}-D {k}" for n, k in CELLS.items()) + ")")
     sp.add_argument("--quad-max-boxes", type=_count(), default=None,
-                    help=f"boxes of the quadratic certificate's search (default {BOXES}; --max-boxes is "
-                         "the neural levels')")
+                    help="boxes of the quadratic certificate's search (default by dimension: "
+                         + ", ".join(f"{n}-D {QUAD_BOXES[n]}" for n in sorted(QUAD_BOXES) if n >= 2)
+                         + "; --max-boxes is the neural levels')")
     sp.add_argument("--steps", type=_count(), help="most steps a grown cell may take to reach the region (default max(8, ceil(1.2 / dt)))")
     sp.add_argument("--lyapunov", metavar="FILE:NAME",
                     help="a Lyapunov candidate L (a sympy expression in the states, defined as NAME in FILE) "

@@ -15,6 +15,13 @@ BOXES = 50_000_000  # boxes of one search (`Budget().boxes`): a fixed-level proo
 DEFAULT_BOXES = {1: BOXES, 2: BOXES, 3: BOXES, 4: 20_000}
 DEFAULT_STALL = {4: 5_000}
 
+# Per dimension, boxes of the quadratic certificate's level search. In 4-D 300000 boxes stop it
+# short of its optimum (power_4d: c2 = 133.55 where 50 million boxes reach 140.64), and the
+# growth certifies the same share from either core (82.05% +- 0.48% of the safe DOA, 50000
+# Monte Carlo points) with 168208 leaves to keep and re-prove instead of 6062280 (1.6 s of
+# search instead of 30 s; `benchmarks/defaults.py`).
+QUAD_BOXES = {1: BOXES, 2: BOXES, 3: BOXES, 4: 300_000}
+
 # Default grid cells of the growth, and times the border cells that did not join are split in
 # 2^n children (`grow.default_split`), by dimension. In 4-D, 20^4 split once: power_4d from its
 # quadratic core alone (quick network, c2 = 133.6, 20000 Monte Carlo points) grows 42328 cells

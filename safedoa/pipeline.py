@@ -125,7 +125,7 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     the verified backward-reachable cells grown from the certified region (`grow`, a
     `safedoa.grow.Growth`), and the areas on a grid.
     `budget` (default `Budget.for_dimension(n)`: a box count and a stall rule by dimension)
-    applies to each neural search, `quad_budget` (default `Budget()`'s box count, with
+    applies to each neural search, `quad_budget` (default `Budget.for_quadratic(n)`, with
     `budget`'s device, cluster and time limit) to the quadratic one; `levels_s` bounds the paper form's searches together (`find_levels`'
     time_s); a search stopped by its budget still returns a certified level (its lower
     bound), only further from the optimum than `tol`. `quadratic`: a quadratic certificate
@@ -263,11 +263,11 @@ _CERTIFY_DEFAULTS = {k: p.default for k, p in inspect.signature(certify).paramet
 
 def budgets(system: System, budget: Budget | None, quad_budget: Budget | None) -> tuple[Budget, Budget]:
     """`certify`'s budgets: of the neural level searches (default `Budget.for_dimension`) and
-    of the quadratic search (default `Budget()`'s box count, on the neural budget's device
-    and cluster, with its time limit)."""
+    of the quadratic search (default `Budget.for_quadratic`, on the neural budget's device and
+    cluster, with its time limit)."""
     budget = budget or Budget.for_dimension(system.n)
-    quad = quad_budget or dataclasses.replace(Budget(), time_s=budget.time_s, device=budget.device,
-                                              cluster=budget.cluster)
+    quad = quad_budget or Budget.for_quadratic(system.n, time_s=budget.time_s, device=budget.device,
+                                               cluster=budget.cluster)
     return budget, quad
 
 

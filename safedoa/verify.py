@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .defaults import BOXES, DEFAULT_BOXES, DEFAULT_STALL, by_dimension
+from .defaults import BOXES, DEFAULT_BOXES, DEFAULT_STALL, QUAD_BOXES, by_dimension
 
 VERIFIED, FALSIFIED, UNKNOWN = "verified", "falsified", "unknown"
 
@@ -188,7 +188,7 @@ class Budget:
     search it stops says so ("time budget spent"). The stall rule, also a count: a level
     search stops once its certified lower bound has risen by at most `stall_tol` times
     max(|upper|, |lower|) over the last `stall` boxes it bounded (0: no such rule), and says
-    so. `for_dimension` gives the defaults of a system's dimension."""
+    so. `for_dimension` and `for_quadratic` give the defaults of a system's dimension."""
 
     time_s: float = math.inf
     boxes: int = BOXES
@@ -211,6 +211,12 @@ class Budget:
         with `changes`."""
         return cls(**{"boxes": by_dimension(DEFAULT_BOXES, n, BOXES), "stall": by_dimension(DEFAULT_STALL, n, 0),
                       **changes})
+
+    @classmethod
+    def for_quadratic(cls, n: int, **changes) -> "Budget":
+        """The default budget of the quadratic certificate's level search in n dimensions
+        (`QUAD_BOXES`, no stall rule), with `changes`."""
+        return cls(**{"boxes": by_dimension(QUAD_BOXES, n, BOXES), **changes})
 
     def rule(self) -> str:
         """The budget in words, as a search's summary and the command line print it."""

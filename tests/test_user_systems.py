@@ -103,4 +103,5 @@ def test_the_defaults_finish_in_4d_and_the_certificate_says_what_stopped_the_sea
     s = cert["levels"]["searches"]["s"]
     assert s["budget_spent"] and s["stop"].startswith(("box budget", "stalled")), s["stop"]
     assert s["boxes"] <= b["boxes"] + Budget().batch
-    assert cert["request"]["quadratic"]["budget"]["boxes"] == Budget().boxes  # not capped by --max-boxes
+    q = cert["request"]["quadratic"]["budget"]  # the quadratic search's own count, not --max-boxes'
+    assert (q["boxes"], q["stall"]) == (Budget.for_quadratic(4).boxes, 0) and q["boxes"] != b["boxes"]
