@@ -18,8 +18,9 @@ DEFAULT_STALL = {4: 5_000}
 # Per dimension, boxes of the quadratic certificate's level search. In 4-D 300000 boxes stop it
 # short of its optimum (power_4d: c2 = 133.55 where 50 million boxes reach 140.64), and the
 # growth certifies the same share from either core (82.05% +- 0.48% of the safe DOA, 50000
-# Monte Carlo points) with 168208 leaves to keep and re-prove instead of 6062280 (1.6 s of
-# search instead of 30 s; `benchmarks/defaults.py`).
+# Monte Carlo points) with 168208 leaves to keep and re-prove instead of 6062280: on 2 cores,
+# --no-lyapunov, certify took 238 s against 272 s (1.4 against 2.1 GiB) and check 105 s against
+# 209 s (0.3 against 1.1 GiB).
 QUAD_BOXES = {1: BOXES, 2: BOXES, 3: BOXES, 4: 300_000}
 
 # Default grid cells of the growth, and times the border cells that did not join are split in
