@@ -559,8 +559,9 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
                 none = torch.iinfo(torch.int16).max
                 added = torch.full((grid.size,), none, dtype=torch.int16)  # each cell's first covered j
                 for a in range(0, cell.numel(), 4 * B):
-                    cov = grid.covered(S, i0[a:a + 4 * B], i1[a:a + 4 * B])
-                    added.scatter_reduce_(0, cell[a:a + 4 * B][cov].long(), j[a:a + 4 * B][cov], "amin")
+                    sl = slice(a, a + 4 * B)
+                    cov = grid.covered(S, i0[sl], i1[sl])
+                    added.scatter_reduce_(0, cell[sl][cov].long(), j[sl][cov], "amin")
                 new = (added < none).nonzero()[:, 0]
                 if not new.numel():
                     fixed = True
