@@ -310,30 +310,33 @@ class _Grid:
             i1.append((torch.searchsorted(e, U[:, d].contiguous(), right=False) - 1).clamp(0, k - 1))
         return torch.stack(i0, 1).to(torch.int32), torch.stack(i1, 1).to(torch.int32), inX
 
-    def table(self, marks: torch.Tensor) -> torch.Tensor:
-        """Summed-area table: S[k] = number of marked cells with index < k in every axis."""
+    def table(self, marks: torch.Tensor) -> tuple:
+        """The marks (flat) and their summed-area table: S[k] = number of marked cells with
+        index < k in every axis."""
         S = marks.reshape(self.shape).to(torch.int64)
         for d in range(self.n):
             S = torch.nn.functional.pad(S.cumsum(d), [0, 0] * (self.n - 1 - d) + [1, 0])
-        return S
+        return marks.reshape(-1).clone(), S.reshape(-1)
 
-    def covered(self, S, i0, i1) -> torch.Tensor:
-        """Are all cells of the ranges marked?"""
+    def covered(self, table: tuple, i0, i1) -> torch.Tensor:
+        """Are all cells of the ranges marked (`table`: from `table`)? Only the ranges whose
+        two corner cells are marked are summed, 2^n corners of S each (the answer is the
+        same: a range with an unmarked corner cell is not covered)."""
+        marks, S = table
         i0, i1 = i0.long(), i1.long()
-        strides = torch.tensor([int(np.prod([k + 1 for k in self.shape[d + 1:]])) for d in range(self.n)])
-        flat = S.reshape(-1)
-        total = torch.zeros(i0.shape[0], dtype=torch.int64)
-        for corner in range(2 ** self.n):
-            idx = torch.zeros(i0.shape[0], dtype=torch.int64)
-            sign = 1
-            for d in range(self.n):
-                if corner >> d & 1:
-                    idx += (i1[:, d] + 1) * strides[d]
-                else:
-                    idx += i0[:, d] * strides[d]
-                    sign = -sign
-            total += sign * flat[idx]
-        return total == (i1 - i0 + 1).prod(1)
+        cell = torch.tensor([int(np.prod(self.shape[d + 1:])) for d in range(self.n)])
+        out = marks[(i0 * cell).sum(1)] & marks[(i1 * cell).sum(1)]
+        k = out.nonzero()[:, 0]
+        if k.numel():
+            i0, i1 = i0[k], i1[k]
+            strides = torch.tensor([int(np.prod([m + 1 for m in self.shape[d + 1:]])) for d in range(self.n)])
+            idx, sign = torch.zeros((k.numel(), 1), dtype=torch.int64), torch.ones(1, dtype=torch.int64)
+            for d in range(self.n):  # the corners' indices into S and their signs, axis by axis
+                pair = torch.stack([i0[:, d] * strides[d], (i1[:, d] + 1) * strides[d]], 1)
+                idx = (idx.unsqueeze(2) + pair.unsqueeze(1)).reshape(k.numel(), -1)
+                sign = (sign.unsqueeze(1) * torch.tensor([-1, 1])).reshape(-1)
+            out[k] = (S[idx] * sign).sum(1) == (i1 - i0 + 1).prod(1)
+        return out
 
 
 def _in_core(sets, L, U) -> torch.Tensor:
