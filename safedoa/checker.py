@@ -42,12 +42,14 @@ def _dn(a, k=1):
     across a power of two), so the result lies below a by more than half an ulp for k = 1
     (covering one correctly rounded operation) and by at least k - 1 ulps. (-inf stays;
     NaN stays NaN, which never proves anything.)"""
-    return a - k * (np.abs(a) * _EPS + _TINY)
+    e = np.abs(a) * _EPS + _TINY
+    return a - (e if k == 1 else k * e)
 
 
 def _up(a, k=1):
     """At least k ulps above a (see `_dn`)."""
-    return a + k * (np.abs(a) * _EPS + _TINY)
+    e = np.abs(a) * _EPS + _TINY
+    return a + (e if k == 1 else k * e)
 
 
 @dataclass
@@ -67,13 +69,15 @@ class I:
         return self + (-o)
 
     def __mul__(self, o):
-        p = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
-        p = np.where(np.isnan(p), 0.0, p)  # 0 * inf: the product of 0 and any real is 0
-        lo, hi = _dn(p.min(0)), _up(p.max(0))
-        undefined = np.isnan(np.stack([self.lo, self.hi, o.lo, o.hi])).any(0)  # NaN in, NaN out (never proves)
-        if undefined.any():
-            lo, hi = np.where(undefined, np.nan, lo), np.where(undefined, np.nan, hi)
-        return I(lo, hi)
+        a, b, c, d = self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi
+        if np.isnan(a + b + c + d).any():  # rare: a NaN in, or 0 * inf
+            p = np.stack([a, b, c, d])
+            p = np.where(np.isnan(p), 0.0, p)  # 0 * inf: the product of 0 and any real is 0
+            lo, hi = _dn(p.min(0)), _up(p.max(0))
+            undefined = np.isnan(np.stack([self.lo, self.hi, o.lo, o.hi])).any(0)  # NaN in, NaN out (never proves)
+            return I(np.where(undefined, np.nan, lo), np.where(undefined, np.nan, hi))
+        return I(_dn(np.minimum(np.minimum(a, b), np.minimum(c, d))),
+                 _up(np.maximum(np.maximum(a, b), np.maximum(c, d))))
 
     def power(self, k: int):
         if k < 0:
@@ -1218,6 +1222,7 @@ def check_cells(checker: Checker, cert: dict, box, index, rounds, steps, has_W: 
     parts = []
     for r in np.unique(cells.rounds):
         sel = order[cells.rounds[order] == r]
+        sel = sel[np.argsort(cells.steps[sel], kind="stable")]  # parts of like steps: none waits on a long one
         step = CELLS_PER_TASK if cluster is not None else len(sel)
         parts += [(int(r), sel[a:a + step]) for a in range(0, len(sel), step)]
     if cluster is None:

@@ -119,3 +119,26 @@ def test_second_order_keeps_the_square_of_a_sum():
     assert torch.allclose(sq.H[0], g[0][:, None] * g[0][None, :])
     first = AFFINE.pow_int(Lin(a.c, g, z, z), 2)
     assert float(first.hi - first.lo) > 0.3**2
+
+
+def test_the_checkers_interval_product_rounds_outward_keeps_nan_and_takes_0_times_inf_as_0():
+    """The checker's interval product `I * I`: it encloses sampled products and lies strictly
+    outside the float products of the ends (rounded outward); a NaN end gives NaN (it never
+    proves anything); 0 times an infinite end counts as 0."""
+    rng = np.random.default_rng(0)
+    lo = rng.normal(size=(2, 2000)) * 10.0 ** rng.integers(-6, 6, (2, 2000))
+    hi = lo + np.abs(rng.normal(size=(2, 2000))) * 10.0 ** rng.integers(-6, 6, (2, 2000))
+    p = I(lo[0], hi[0]) * I(lo[1], hi[1])
+    t = rng.random((2, 50, 2000))
+    pts = lo[:, None] + (hi - lo)[:, None] * t
+    prod = pts[0] * pts[1]
+    assert (p.lo <= prod).all() and (prod <= p.hi).all()
+    ends = np.stack([lo[0] * lo[1], lo[0] * hi[1], hi[0] * lo[1], hi[0] * hi[1]])
+    assert (p.lo < ends.min(0)).all() and (p.hi > ends.max(0)).all()
+    inf, nan = np.inf, np.nan
+    z = I(np.array([0.0, 0.0, nan, 1.0]), np.array([0.0, 1.0, 1.0, 2.0])) \
+        * I(np.array([-inf, inf, 0.0, -inf]), np.array([inf, inf, 1.0, inf]))
+    assert z.lo[0] < 0 < z.hi[0] < 1e-300  # [0, 0] [-inf, inf]: 0
+    assert z.lo[1] < 0 and z.hi[1] == inf  # [0, 1] [inf, inf]: [0, inf]
+    assert np.isnan(z.lo[2]) and np.isnan(z.hi[2])
+    assert z.lo[3] == -inf and z.hi[3] == inf
