@@ -6,6 +6,7 @@ or a user file `path/to/file.py:NAME` defining a `safedoa.System` under NAME.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -104,7 +105,7 @@ def _budget(args, n: int | None = None, quadratic: bool = False):
         if getattr(args, "cluster", None) is None:
             args.cluster = Cluster.start(args.workers, args.scheduler, args.pieces)
     changes = {k: v for k, v in (("boxes", count), ("stall", stall)) if v is not None}
-    make = Budget if n is None else lambda **kw: (Budget.for_quadratic if quadratic else Budget.for_dimension)(n, **kw)
+    make = Budget if n is None else functools.partial(Budget.for_quadratic if quadratic else Budget.for_dimension, n)
     return make(time_s=args.time_budget if args.time_budget is not None else float("inf"),
                                 device=device, cluster=getattr(args, "cluster", None), **changes)
 

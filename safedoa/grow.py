@@ -292,6 +292,9 @@ class _Grid:
         self.edges = [torch.from_numpy(grid_edges(a, b, k)) for a, b, k in zip(self.lo, self.hi, self.shape)]
         self.size = int(np.prod(self.shape))
         self.tlo, self.thi = torch.from_numpy(self.lo), torch.from_numpy(self.hi)
+        # flat-index strides of the grid's cells and of its summed-area table (one more per axis)
+        self.cell = torch.tensor([int(np.prod(self.shape[d + 1:])) for d in range(self.n)])
+        self.strides = torch.tensor([int(np.prod([k + 1 for k in self.shape[d + 1:]])) for d in range(self.n)])
 
     def boxes(self, flat: torch.Tensor):
         sub = torch.from_numpy(np.stack(np.unravel_index(flat.numpy(), self.shape), 1))
@@ -324,12 +327,10 @@ class _Grid:
         same: a range with an unmarked corner cell is not covered)."""
         marks, S = table
         i0, i1 = i0.long(), i1.long()
-        cell = torch.tensor([int(np.prod(self.shape[d + 1:])) for d in range(self.n)])
-        out = marks[(i0 * cell).sum(1)] & marks[(i1 * cell).sum(1)]
+        out = marks[(i0 * self.cell).sum(1)] & marks[(i1 * self.cell).sum(1)]
         k = out.nonzero()[:, 0]
         if k.numel():
-            i0, i1 = i0[k], i1[k]
-            strides = torch.tensor([int(np.prod([m + 1 for m in self.shape[d + 1:]])) for d in range(self.n)])
+            i0, i1, strides = i0[k], i1[k], self.strides
             idx, sign = torch.zeros((k.numel(), 1), dtype=torch.int64), torch.ones(1, dtype=torch.int64)
             for d in range(self.n):  # the corners' indices into S and their signs, axis by axis
                 pair = torch.stack([i0[:, d] * strides[d], (i1[:, d] + 1) * strides[d]], 1)
