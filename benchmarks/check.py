@@ -23,7 +23,7 @@ def main(argv=None) -> int:
     ap.add_argument("certificates", nargs="+")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
-    import safedoa.checker as check
+    import safedoa.check as check
 
     print(f"{'certificate':40s} {'valid':>5s} {'leaves':>8s} {'cells':>7s} {'read s':>7s} {'(q) s':>6s} "
           f"{'leaves s':>9s} {'cells s':>8s} {'total s':>8s}")

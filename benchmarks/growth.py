@@ -27,7 +27,7 @@ import torch
 from safedoa import load_system
 from safedoa.certfile import write_certificate
 from safedoa.pipeline import certify
-from safedoa.checker import check_certificate
+from safedoa.check import check_certificate
 from safedoa.grow import Growth
 from safedoa.montecarlo import monte_carlo
 from safedoa.network import load_model

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from safedoa.certfile import write_certificate
-from safedoa.checker import check_certificate
+from safedoa.check import check_certificate
 from safedoa.grow import Growth
 from safedoa.learner import evaluate, settings_for, train
 from safedoa.pipeline import certify

@@ -12,7 +12,7 @@ each lives in the module of its stage, where there is more:
 - `write_certificate` (`safedoa.certfile`): CERT.json with its statement (`Statement`,
   `safedoa.statement`: what it proves, as data), its leaves and its model;
 - `Growth` (`safedoa.grow`), `Budget` (`safedoa.verify`): the settings of growth and search;
-- `check` (`safedoa.checker.check_certificate`): the independent re-validation;
+- `check` (`safedoa.check.check_certificate`): the independent re-validation;
 - `load_region` (`safedoa.region`), `monte_carlo` (`safedoa.montecarlo`): the certified
   region as a set, and its share of the true safe DOA;
 - `plot` (`safedoa.plots.certificate_figure`): the paper-style figure;
@@ -31,7 +31,7 @@ _LAZY = {"System": ("systems", "System"), "InvalidSystem": ("systems", "InvalidS
          "certify": ("pipeline", "certify"), "write_certificate": ("certfile", "write_certificate"),
          "Statement": ("statement", "Statement"),
          "Growth": ("grow", "Growth"), "Budget": ("verify", "Budget"),
-         "check": ("checker", "check_certificate"), "load_region": ("region", "load_region"),
+         "check": ("check", "check_certificate"), "load_region": ("region", "load_region"),
          "monte_carlo": ("montecarlo", "monte_carlo"), "plot": ("plots", "certificate_figure"),
          "Cache": ("cache", "Cache")}
 

@@ -9,7 +9,7 @@ Every result is keyed by what it was made from and by the library's code
 - `certificate`: a certificate of a system's network, made by `pipeline.certify` with
   given options, under SYSTEM-PROFILE[-LABEL].json, or beside it, under a name with the
   options' hash, where that file holds another certificate (`pipeline.certified`);
-- `check`: `safedoa check`'s answer on a certificate (`checker.kept_check`);
+- `check`: `safedoa check`'s answer on a certificate (`check.kept_check`);
 - `json`: any JSON-ready result by a name and its key (`fileio.cached_json`).
 """
 from __future__ import annotations
@@ -64,7 +64,7 @@ class Cache:
         return certified(out, system, mlp, model_file, **options)
 
     def check(self, cert_path) -> dict:
-        from .checker import kept_check
+        from .check import kept_check
 
         return kept_check(cert_path)
 

@@ -358,7 +358,8 @@ class Stopped(Exception):
 
 
 def _cmd_certify(args) -> int:
-    from .certfile import FORMAT, write_certificate
+    from .certfile import write_certificate
+    from .check.reader import FORMAT
     from .fileio import atomic_write
     from .grow import Growth
     from .learner import settings_for, train
@@ -475,7 +476,7 @@ def _given(args):
     statement, with the candidate of --lyapunov; None without either option."""
     import dataclasses
 
-    from .certfile import read_json
+    from .check.reader import read_json
     from .statement import Statement
 
     if not (args.system or args.lyapunov):
@@ -557,7 +558,7 @@ def _check_cluster(args):
 
 
 def _cmd_check(args) -> int:
-    from .checker import check_certificate
+    from .check import check_certificate
 
     startup = _startup_s()
     cluster = _check_cluster(args)

@@ -5,7 +5,7 @@ processes by default (2, at most the cores), or the user's own cluster given its
 scheduler's address. `Cluster.map` runs a task on a list of argument tuples, in order, with
 a progress bar; a task that uses torch runs with the cluster's `threads` torch threads.
 The level searches (`safedoa.distributed`), the growth's bounding stage (`safedoa.grow`)
-and the checker's re-proofs (`safedoa.checker`) send their work through it.
+and the checker's re-proofs (`safedoa.check`) send their work through it.
 """
 from __future__ import annotations
 

@@ -23,7 +23,8 @@ import numpy as np
 import torch
 
 from .bounds import SymbolicFunction
-from .certfile import FORMAT, read_json, sha256, write_certificate
+from .certfile import write_certificate
+from .check.reader import FORMAT, read_json, sha256
 from .certificate import FORMS, S_NAME, ShellLevel, check_levels, find, paper_form_refused
 from .fileio import code_version
 from .network import MLP

@@ -74,12 +74,12 @@ class Region:
 def load_region(cert, model=None, given=None) -> Region:
     """The region of a certificate (path or dict), of the system its statement states (no
     file the certificate names is imported); the model and cells files are read from beside
-    it (`certfile.read_certificate`: `model` and `given` as there), their sha256 checked
+    it (`check.reader.read_certificate`: `model` and `given` as there), their sha256 checked
     (re-proving the cells is `safedoa check`'s business). The network is loaded in any case
     (a figure draws it); it bounds the region only when the certificate is verified. A
     certificate without a network (`model_file` null, as with disturbances) has no mlp. With
     disturbances the region is robust: the system keeps them, so `Region.system.f` is f(x, theta)."""
-    from .certfile import CertificateError, read_certificate
+    from .check.reader import CertificateError, read_certificate
     from .grow import Cells
     from .network import load_model
 

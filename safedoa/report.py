@@ -70,11 +70,11 @@ def times(certs: dict, training: dict | None = None) -> pd.DataFrame:
 
 def checks(paths: dict, keep: bool = False) -> pd.DataFrame:
     """Per certificate file ({label: CERT.json}) and condition: its verification's status
-    (the shell form's: the leaves of its level search), leaves and smallest margin, and whether `safedoa check` (`checker.check_certificate`,
+    (the shell form's: the leaves of its level search), leaves and smallest margin, and whether `safedoa check` (`check.check_certificate`,
     an independent re-validation from the recorded leaves and cells) accepts it; (q) of the
     quadratic core and (L) of a Lyapunov core, which certify verifies apart, as check re-proved
-    them. `keep`: each check's answer is kept beside its certificate (`checker.kept_check`)."""
-    from .checker import check_certificate, kept_check
+    them. `keep`: each check's answer is kept beside its certificate (`check.kept_check`)."""
+    from .check import check_certificate, kept_check
 
     rows = {}
     for label, path in paths.items():
@@ -166,7 +166,7 @@ def _training_s(cert: dict, folder: Path):
 def certificates(folder, profile: str = "quick") -> list[tuple[dict, dict | None]]:
     """The certificates the example chapters wrote under `folder`: (ours, the paper form's or
     None) for each SYSTEM-PROFILE.json beside its SYSTEM-PROFILE-paper.json."""
-    from .certfile import FORMAT
+    from .check.reader import FORMAT
 
     folder = Path(folder)
     out = []

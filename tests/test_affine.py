@@ -1,5 +1,5 @@
-"""Affine arithmetic (`safedoa.affine`, and the checker's own `_Lin`) and second-order Taylor
-models (`safedoa.taylor2`, the checker's `_Quad`): every set encloses the exact values it
+"""Affine arithmetic (`safedoa.affine`, and the checker's own `Lin`) and second-order Taylor
+models (`safedoa.taylor2`, the checker's `Quad`): every set encloses the exact values it
 stands for, and it keeps the correlations an interval loses."""
 import numpy as np
 import pytest
@@ -7,7 +7,9 @@ import sympy as sp
 import torch
 
 from safedoa.affine import AFFINE, Lin
-from safedoa.checker import I, _Lin, _Quad, _lin_eval, _quad_eval
+from safedoa.check.affine import Lin, lin_eval
+from safedoa.check.intervals import I
+from safedoa.check.taylor2 import Quad, quad_eval
 from safedoa.symbolic import FLOAT, evaluate
 from safedoa.taylor2 import SECOND_ORDER, Quad
 
@@ -39,7 +41,7 @@ def test_sets_enclose_sampled_values(expr):
     out = evaluate(expr, t, AFFINE, like=t[x])
     sets = {"engine": (out.c.numpy(), out.g.numpy(), out.lo.numpy(), out.hi.numpy())}
     if not expr.has(sp.tan):  # the checker, like its intervals, has no tan
-        own = _lin_eval(expr, {s: _Lin(c[i], g[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p)
+        own = lin_eval(expr, {s: Lin(c[i], g[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p)
         sets["checker"] = (own.c, own.g, own.r.lo, own.r.hi)
     rng = np.random.default_rng(1)
     for _ in range(200):
@@ -80,7 +82,7 @@ def _quads(seed, m=2):
 
 @pytest.mark.parametrize("expr", EXPRS, ids=str)
 def test_second_order_sets_enclose_sampled_values(expr):
-    """`safedoa.taylor2` and the checker's own `_Quad`: c + g . w + u^T H u + r holds the
+    """`safedoa.taylor2` and the checker's own `Quad`: c + g . w + u^T H u + r holds the
     value at every sampled w (u its first m symbols) and remainder point."""
     c, g, H, rlo, rhi = _quads(0)
     N, p, m = c.shape[1], g.shape[2], H.shape[-1]
@@ -89,7 +91,7 @@ def test_second_order_sets_enclose_sampled_values(expr):
     out = evaluate(expr, t, SECOND_ORDER, like=t[x])
     sets = {"engine": (out.c.numpy(), out.g.numpy(), out.H.numpy(), out.lo.numpy(), out.hi.numpy())}
     if not expr.has(sp.tan):
-        own = _quad_eval(expr, {s: _Quad(c[i], g[i], H[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p, m)
+        own = quad_eval(expr, {s: Quad(c[i], g[i], H[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p, m)
         sets["checker"] = (own.c, own.g, own.H, own.r.lo, own.r.hi)
     rng = np.random.default_rng(1)
     quad = lambda HH, u: np.einsum("...i,...ij,...j->...", u, HH, u)  # noqa: E731

@@ -10,7 +10,7 @@ import torch
 from command import run  # safedoa ARGS in this process (tests/command.py)
 from safedoa.certificate import check_levels, conclusion_c, find_levels, functions
 from safedoa.pipeline import certify
-from safedoa.checker import check_certificate
+from safedoa.check import check_certificate
 from safedoa.netbounds import NetworkFunction
 from safedoa.network import MLP, load_model
 from safedoa.paper import AUTHOR_SPECS
@@ -283,7 +283,7 @@ def test_check_accepts_and_rejects_tampering(vdp_certificate, tmp_path):
     data["c_hi"] = data["c_hi"].copy()
     data["c_hi"][0, 0] = (data["c_lo"][0, 0] + data["c_hi"][0, 0]) / 2
     np.savez(tmp_path / "t.leaves.npz", **data)
-    from safedoa.checker import sha256
+    from safedoa.check import sha256
     (tmp_path / "t.json").write_text(json.dumps(dict(cert, leaves_file="t.leaves.npz",
                                                      leaves_sha256=sha256(tmp_path / "t.leaves.npz"))))
     report = check_certificate(tmp_path / "t.json")
@@ -295,7 +295,7 @@ def test_check_accepts_and_rejects_tampering(vdp_certificate, tmp_path):
 def test_partition_error_names_gaps_overlaps_and_boxes_that_are_no_bisection():
     """check's partition test (all nodes of a level at once) accepts the leaves of a bisection
     of X, in any order, and names what is wrong with leaves that are not one."""
-    from safedoa.checker import partition_error
+    from safedoa.check import partition_error
 
     root_lo, root_hi = np.array([-1.0, 0.0, 2.0]), np.array([1.0, 4.0, 3.0])
     boxes, rng = [(root_lo, root_hi)], np.random.default_rng(0)
@@ -320,7 +320,7 @@ def test_the_shell_form_is_verified_by_the_leaves_of_its_level_search(vdp_certif
     """certify keeps the shell form's level search's leaves as its verification (they prove
     (s) at the level it returns); a verification from scratch at that level agrees, and check
     accepts the leaves."""
-    from safedoa.checker import kept_check
+    from safedoa.check import kept_check
 
     cert, path = vdp_certificates["shell"]
     s = cert["conditions"]["s"]
@@ -331,7 +331,7 @@ def test_the_shell_form_is_verified_by_the_leaves_of_its_level_search(vdp_certif
 
 
 def test_a_kept_check_is_read_back_only_while_its_files_are_the_same(vdp_certificate, tmp_path, monkeypatch):
-    import safedoa.checker as check
+    import safedoa.check.verdict as check
 
     path, _, _ = vdp_certificate
     cert = json.loads(path.read_text())

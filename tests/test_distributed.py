@@ -11,7 +11,7 @@ import pytest
 
 from safedoa.certfile import write_certificate
 from safedoa.pipeline import certify
-from safedoa.checker import check_certificate, partition_error
+from safedoa.check import check_certificate, partition_error
 from safedoa.cluster import Cluster
 from safedoa.distributed import pieces
 from safedoa.grow import Growth
@@ -91,10 +91,10 @@ def test_check_on_two_workers_gives_the_verdicts_and_reasons_of_one_process(tmp_
     refused on the workers with the same reason, naming the same cell."""
     import json
 
-    from safedoa import checker
+    from safedoa.check import cells, leaves, sha256
 
-    monkeypatch.setattr(checker, "LEAVES_PER_TASK", 500)
-    monkeypatch.setattr(checker, "CELLS_PER_TASK", 300)
+    monkeypatch.setattr(leaves, "LEAVES_PER_TASK", 500)
+    monkeypatch.setattr(cells, "CELLS_PER_TASK", 300)
     mlp, model = vdp_model
     cert, leaves = certify(VDP, mlp, model_file=str(model), grid=101, grow=Growth(cells=40_000, steps=8))
     path = write_certificate(cert, leaves, tmp_path / "vdp.json")
@@ -120,7 +120,7 @@ def test_check_on_two_workers_gives_the_verdicts_and_reasons_of_one_process(tmp_
     data["cells_steps"][late] = 1  # its enclosure does not reach the region in one step
     np.savez(tmp_path / "vdp.leaves.npz", **data)
     meta = json.loads(path.read_text())
-    meta["leaves_sha256"] = checker.sha256(tmp_path / "vdp.leaves.npz")
+    meta["leaves_sha256"] = sha256(tmp_path / "vdp.leaves.npz")
     path.write_text(json.dumps(meta))
     here, there = check_certificate(path), check_certificate(path, cluster=cluster)
     assert not here["valid"] and "not re-proved" in here["cells"]["reason"]

@@ -253,7 +253,7 @@ def test_enclosures_with_a_fresh_theta_each_step_contain_switched_trajectories(w
     Reach(system, order=order).run(lo, hi, 40, visit)
     assert len(seen) == 40 and len(last) >= 5
     # check's own enclosures with theta (checker.Reach), at the last step
-    from safedoa.checker import Checker, Reach as CheckReach
+    from safedoa.check import Checker, Reach as CheckReach
 
     checker = Checker(system.states, system.f, system.g, P.numpy(), [], [], theta=system.disturbances)
     (L, U), _, vmax = CheckReach(checker, order=order).run(lo.numpy(), hi.numpy(), 40, P.numpy())
@@ -268,7 +268,7 @@ def test_robust_growth_is_rechecked_holds_against_the_adversaries_and_a_widened_
     at every step; check's own code re-proves every cell with theta, and refuses the same
     cells when Theta is widened by hand to [0.5, 1.5]. No adversary breaks a certified point,
     and the region holds most of what no adversary breaks."""
-    from safedoa.checker import Checker, check_cells
+    from safedoa.check import Checker, check_cells
     from safedoa.grow import Core, Growth, grow_region
     from safedoa.quadratic import quadratic_certificate
     from safedoa.systems import van_der_pol_mu
@@ -326,7 +326,7 @@ def test_a_robust_certificate_file_states_theta_and_check_re_proves_it_from_the_
     certified point holds against the adversaries; member and plot read it."""
     import json
 
-    from safedoa.checker import check_certificate
+    from safedoa.check import check_certificate
     from safedoa.region import load_region
 
     (tmp_path / "vdp_mu.py").write_text(VDP_MU)
@@ -385,8 +385,9 @@ def test_a_robust_certificate_with_theta_widened_by_hand_is_refused(tmp_path):
     inverted interval or an empty list is refused as data."""
     import json
 
-    from safedoa.certfile import read_certificate, write_certificate
-    from safedoa.checker import check_certificate
+    from safedoa.certfile import write_certificate
+    from safedoa.check import read_certificate
+    from safedoa.check import check_certificate
     from safedoa.grow import Growth
     from safedoa.pipeline import certify
     from safedoa.statement import Statement, StatementError
@@ -506,7 +507,7 @@ def test_a_lyapunov_core_for_every_theta_is_certified_checked_and_holds_against_
 
     from safedoa.bounds import SymbolicFunction
     from safedoa.certfile import write_certificate
-    from safedoa.checker import check_certificate
+    from safedoa.check import check_certificate
     from safedoa.pipeline import certify
 
     system = pendulum_d()
@@ -530,7 +531,7 @@ def test_a_nominal_network_is_proved_robust_by_s_on_X_x_Theta_and_check_re_prove
     leaves, no adversary breaks a point of {W_N <= w2}, and the same leaves with Theta
     widened by hand are refused; the paper form is refused with disturbances."""
     from safedoa.certfile import write_certificate
-    from safedoa.checker import check_certificate
+    from safedoa.check import check_certificate
     from safedoa.pipeline import certify
     from safedoa.systems import van_der_pol_mu
 

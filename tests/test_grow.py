@@ -7,7 +7,7 @@ import sympy as sp
 
 from safedoa import System
 from command import run  # safedoa ARGS in this process (tests/command.py)
-from safedoa.checker import check_certificate, sha256
+from safedoa.check import check_certificate, sha256
 from safedoa.grow import Core, Growth, grow_region
 from safedoa.quadratic import quadratic_certificate
 from safedoa.region import load_region
@@ -76,7 +76,7 @@ def test_known_answer_split_cells_fill_the_boundary_layer_and_are_rechecked():
     grid split twice: every cell of it inside the square is in the region, as a cell of one
     of the three grids. `check_cells` re-proves them, and refuses a child moved to its
     parent's grid or recorded beside its parent."""
-    from safedoa.checker import Checker, check_cells
+    from safedoa.check import Checker, check_cells
     from safedoa.grow import grid_edges
 
     system = cubic(obstacle=False)
@@ -111,7 +111,7 @@ def test_known_answer_split_cells_fill_the_boundary_layer_in_4d(order):
     rest down to their own grid: 8^4 cells of 14^4, re-proved by `check_cells` with the
     affine form of the recorded order, which refuses a cell whose recorded step count is
     lowered."""
-    from safedoa.checker import Checker, check_cells
+    from safedoa.check import Checker, check_cells
     from safedoa.grow import grid_edges
 
     system = cubic(obstacle=False, n=4)

@@ -7,7 +7,7 @@ import sympy as sp
 import torch
 
 from safedoa import System
-from safedoa.checker import Checker, Reach as CheckReach, check_cells
+from safedoa.check import Checker, Reach as CheckReach, check_cells
 from safedoa.grow import Core, Growth, grow_region
 from safedoa.reach import Affine, Reach, widths
 from safedoa.systems import load_system
@@ -116,7 +116,7 @@ def test_known_answer_every_inner_cell_of_a_slow_4d_rotation_joins_and_is_rechec
 @pytest.mark.parametrize("spec", ["power_4d", "tests/user_systems.py:duffing4"])
 def test_second_order_enclosures_are_tighter_and_the_checker_rederives_them(spec):
     """On the 4-D systems the second-order form ends narrower than the first-order one, and
-    check's own second-order enclosures (`checker.Taylor` with `_Quad`) are the engine's up
+    check's own second-order enclosures (`check.Taylor` with `check.taylor2.Quad`) are the engine's up
     to rounding."""
     system = load_system(spec)
     lo, hi, _ = sampled_cells(system, 0.1)

@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from command import run  # safedoa ARGS in this process (tests/command.py)
 from safedoa import System
-from safedoa.certfile import CertificateError, read_certificate, read_json, sha256
-from safedoa.checker import check_certificate
+from safedoa.check import CertificateError, read_certificate, read_json, sha256
+from safedoa.check import check_certificate
 from safedoa.statement import MAX_DEPTH, MAX_NODES, Statement, StatementError, digest_of
 from safedoa.systems import REGISTRY, load_system
 

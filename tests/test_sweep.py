@@ -52,7 +52,7 @@ def test_a_two_worker_sweep_records_every_run_and_failure_and_a_rerun_retries_on
 
 
 def test_certificate_files_are_paired_with_their_paper_form_in_either_profile(tmp_path):
-    from safedoa.certfile import FORMAT
+    from safedoa.check import FORMAT
     from safedoa.report import certificates
 
     for profile in ("quick", "paper"):

@@ -75,7 +75,7 @@ def test_user_system_trains_and_certifies(spec, tmp_path):
     assert cert["areas"]["grown_outside_doa"] == 0 and cert["growth"]["grown_cells"] > 0
     # check re-validates it (the leaves of (s), bisected one coordinate at a time within a
     # budget, and the grown cells) in a process of its own, within 2 GB in 3-D too
-    script = ("import resource, json; from safedoa.checker import check_certificate; "
+    script = ("import resource, json; from safedoa.check import check_certificate; "
               f"r = check_certificate({str(path)!r}); "
               "print(json.dumps({'valid': r['valid'], 'rss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))")
     chk = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)

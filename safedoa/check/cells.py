@@ -1,0 +1,232 @@
+"""The evidence of grown cells (verified backward reachability), re-proved round by round:
+a cell of round r >= 1 with j steps has B and [f^i](B), i < j, in S and [f^j](B) in X and in
+the core or in the cells of earlier rounds. The engine's twin is `safedoa.grow`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .functions import Checker
+from .leaves import CHUNK, prove
+from .reach import Reach
+
+
+def _edges(lo, hi, k):
+    e = lo + (hi - lo) * (np.arange(k + 1, dtype=np.float64) / k)
+    e[0], e[-1] = lo, hi
+    return e
+
+
+def _table(marks):
+    S = marks.astype(np.int64)
+    for d in range(S.ndim):
+        S = np.concatenate([np.zeros_like(S.take([0], axis=d)), S.cumsum(d)], axis=d)
+    return S
+
+
+def _covered(S, edges, L, U):
+    """Are all grid cells that meet the boxes [L, U] marked? (S: summed-area table)"""
+    n = len(edges)
+    i0 = np.stack([np.clip(np.searchsorted(edges[d], L[:, d], "right") - 1, 0, len(edges[d]) - 2) for d in range(n)], 1)
+    i1 = np.stack([np.clip(np.searchsorted(edges[d], U[:, d], "left") - 1, 0, len(edges[d]) - 2) for d in range(n)], 1)
+    total = np.zeros(len(L), np.int64)
+    for corner in range(2 ** n):
+        idx = tuple(np.where(corner >> d & 1, i1[:, d] + 1, i0[:, d]) for d in range(n))
+        total += (-1) ** (n - bin(corner).count("1")) * S[idx]
+    return total == np.prod(i1 - i0 + 1, 1)
+
+
+def _reaches(reach: Reach, steps, S, edges, lo_X, hi_X, core, P, c2):
+    """The test of cells with steps j (their entries of `steps`): B and [f^i](B), i < j, in S;
+    [f^j](B) in X and covered by the marked cells (table S) or inside the core (its box, or
+    its affine enclosure inside {V_P <= c2})."""
+    def test(blo, bhi, own):
+        (L, U), ok, vmax = reach.run(blo, bhi, steps[own], P)
+        ok &= np.all((L >= lo_X) & (U <= hi_X) & (L <= U), 1)
+        idx = ok.nonzero()[0]
+        hit = _covered(S, edges, L[idx], U[idx]) | (vmax[idx] <= c2)
+        rest = idx[~hit]
+        if len(rest):
+            hit[~hit] = core(L[rest], U[rest])
+        ok[idx] = hit
+        return ok
+    return test
+
+
+def _fine_mask(index, shape, s: int, D: int, values=True, fill=False) -> np.ndarray:
+    """The cells `index` of the grid shape * 2^s as a mask of the grid shape * 2^D (or, with
+    `values`, those values there and `fill` elsewhere)."""
+    m = np.full(int(np.prod(shape)) << (len(shape) * s), fill, np.asarray(values).dtype)
+    m[index] = values
+    m = m.reshape([k << s for k in shape])
+    for d in range(len(shape)):
+        m = m.repeat(2 ** (D - s), axis=d)
+    return m
+
+
+CELLS_PER_TASK = 5 * CHUNK  # cells of a round re-proved by one task on a cluster (as LEAVES_PER_TASK)
+
+
+@dataclass(frozen=True)
+class GrownCells:
+    """What the re-proof of the grown cells reads: the growth's grid over the box X (`lo_X`,
+    `hi_X`), its cells (flat `index` on the grid shape * 2^`splits`, `rounds`, `steps`), the
+    core {V_P <= c2} ∪ {x in X : W_N <= w2} (`has_W`) ∪ {x in X : L <= level}, and the
+    enclosures' form (`affine`, `order`)."""
+
+    shape: tuple
+    lo_X: np.ndarray
+    hi_X: np.ndarray
+    index: np.ndarray
+    rounds: np.ndarray
+    steps: np.ndarray
+    splits: np.ndarray
+    P: np.ndarray
+    c2: float
+    w2: float
+    has_W: bool
+    level: float | None
+    affine: bool
+    order: int
+
+    @property
+    def D(self) -> int:
+        return int(self.splits.max()) if len(self.splits) else 0
+
+    def boxes(self, sel):
+        """(lo, hi) of the cells `sel`."""
+        n, lo, hi = len(self.shape), np.zeros((len(sel), len(self.shape))), np.zeros((len(sel), len(self.shape)))
+        for t in np.unique(self.splits[sel]):
+            k = self.splits[sel] == t
+            sub = np.stack(np.unravel_index(self.index[sel[k]], [m << int(t) for m in self.shape]), 1)
+            e = [_edges(self.lo_X[d], self.hi_X[d], self.shape[d] << int(t)) for d in range(n)]
+            lo[k] = np.stack([e[d][sub[:, d]] for d in range(n)], 1)
+            hi[k] = np.stack([e[d][sub[:, d] + 1] for d in range(n)], 1)
+        return lo, hi
+
+    @cached_property
+    def round_of(self) -> np.ndarray:
+        """The round of the cell over each cell of the finest grid (-1: none; cells do not
+        overlap), worked out once for all the rounds' marks."""
+        out = np.full([k << self.D for k in self.shape], -1, np.int64)
+        for t in np.unique(self.splits):
+            sel = self.splits == t
+            out = np.maximum(out, _fine_mask(self.index[sel], self.shape, int(t), self.D, self.rounds[sel], -1))
+        return out
+
+    def marks(self, r: int) -> np.ndarray:
+        """The cells of the rounds before r, as a mask of the finest grid."""
+        return (self.round_of >= 0) & (self.round_of < r)
+
+
+def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, budget: int, tick=None):
+    """Re-prove the cells `sel`, all of round r: round 0 inside the core; round r >= 1 with
+    steps j in S, so their enclosures [f^i] for i < j, and [f^j] in X and in the core or in
+    the cells of rounds < r. Returns the position (in `cells`) of the first cell not re-proved,
+    or None. Depends on the cells of earlier rounds only through their record, so rounds and
+    parts of a round can be re-proved in any order, or at once on a cluster."""
+    n = len(cells.shape)
+
+    def core(L, U):  # the boxes lie in X (the callers make sure of it)
+        ok = checker.bounds("V", L, U).hi <= cells.c2
+        for name, top in (("W", cells.w2 if cells.has_W else None), ("L", cells.level)):
+            if top is not None and not ok.all():
+                rest = ~ok
+                ok[rest] = checker.bounds(name, L[rest], U[rest]).hi <= top
+        return ok
+
+    if r == 0:
+        test = lambda blo, bhi, own: core(blo, bhi)  # noqa: E731
+    else:
+        fine = [_edges(cells.lo_X[d], cells.hi_X[d], cells.shape[d] << cells.D) for d in range(n)]
+        reach = Reach(checker, affine=cells.affine, order=cells.order)
+        test = _reaches(reach, cells.steps[sel], _table(cells.marks(r)), fine, cells.lo_X, cells.hi_X, core,
+                        cells.P, cells.c2)
+    k = prove(test, *cells.boxes(sel), depth, budget, tick=tick)
+    return None if k is None else int(sel[k])
+
+
+def check_cells(checker: Checker, claim, arrays: dict, depth: int = 16, budget: int = 2048, tick=None,
+                cluster=None) -> dict:
+    """Re-validate the grown cells of `claim` (a `reader.Claim` with growth, its relations
+    discharged) round by round (`prove_cells`): the core is {V_P <= c2 of (q)}, with
+    {x in X : W_N <= w2} where the neural levels are verified and {x in X : L <= level} with
+    a Lyapunov core. `arrays`: the leaves file's, with cells_index, cells_round, cells_steps
+    (and cells_splits: a cell split s times is a cell of the grid shape * 2^s over X); no two
+    cells overlap. With a `cluster` (`safedoa.cluster.Cluster`), the rounds' parts of at most
+    `CELLS_PER_TASK` cells are re-proved on its workers, the same proofs. Returns {"ok": bool,
+    "cells": count, "reason": ..., "obligation": the one that fails}. `tick(k)`: told as k
+    more cells are re-proved."""
+    g = claim.growth
+    shape, n = g.shape, len(g.shape)
+    names = ("cells_index", "cells_round", "cells_steps")
+    cols = [arrays.get(k) for k in names] + [arrays.get("cells_splits")]
+    out = {"ok": False, "cells": int(len(cols[0])) if cols[0] is not None else 0, "obligation": "cells"}
+    if any(v is None for v in cols[:3]):
+        out["reason"] = "the leaves file holds no grown cells (cells_index, cells_round, cells_steps)"
+        return out
+    if cols[3] is None:
+        cols[3] = np.zeros(len(cols[0]), np.int64)
+    if any(v.ndim != 1 or v.dtype.kind not in "iu" for v in cols):
+        out["reason"] = "a cell array is not a list of integers"
+        return out
+    index, rounds, steps, splits = (np.asarray(v, np.int64) for v in cols)
+    if not (len(index) == len(rounds) == len(steps) == len(splits)) \
+            or np.any(splits < 0) or np.any(splits > g.split):
+        out["reason"] = "cell arrays differ in length, or a cell's splits are out of range"
+        return out
+    D = int(splits.max()) if len(splits) else 0
+    size = np.array([math.prod(shape) << (n * int(t)) for t in splits], np.int64)
+    if np.any(index < 0) or np.any(index >= size):
+        out["reason"] = "a cell index is not a cell of its grid"
+        return out
+    if np.any(rounds < 0) or np.any(steps < 0) or np.any(steps > g.steps) or np.any((rounds == 0) != (steps == 0)):
+        out["reason"] = "a cell's round or steps are out of range"
+        return out
+    count = np.zeros([k << D for k in shape], np.int8)
+    for t in np.unique(splits):
+        sel = splits == t
+        if len(np.unique(index[sel])) != int(sel.sum()):
+            out["reason"] = "a cell is recorded twice"
+            return out
+        count += _fine_mask(index[sel], shape, int(t), D)
+    if count.max(initial=0) > 1:
+        out["reason"] = "cells overlap (a cell recorded beside one of its children)"
+        return out
+    del count
+    out["obligation"] = "cells re-proved"
+    cells = GrownCells(shape, g.lo, g.hi, index, rounds, steps, splits, claim.P, claim.c2_quadratic,
+                       claim.w2, claim.verified, claim.lyapunov.level if claim.lyapunov else None, g.affine, g.order)
+    order = np.argsort(cells.rounds, kind="stable")
+    parts = []
+    for r in np.unique(cells.rounds):
+        sel = order[cells.rounds[order] == r]
+        sel = sel[np.argsort(cells.steps[sel], kind="stable")]  # parts of like steps: none waits on a long one
+        step = CELLS_PER_TASK if cluster is not None else len(sel)
+        parts += [(int(r), sel[a:a + step]) for a in range(0, len(sel), step)]
+    if cluster is None:
+        bad = (prove_cells(checker, cells, r, sel, depth, budget, tick) for r, sel in parts)
+    else:
+        on = cluster.scatter((checker, cells))
+        bad = cluster.map(_prove_part, [(on, r, sel, depth, budget) for r, sel in parts],
+                          sizes=[len(sel) for _, sel in parts], tick=tick, window=2 * cluster.workers)
+    i = next((k for k in bad if k is not None), None)  # the first cell not re-proved, in the order of rounds
+    if i is not None:
+        lo, hi = cells.boxes(np.array([i]))
+        out["reason"] = (f"cell {int(index[i])} (split {int(splits[i])}, round {int(rounds[i])}, "
+                         f"{int(steps[i])} steps) {lo[0].tolist()} .. {hi[0].tolist()} is not re-proved")
+        return out
+    out["ok"] = True
+    return out
+
+
+def _prove_part(on, r, sel, depth, budget):
+    checker, cells = on
+    with np.errstate(over="ignore", invalid="ignore"):  # as `check_certificate`, on a worker
+        return prove_cells(checker, cells, r, sel, depth, budget)
+
+

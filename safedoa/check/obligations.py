@@ -1,0 +1,122 @@
+"""The proof obligations of a certificate's claim, written down, and the relations discharged.
+
+A valid certificate's claim is "R is a (robust) safe ROA" with R the union of {V_P <= c2} of
+Section IX-A, {x in X : W_N(x) <= w2} of Section IX-B (or of the shell form (s), ours),
+{x in X : L(x) <= level} of a Lyapunov core and the grown cells. The proof of each part uses
+relations between the recorded numbers as much as the leaves: (s) and (a)-(c) conclude
+about the union with E = {V_P <= c2} only where E is the quadratic ROA that was proved, so the
+neural c2 must not exceed the proved c2 of (q); a decrease margin eps is a margin only when it
+is finite and positive (0 only where the premise is compact and the decrease strict); the
+levels of the paper form must be ordered. `OBLIGATIONS` lists every obligation the claim
+rests on, why, and what discharges it; `relations` discharges those that are relations
+between the typed numbers of a `reader.Claim`, and the verdict (`verdict`) the others by
+evidence (the statement's digest and the files' hashes in `reader`, the leaves in `leaves`,
+the closed form of c1 in `quadratic`, the cells in `cells`). Anything the printed claim rests
+on that no obligation covers is a defect of this list.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .reader import Claim
+
+
+@dataclass(frozen=True)
+class Obligation:
+    """One obligation: its `key` (as `check` prints it), what must hold, why the claim needs
+    it, and the evidence that discharges it."""
+
+    key: str
+    holds: str
+    why: str
+    evidence: str
+
+
+OBLIGATIONS = (
+    Obligation("statement", "the statement is rebuilt from its data, within limits, and matches its sha256 "
+               "(and the system of --system, where given)", "the claim is about this f, g, X, Theta, L and nothing else",
+               "the digest of the canonical statement (reader)"),
+    Obligation("files", "the model and the leaves file are regular files inside the certificate's folder whose "
+               "sha256 the certificate records", "the leaves and W_N re-proved are the ones certified",
+               "sha256 of each file, its arrays measured from their headers (reader)"),
+    Obligation("equilibrium", "f(0) = 0 (for every theta in Theta)", "every region converges to the origin",
+               "own interval enclosure of f(0); with theta, sympy's identity f(0, theta) = 0"),
+    Obligation("P", "P is symmetric positive definite", "V_P(x) = x^T P x is a Lyapunov candidate; its "
+               "sublevel sets are ellipsoids", "exact elimination in rationals (no pivot <= 0)"),
+    Obligation("quadratic levels", "c1 and c2 of (q) are finite, c1 > 0",
+               "E = {V_P <= c2} is printed; c1 bounds the local closed form", "relation"),
+    Obligation("quadratic margin", "eps of (q) is finite and > 0", "(q) is not strict: the decrease is by eps",
+               "relation"),
+    Obligation("disturbances", "the box Theta the quadratic certificate records is the statement's",
+               "every condition quantifies over the statement's Theta", "relation"),
+    Obligation("closed form", "B = [-R, R] lies in S, c1 <= a1 of Section IX-A, {V_P <= c1} lies in B",
+               "{V_P <= c1} is a safe ROA without leaves", "own bounds of g and of the Hessians of f on a grid of B"),
+    Obligation("E in X", "{V_P <= c2} lies in X (c2 of (q))", "the leaves of (q) cover X only",
+               "extent sqrt(c2 (P^-1)_ii) against X, in rationals"),
+    Obligation("(q)", "c1 <= V_P <= c2 => V_P(f) - V_P <= -eps, g < 1, on X x Theta",
+               "E is invariant, safe and attracted to {V_P <= c1}", "leaves partitioning X x Theta, each re-proved"),
+    Obligation("form", "the neural form is paper or shell; with disturbances shell",
+               "the conditions re-proved are those of the form printed", "relation"),
+    Obligation("neural levels", "c2 and w2 finite, c2 <= c2 of (q); paper form: w1 finite, w1 < w2",
+               "(s) and (a)-(c) use E = {V_P <= c2} as the proved quadratic ROA", "relation"),
+    Obligation("neural margin", "eps of (s) or (c) is finite and >= 0 (0: strict decrease on a compact premise)",
+               "W_N decreases along trajectories by a margin: they reach E in finitely many steps", "relation"),
+    Obligation("(a), (b), (c) or (s)", "the form's conditions at the recorded levels, on X x Theta",
+               "{x in X : W_N <= w2} joins E as a safe ROA", "leaves partitioning X x Theta, each re-proved"),
+    Obligation("Lyapunov core", "the statement has L; the level is finite; eps finite and >= 0",
+               "{x in X : L <= level} joins E as the shell form with L for W_N", "relation"),
+    Obligation("(L)", "V_P >= c2 of (q), L <= level => L(f) - L <= -eps, g < 1, f in X",
+               "the Lyapunov core is a safe ROA with E", "leaves partitioning X x Theta, each re-proved"),
+    Obligation("growth grid", "shape: n counts >= 1, its finest grid within the limit; lo, hi the statement's X; "
+               "horizon steps >= 1; split <= 8; order 1 or 2",
+               "cells are cells of this grid over X, proved with these enclosures", "relation"),
+    Obligation("cells", "every index inside its grid, rounds >= 0, steps in 1..horizon (0 in round 0), "
+               "splits in range, no cell twice, no overlaps", "each cell is the box re-proved, joined once",
+               "the cell arrays (cells)"),
+    Obligation("cells re-proved", "a cell of round r: in S for its steps j, [f^j] in X and in the core or the "
+               "cells of rounds < r", "the union is a safe ROA by induction on the rounds",
+               "own enclosures of f^j (natural, mean-value, affine or second order), each cell re-proved"),
+)
+KEYS = tuple(o.key for o in OBLIGATIONS)
+
+
+def _finite(*values) -> bool:
+    return all(v is not None and math.isfinite(v) for v in values)
+
+
+def relations(claim: Claim, st) -> list[tuple[str, str | None]]:
+    """[(obligation key, None where it holds or why it fails)] for the obligations that are
+    relations between the claim's numbers (`OBLIGATIONS`: evidence "relation"), for the parts
+    the certificate claims, in the order of `OBLIGATIONS`. `st`: its `statement.Statement`."""
+    out = [("quadratic levels", None if _finite(claim.c1, claim.c2_quadratic) and claim.c1 > 0
+            else f"c1 = {claim.c1!r}, c2 = {claim.c2_quadratic!r}: not finite with c1 > 0"),
+           ("quadratic margin", None if _finite(claim.quadratic_eps) and claim.quadratic_eps > 0
+            else f"eps of (q) = {claim.quadratic_eps!r}: not finite and > 0")]
+    theta = [[str(t), float(lo), float(hi)] for t, lo, hi in st.disturbances]
+    out.append(("disturbances", None if claim.theta is None or claim.theta == theta
+                else f"the quadratic certificate records Theta = {claim.theta!r}, the statement {theta!r}"))
+    if claim.verified:
+        form_ok = claim.form in ("paper", "shell") and not (st.disturbances and claim.form != "shell")
+        out.append(("form", None if form_ok else f"form {claim.form!r}: the forms are paper and shell, "
+                    "and with disturbances the neural core is proved in the shell form (s) only"))
+        why = None
+        if not (_finite(claim.c2, claim.w2) and claim.c2 <= claim.c2_quadratic):
+            why = f"c2 = {claim.c2!r}, w2 = {claim.w2!r}: not finite with c2 <= c2 of (q) = {claim.c2_quadratic!r}"
+        elif claim.form == "paper" and not (_finite(claim.w1) and claim.w1 < claim.w2):
+            why = f"levels do not satisfy w1 < w2 (w1 = {claim.w1!r}, w2 = {claim.w2!r})"
+        out += [("neural levels", why),
+                ("neural margin", None if _finite(claim.eps) and claim.eps >= 0
+                 else f"eps = {claim.eps!r}: not finite and >= 0")]
+    ly = claim.lyapunov
+    if ly is not None:
+        out.append(("Lyapunov core", None if st.lyapunov is not None and _finite(ly.level, ly.eps) and ly.eps >= 0
+                    else f"level {ly.level!r}, eps {ly.eps!r}: not finite with eps >= 0, or the statement has no L"))
+    g = claim.growth
+    if g is not None:
+        same = np.array_equal(g.lo, st.lo) and np.array_equal(g.hi, st.hi)
+        out.append(("growth grid", None if same else
+                    f"the growth's box {g.lo.tolist()} .. {g.hi.tolist()} is not the statement's X"))
+    return out

@@ -1,0 +1,195 @@
+"""The verdict: a certificate re-validated (`safedoa check CERT.json`), obligation by
+obligation (`obligations.OBLIGATIONS`).
+
+The certificate is read within limits (`reader`); the relations between its numbers are
+discharged (`obligations.relations`); then, by evidence, the equilibrium, the quadratic core
+(`quadratic`), every condition's leaves (`leaves`) and the grown cells (`cells`). The answer
+lists each obligation discharged, in order, or names the first that is not. The engine's
+twin is `safedoa.pipeline` (certify).
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import sympy as sp
+
+from .cells import check_cells
+from .functions import Checker
+from .leaves import check_leaves, conditions, partition_error
+from .obligations import relations
+from .quadratic import SEARCH_BOXES, SEARCH_DEPTH, quadratic_core
+from .reader import CertificateError, NotACertificate, printable, read_certificate, sha256
+
+
+def kept_check(cert_path) -> dict:
+    """`check_certificate(cert_path)`, kept at CERT.check.json and read back while every file
+    it reads (the certificate, its leaves, its model) and the library's code are the same, by
+    their sha256 (`fileio.cached_json`): the book's chapters and their tests read the answer
+    of one check."""
+    from ..fileio import cached_json, code_version
+
+    path = Path(cert_path)
+    files = {str(path): sha256(path)}
+    try:  # reading it checks the model's and the leaves' sha256 against those it records: key on them
+        c = read_certificate(path)
+        files |= {str(f): c.data.get(k) or sha256(f) for f, k in ((c.model, "model_sha256"), (c.leaves, "leaves_sha256"))
+                  if f is not None and f.is_file()}
+    except CertificateError:  # refused: the answer says why, keyed by the certificate alone
+        pass
+    key = {"files": files, "code": code_version()}
+    return cached_json(path.with_name(path.stem + ".check.json"), key, lambda: check_certificate(path))
+
+
+def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None, model=None,
+                      progress: bool = False, cluster=None) -> dict:
+    """Re-validate CERT.json: its statement (rebuilt from its data, its digest checked), the
+    hashes of its model and leaf files, the partition of X by the leaves of each condition,
+    each leaf, and each grown cell (`check_cells`). Returns {"valid": bool, "statement": its
+    lines, "statement_sha256": ..., "conditions": {...}, "cells": {...}, "times": where the
+    seconds went: reading, each condition, the cells, in all}; a certificate that
+    cannot be read as one is INVALID, with the reason. `depth` and `budget`: bisections and
+    sub-boxes allowed per leaf or cell. `given` (a `statement.Statement`) and `model`: what a
+    reviewer ties the certificate to, or passes from outside its folder
+    (`certfile.read_certificate`). A file that is not a certificate at all is an error
+    (`certfile.NotACertificate`), not a verdict. `progress`: a bar per condition and one for
+    the cells (tqdm, on stderr). `cluster` (`safedoa.cluster.Cluster`): the leaves and cells
+    are re-proved in parts on its workers, the same proofs and the same verdict."""
+    cert_path = Path(cert_path)
+    start = time.perf_counter()
+    out = {"certificate": str(cert_path), "conditions": {}, "valid": False, "times": {}}
+    try:
+        c = read_certificate(cert_path, given, model)
+    except NotACertificate:
+        raise
+    except CertificateError as exc:
+        return out | {"reason": str(exc)}
+    out |= {"statement": c.statement.lines(76), "statement_sha256": c.statement.digest}  # printed indented by 4
+    out["times"]["read_s"] = time.perf_counter() - start
+    try:  # an enclosure that overflows is inf (NaN: unproved, `I`), which proves nothing: no warning
+        with np.errstate(over="ignore", invalid="ignore"):
+            return _check(c, out, depth, budget, progress, cluster)
+    except KeyError as exc:
+        return out | {"reason": f"certificate {cert_path} lacks {exc}: not a safedoa certificate"}
+    finally:
+        out["times"]["total_s"] = time.perf_counter() - start
+
+
+def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluster=None) -> dict:
+    from ..network import load_model
+
+    claim, st = c.claim, c.statement
+    done = out["obligations"] = [{"key": "statement", "by": f"sha256 {st.digest[:16]}..."},
+                                 {"key": "files", "by": "sha256 of " + " and ".join(
+                                     w for w, f in (("the model", c.model), ("the leaves", c.leaves)) if f) or "none"}]
+    verified, growth, ly = claim.verified, claim.growth, claim.lyapunov
+
+    def fails(key: str, why: str) -> dict:
+        out["failed"] = key
+        out["reason"] = f"obligation {key}: {why}"
+        return out
+
+    if not (verified or growth or ly):
+        return fails("statement", "the certificate does not claim verified levels, a Lyapunov core or cells")
+    if c.leaves is None:
+        return fails("files", "the certificate names no leaves file: no evidence for (q)")
+    for key, why in relations(claim, st):
+        if why is not None:
+            return fails(key, why)
+        done.append({"key": key, "by": "relation"})
+    mlp = None if c.model is None else load_model(c.model, st.n)
+    checker = Checker(st.states, st.f, st.g, claim.P, mlp.weights if mlp else [], mlp.biases if mlp else [],
+                      lyapunov=st.lyapunov if ly else None, h=st.dt, theta=st.disturbances)
+    if not _equilibrium(checker):
+        return fails("equilibrium", "the origin is not an equilibrium of the statement's f"
+                     + (" for every theta (f(0, theta) is not identically 0)" if st.disturbances else ""))
+    done.append({"key": "equilibrium", "by": "own enclosure of f(0)" if not st.disturbances else "sympy"})
+    T_lo, T_hi = checker.Theta
+    top = (np.concatenate([st.lo, T_lo]), np.concatenate([st.hi, T_hi]))  # X x Theta (X without theta)
+    data = c.arrays()
+    valid = True
+    for k, (premise, conclusion) in conditions(claim, len(st.g), st.box).items():
+        began = time.perf_counter()
+        if k == "q" and "q_lo" not in data:  # a certificate written before (q) had leaves: searched from X
+            lo, hi, d, b = top[0][None], top[1][None], SEARCH_DEPTH, SEARCH_BOXES
+        else:
+            if f"{k}_lo" not in data or f"{k}_hi" not in data:
+                return fails(_KEY.get(k, f"({k})"), f"the leaves file holds no leaves of ({k})")
+            lo, hi, d, b = data[f"{k}_lo"], data[f"{k}_hi"], depth, budget
+        err = partition_error(lo, hi, *top)
+        with _bar(len(lo), f"check ({k}): leaves re-proved", "leaf", progress) as bar:
+            bad = None if err else check_leaves(checker, premise, conclusion, lo, hi, d, b, bar.update, cluster)
+        core = quadratic_core(checker, claim, st) if err is None and bad is None and k == "q" else None
+        ok = err is None and bad is None and core is None
+        out["conditions"][k] = {"ok": ok, "leaves": int(len(lo))} | ({"searched": True} if d == SEARCH_DEPTH else {})
+        out["times"][f"{k}_s"] = time.perf_counter() - began
+        if err:
+            out["conditions"][k]["reason"] = err
+        if bad is not None:
+            out["conditions"][k]["reason"] = f"leaf {bad} {lo[bad].tolist()} .. {hi[bad].tolist()} is not re-proved"
+        if core is not None:
+            out["conditions"][k]["reason"] = f"obligation {core[0]}: {core[1]}"
+        if not ok:
+            key, why = core or (_KEY.get(k, f"({k})"), out["conditions"][k]["reason"])
+            return fails(key, why)
+        if k == "q":
+            done += [{"key": "P", "by": "exact elimination"}, {"key": "closed form", "by": "own bounds on B"},
+                     {"key": "E in X", "by": "exact extents"}]
+        done.append({"key": _KEY.get(k, f"({k})"), "by": f"{len(lo)} leaves partitioning X"
+                     + (" x Theta" if st.disturbances else "") + ", re-proved"})
+        valid &= ok
+    if growth:
+        began = time.perf_counter()
+        with _bar(len(data.get("cells_index", ())), "check: grown cells re-proved", "cell", progress) as bar:
+            out["cells"] = check_cells(checker, claim, data, tick=bar.update, depth=depth, budget=budget,
+                                       cluster=cluster)
+        out["times"]["cells_s"] = time.perf_counter() - began
+        if not out["cells"]["ok"]:
+            return fails(out["cells"].get("obligation", "cells re-proved"), out["cells"]["reason"])
+        done += [{"key": "cells", "by": "the cell arrays"},
+                 {"key": "cells re-proved", "by": f"{out['cells']['cells']} cells, round by round"}]
+    out["valid"] = bool(valid)
+    if valid:
+        out["claim"] = claim_text(c, out.get("cells", {}).get("cells", 0), list(out["conditions"]))
+    return out
+
+
+_KEY = {"a": "(a), (b), (c) or (s)", "b": "(a), (b), (c) or (s)", "c": "(a), (b), (c) or (s)",
+        "s": "(a), (b), (c) or (s)", "q": "(q)", "L": "(L)"}
+
+
+def _bar(total: int, desc: str, unit: str, progress: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, disable=not progress, leave=False)
+
+
+def _equilibrium(checker: Checker) -> bool:
+    """Is the origin an equilibrium of f: f(0) enclosed around 0 by own interval bounds, or,
+    with disturbances, f(0, theta) = 0 identically (sympy: c1's local argument needs it for
+    every theta, which no sample shows)."""
+    if checker.theta:
+        return all(sp.simplify(fi.xreplace({x: 0 for x in checker.states})) == 0 for fi in checker.f)
+    zero = np.zeros((1, len(checker.states)))
+    return all(v.lo[0] <= 0 <= v.hi[0] for v in (checker.bounds(f"f{i}", zero, zero) for i in range(len(checker.f))))
+
+
+
+def claim_text(c, cells: int, proved: list) -> str:
+    """What a valid certificate `c` (a `reader.Certificate`) proves, in one sentence: its
+    region R is a safe ROA."""
+    claim = c.claim
+    parts = [f"{{V_P <= {claim.c2_quadratic:.6g}}}"]
+    if claim.verified:
+        parts.append(f"{{x in X : W_N(x) <= {claim.w2:.6g}}}")
+    if claim.lyapunov:
+        parts.append(f"{{x in X : L(x) <= {claim.lyapunov.level:.6g}}}")
+    if cells:
+        parts.append(f"{cells} grown cells")
+    theta = bool(c.statement.disturbances)
+    every = ("for every sequence theta_k in Theta, " if theta else "")
+    return (f"R = {' u '.join(parts)} is a {'robust ' if theta else ''}safe ROA: {every}every trajectory from R "
+            "stays in S and converges to 0 "
+            f"(re-proved here: {', '.join(f'({k})' for k in proved)}"
+            f"{' and the cells' if cells else ''})")
