@@ -534,20 +534,16 @@ def _cmd_member(args) -> int:
 CHECK_ALONE = 200_000  # leaves and cells a certificate's check re-proves in this process by default
 
 
-def _check_cluster(args):
+def _check_cluster(args, evidence: dict):
     """Where `check` re-proves: the Dask cluster at --scheduler, a local one of --workers
     (1: this process), and by default a local one of 2 workers (at most the cores) once the
-    certificate records more than CHECK_ALONE leaves and cells, else this process. The
-    certificate's own counts decide; one that cannot be read is left to the checker."""
+    certificate records more than CHECK_ALONE leaves and cells (`evidence`, its counts, read
+    and bounded before any worker starts), else this process."""
     workers = args.workers
     if workers is None and not args.scheduler:
-        try:
-            evidence = json.loads(Path(args.certificate).read_text()).get("evidence", {})
-            work = sum(evidence.get("leaves", {}).values()) + evidence.get("cells", 0)
-        except (OSError, ValueError, AttributeError, TypeError):
-            work = 0
         from .threads import cores
 
+        work = sum(evidence.get("leaves", {}).values()) + evidence.get("cells", 0)
         workers = min(2, len(cores())) if work > CHECK_ALONE else 1
     if workers == 1 and not args.scheduler:
         return None
@@ -558,33 +554,44 @@ def _check_cluster(args):
 
 
 def _cmd_check(args) -> int:
-    from .check import check_certificate
+    from .check import CertificateError, NotACertificate, check_certificate, printable, read_certificate
 
-    startup = _startup_s()
-    cluster = _check_cluster(args)
-    report = check_certificate(args.certificate, depth=args.depth, budget=args.budget, given=_given(args),
-                               model=args.model, progress=not args.json, cluster=cluster)
+    startup, given = _startup_s(), _given(args)
+    try:  # read and bounded whole (files, statement, evidence) before a worker starts
+        cert = read_certificate(args.certificate, given, args.model)
+        cluster = _check_cluster(args, cert.data.get("evidence") or {})
+    except CertificateError as exc:
+        if isinstance(exc, NotACertificate):
+            raise
+        cert = cluster = None  # INVALID: check_certificate says why
+    report = check_certificate(args.certificate if cert is None else cert, depth=args.depth, budget=args.budget,
+                               given=given, model=args.model, progress=not args.json, cluster=cluster)
     report["times"]["startup_s"] = startup
     report["workers"] = 1 if cluster is None else cluster.workers
     if args.json:
         print(json.dumps(report))
-    else:
-        print(f"{args.certificate}: {'VALID' if report['valid'] else 'INVALID'}"
-              + (f" ({report['reason']})" if "reason" in report else "")
-              + (f" (re-proved on {report['workers']} Dask workers)" if report["workers"] > 1 else ""))
-        if "statement" in report:
-            print("  the statement, as the certificate records it:")
-            for line in report["statement"]:
-                print(f"    {line}")
-            print(f"  its sha256: {report['statement_sha256']}")
-            if report["valid"]:
-                print(textwrap.fill(f"proved: {report['claim']}", 80, initial_indent="  ", subsequent_indent="    "))
-        for k, r in report["conditions"].items():
-            where = "proved by a search from X (no leaves recorded)" if r.get("searched") else f"{r['leaves']} leaves"
-            print(f"  ({k}) {'ok' if r['ok'] else 'FAILS'}: {where}" + (f"; {r['reason']}" if "reason" in r else ""))
-        if "cells" in report:
-            r = report["cells"]
-            print(f"  grown cells {'ok' if r['ok'] else 'FAIL'}: {r['cells']} cells" + (f"; {r['reason']}" if "reason" in r else ""))
+        return 0 if report["valid"] else 1
+    lines = [f"{args.certificate}: {'VALID' if report['valid'] else 'INVALID'}"
+             + (f" ({report['reason']})" if "reason" in report else "")
+             + (f" (re-proved on {report['workers']} Dask workers)" if report["workers"] > 1 else "")]
+    if "statement" in report:
+        lines += ["  the statement, as the certificate records it:"] + [f"    {line}" for line in report["statement"]]
+        lines.append(f"  its sha256: {report['statement_sha256']}")
+        if report["valid"]:
+            lines += textwrap.wrap(f"proved: {report['claim']}", 80, initial_indent="  ", subsequent_indent="    ")
+    for k, r in report["conditions"].items():
+        where = "proved by a search from X (no leaves recorded)" if r.get("searched") else f"{r['leaves']} leaves"
+        lines.append(f"  ({k}) {'ok' if r['ok'] else 'FAILS'}: {where}" + (f"; {r['reason']}" if "reason" in r else ""))
+    if "cells" in report:
+        r = report["cells"]
+        lines.append(f"  grown cells {'ok' if r['ok'] else 'FAIL'}: {r['cells']} cells"
+                     + (f"; {r['reason']}" if "reason" in r else ""))
+    if report.get("obligations"):
+        lines.append("  obligations discharged:")
+        lines += [w for o in report["obligations"]
+                  for w in textwrap.wrap(f"{o['key']}: {o['by']}", 80, initial_indent="    ", subsequent_indent="      ")]
+    for line in lines:
+        print(printable(line))
     return 0 if report["valid"] else 1
 
 
@@ -897,7 +904,9 @@ def main(argv: list[str] | None = None) -> int:
         threads(args.threads, measure=False) if args.command in NO_TORCH else use(args.threads)
         return args.run(args)
     except (ValueError, FileNotFoundError) as exc:  # InvalidSystem, VerificationError, ModelFileError, ...
-        print(f"safedoa {args.command}: error: {exc}", file=sys.stderr)
+        from .check.reader import printable
+
+        print(printable(f"safedoa {args.command}: error: {exc}"), file=sys.stderr)
         return 2
     except Stopped as exc:
         print(f"safedoa {args.command}: {exc}", file=sys.stderr)

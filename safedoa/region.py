@@ -79,26 +79,29 @@ def load_region(cert, model=None, given=None) -> Region:
     (a figure draws it); it bounds the region only when the certificate is verified. A
     certificate without a network (`model_file` null, as with disturbances) has no mlp. With
     disturbances the region is robust: the system keeps them, so `Region.system.f` is f(x, theta)."""
+    from .check.cells import cell_arrays
+    from .check.obligations import relations
     from .check.reader import CertificateError, read_certificate
     from .grow import Cells
     from .network import load_model
 
     c = read_certificate(cert, given, model)
-    cert, statement = c.data, c.statement
+    claim, statement = c.claim, c.statement
+    failed = [f"{key}: {why}" for key, why in relations(claim, statement) if why]
+    if failed:  # a claim that its own numbers do not support is no region
+        raise CertificateError(f"the certificate's claim fails the obligation {failed[0]}")
     system = statement.system()
     mlp = None if c.model is None else load_model(c.model, system.n)
     cells = None
-    if "growth" in cert:
+    if claim.growth is not None:
         if c.leaves is None:
             raise CertificateError("the certificate's grown cells are in its .leaves.npz: pass the path of the "
                                    "certificate that write_certificate wrote, not the dict certify returned")
-        arrays = c.arrays()
-        try:
-            cols = [arrays[k] for k in ("cells_index", "cells_round", "cells_steps")] + [arrays.get("cells_splits")]
-        except KeyError as exc:
-            raise CertificateError(f"the leaves file {c.leaves} lacks {exc}") from None
-        cells = Cells(system.lo.copy(), system.hi.copy(), tuple(cert["growth"]["shape"]), *cols)
-    ly = c.lyapunov
-    return Region(system, np.array(cert["P"]), cert["c2_quadratic"], mlp,
-                  cert["w2"] if cert.get("verified") else -math.inf, cells, cert,
-                  statement.lyapunov if ly else None, ly["level"] if ly else -math.inf)
+        cols, why = cell_arrays(claim, c.arrays())
+        if why:
+            raise CertificateError(f"the certificate's cells fail the obligation cells: {why}")
+        index, rounds, steps, splits = cols
+        cells = Cells(system.lo.copy(), system.hi.copy(), claim.growth.shape, index, rounds, steps, splits)
+    ly = claim.lyapunov
+    return Region(system, claim.P, claim.c2_quadratic, mlp, claim.w2 if claim.verified else -math.inf, cells,
+                  c.data, statement.lyapunov if ly else None, ly.level if ly else -math.inf)

@@ -51,6 +51,7 @@ FORMAT = "safedoa-statement/1"
 MAX_STATES = 32       # states of a system
 MAX_NODES = 100_000   # nodes of all the expressions of one statement
 MAX_DEPTH = 64        # nodes on the longest path from an expression to a state or a number
+MAX_TREE = 50_000     # nodes of f, g, alpha and L written out as trees (a shared node counted each time)
 MAX_ARGS = 10_000     # arguments of one sum or product
 MAX_POWER = 64        # |k| of an integer power, also after sympy combines powers
 MAX_DIGITS = 64       # digits of an integer, a numerator or a denominator
@@ -161,11 +162,15 @@ class Statement:
         if not isinstance(data["name"], str) or len(data["name"]) > 200:
             raise StatementError("the statement's name must be a string of at most 200 characters")
         theta = _disturbances(data.get("disturbances", []), states)
-        built = _build(data["nodes"], states + [t for t, _, _ in theta])
+        built, size = _build(data["nodes"], states + [t for t, _, _ in theta])
         f = _refs(data["f"], built, "f", n)
         g = _refs(data["g"], built, "g", None)
         alpha = _refs([data["alpha"]], built, "alpha", 1)[0]
         L = None if data["lyapunov"] is None else _refs([data["lyapunov"]], built, "lyapunov", 1)[0]
+        roots = data["f"] + data["g"] + [data["alpha"]] + ([] if L is None else [data["lyapunov"]])
+        if sum(size[i] for i in roots) > MAX_TREE:  # before any tree is walked (a DAG of 100 nodes can hold 2^50)
+            raise StatementError(f"the statement's expressions, written out as trees, have more than {MAX_TREE} "
+                                 "nodes (shared nodes counted each time they are used)")
         symbols = set(sp.Symbol(s) for s in states)
         for label, exprs in (("f", f), ("g", g), ("alpha", [alpha]), ("lyapunov", [] if L is None else [L])):
             for j, e in enumerate(exprs):  # only f is a function of theta
@@ -302,16 +307,18 @@ def _node(e, kids: list) -> list:
 # ---- reading: nodes -> sympy ----------------------------------------------------------------
 
 def _build(nodes, states: list) -> list:
-    """The sympy value of every node, after checking the whole list's shape and limits."""
+    """The sympy value of every node, after checking the whole list's shape and limits, and
+    the size of each node's expression written out as a tree."""
     if not isinstance(nodes, list):
         raise StatementError("the statement's nodes must be a list")
     if len(nodes) > MAX_NODES:
         raise StatementError(f"the statement has {len(nodes)} expression nodes, more than the limit {MAX_NODES}")
     known = set(states)
-    depth = [0] * len(nodes)
-    for k, node in enumerate(nodes):  # shape, references and depth first: nothing is built yet
+    depth, size = [0] * len(nodes), [0] * len(nodes)
+    for k, node in enumerate(nodes):  # shape, references, depth and tree size first: nothing is built yet
         kids = _shape(node, k, known)
         depth[k] = 1 + max((depth[i] for i in kids), default=0)
+        size[k] = min(MAX_TREE + 1, 1 + sum(size[i] for i in kids))  # a shared node counted each time
         if depth[k] > MAX_DEPTH:
             raise StatementError(f"node {k}: the expression is nested deeper than the limit {MAX_DEPTH}")
     values = []
@@ -336,7 +343,7 @@ def _build(nodes, states: list) -> list:
         else:
             v = _FUNCTION_OF[op](values[a[0]])
         values.append(v)
-    return values
+    return values, size
 
 
 def _shape(node, k: int, states: set) -> list:

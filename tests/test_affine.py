@@ -1,5 +1,5 @@
-"""Affine arithmetic (`safedoa.affine`, and the checker's own `Lin`) and second-order Taylor
-models (`safedoa.taylor2`, the checker's `Quad`): every set encloses the exact values it
+"""Affine arithmetic (`safedoa.affine`, and the checker's own `check.affine.Lin`) and second-order Taylor
+models (`safedoa.taylor2`, the checker's `check.taylor2.Quad`): every set encloses the exact values it
 stands for, and it keeps the correlations an interval loses."""
 import numpy as np
 import pytest
@@ -7,9 +7,9 @@ import sympy as sp
 import torch
 
 from safedoa.affine import AFFINE, Lin
-from safedoa.check.affine import Lin, lin_eval
+from safedoa.check.affine import Lin as OwnLin, lin_eval
 from safedoa.check.intervals import I
-from safedoa.check.taylor2 import Quad, quad_eval
+from safedoa.check.taylor2 import Quad as OwnQuad, quad_eval
 from safedoa.symbolic import FLOAT, evaluate
 from safedoa.taylor2 import SECOND_ORDER, Quad
 
@@ -40,9 +40,8 @@ def test_sets_enclose_sampled_values(expr):
          for i, s in enumerate((x, y))}
     out = evaluate(expr, t, AFFINE, like=t[x])
     sets = {"engine": (out.c.numpy(), out.g.numpy(), out.lo.numpy(), out.hi.numpy())}
-    if not expr.has(sp.tan):  # the checker, like its intervals, has no tan
-        own = lin_eval(expr, {s: Lin(c[i], g[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p)
-        sets["checker"] = (own.c, own.g, own.r.lo, own.r.hi)
+    own = lin_eval(expr, {s: OwnLin(c[i], g[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p)
+    sets["checker"] = (own.c, own.g, own.r.lo, own.r.hi)
     rng = np.random.default_rng(1)
     for _ in range(200):
         w = rng.uniform(-1, 1, (N, p))
@@ -90,9 +89,8 @@ def test_second_order_sets_enclose_sampled_values(expr):
     t = {s: Quad(T(c[i]), T(g[i]), T(H[i]), T(rlo[i]), T(rhi[i])) for i, s in enumerate((x, y))}
     out = evaluate(expr, t, SECOND_ORDER, like=t[x])
     sets = {"engine": (out.c.numpy(), out.g.numpy(), out.H.numpy(), out.lo.numpy(), out.hi.numpy())}
-    if not expr.has(sp.tan):
-        own = quad_eval(expr, {s: Quad(c[i], g[i], H[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p, m)
-        sets["checker"] = (own.c, own.g, own.H, own.r.lo, own.r.hi)
+    own = quad_eval(expr, {s: OwnQuad(c[i], g[i], H[i], I(rlo[i], rhi[i])) for i, s in enumerate((x, y))}, p, m)
+    sets["checker"] = (own.c, own.g, own.H, own.r.lo, own.r.hi)
     rng = np.random.default_rng(1)
     quad = lambda HH, u: np.einsum("...i,...ij,...j->...", u, HH, u)  # noqa: E731
     for _ in range(200):

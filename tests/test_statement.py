@@ -141,8 +141,9 @@ def test_tampering_with_the_statement_is_refused(shell, tmp_path, field):
     if STILL_PROVED[field] is not None:
         assert fresh["valid"] == STILL_PROVED[field], fresh
     if STILL_PROVED[field] is False:
-        reasons = [r.get("reason", "") for r in [*fresh["conditions"].values(), fresh.get("cells", {})]]
-        assert any("not re-proved" in r or "outside X" in r or "covers" in r for r in reasons), fresh
+        reasons = [r.get("reason", "") for r in [fresh, *fresh["conditions"].values(), fresh.get("cells", {})]]
+        assert any("not re-proved" in r or "outside X" in r or "covers" in r or "not the statement's X" in r
+                   for r in reasons), fresh
 
 
 def test_a_certificate_without_statement_is_refused_unless_the_reviewer_names_its_system(shell, tmp_path):

@@ -100,7 +100,7 @@ def _lin_sqrt(a: Lin) -> Lin:
 
 
 def lin_fn(name: str, a: Lin) -> Lin:
-    """exp, log, tanh, atan, sin, cos and Abs of an own affine value."""
+    """exp, log, tanh, atan, tan, sin, cos and Abs of an own affine value."""
     shape, pc, one = a.c.shape, I(a.c, a.c), cst(1.0, a.c.shape)
     if name == "sqrt":
         return _lin_sqrt(a)
@@ -116,6 +116,10 @@ def lin_fn(name: str, a: Lin) -> Lin:
     if name == "atan":
         return a.phi(pc.mono(np.arctan), (one + pc.power(2)).recip(),
                      lambda J: cst(-2.0, shape) * J * (one + J.power(2)).power(2).recip(), lambda J: J.mono(np.arctan))
+    if name == "tan":  # tan' = 1 + tan^2, tan'' = 2 tan (1 + tan^2); across a pole the fallback is (-inf, inf)
+        t = pc.tan()
+        return a.phi(t, one + t.power(2), lambda J: cst(2.0, shape) * J.tan() * (one + J.tan().power(2)),
+                     lambda J: J.tan())
     if name in ("sin", "cos"):
         s, c = (0.0, np.pi / 2) if name == "sin" else (np.pi / 2, np.pi)  # cos' = -sin = sin(x + pi)
         return a.phi(pc.sincos(s), pc.sincos(c), lambda J: -J.sincos(s), lambda J: J.sincos(s))

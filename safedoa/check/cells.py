@@ -150,56 +150,59 @@ def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, bu
     return None if k is None else int(sel[k])
 
 
-def check_cells(checker: Checker, claim, arrays: dict, depth: int = 16, budget: int = 2048, tick=None,
-                cluster=None) -> dict:
-    """Re-validate the grown cells of `claim` (a `reader.Claim` with growth, its relations
-    discharged) round by round (`prove_cells`): the core is {V_P <= c2 of (q)}, with
-    {x in X : W_N <= w2} where the neural levels are verified and {x in X : L <= level} with
-    a Lyapunov core. `arrays`: the leaves file's, with cells_index, cells_round, cells_steps
-    (and cells_splits: a cell split s times is a cell of the grid shape * 2^s over X); no two
-    cells overlap. With a `cluster` (`safedoa.cluster.Cluster`), the rounds' parts of at most
-    `CELLS_PER_TASK` cells are re-proved on its workers, the same proofs. Returns {"ok": bool,
-    "cells": count, "reason": ..., "obligation": the one that fails}. `tick(k)`: told as k
-    more cells are re-proved."""
+def cell_arrays(claim, arrays: dict):
+    """The grown cells of `claim` (a `reader.Claim` with growth) in the leaves file's
+    `arrays`, as (index, rounds, steps, splits) int64 arrays, and None; or None and why they
+    are not cells of the claimed growth: every index inside its grid, rounds >= 0, steps in
+    1..horizon (0 in round 0), splits in range, no cell twice, no two cells overlapping."""
     g = claim.growth
     shape, n = g.shape, len(g.shape)
-    names = ("cells_index", "cells_round", "cells_steps")
-    cols = [arrays.get(k) for k in names] + [arrays.get("cells_splits")]
-    out = {"ok": False, "cells": int(len(cols[0])) if cols[0] is not None else 0, "obligation": "cells"}
+    cols = [arrays.get(k) for k in ("cells_index", "cells_round", "cells_steps")] + [arrays.get("cells_splits")]
     if any(v is None for v in cols[:3]):
-        out["reason"] = "the leaves file holds no grown cells (cells_index, cells_round, cells_steps)"
-        return out
+        return None, "the leaves file holds no grown cells (cells_index, cells_round, cells_steps)"
     if cols[3] is None:
         cols[3] = np.zeros(len(cols[0]), np.int64)
     if any(v.ndim != 1 or v.dtype.kind not in "iu" for v in cols):
-        out["reason"] = "a cell array is not a list of integers"
-        return out
+        return None, "a cell array is not a list of integers"
     index, rounds, steps, splits = (np.asarray(v, np.int64) for v in cols)
     if not (len(index) == len(rounds) == len(steps) == len(splits)) \
             or np.any(splits < 0) or np.any(splits > g.split):
-        out["reason"] = "cell arrays differ in length, or a cell's splits are out of range"
-        return out
+        return None, "cell arrays differ in length, or a cell's splits are out of range"
     D = int(splits.max()) if len(splits) else 0
     size = np.array([math.prod(shape) << (n * int(t)) for t in splits], np.int64)
     if np.any(index < 0) or np.any(index >= size):
-        out["reason"] = "a cell index is not a cell of its grid"
-        return out
+        return None, "a cell index is not a cell of its grid"
     if np.any(rounds < 0) or np.any(steps < 0) or np.any(steps > g.steps) or np.any((rounds == 0) != (steps == 0)):
-        out["reason"] = "a cell's round or steps are out of range"
-        return out
+        return None, "a cell's round or steps are out of range"
     count = np.zeros([k << D for k in shape], np.int8)
     for t in np.unique(splits):
         sel = splits == t
         if len(np.unique(index[sel])) != int(sel.sum()):
-            out["reason"] = "a cell is recorded twice"
-            return out
+            return None, "a cell is recorded twice"
         count += _fine_mask(index[sel], shape, int(t), D)
     if count.max(initial=0) > 1:
-        out["reason"] = "cells overlap (a cell recorded beside one of its children)"
-        return out
-    del count
+        return None, "cells overlap (a cell recorded beside one of its children)"
+    return (index, rounds, steps, splits), None
+
+
+def check_cells(checker: Checker, claim, arrays: dict, depth: int = 16, budget: int = 2048, tick=None,
+                cluster=None) -> dict:
+    """Re-validate the grown cells of `claim` (a `reader.Claim` with growth, its relations
+    discharged) round by round (`prove_cells`), once they are cells of its growth
+    (`cell_arrays`): the core is {V_P <= c2 of (q)}, with {x in X : W_N <= w2} where the
+    neural levels are verified and {x in X : L <= level} with a Lyapunov core. With a
+    `cluster` (`safedoa.cluster.Cluster`), the rounds' parts of at most `CELLS_PER_TASK` cells
+    are re-proved on its workers, the same proofs. Returns {"ok": bool, "cells": count,
+    "reason": ..., "obligation": the one that fails}. `tick(k)`: told as k more cells are
+    re-proved."""
+    g = claim.growth
+    cols, why = cell_arrays(claim, arrays)
+    out = {"ok": False, "cells": int(len(cols[0])) if cols else 0}
+    if why:
+        return out | {"obligation": "cells", "reason": why}
+    index, rounds, steps, splits = cols
     out["obligation"] = "cells re-proved"
-    cells = GrownCells(shape, g.lo, g.hi, index, rounds, steps, splits, claim.P, claim.c2_quadratic,
+    cells = GrownCells(g.shape, g.lo, g.hi, index, rounds, steps, splits, claim.P, claim.c2_quadratic,
                        claim.w2, claim.verified, claim.lyapunov.level if claim.lyapunov else None, g.affine, g.order)
     order = np.argsort(cells.rounds, kind="stable")
     parts = []

@@ -15,6 +15,7 @@ import numpy as np
 import sympy as sp
 
 INF = np.inf
+FUNCTIONS = ("exp", "log", "tanh", "atan", "tan", "sqrt", "sin", "cos", "Abs")  # sympy names with an extension here
 EPS, TINY = 2.0**-52, 5e-324  # |a| 2^-52 >= one ulp of a; the smallest subnormal
 
 
@@ -89,6 +90,16 @@ class I:
         with np.errstate(invalid="ignore"):
             return I(dn(fn(self.lo), 5), up(fn(self.hi), 5))  # 4 ulps at least
 
+    def tan(self):
+        """tan: increasing between its poles (k + 1/2) pi; an interval that may hold a pole, or
+        lies too far out (|x| >= 1e6) to tell its branch in floats, is (-inf, inf)."""
+        a, b = self.lo / np.pi + 0.5, self.hi / np.pi + 0.5  # branch k: k <= a <= b < k + 1
+        k = np.floor(a)
+        with np.errstate(invalid="ignore"):
+            one = (np.abs(self.lo) < 1e6) & (np.abs(self.hi) < 1e6) & (a - k > 1e-9) & (k + 1 - b > 1e-9)
+        t = self.mono(np.tan)
+        return I(np.where(one, t.lo, -INF), np.where(one, t.hi, INF))
+
     def sincos(self, shift):
         # sin(x + shift); extrema at pi/2 + 2 k pi (max) and -pi/2 + 2 k pi (min)
         lo, hi = self.lo + shift, self.hi + shift
@@ -144,7 +155,7 @@ def compile_expr(expr, kind=None):
             return out
         return fold
     name = expr.func.__name__
-    if name not in ("exp", "log", "tanh", "atan", "sqrt", "sin", "cos", "Abs") or len(args) != 1:
+    if name not in FUNCTIONS or len(args) != 1:
         raise ValueError(f"check: no {kind.what} extension for {name} in {expr}")
     return lambda env, ctx: kind.fn(name, args[0](env, ctx))
 
@@ -173,6 +184,8 @@ class INTERVALS:
             return v.sincos(0.0 if name == "sin" else np.pi / 2)
         if name == "Abs":
             return v.abs()
+        if name == "tan":
+            return v.tan()
         return v.mono(getattr(np, {"atan": "arctan"}.get(name, name)))
 
 

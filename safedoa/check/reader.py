@@ -125,7 +125,9 @@ def npz_arrays(path, what: str, limit: int = MAX_ARRAY_BYTES) -> dict:
                     read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
                     shape, _, dtype = read(fh)
                 name = os.path.splitext(info.filename)[0]
-                if dtype.hasobject or dtype.kind not in "biufU" or dtype.subdtype is not None:
+                if dtype.hasobject:
+                    raise NotACertificate(f"the {what} {printable(path)} holds objects (pickles) in {name}: refused")
+                if dtype.kind not in "biufU" or dtype.subdtype is not None:
                     raise NotACertificate(f"the {what} {printable(path)} holds {name} of dtype {dtype}: "
                                           "only booleans, numbers and text are read")
                 out[name] = (tuple(int(k) for k in shape), dtype)

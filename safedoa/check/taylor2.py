@@ -1,5 +1,5 @@
 """The checker's own second-order arithmetic: values c + g . w + u^T H u + r, u the first m
-noise symbols. The engine's twin is `safedoa.taylor2`; tanh, atan and Abs fall back to first
+noise symbols. The engine's twin is `safedoa.taylor2`; tanh, atan, tan and Abs fall back to first
 order (`affine.lin_fn`).
 """
 from __future__ import annotations
@@ -61,17 +61,17 @@ class Quad:
     def __mul__(self, o):
         p, m = self.g.shape[-1], self.H.shape[-1]
         ca, cb = self.c, o.c
-        ua, ub, wa, wb = self.g[..., :m], o.g[..., :m], self.g[..., m:], o.g[..., m:]
+        ga, gb, wa, wb = self.g[..., :m], o.g[..., :m], self.g[..., m:], o.g[..., m:]
         c = ca * cb
         g = ca[:, None] * o.g + cb[:, None] * self.g
-        uu = ua[:, :, None] * ub[:, None, :]
+        uu = ga[:, :, None] * gb[:, None, :]
         H = ca[:, None, None] * o.H + cb[:, None, None] * self.H + (uu + np.swapaxes(uu, 1, 2)) / 2
         e = ub(EPS * np.abs(c)
                 + 4 * EPS * (np.abs(ca)[:, None] * np.abs(o.g) + np.abs(cb)[:, None] * np.abs(self.g)).sum(-1)
                 + 5 * EPS * (np.abs(ca)[:, None, None] * np.abs(o.H) + np.abs(cb)[:, None, None] * np.abs(self.H)
                               + np.abs(uu)).sum((-2, -1)), self._n())
         Rw = [ub(np.abs(v).sum(-1), p) for v in (wa, wb)]
-        Ru = [ub(np.abs(v).sum(-1), m) for v in (ua, ub)]
+        Ru = [ub(np.abs(v).sum(-1), m) for v in (ga, gb)]
         RR = ub(Rw[0] * Rw[1], p)
         if o is self:  # (g_w . w)^2 in [0, R^2]
             ww = I(np.zeros_like(c), RR)
@@ -118,7 +118,7 @@ class Quad:
 
 
 def _quad_fn(name: str, a: Quad) -> Quad:
-    """Own second-order sqrt, exp, log, sin and cos; tanh, atan and Abs in first order
+    """Own second-order sqrt, exp, log, sin and cos; tanh, atan, tan and Abs in first order
     (`lin_fn`)."""
     shape, pc = a.c.shape, I(a.c, a.c)
     if name == "sqrt":

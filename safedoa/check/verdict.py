@@ -18,9 +18,9 @@ import sympy as sp
 from .cells import check_cells
 from .functions import Checker
 from .leaves import check_leaves, conditions, partition_error
-from .obligations import relations
+from .obligations import OBLIGATIONS, relations
 from .quadratic import SEARCH_BOXES, SEARCH_DEPTH, quadratic_core
-from .reader import CertificateError, NotACertificate, printable, read_certificate, sha256
+from .reader import Certificate, CertificateError, NotACertificate, read_certificate, sha256
 
 
 def kept_check(cert_path) -> dict:
@@ -42,25 +42,29 @@ def kept_check(cert_path) -> dict:
     return cached_json(path.with_name(path.stem + ".check.json"), key, lambda: check_certificate(path))
 
 
-def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None, model=None,
+def check_certificate(cert, depth: int = 16, budget: int = 2048, given=None, model=None,
                       progress: bool = False, cluster=None) -> dict:
-    """Re-validate CERT.json: its statement (rebuilt from its data, its digest checked), the
-    hashes of its model and leaf files, the partition of X by the leaves of each condition,
-    each leaf, and each grown cell (`check_cells`). Returns {"valid": bool, "statement": its
-    lines, "statement_sha256": ..., "conditions": {...}, "cells": {...}, "times": where the
-    seconds went: reading, each condition, the cells, in all}; a certificate that
-    cannot be read as one is INVALID, with the reason. `depth` and `budget`: bisections and
-    sub-boxes allowed per leaf or cell. `given` (a `statement.Statement`) and `model`: what a
-    reviewer ties the certificate to, or passes from outside its folder
-    (`certfile.read_certificate`). A file that is not a certificate at all is an error
-    (`certfile.NotACertificate`), not a verdict. `progress`: a bar per condition and one for
+    """Re-validate the certificate `cert` (CERT.json, or a `reader.Certificate` already read)
+    obligation by obligation (`obligations.OBLIGATIONS`): its statement (rebuilt from its
+    data, its digest checked), the hashes of its model and leaf files, the relations between
+    its numbers, the quadratic core, the partition of X by the leaves of each condition, each
+    leaf, and each grown cell (`cells.check_cells`). Returns {"valid": bool, "statement": its
+    lines, "statement_sha256": ..., "obligations": those discharged, in order [{"key", "by"}],
+    "failed": the key of the one that is not, "reason": why, "conditions": {...}, "cells":
+    {...}, "times": where the seconds went: reading, each condition, the cells, in all}; a
+    certificate that reads but does not match what it says (a hash, the given statement) is
+    INVALID, with the reason. `depth` and `budget`: bisections and sub-boxes allowed per leaf
+    or cell. `given` (a `statement.Statement`) and `model`: what a reviewer ties the
+    certificate to, or passes from outside its folder (`reader.read_certificate`). A file
+    that is not a certificate, or is beyond the reader's limits, is an error
+    (`reader.NotACertificate`), not a verdict. `progress`: a bar per condition and one for
     the cells (tqdm, on stderr). `cluster` (`safedoa.cluster.Cluster`): the leaves and cells
     are re-proved in parts on its workers, the same proofs and the same verdict."""
-    cert_path = Path(cert_path)
     start = time.perf_counter()
-    out = {"certificate": str(cert_path), "conditions": {}, "valid": False, "times": {}}
+    path = cert.path if isinstance(cert, Certificate) else Path(cert)
+    out = {"certificate": str(path), "conditions": {}, "valid": False, "times": {}}
     try:
-        c = read_certificate(cert_path, given, model)
+        c = cert if isinstance(cert, Certificate) else read_certificate(path, given, model)
     except NotACertificate:
         raise
     except CertificateError as exc:
@@ -70,8 +74,6 @@ def check_certificate(cert_path, depth: int = 16, budget: int = 2048, given=None
     try:  # an enclosure that overflows is inf (NaN: unproved, `I`), which proves nothing: no warning
         with np.errstate(over="ignore", invalid="ignore"):
             return _check(c, out, depth, budget, progress, cluster)
-    except KeyError as exc:
-        return out | {"reason": f"certificate {cert_path} lacks {exc}: not a safedoa certificate"}
     finally:
         out["times"]["total_s"] = time.perf_counter() - start
 
@@ -80,7 +82,7 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
     from ..network import load_model
 
     claim, st = c.claim, c.statement
-    done = out["obligations"] = [{"key": "statement", "by": f"sha256 {st.digest[:16]}..."},
+    done = out["obligations"] = [{"key": "statement", "by": f"rebuilt from its data, sha256 {st.digest[:16]}..."},
                                  {"key": "files", "by": "sha256 of " + " and ".join(
                                      w for w, f in (("the model", c.model), ("the leaves", c.leaves)) if f) or "none"}]
     verified, growth, ly = claim.verified, claim.growth, claim.lyapunov
@@ -97,14 +99,15 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
     for key, why in relations(claim, st):
         if why is not None:
             return fails(key, why)
-        done.append({"key": key, "by": "relation"})
+        done.append({"key": key, "by": HOLDS[key]})
     mlp = None if c.model is None else load_model(c.model, st.n)
     checker = Checker(st.states, st.f, st.g, claim.P, mlp.weights if mlp else [], mlp.biases if mlp else [],
                       lyapunov=st.lyapunov if ly else None, h=st.dt, theta=st.disturbances)
     if not _equilibrium(checker):
         return fails("equilibrium", "the origin is not an equilibrium of the statement's f"
                      + (" for every theta (f(0, theta) is not identically 0)" if st.disturbances else ""))
-    done.append({"key": "equilibrium", "by": "own enclosure of f(0)" if not st.disturbances else "sympy"})
+    done.append({"key": "equilibrium", "by": "f(0) = 0: " + ("own interval enclosure" if not st.disturbances
+                                                           else "f(0, theta) identically 0 (sympy)")})
     T_lo, T_hi = checker.Theta
     top = (np.concatenate([st.lo, T_lo]), np.concatenate([st.hi, T_hi]))  # X x Theta (X without theta)
     data = c.arrays()
@@ -134,9 +137,10 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
             key, why = core or (_KEY.get(k, f"({k})"), out["conditions"][k]["reason"])
             return fails(key, why)
         if k == "q":
-            done += [{"key": "P", "by": "exact elimination"}, {"key": "closed form", "by": "own bounds on B"},
-                     {"key": "E in X", "by": "exact extents"}]
-        done.append({"key": _KEY.get(k, f"({k})"), "by": f"{len(lo)} leaves partitioning X"
+            done += [{"key": "P", "by": "symmetric positive definite, by exact elimination in rationals"},
+                     {"key": "closed form", "by": f"B in S, c1 = {claim.c1:.6g} <= a1 of Section IX-A: own bounds on B"},
+                     {"key": "E in X", "by": f"{{V_P <= {claim.c2_quadratic:.6g}}} in X: exact extents"}]
+        done.append({"key": _KEY.get(k, f"({k})"), "by": f"({k}): {len(lo)} leaves partitioning X"
                      + (" x Theta" if st.disturbances else "") + ", re-proved"})
         valid &= ok
     if growth:
@@ -147,14 +151,17 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
         out["times"]["cells_s"] = time.perf_counter() - began
         if not out["cells"]["ok"]:
             return fails(out["cells"].get("obligation", "cells re-proved"), out["cells"]["reason"])
-        done += [{"key": "cells", "by": "the cell arrays"},
-                 {"key": "cells re-proved", "by": f"{out['cells']['cells']} cells, round by round"}]
+        done += [{"key": "cells", "by": f"{out['cells']['cells']} cells of the grid {list(growth.shape)} "
+                                        f"(split up to {growth.split} times), none twice, none overlapping"},
+                 {"key": "cells re-proved", "by": f"{out['cells']['cells']} cells, round by round, "
+                                                  f"horizons 1..{growth.steps}"}]
     out["valid"] = bool(valid)
     if valid:
         out["claim"] = claim_text(c, out.get("cells", {}).get("cells", 0), list(out["conditions"]))
     return out
 
 
+HOLDS = {o.key: o.holds for o in OBLIGATIONS}
 _KEY = {"a": "(a), (b), (c) or (s)", "b": "(a), (b), (c) or (s)", "c": "(a), (b), (c) or (s)",
         "s": "(a), (b), (c) or (s)", "q": "(q)", "L": "(L)"}
 
