@@ -97,7 +97,7 @@ def load_region(cert, model=None, given=None) -> Region:
         if c.leaves is None:
             raise CertificateError("the certificate's grown cells are in its .leaves.npz: pass the path of the "
                                    "certificate that write_certificate wrote, not the dict certify returned")
-        cols, why = cell_arrays(claim, c.arrays())
+        cols, why = cell_arrays(claim.growth, c.arrays())
         if why:
             raise CertificateError(f"the certificate's cells fail the obligation cells: {why}")
         index, rounds, steps, splits = cols

@@ -159,8 +159,8 @@ class Statement:
         dt = data["dt"]
         if dt is not None and not (_real(dt) and 0 < dt):
             raise StatementError(f"dt must be a positive finite number or null, got {_short(dt)}")
-        if not isinstance(data["name"], str) or len(data["name"]) > 200:
-            raise StatementError("the statement's name must be a string of at most 200 characters")
+        if not isinstance(data["name"], str) or len(data["name"]) > 200 or not data["name"].isprintable():
+            raise StatementError("the statement's name must be a string of at most 200 printable characters")
         theta = _disturbances(data.get("disturbances", []), states)
         built, size = _build(data["nodes"], states + [t for t, _, _ in theta])
         f = _refs(data["f"], built, "f", n)

@@ -291,7 +291,7 @@ class System:
         primes = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53]
         k = np.arange(1, samples + 1)
         u = np.stack([_radical_inverse(k, primes[d % len(primes)]) for d in range(n)], 1)
-        corners = np.array([[(c >> d) & 1 for d in range(n)] for c in range(2 ** min(n, 10))], float)
+        corners = np.array([[(c >> d) & 1 for d in range(min(n, 10))] for c in range(2 ** min(n, 10))], float)
         if n > 10:
             corners = np.hstack([corners, np.zeros((len(corners), n - 10))])
         pts = lo + np.vstack([corners, np.full((1, n), 0.5), u]) * (hi - lo)

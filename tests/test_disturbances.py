@@ -268,7 +268,7 @@ def test_robust_growth_is_rechecked_holds_against_the_adversaries_and_a_widened_
     at every step; check's own code re-proves every cell with theta, and refuses the same
     cells when Theta is widened by hand to [0.5, 1.5]. No adversary breaks a certified point,
     and the region holds most of what no adversary breaks."""
-    from safedoa.check import Checker, check_cells
+    from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, check_cells
     from safedoa.grow import Core, Growth, grow_region
     from safedoa.quadratic import quadratic_certificate
     from safedoa.systems import van_der_pol_mu
@@ -277,12 +277,10 @@ def test_robust_growth_is_rechecked_holds_against_the_adversaries_and_a_widened_
     assert system.nominal().f == load_system("van_der_pol").f
     q = quadratic_certificate(system)
     region = grow_region(system, Core(q.P, q.c2), Growth(cells=10000))
-    cert = {"growth": region.summary(), "c2_quadratic": q.c2, "w2": -np.inf, "P": q.P.tolist()}
-    args = (cert, system.domain, *region.arrays()[:3])
-    kw = dict(has_W=False, splits=region.arrays()[3])
-    assert check_cells(Checker(system.states, system.f, system.g, q.P, [], [], theta=system.disturbances), *args, **kw)["ok"]
+    args = (GrowthClaim.of(region.summary(), 2), dict(zip(CELL_ARRAYS, region.arrays())), q.P, q.c2)
+    assert check_cells(Checker(system.states, system.f, system.g, q.P, [], [], theta=system.disturbances), *args)["ok"]
     wide = Checker(system.states, system.f, system.g, q.P, [], [], theta=((mu, 0.5, 1.5),))
-    bad = check_cells(wide, *args, **kw)
+    bad = check_cells(wide, *args)
     assert not bad["ok"] and "not re-proved" in bad["reason"]
     x = system.lo + (system.hi - system.lo) * np.random.default_rng(0).random((5000, 2))
     out = outer_estimate(system, x, steps=1000, P=q.P)

@@ -76,7 +76,7 @@ def test_known_answer_split_cells_fill_the_boundary_layer_and_are_rechecked():
     grid split twice: every cell of it inside the square is in the region, as a cell of one
     of the three grids. `check_cells` re-proves them, and refuses a child moved to its
     parent's grid or recorded beside its parent."""
-    from safedoa.check import Checker, check_cells
+    from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, check_cells
     from safedoa.grow import grid_edges
 
     system = cubic(obstacle=False)
@@ -88,19 +88,19 @@ def test_known_answer_split_cells_fill_the_boundary_layer_and_are_rechecked():
     assert np.array_equal(cells.mask(), np.outer(inside, inside))
     assert region.summary()["cells_per_split"][1] > 0 and region.summary()["cells_per_split"][2] > 0
     assert cells.volume("all") == pytest.approx(inside.sum() ** 2 * (3 / len(inside)) ** 2, rel=1e-12)
-    cert = {"growth": region.summary(), "c2_quadratic": q.c2,
-            "w2": -np.inf, "P": q.P.tolist()}
+    growth = GrowthClaim.of(region.summary(), 2)
     checker = Checker(system.states, system.f, system.g, q.P, [], [])
     index, rounds, steps, splits = region.arrays()
-    assert check_cells(checker, cert, system.domain, index, rounds, steps, has_W=False, splits=splits)["ok"]
+    arrays = dict(zip(CELL_ARRAYS, region.arrays()))
+    assert check_cells(checker, growth, arrays, q.P, q.c2)["ok"]
     child = int(np.nonzero(splits == 2)[0][0])
     coarser = splits.copy()
     coarser[child] = 1  # the same index on the grid split once: another cell, four times as large
-    assert not check_cells(checker, cert, system.domain, index, rounds, steps, has_W=False, splits=coarser)["ok"]
+    assert not check_cells(checker, growth, arrays | {"cells_splits": coarser}, q.P, q.c2)["ok"]
     row, col = np.unravel_index(index[child], cells.shape_at(2))
     parent = np.ravel_multi_index((row // 2, col // 2), cells.shape_at(1))  # its parent, on the grid split once
     twice = [np.append(a, v) for a, v in zip((index, rounds, steps, splits), (parent, rounds[child], steps[child], 1))]
-    bad = check_cells(checker, cert, system.domain, *twice[:3], has_W=False, splits=twice[3])
+    bad = check_cells(checker, growth, dict(zip(CELL_ARRAYS, twice)), q.P, q.c2)
     assert not bad["ok"] and "overlap" in bad["reason"]
 
 
@@ -111,7 +111,7 @@ def test_known_answer_split_cells_fill_the_boundary_layer_in_4d(order):
     rest down to their own grid: 8^4 cells of 14^4, re-proved by `check_cells` with the
     affine form of the recorded order, which refuses a cell whose recorded step count is
     lowered."""
-    from safedoa.check import Checker, check_cells
+    from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, NotACertificate, check_cells
     from safedoa.grow import grid_edges
 
     system = cubic(obstacle=False, n=4)
@@ -122,19 +122,18 @@ def test_known_answer_split_cells_fill_the_boundary_layer_in_4d(order):
     inside = (e[:-1] > -1) & (e[1:] < 1)
     assert inside.sum() == 8 and region.summary()["cells_per_split"][1] > 0
     assert np.array_equal(region.cells.mask(), np.einsum("i,j,k,l->ijkl", inside, inside, inside, inside))
-    cert = {"growth": region.summary(), "c2_quadratic": q.c2, "w2": -np.inf, "P": q.P.tolist()}
+    growth = GrowthClaim.of(region.summary(), 4)
     checker = Checker(system.states, system.f, system.g, q.P, [], [])
-    index, rounds, steps, splits = region.arrays()
-    assert check_cells(checker, cert, system.domain, index, rounds, steps, has_W=False, splits=splits)["ok"]
-    fewer = steps.copy()
-    late = int(np.argmax(np.where(rounds > 0, steps, 0)))
-    assert steps[late] > 1
+    arrays = dict(zip(CELL_ARRAYS, region.arrays()))
+    assert check_cells(checker, growth, arrays, q.P, q.c2)["ok"]
+    rounds, fewer = arrays["cells_round"], arrays["cells_steps"].copy()
+    late = int(np.argmax(np.where(rounds > 0, fewer, 0)))
+    assert fewer[late] > 1
     fewer[late] = 1
-    bad = check_cells(checker, cert, system.domain, index, rounds, fewer, has_W=False, splits=splits)
+    bad = check_cells(checker, growth, arrays | {"cells_steps": fewer}, q.P, q.c2)
     assert not bad["ok"] and "not re-proved" in bad["reason"]
-    three = {**cert, "growth": {**cert["growth"], "order": 3}}  # an order check has no form for
-    bad = check_cells(checker, three, system.domain, index, rounds, steps, has_W=False, splits=splits)
-    assert not bad["ok"] and "Taylor order" in bad["reason"]
+    with pytest.raises(NotACertificate, match="growth.order"):  # an order check has no form for
+        GrowthClaim.of(region.summary() | {"order": 3}, 4)
 
 
 def test_known_answer_with_an_obstacle_is_safe_by_simulation():

@@ -7,7 +7,7 @@ import sympy as sp
 import torch
 
 from safedoa import System
-from safedoa.check import Checker, Reach as CheckReach, check_cells
+from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, Reach as CheckReach, check_cells
 from safedoa.grow import Core, Growth, grow_region
 from safedoa.reach import Affine, Reach, widths
 from safedoa.systems import load_system
@@ -101,15 +101,14 @@ def test_known_answer_every_inner_cell_of_a_slow_4d_rotation_joins_and_is_rechec
     region = grow_region(system, Core(P, c2), Growth(shape=(8, 8, 8, 8), steps=80))
     mask = region.cells.mask()
     assert mask[1:-1, 1:-1, 1:-1, 1:-1].all(), f"{(~mask[1:-1, 1:-1, 1:-1, 1:-1]).sum()} inner cells left out"
-    cert = {"growth": region.summary(), "c2_quadratic": c2,
-            "w2": -np.inf, "P": P.tolist()}
+    growth = GrowthClaim.of(region.summary(), 4)
     checker = Checker(system.states, system.f, system.g, P, [], [])
-    index, rounds, steps, _ = region.arrays()
-    assert check_cells(checker, cert, system.domain, index, rounds, steps, has_W=False)["ok"]
-    fewer = steps.copy()
-    late = int(np.argmax(np.where(rounds > 0, steps, 0)))
+    arrays = dict(zip(CELL_ARRAYS, region.arrays()))
+    assert check_cells(checker, growth, arrays, P, c2)["ok"]
+    fewer = arrays["cells_steps"].copy()
+    late = int(np.argmax(np.where(arrays["cells_round"] > 0, fewer, 0)))
     fewer[late] = 1  # its recorded step count lowered: its enclosure does not reach the region in 1 step
-    bad = check_cells(checker, cert, system.domain, index, rounds, fewer, has_W=False)
+    bad = check_cells(checker, growth, arrays | {"cells_steps": fewer}, P, c2)
     assert not bad["ok"] and "not re-proved" in bad["reason"]
 
 

@@ -22,16 +22,17 @@ certificate; each module has its twin there, written again:
 
 The book's chapter 14 tabulates the obligations (`OBLIGATIONS`).
 """
-from .cells import check_cells
+from .cells import CELL_ARRAYS, cell_arrays, check_cells
 from .functions import Checker
 from .intervals import I
 from .leaves import conditions, partition_error, prove
 from .obligations import OBLIGATIONS, Obligation, relations
 from .reach import Reach, Taylor
-from .reader import (FORMAT, Certificate, CertificateError, Claim, NotACertificate, printable, read_certificate,
-                     read_json, sha256)
+from .reader import (FORMAT, Certificate, CertificateError, Claim, GrowthClaim, NotACertificate, printable,
+                     read_certificate, read_json, sha256)
 from .verdict import check_certificate, kept_check
 
-__all__ = ["OBLIGATIONS", "FORMAT", "Certificate", "CertificateError", "Checker", "Claim", "I", "NotACertificate",
+__all__ = ["CELL_ARRAYS", "OBLIGATIONS", "FORMAT", "Certificate", "CertificateError", "Checker", "Claim", "GrowthClaim",
+           "I", "NotACertificate", "cell_arrays",
            "Obligation", "Reach", "Taylor", "check_cells", "check_certificate", "conditions", "kept_check",
            "partition_error", "printable", "prove", "read_certificate", "read_json", "relations", "sha256"]

@@ -75,7 +75,7 @@ CELLS_PER_TASK = 5 * CHUNK  # cells of a round re-proved by one task on a cluste
 class GrownCells:
     """What the re-proof of the grown cells reads: the growth's grid over the box X (`lo_X`,
     `hi_X`), its cells (flat `index` on the grid shape * 2^`splits`, `rounds`, `steps`), the
-    core {V_P <= c2} ∪ {x in X : W_N <= w2} (`has_W`) ∪ {x in X : L <= level}, and the
+    core {V_P <= c2} ∪ {x in X : W_N <= w2} (w2 None: none) ∪ {x in X : L <= level}, and the
     enclosures' form (`affine`, `order`)."""
 
     shape: tuple
@@ -87,8 +87,7 @@ class GrownCells:
     splits: np.ndarray
     P: np.ndarray
     c2: float
-    w2: float
-    has_W: bool
+    w2: float | None
     level: float | None
     affine: bool
     order: int
@@ -133,7 +132,7 @@ def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, bu
 
     def core(L, U):  # the boxes lie in X (the callers make sure of it)
         ok = checker.bounds("V", L, U).hi <= cells.c2
-        for name, top in (("W", cells.w2 if cells.has_W else None), ("L", cells.level)):
+        for name, top in (("W", cells.w2), ("L", cells.level)):
             if top is not None and not ok.all():
                 rest = ~ok
                 ok[rest] = checker.bounds(name, L[rest], U[rest]).hi <= top
@@ -150,14 +149,18 @@ def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, bu
     return None if k is None else int(sel[k])
 
 
-def cell_arrays(claim, arrays: dict):
-    """The grown cells of `claim` (a `reader.Claim` with growth) in the leaves file's
-    `arrays`, as (index, rounds, steps, splits) int64 arrays, and None; or None and why they
-    are not cells of the claimed growth: every index inside its grid, rounds >= 0, steps in
-    1..horizon (0 in round 0), splits in range, no cell twice, no two cells overlapping."""
-    g = claim.growth
+CELL_ARRAYS = ("cells_index", "cells_round", "cells_steps", "cells_splits")  # their names in the leaves file
+
+
+def cell_arrays(growth, arrays: dict):
+    """The grown cells of `growth` (a `reader.GrowthClaim`) in the leaves file's `arrays`
+    (`CELL_ARRAYS`; without cells_splits none is split), as (index, rounds, steps, splits)
+    int64 arrays, and None; or None and why they are not cells of the claimed growth: every
+    index inside its grid, rounds >= 0, steps in 1..horizon (0 in round 0), splits in range,
+    no cell twice, no two cells overlapping."""
+    g = growth
     shape, n = g.shape, len(g.shape)
-    cols = [arrays.get(k) for k in ("cells_index", "cells_round", "cells_steps")] + [arrays.get("cells_splits")]
+    cols = [arrays.get(k) for k in CELL_ARRAYS]
     if any(v is None for v in cols[:3]):
         return None, "the leaves file holds no grown cells (cells_index, cells_round, cells_steps)"
     if cols[3] is None:
@@ -185,25 +188,24 @@ def cell_arrays(claim, arrays: dict):
     return (index, rounds, steps, splits), None
 
 
-def check_cells(checker: Checker, claim, arrays: dict, depth: int = 16, budget: int = 2048, tick=None,
-                cluster=None) -> dict:
-    """Re-validate the grown cells of `claim` (a `reader.Claim` with growth, its relations
-    discharged) round by round (`prove_cells`), once they are cells of its growth
-    (`cell_arrays`): the core is {V_P <= c2 of (q)}, with {x in X : W_N <= w2} where the
-    neural levels are verified and {x in X : L <= level} with a Lyapunov core. With a
-    `cluster` (`safedoa.cluster.Cluster`), the rounds' parts of at most `CELLS_PER_TASK` cells
-    are re-proved on its workers, the same proofs. Returns {"ok": bool, "cells": count,
-    "reason": ..., "obligation": the one that fails}. `tick(k)`: told as k more cells are
-    re-proved."""
-    g = claim.growth
-    cols, why = cell_arrays(claim, arrays)
+def check_cells(checker: Checker, growth, arrays: dict, P, c2: float, w2: float | None = None,
+                level: float | None = None, depth: int = 16, budget: int = 2048, tick=None, cluster=None) -> dict:
+    """Re-validate the grown cells of `growth` (a `reader.GrowthClaim`) in `arrays` round by
+    round (`prove_cells`), once they are cells of it (`cell_arrays`): the core is
+    {V_P <= c2} (P, c2 of (q)), with {x in X : W_N <= w2} where the neural levels are
+    verified (w2 not None) and {x in X : L <= level} with a Lyapunov core. With a `cluster`
+    (`safedoa.cluster.Cluster`), the rounds' parts of at most `CELLS_PER_TASK` cells are
+    re-proved on its workers, the same proofs. Returns {"ok": bool, "cells": count, "reason":
+    ..., "obligation": the one that fails}. `tick(k)`: told as k more cells are re-proved."""
+    g = growth
+    cols, why = cell_arrays(g, arrays)
     out = {"ok": False, "cells": int(len(cols[0])) if cols else 0}
     if why:
         return out | {"obligation": "cells", "reason": why}
     index, rounds, steps, splits = cols
     out["obligation"] = "cells re-proved"
-    cells = GrownCells(g.shape, g.lo, g.hi, index, rounds, steps, splits, claim.P, claim.c2_quadratic,
-                       claim.w2, claim.verified, claim.lyapunov.level if claim.lyapunov else None, g.affine, g.order)
+    cells = GrownCells(g.shape, g.lo, g.hi, index, rounds, steps, splits, np.asarray(P, float), c2,
+                       w2, level, g.affine, g.order)
     order = np.argsort(cells.rounds, kind="stable")
     parts = []
     for r in np.unique(cells.rounds):

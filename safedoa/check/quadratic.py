@@ -13,6 +13,7 @@ from .functions import Checker
 from .intervals import I, dot, evaluate, up
 
 SEARCH_DEPTH, SEARCH_BOXES = 80, 50_000_000  # (q) without leaves: bisections and sub-boxes from X (counts)
+SEARCH_DIMENSIONS = 4  # ... in X (x Theta) of at most this many dimensions (older certificates: 2-D and 3-D)
 EPS_C1 = 5e-4  # the checker's margin in the closed form of c1: d = lambda_min(Q) - EPS_C1 (certify's: 1e-3)
 INFLATE = 1e-6  # B = [-R, R] is checked inflated by this relative margin, so that {V_P <= c1} lies in it
 PER_AXIS = {1: 256, 2: 48, 3: 14, 4: 7}  # sub-boxes of B per axis for its bounds (3 in more dimensions)

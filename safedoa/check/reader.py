@@ -218,6 +218,27 @@ class GrowthClaim:
     order: int
     affine: bool
 
+    @classmethod
+    def of(cls, g: dict, n: int) -> "GrowthClaim":
+        """The growth a certificate's "growth" object (`grow.GrownRegion.summary`) claims for
+        n states, refused (`NotACertificate`) where a field has the wrong type, or the finest
+        grid passes `MAX_FINE_CELLS`, before any array is made."""
+        shape = g.get("shape")
+        if not isinstance(shape, list) or len(shape) != n:
+            raise NotACertificate(f"growth.shape is not a list of {n} cell counts")
+        shape = tuple(_integer(k, f"growth.shape[{i}]", 1, MAX_FINE_CELLS) for i, k in enumerate(shape))
+        affine = g.get("affine", False)
+        if type(affine) is not bool:
+            raise NotACertificate("growth.affine is not true or false")
+        out = cls(shape, _vector(g.get("lo"), n, "growth.lo"), _vector(g.get("hi"), n, "growth.hi"),
+                  _integer(g.get("steps"), "growth.steps", 1, MAX_STEPS),
+                  _integer(g.get("split", 0), "growth.split", 0, MAX_SPLITS),
+                  _integer(g.get("order", 1), "growth.order", 1, 2), affine)
+        if out.fine_cells > MAX_FINE_CELLS:
+            raise NotACertificate(f"growth.shape {list(shape)} split {out.split} times is a grid of "
+                                  f"{out.fine_cells} cells, more than the limit {MAX_FINE_CELLS}")
+        return out
+
     @property
     def fine_cells(self) -> int:
         """Cells of the finest grid: prod(shape) 2^(n split)."""
@@ -274,21 +295,7 @@ class Claim:
             level = _number(ly.get("level"), "lyapunov.level")
             ly = None if level == -math.inf else Lyapunov(level, _number(ly.get("eps"), "lyapunov.eps"))
         g = _object(data, "growth", "", optional=True)
-        if g is not None:
-            shape = g.get("shape")
-            if not isinstance(shape, list) or len(shape) != n:
-                raise NotACertificate(f"growth.shape is not a list of {n} cell counts")
-            shape = tuple(_integer(k, f"growth.shape[{i}]", 1, MAX_FINE_CELLS) for i, k in enumerate(shape))
-            affine = g.get("affine", False)
-            if type(affine) is not bool:
-                raise NotACertificate("growth.affine is not true or false")
-            g = GrowthClaim(shape, _vector(g.get("lo"), n, "growth.lo"), _vector(g.get("hi"), n, "growth.hi"),
-                            _integer(g.get("steps"), "growth.steps", 1, MAX_STEPS),
-                            _integer(g.get("split", 0), "growth.split", 0, MAX_SPLITS),
-                            _integer(g.get("order", 1), "growth.order", 1, 2), affine)
-            if g.fine_cells > MAX_FINE_CELLS:
-                raise NotACertificate(f"growth.shape {list(shape)} split {g.split} times is a grid of "
-                                      f"{g.fine_cells} cells, more than the limit {MAX_FINE_CELLS}")
+        g = None if g is None else GrowthClaim.of(g, n)
         return cls(P, _number(data.get("c1"), "c1"), _number(data.get("c2_quadratic"), "c2_quadratic"),
                    _number(q.get("eps"), "quadratic.eps"), _vector(q.get("B_radius"), n, "quadratic.B_radius"),
                    theta, verified, form,

@@ -19,7 +19,7 @@ from .cells import check_cells
 from .functions import Checker
 from .leaves import check_leaves, conditions, partition_error
 from .obligations import OBLIGATIONS, relations
-from .quadratic import SEARCH_BOXES, SEARCH_DEPTH, quadratic_core
+from .quadratic import SEARCH_BOXES, SEARCH_DEPTH, SEARCH_DIMENSIONS, quadratic_core
 from .reader import Certificate, CertificateError, NotACertificate, read_certificate, sha256
 
 
@@ -112,9 +112,18 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
     top = (np.concatenate([st.lo, T_lo]), np.concatenate([st.hi, T_hi]))  # X x Theta (X without theta)
     data = c.arrays()
     valid = True
+    core = quadratic_core(checker, claim, st)  # its grids bounded in any dimension, before the leaves
+    if core is not None:
+        return fails(*core)
+    done += [{"key": "P", "by": "symmetric positive definite, by exact elimination in rationals"},
+             {"key": "closed form", "by": f"B in S, c1 = {claim.c1:.6g} <= a1 of Section IX-A: own bounds on B"},
+             {"key": "E in X", "by": f"{{V_P <= {claim.c2_quadratic:.6g}}} in X: exact extents"}]
     for k, (premise, conclusion) in conditions(claim, len(st.g), st.box).items():
         began = time.perf_counter()
         if k == "q" and "q_lo" not in data:  # a certificate written before (q) had leaves: searched from X
+            if st.n + len(T_lo) > SEARCH_DIMENSIONS:
+                return fails("(q)", f"the leaves file holds no leaves of (q), and a search from X is made in at "
+                             f"most {SEARCH_DIMENSIONS} dimensions")
             lo, hi, d, b = top[0][None], top[1][None], SEARCH_DEPTH, SEARCH_BOXES
         else:
             if f"{k}_lo" not in data or f"{k}_hi" not in data:
@@ -123,31 +132,24 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
         err = partition_error(lo, hi, *top)
         with _bar(len(lo), f"check ({k}): leaves re-proved", "leaf", progress) as bar:
             bad = None if err else check_leaves(checker, premise, conclusion, lo, hi, d, b, bar.update, cluster)
-        core = quadratic_core(checker, claim, st) if err is None and bad is None and k == "q" else None
-        ok = err is None and bad is None and core is None
+        ok = err is None and bad is None
         out["conditions"][k] = {"ok": ok, "leaves": int(len(lo))} | ({"searched": True} if d == SEARCH_DEPTH else {})
         out["times"][f"{k}_s"] = time.perf_counter() - began
         if err:
             out["conditions"][k]["reason"] = err
         if bad is not None:
             out["conditions"][k]["reason"] = f"leaf {bad} {lo[bad].tolist()} .. {hi[bad].tolist()} is not re-proved"
-        if core is not None:
-            out["conditions"][k]["reason"] = f"obligation {core[0]}: {core[1]}"
         if not ok:
-            key, why = core or (_KEY.get(k, f"({k})"), out["conditions"][k]["reason"])
-            return fails(key, why)
-        if k == "q":
-            done += [{"key": "P", "by": "symmetric positive definite, by exact elimination in rationals"},
-                     {"key": "closed form", "by": f"B in S, c1 = {claim.c1:.6g} <= a1 of Section IX-A: own bounds on B"},
-                     {"key": "E in X", "by": f"{{V_P <= {claim.c2_quadratic:.6g}}} in X: exact extents"}]
+            return fails(_KEY.get(k, f"({k})"), out["conditions"][k]["reason"])
         done.append({"key": _KEY.get(k, f"({k})"), "by": f"({k}): {len(lo)} leaves partitioning X"
                      + (" x Theta" if st.disturbances else "") + ", re-proved"})
         valid &= ok
     if growth:
         began = time.perf_counter()
         with _bar(len(data.get("cells_index", ())), "check: grown cells re-proved", "cell", progress) as bar:
-            out["cells"] = check_cells(checker, claim, data, tick=bar.update, depth=depth, budget=budget,
-                                       cluster=cluster)
+            out["cells"] = check_cells(checker, growth, data, claim.P, claim.c2_quadratic,
+                                       claim.w2 if verified else None, ly.level if ly else None,
+                                       depth=depth, budget=budget, tick=bar.update, cluster=cluster)
         out["times"]["cells_s"] = time.perf_counter() - began
         if not out["cells"]["ok"]:
             return fails(out["cells"].get("obligation", "cells re-proved"), out["cells"]["reason"])
