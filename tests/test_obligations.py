@@ -209,7 +209,7 @@ def test_every_claim_enlarging_mutant_is_refused(genuine, form, tmp_path):
     assert base is not None and base.sum() > 0.05 * POINTS
     arrays = c.arrays()
     counts = {"mutants": 0, "refused": 0, "no larger": 0}
-    larger_accepted = []
+    larger_accepted, names = [], set()
     mutants = [(n, m, None) for n, m in json_mutants(cert)] + [(n, cert, a) for n, a in array_mutants(arrays)]
     for k, (name, m, a) in enumerate(mutants):
         p = write_mutant(path, m, a, tmp_path / str(k) / "c.json")
@@ -220,12 +220,14 @@ def test_every_claim_enlarging_mutant_is_refused(genuine, form, tmp_path):
             continue
         if refused(p):  # member refuses (check's reader and relations), or its region is larger
             counts["refused"] += 1
+            names.add(name)
         else:
             larger_accepted.append(name)
         shutil.rmtree(p.parent)
     print(f"{form}: {counts}")
     assert not larger_accepted, f"{form}: claim-enlarging mutants accepted: {larger_accepted}"
-    assert counts["refused"] > 0.3 * counts["mutants"], counts
+    assert {"c2_quadratic x2", "c2_quadratic +inf", "quadratic/eps -x", "P/0/0 x0.5", "q_lo row 0 dropped"} <= names
+    assert counts["refused"] >= 80, counts
 
 
 def test_the_issue_forgeries_are_refused_naming_the_obligation(genuine, tmp_path):
