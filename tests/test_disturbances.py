@@ -351,8 +351,8 @@ def test_a_robust_certificate_file_states_theta_and_check_re_proves_it_from_the_
 
 
 def _widen(path, out, name, was, wide):
-    """The certificate at `path` with the disturbance `name` widened in its statement from
-    `was` to `wide` (the digest recomputed) and the theta column of its leaves of (q) and (L)
+    """The certificate at `path` with the disturbance `name` widened in its statement and its
+    quadratic certificate from `was` to `wide` (the digest recomputed) and the theta column of its leaves of (q) and (L)
     mapped onto `wide`, so that they partition the wider X x Theta: at `out`."""
     import hashlib
     import io
@@ -363,6 +363,8 @@ def _widen(path, out, name, was, wide):
     data = json.loads(path.read_text())
     data["statement"]["disturbances"] = [[name, *wide]]
     data["statement_sha256"] = digest_of(data["statement"])
+    if isinstance(data["quadratic"].get("theta"), dict):  # as the statement: else the obligation disturbances fails
+        data["quadratic"]["theta"]["Theta"] = [[name, *wide]]
     with np.load(path.with_name(data["leaves_file"])) as z:
         arrays = {k: np.array(z[k]) for k in z.files}
     for k in [k for k in arrays if k.endswith(("_lo", "_hi")) and k[:-3] in ("q", "L")]:
@@ -520,7 +522,7 @@ def test_a_lyapunov_core_for_every_theta_is_certified_checked_and_holds_against_
     assert core.sum() > 1000
     assert not outer_estimate(system, x[core], steps=2000).broken.any()
     report = check_certificate(_widen(path, tmp_path / "w.json", "nu", (0.4, 0.6), (0.1, 0.6)))
-    assert not report["valid"] and "is not re-proved" in report["conditions"]["L"].get("reason", ""), report
+    assert not report["valid"] and report["failed"] in ("(q)", "(L)"), report  # (q)'s leaves do not partition it
 
 
 def test_a_nominal_network_is_proved_robust_by_s_on_X_x_Theta_and_check_re_proves_it(vdp_model, tmp_path):

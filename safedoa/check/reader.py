@@ -341,14 +341,14 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
     if missing:
         raise NotACertificate(f"{name} lacks {', '.join(missing)}: not a safedoa certificate")
     statement = _statement(data, name, given)
+    if data["model_file"] is None and model is None and data.get("verified") is True:  # nothing neural to claim
+        raise CertificateError(f"{name} claims verified neural levels and names no model file")
     try:
         claim = Claim.of(data, statement.n)
     except NotACertificate as exc:
         raise NotACertificate(f"{name}: {exc}") from None
     folder = path.parent if path is not None else None
-    if data["model_file"] is None and model is None:  # no network: nothing neural may be claimed
-        if claim.verified:
-            raise CertificateError(f"{name} claims verified neural levels and names no model file")
+    if data["model_file"] is None and model is None:  # no network
         model_path = None
     else:
         model_path = _resolve(folder, data["model_file"], model, "model file", "--model")

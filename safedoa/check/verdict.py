@@ -112,12 +112,6 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
     top = (np.concatenate([st.lo, T_lo]), np.concatenate([st.hi, T_hi]))  # X x Theta (X without theta)
     data = c.arrays()
     valid = True
-    core = quadratic_core(checker, claim, st)  # its grids bounded in any dimension, before the leaves
-    if core is not None:
-        return fails(*core)
-    done += [{"key": "P", "by": "symmetric positive definite, by exact elimination in rationals"},
-             {"key": "closed form", "by": f"B in S, c1 = {claim.c1:.6g} <= a1 of Section IX-A: own bounds on B"},
-             {"key": "E in X", "by": f"{{V_P <= {claim.c2_quadratic:.6g}}} in X: exact extents"}]
     for k, (premise, conclusion) in conditions(claim, len(st.g), st.box).items():
         began = time.perf_counter()
         if k == "q" and "q_lo" not in data:  # a certificate written before (q) had leaves: searched from X
@@ -141,6 +135,14 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
             out["conditions"][k]["reason"] = f"leaf {bad} {lo[bad].tolist()} .. {hi[bad].tolist()} is not re-proved"
         if not ok:
             return fails(_KEY.get(k, f"({k})"), out["conditions"][k]["reason"])
+        if k == "q":  # E = {V_P <= c2} a safe ROA beside (q): its grids bounded in any dimension
+            core = quadratic_core(checker, claim, st)
+            if core is not None:
+                out["conditions"][k] |= {"ok": False, "reason": f"obligation {core[0]}: {core[1]}"}
+                return fails(*core)
+            done += [{"key": "P", "by": "symmetric positive definite, by exact elimination in rationals"},
+                     {"key": "closed form", "by": f"B in S, c1 = {claim.c1:.6g} <= a1 of Section IX-A: own bounds on B"},
+                     {"key": "E in X", "by": f"{{V_P <= {claim.c2_quadratic:.6g}}} in X: exact extents"}]
         done.append({"key": _KEY.get(k, f"({k})"), "by": f"({k}): {len(lo)} leaves partitioning X"
                      + (" x Theta" if st.disturbances else "") + ", re-proved"})
         valid &= ok
