@@ -351,3 +351,35 @@ def test_hostile_inputs_are_refused_in_one_line_within_bounds(genuine, tmp_path)
         assert "Dask" not in out + err, (what, out, err)
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**10  # the largest child, in MiB
     print(f"hostile inputs: the slowest refused in {worst:.1f} s, the largest process {peak:.0f} MiB")
+
+
+ENGINE = ("safedoa.bounds", "safedoa.netbounds", "safedoa.verify", "safedoa.grow", "safedoa.reach", "safedoa.affine",
+          "safedoa.taylor2", "safedoa.learner", "torch")
+
+
+def test_check_imports_none_of_the_engine_and_bounds_every_function_a_system_may_use(genuine):
+    """A check of a certificate with a network and grown cells, in a fresh process, imports
+    none of the engine's modules (nor torch); the functions the checker bounds are the ones
+    `safedoa.symbolic` lets a system use (sqrt: a power of 1/2 in sympy)."""
+    from safedoa.check.intervals import FUNCTIONS as OWN
+    from safedoa.symbolic import FUNCTIONS
+
+    code = ("import sys; from safedoa.check import check_certificate; "
+            f"assert check_certificate({str(genuine['shell'])!r})['valid']; "
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith(('safedoa', 'torch')))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert "safedoa.check.verdict" in out and not [m for m in out if m.startswith(ENGINE)], out
+    assert {f.__name__ for f in FUNCTIONS} == set(OWN) - {"sqrt"}
+
+
+def test_a_system_with_tan_certifies_and_checks(tmp_path):
+    """tan, which `safedoa.symbolic` lets a system use, is bounded by the checker too: a
+    system with tan certifies, grows and checks VALID."""
+    from safedoa.grow import Growth
+    from safedoa.pipeline import certify
+
+    h = sp.Rational(1, 10)
+    system = System("tan_pendulum", (x1, x2), [x1 + h * x2, x2 - h * (sp.tan(x1 / 2) + x2)], [(-2, 2), (-2, 2)], dt=0.1)
+    path = write_certificate(*certify(system, None, grow=Growth(cells=2000), grid=21), tmp_path / "c.json")
+    report = check_certificate(path)
+    assert report["valid"] and report["cells"]["cells"] > 0, report

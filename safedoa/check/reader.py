@@ -156,6 +156,12 @@ def load_npz(path, what: str) -> dict:
 
 # ---- the claim, typed -----------------------------------------------------------------------
 
+EVIDENCE_OF = (("P", "P"), ("c1", "quadratic levels"), ("c2_quadratic", "quadratic levels"),
+               ("quadratic.eps", "quadratic margin"), ("quadratic.B_radius", "closed form"),
+               ("quadratic.theta", "disturbances"), ("quadratic", "(q)"), ("verified", "form"), ("form", "form"),
+               ("c2", "neural levels"), ("w1", "neural levels"), ("w2", "neural levels"), ("eps", "neural margin"),
+               ("lyapunov", "Lyapunov core"), ("growth", "growth grid"))  # field -> the obligation it is evidence of
+
 def _number(value, where: str, optional: bool = False) -> float | None:
     """A JSON number as a float (inf and NaN kept: finiteness is an obligation), None where
     `optional`; anything else (a string, a bool, a list) refused."""
@@ -346,7 +352,9 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
     try:
         claim = Claim.of(data, statement.n)
     except NotACertificate as exc:
-        raise NotACertificate(f"{name}: {exc}") from None
+        field = str(exc).split(" ", 1)[0].split("[", 1)[0]
+        key = next((k for f, k in EVIDENCE_OF if field == f or field.startswith(f + ".")), None)
+        raise NotACertificate(f"{name}: {exc}" + (f" (the evidence of the obligation {key!r})" if key else "")) from None
     folder = path.parent if path is not None else None
     if data["model_file"] is None and model is None:  # no network
         model_path = None
