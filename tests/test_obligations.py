@@ -383,3 +383,22 @@ def test_a_system_with_tan_certifies_and_checks(tmp_path):
     path = write_certificate(*certify(system, None, grow=Growth(cells=2000), grid=21), tmp_path / "c.json")
     report = check_certificate(path)
     assert report["valid"] and report["cells"]["cells"] > 0, report
+
+
+@pytest.mark.parametrize("n", [1, 2, 4, 14, 32])
+def test_the_quadratic_cores_grids_are_bounded_in_any_dimension(n):
+    """The grids over B (x Theta) and Theta have at most MAX_BOXES boxes, the tables' counts
+    kept where they fit (3^14 = 4.8 million boxes in 14 states before); the closed form on a
+    14-state linear system is derived on them."""
+    from safedoa.check import Checker, Claim
+    from safedoa.check.quadratic import MAX_BOXES, PER_AXIS, per_axis, quadratic_core
+    from safedoa.statement import Statement
+
+    assert per_axis(n) ** n <= MAX_BOXES and per_axis(n) >= 1
+    assert n not in PER_AXIS or per_axis(n) == PER_AXIS[n]
+    if n == 14:
+        xs = sp.symbols(f"x1:{n + 1}")
+        st = Statement.of(System("fourteen", xs, [x / 2 for x in xs], [(-1.0, 1.0)] * n))
+        claim = Claim.of({"P": np.eye(n).tolist(), "c1": 0.2, "c2_quadratic": 0.9, "quadratic": {
+            "eps": 1e-6, "B_radius": [0.5] * n}}, n)
+        assert quadratic_core(Checker(st.states, st.f, st.g, claim.P, [], []), claim, st) is None
