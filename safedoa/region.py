@@ -87,7 +87,7 @@ def load_region(cert, model=None, given=None) -> Region:
 
     c = read_certificate(cert, given, model)
     claim, statement = c.claim, c.statement
-    failed = [f"{key}: {why}" for key, why in relations(claim, statement) if why]
+    failed = [f"{key}: {why}" for key, why, _ in relations(claim, statement) if why]
     if failed:  # a claim that its own numbers do not support is no region
         raise CertificateError(f"the certificate's claim fails the obligation {failed[0]}")
     system = statement.system()

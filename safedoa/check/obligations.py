@@ -87,36 +87,44 @@ def _finite(*values) -> bool:
     return all(v is not None and math.isfinite(v) for v in values)
 
 
-def relations(claim: Claim, st) -> list[tuple[str, str | None]]:
-    """[(obligation key, None where it holds or why it fails)] for the obligations that are
-    relations between the claim's numbers (`OBLIGATIONS`: evidence "relation"), for the parts
-    the certificate claims, in the order of `OBLIGATIONS`. `st`: its `statement.Statement`."""
-    out = [("quadratic levels", None if _finite(claim.c1, claim.c2_quadratic) and claim.c1 > 0
-            else f"c1 = {claim.c1!r}, c2 = {claim.c2_quadratic!r}: not finite with c1 > 0"),
-           ("quadratic margin", None if _finite(claim.quadratic_eps) and claim.quadratic_eps > 0
-            else f"eps of (q) = {claim.quadratic_eps!r}: not finite and > 0")]
+def relations(claim: Claim, st) -> list[tuple[str, str | None, str]]:
+    """[(obligation key, None where it holds or why it fails, what holds, with its numbers)]
+    for the obligations that are relations between the claim's numbers (`OBLIGATIONS`:
+    evidence "relation"), for the parts the certificate claims, in the order of
+    `OBLIGATIONS`. `st`: its `statement.Statement`."""
+    c1, cq, eq = claim.c1, claim.c2_quadratic, claim.quadratic_eps
+    out = [("quadratic levels", None if _finite(c1, cq) and c1 > 0 else "not finite with c1 > 0",
+            f"c1 = {c1:.6g} > 0, c2 = {cq:.6g}"),
+           ("quadratic margin", None if _finite(eq) and eq > 0 else "not finite and > 0", f"eps = {eq:.3g} > 0")]
     theta = [[str(t), float(lo), float(hi)] for t, lo, hi in st.disturbances]
     out.append(("disturbances", None if claim.theta is None or claim.theta == theta
-                else f"the quadratic certificate records Theta = {claim.theta!r}, the statement {theta!r}"))
+                else f"the quadratic certificate records Theta = {claim.theta!r}, the statement {theta!r}",
+                "none" if not theta else f"Theta = {' x '.join(f'[{lo:g}, {hi:g}]' for _, lo, hi in theta)}, "
+                + ("as the statement's" if claim.theta is not None else "the statement's")))
     if claim.verified:
         form_ok = claim.form in ("paper", "shell") and not (st.disturbances and claim.form != "shell")
-        out.append(("form", None if form_ok else f"form {claim.form!r}: the forms are paper and shell, "
-                    "and with disturbances the neural core is proved in the shell form (s) only"))
+        out.append(("form", None if form_ok else "the forms are paper and shell, and with disturbances the "
+                    "neural core is proved in the shell form (s) only", f"{claim.form}"))
+        c2, w1, w2, eps = claim.c2, claim.w1, claim.w2, claim.eps
         why = None
-        if not (_finite(claim.c2, claim.w2) and claim.c2 <= claim.c2_quadratic):
-            why = f"c2 = {claim.c2!r}, w2 = {claim.w2!r}: not finite with c2 <= c2 of (q) = {claim.c2_quadratic!r}"
-        elif claim.form == "paper" and not (_finite(claim.w1) and claim.w1 < claim.w2):
-            why = f"levels do not satisfy w1 < w2 (w1 = {claim.w1!r}, w2 = {claim.w2!r})"
-        out += [("neural levels", why),
-                ("neural margin", None if _finite(claim.eps) and claim.eps >= 0
-                 else f"eps = {claim.eps!r}: not finite and >= 0")]
+        if not (_finite(c2, w2) and c2 <= cq):
+            why = f"c2 = {c2!r}, w2 = {w2!r}: not finite with c2 <= c2 of (q) = {cq!r}"
+        elif claim.form == "paper" and not (_finite(w1) and w1 < w2):
+            why = f"levels do not satisfy w1 < w2 (w1 = {w1!r}, w2 = {w2!r})"
+        out += [("neural levels", why, f"c2 = {c2:.6g} <= c2 of (q), w2 = {w2:.6g}"
+                 + (f", w1 = {w1:.6g} < w2" if claim.form == "paper" and w1 is not None else "")),
+                ("neural margin", None if _finite(eps) and eps >= 0 else f"eps = {eps!r}: not finite and >= 0",
+                 f"eps = {eps:.3g}" + (" > 0" if eps else " = 0: strict decrease on a compact premise"))]
     ly = claim.lyapunov
     if ly is not None:
         out.append(("Lyapunov core", None if st.lyapunov is not None and _finite(ly.level, ly.eps) and ly.eps >= 0
-                    else f"level {ly.level!r}, eps {ly.eps!r}: not finite with eps >= 0, or the statement has no L"))
+                    else f"level {ly.level!r}, eps {ly.eps!r}: not finite with eps >= 0, or the statement has no L",
+                    f"level {ly.level:.6g}, eps = {ly.eps:.3g}"))
     g = claim.growth
     if g is not None:
         same = np.array_equal(g.lo, st.lo) and np.array_equal(g.hi, st.hi)
         out.append(("growth grid", None if same else
-                    f"the growth's box {g.lo.tolist()} .. {g.hi.tolist()} is not the statement's X"))
+                    f"the growth's box {g.lo.tolist()} .. {g.hi.tolist()} is not the statement's X",
+                    f"{' x '.join(map(str, g.shape))} cells over X, split up to {g.split} times, horizons "
+                    f"1..{g.steps}, order {g.order}"))
     return out

@@ -364,8 +364,10 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
     if data.get("leaves_file") is not None:
         leaves = _resolve(folder, data["leaves_file"], None, "leaves file", None)
     for file, key in ((model_path, "model_sha256"), (leaves, "leaves_sha256")):
-        if file is None or key not in data:
+        if file is None or (key not in data and path is None):  # a dict of certify's, in this process
             continue
+        if key not in data:
+            raise NotACertificate(f"{name} lacks {key} (the evidence of the obligation 'files')")
         if not isinstance(data[key], str):
             raise NotACertificate(f"{name}: {key} is not a string")
         if sha256(file) != data[key]:

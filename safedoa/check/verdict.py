@@ -18,7 +18,7 @@ import sympy as sp
 from .cells import check_cells
 from .functions import Checker
 from .leaves import check_leaves, conditions, partition_error
-from .obligations import OBLIGATIONS, relations
+from .obligations import relations
 from .quadratic import SEARCH_BOXES, SEARCH_DEPTH, SEARCH_DIMENSIONS, quadratic_core
 from .reader import Certificate, CertificateError, NotACertificate, read_certificate, sha256
 
@@ -96,10 +96,10 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
         return fails("statement", "the certificate does not claim verified levels, a Lyapunov core or cells")
     if c.leaves is None:
         return fails("files", "the certificate names no leaves file: no evidence for (q)")
-    for key, why in relations(claim, st):
+    for key, why, holds in relations(claim, st):
         if why is not None:
             return fails(key, why)
-        done.append({"key": key, "by": HOLDS[key]})
+        done.append({"key": key, "by": holds})
     mlp = None if c.model is None else load_model(c.model, st.n)
     checker = Checker(st.states, st.f, st.g, claim.P, mlp.weights if mlp else [], mlp.biases if mlp else [],
                       lyapunov=st.lyapunov if ly else None, h=st.dt, theta=st.disturbances)
@@ -111,7 +111,6 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
     T_lo, T_hi = checker.Theta
     top = (np.concatenate([st.lo, T_lo]), np.concatenate([st.hi, T_hi]))  # X x Theta (X without theta)
     data = c.arrays()
-    valid = True
     for k, (premise, conclusion) in conditions(claim, len(st.g), st.box).items():
         began = time.perf_counter()
         if k == "q" and "q_lo" not in data:  # a certificate written before (q) had leaves: searched from X
@@ -143,9 +142,9 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
             done += [{"key": "P", "by": "symmetric positive definite, by exact elimination in rationals"},
                      {"key": "closed form", "by": f"B in S, c1 = {claim.c1:.6g} <= a1 of Section IX-A: own bounds on B"},
                      {"key": "E in X", "by": f"{{V_P <= {claim.c2_quadratic:.6g}}} in X: exact extents"}]
-        done.append({"key": _KEY.get(k, f"({k})"), "by": f"({k}): {len(lo)} leaves partitioning X"
+        done.append({"key": _KEY.get(k, f"({k})"), "by": ("" if k in ("q", "L") else f"({k}): ")
+                     + f"{len(lo)} leaves partitioning X"
                      + (" x Theta" if st.disturbances else "") + ", re-proved"})
-        valid &= ok
     if growth:
         began = time.perf_counter()
         with _bar(len(data.get("cells_index", ())), "check: grown cells re-proved", "cell", progress) as bar:
@@ -155,17 +154,13 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
         out["times"]["cells_s"] = time.perf_counter() - began
         if not out["cells"]["ok"]:
             return fails(out["cells"].get("obligation", "cells re-proved"), out["cells"]["reason"])
-        done += [{"key": "cells", "by": f"{out['cells']['cells']} cells of the grid {list(growth.shape)} "
-                                        f"(split up to {growth.split} times), none twice, none overlapping"},
-                 {"key": "cells re-proved", "by": f"{out['cells']['cells']} cells, round by round, "
-                                                  f"horizons 1..{growth.steps}"}]
-    out["valid"] = bool(valid)
-    if valid:
-        out["claim"] = claim_text(c, out.get("cells", {}).get("cells", 0), list(out["conditions"]))
+        done += [{"key": "cells", "by": f"{out['cells']['cells']} cells inside the grid, none twice, none overlapping"},
+                 {"key": "cells re-proved", "by": f"{out['cells']['cells']} cells, round by round"}]
+    out["valid"] = True
+    out["claim"] = claim_text(c, out.get("cells", {}).get("cells", 0), list(out["conditions"]))
     return out
 
 
-HOLDS = {o.key: o.holds for o in OBLIGATIONS}
 _KEY = {"a": "(a), (b), (c) or (s)", "b": "(a), (b), (c) or (s)", "c": "(a), (b), (c) or (s)",
         "s": "(a), (b), (c) or (s)", "q": "(q)", "L": "(L)"}
 
