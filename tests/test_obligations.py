@@ -197,6 +197,8 @@ def refused(path) -> bool:
 
 @pytest.mark.parametrize("form", ["paper", "shell", "lyapunov", "robust"])
 def test_every_claim_enlarging_mutant_is_refused(genuine, form, tmp_path):
+    """The mutation suite (the module's docstring): no mutant whose region is larger on the
+    points is accepted by check; the claim's own enlargements are among the refused."""
     path = genuine[form]
     cert = json.loads(path.read_text())
     c = read_certificate(path)
@@ -211,14 +213,13 @@ def test_every_claim_enlarging_mutant_is_refused(genuine, form, tmp_path):
     counts = {"mutants": 0, "refused": 0, "no larger": 0}
     larger_accepted, names = [], set()
     mutants = [(n, m, None) for n, m in json_mutants(cert)] + [(n, cert, a) for n, a in array_mutants(arrays)]
-    for k, (name, m, a) in enumerate(mutants):
-        p = write_mutant(path, m, a, tmp_path / str(k) / "c.json")
+    for name, m, a in mutants:
+        p = write_mutant(path, m, a, tmp_path / "m" / "c.json")
         member = inside(p, x)
         counts["mutants"] += 1
         if member is not None and not (member & ~base).any():
             counts["no larger"] += 1
-            continue
-        if refused(p):  # member refuses (check's reader and relations), or its region is larger
+        elif refused(p):  # member refuses (check's reader and relations), or its region is larger
             counts["refused"] += 1
             names.add(name)
         else:
@@ -264,13 +265,13 @@ def test_every_obligation_the_check_discharges_is_listed_and_a_genuine_certifica
 
 # ---- hostile inputs ------------------------------------------------------------------------
 
-def run_check(path, limit_s=60, memory=2 * 2**30):
-    """`safedoa check PATH` in a process held to `memory` bytes of address space and `limit_s`
-    seconds: (returncode, stdout, stderr, seconds)."""
+def run_check(path, limit_s=60, memory=8 * 2**30):
+    """`safedoa check PATH` in a process held to `memory` bytes of address space (numpy and
+    sympy map more than they touch) and `limit_s` seconds: (returncode, stdout, stderr, seconds)."""
     import time
 
     def cap():
-        resource.setrlimit(resource.RLIMIT_AS, (memory * 4, memory * 4))  # torch-free; numpy and sympy map more
+        resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
 
     t = time.perf_counter()
     out = subprocess.run([sys.executable, "-m", "safedoa", "check", str(path)], capture_output=True, text=True,
@@ -335,8 +336,9 @@ INVALID = ("14 states",)
 
 
 def test_hostile_inputs_are_refused_in_one_line_within_bounds(genuine, tmp_path):
-    """Each refused with exit 2 and one line on stderr naming the problem, in seconds and
-    within 2 GiB, before any worker starts; no control character reaches the terminal."""
+    """Each refused with exit 2 and one line on stderr naming the problem (INVALID, exit 1,
+    for the certificate that reads), within an address space of 8 GiB and a minute, before any
+    worker starts; no control character a certificate holds reaches the terminal."""
     worst = 0.0
     for what, path in _hostile(genuine, tmp_path).items():
         rc, out, err, seconds = run_check(path)
@@ -349,8 +351,7 @@ def test_hostile_inputs_are_refused_in_one_line_within_bounds(genuine, tmp_path)
         said = out + ("" if what in INVALID else err.strip())  # (the progress bars draw with \r on stderr)
         assert not any((ord(ch) < 32 and ch != "\n") or ord(ch) == 127 for ch in said), (what, said)
         assert "Dask" not in out + err, (what, out, err)
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**10  # the largest child, in MiB
-    print(f"hostile inputs: the slowest refused in {worst:.1f} s, the largest process {peak:.0f} MiB")
+    print(f"hostile inputs: the slowest refused in {worst:.1f} s")
 
 
 ENGINE = ("safedoa.bounds", "safedoa.netbounds", "safedoa.verify", "safedoa.grow", "safedoa.reach", "safedoa.affine",
