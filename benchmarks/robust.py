@@ -1,5 +1,5 @@
 """Benchmark: certified robust safe regions under bounded disturbances (the paper's future work,
-Section XI), against the outer estimate of the robust safe DOA.
+Section XII), against the outer estimate of the robust safe DOA.
 
 For each system and disturbance interval, `safedoa.pipeline.certify` as `safedoa certify`
 runs it: the quadratic certificate with disturbances (P common to all theta, c1 from the worst

@@ -6,9 +6,9 @@ each lives in the module of its stage, where there is more:
 
 - `System`, `load_system` (`safedoa.systems`): x+ = f(x), its safe set and box (Section III, X);
 - `ValueFunctions`, `safe_doa_grid` (`safedoa.values`): V, W and the true safe DOA (V to VII);
-- `train`, `settings_for` (`safedoa.learner`): the Zubov learner (Section VIII);
+- `train`, `settings_for` (`safedoa.learner`): the Zubov learner (Section IX);
 - `certify` (`safedoa.pipeline`): the quadratic, neural and Lyapunov certificates and the
-  growth (Section IX and ours; their conditions in `safedoa.certificate`);
+  growth (Section X and ours; their conditions in `safedoa.certificate`);
 - `write_certificate` (`safedoa.certfile`): CERT.json with its statement (`Statement`,
   `safedoa.statement`: what it proves, as data), its leaves and its model;
 - `Growth` (`safedoa.grow`), `Budget` (`safedoa.verify`): the settings of growth and search;

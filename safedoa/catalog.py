@@ -28,9 +28,9 @@ class Entry:
 
 CATALOG = {e.name: e for e in (
     Entry("van_der_pol", 2, 1, 0.1, ((-2.5, 2.5), (-3.5, 3.5)),
-          "reversed Van der Pol oscillator (Section X-A), obstacle at (1, 1), radius 1/4"),
+          "reversed Van der Pol oscillator (Section XI-A), obstacle at (1, 1), radius 1/4"),
     Entry("two_machine", 2, 2, 0.1, ((-1.0, 1.0), (-0.5, 0.5)),
-          "two-machine power system (Section X-B), obstacles at (0.25, +-0.25), radius 1/8"),
+          "two-machine power system (Section XI-B), obstacles at (0.25, +-0.25), radius 1/8"),
     Entry("power_4d", 4, 0, 0.05, ((-3.5, 3.5),) * 4,
-          "4-D two-generator bus power system (Section X-C), no obstacle"),
+          "4-D two-generator bus power system (Section XI-C), no obstacle"),
 )}

@@ -1,4 +1,4 @@
-"""The neural certificate of Section IX-B: levels w1 < w2 with
+"""The neural certificate of Section X-B: levels w1 < w2 with
 
     (a) x in X, W_N(x) <= w1                =>  V_P(x) <= c2
     (b) x in X, V_P(x) <= c2                =>  W_N(x) <= w2
@@ -287,7 +287,7 @@ def paper_form_refused(system: System) -> None:
 
 FORMS = {
     "shell": "{x in X : W_N(x) <= w2} ∪ {V_P(x) <= c2}, by (s) (shell form, ours)",
-    "paper": "{x in X : W_N(x) <= w2}, by (a), (b), (c) (Proposition, Section IX-B); "
+    "paper": "{x in X : W_N(x) <= w2}, by (a), (b), (c) (Proposition, Section X-B); "
              "its union with {V_P(x) <= c2_quadratic} is a safe ROA too",
 }
 

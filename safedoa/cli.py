@@ -720,7 +720,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     sp.set_defaults(run=_cmd_quadratic)
 
-    sp = sub.add_parser("train", help="train W_N on Zubov's equation (Section VIII; with disturbances the "
+    sp = sub.add_parser("train", help="train W_N on Zubov's equation (Section IX; with disturbances the "
                                       "robust one)")
     sp.add_argument("system", help="registered name or path/to/file.py:NAME")
     sp.add_argument("--profile", choices=["quick", "paper"], default="quick")

@@ -1,5 +1,5 @@
 """The certificate conditions for other verifiers: SMT2 for dReal, VNN-LIB + ONNX for
-alpha-beta-CROWN (the tools of the paper's Section IX and Table I).
+alpha-beta-CROWN (the tools of the paper's Section X and Table I).
 
 A `verify.Condition` "for all x in [lo, hi]: premise(x) => conclusion(x)" is exported as the
 search for a counterexample,
@@ -368,8 +368,8 @@ def float32_margins(conditions: dict, points: int = 4096, seed: int = 0, descend
 README = """# {title}
 
 Exported by `safedoa export` ({system}, model {model}). Each file asks for a counterexample
-of one condition of a certificate (the Proposition's (a), (b), (c) of paper Section IX-B, (s)
-of safedoa's shell form, or (q) of the quadratic certificate of Section IX-A): `unsat` /
+of one condition of a certificate (the Proposition's (a), (b), (c) of paper Section X-B, (s)
+of safedoa's shell form, or (q) of the quadratic certificate of Section X-A): `unsat` /
 `safe` means the condition holds; a `sat` answer names a point to re-check with `safedoa
 verify`. Inputs after the states are disturbances theta, bounded by Theta: a counterexample
 may pick any theta there, so `unsat` proves the condition for every theta.

@@ -1,4 +1,4 @@
-"""The physics-informed neural solution of Zubov's equation (Section VIII).
+"""The physics-informed neural solution of Zubov's equation (Section IX).
 
 W_N minimises, over collocation points x_i in X and data points z_i,
 
@@ -9,14 +9,14 @@ W_N minimises, over collocation points x_i in X and data points z_i,
 
 (the last term, off in the paper's settings, m = decrease_margin in [0, 1), asks directly for
 a share m of the decrease that the exact W has, W - W(f) = xi (1 - W(f)), which condition (c)
-of Section IX-B verifies; it is relative to xi, so it weighs the small decrease near the
+of Section X-B verifies; it is relative to xi, so it weighs the small decrease near the
 origin as much as the large one far from it), with alpha(x) = mu * alpha_scale * |x|^2, mu = 40 / C_max, and the data targets
 W_hat = 1 - exp(-mu V(z)) from simulated trajectories, W_hat = 1 when the trajectory leaves S,
-diverges (|x|_inf > C_X) or has V > C_max (the two cases of Section VIII).
+diverges (|x|_inf > C_X) or has V > C_max (the two cases of Section IX).
 
 After the `epochs` epochs, `refine_rounds` rounds of counterexample-guided refinement
 (`counterexamples`): each samples X afresh, finds the points below `refine_level` where W_N
-breaks the conclusion of condition (c) (Section IX-B) -- a decrease short of the margin above,
+breaks the conclusion of condition (c) (Section X-B) -- a decrease short of the margin above,
 or x outside S or f(x) outside X -- adds jittered copies of them to the collocation points
 (decrease) or to the data points (targets W_hat by simulation, 1 in an obstacle), and trains one
 epoch with the decrease weight `refine_weight`. The trained W_N of a smooth network rounds off
@@ -24,7 +24,7 @@ the jump of W to 1 at an obstacle and so tends to rise along trajectories that s
 rounds are what let the certified levels reach those regions.
 
 Then `guided_rounds` rounds guided by the verifier (`guided_points`): each runs the shell
-form's level search (condition (s), Section IX-B, with the quadratic certificate of the
+form's level search (condition (s), Section X-B, with the quadratic certificate of the
 system) at `guided_boxes` boxes, which certifies a level w2 and meets the counterexample that
 bounds it; the points that break the conclusion of (s) are sampled as above, but only just
 above that counterexample (W_N < its W_N + `guided_frontier`), and join it; and
@@ -77,7 +77,7 @@ from .verify import Budget
 
 @dataclass(frozen=True)
 class Settings:
-    """Training settings (Section VIII). alpha(x) = mu * alpha_scale |x|^2 with mu = 40 / c_max.
+    """Training settings (Section IX). alpha(x) = mu * alpha_scale |x|^2 with mu = 40 / c_max.
     `alpha_scale` 1.0 is what the paper authors' training code uses (alpha = mu |x|^2; the
     paper's text writes dt |x|^2), and `settings_for` keeps it for the paper's systems.
     "auto" (the default for every other system) chooses it from simulated data
@@ -178,7 +178,7 @@ class Settings:
         return self.replace(**changes)
 
 
-# the paper's settings (Section X) and a quick profile for tests and CI, per dimension (n <= 2,
+# the paper's settings (Section XI) and a quick profile for tests and CI, per dimension (n <= 2,
 # n = 3, n >= 4). The quick 2-D networks train on 40000 points with refinement rounds of at
 # most 1000 points in 5 copies each (100000, 2500 and 20 before: 3x fewer steps, and 4x fewer
 # simulated targets, which cost the slow two-machine system 20 s a round).
@@ -278,7 +278,7 @@ def value_functions(system: System, s: Settings) -> ValueFunctions:
 
 
 def data_targets(system: System, s: Settings, z: torch.Tensor) -> torch.Tensor:
-    """W_hat at the data points (Section VIII): 1 - exp(-mu V), or 1 when the trajectory
+    """W_hat at the data points (Section IX): 1 - exp(-mu V), or 1 when the trajectory
     leaves S, diverges, is undecided, or has V > C_max (mu V > 40). With disturbances, V is
     the largest of the adversaries' sums and the target 1 where any of them breaks z
     (`robust.adversarial_values`)."""

@@ -321,7 +321,7 @@ CROWN_KINDS = (True, False, None, "bound-propagation")  # True: crown_tanh (ours
 
 @dataclass(frozen=True, eq=False)
 class NetworkFunction:
-    """One of the scalar functions of the neural certificate (Section IX-B):
+    """One of the scalar functions of the neural certificate (Section X-B):
 
     kind "W":  W_N(x);   kind "Wf": W_N(f(x));   kind "dW": W_N(f(x)) - W_N(x).
 

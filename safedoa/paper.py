@@ -1,6 +1,6 @@
 """The paper's published numbers, for comparison next to what the library computes.
 
-Sources: the text of Section X (P, c2_max, c1, c2), Table I (verification times of the neural
+Sources: the text of Section XI (P, c2_max, c1, c2), Table I (verification times of the neural
 conditions), and the authors' verification specifications for their networks
 (reference/README.md: the box X, c2 and the levels a, b, w2 they ask about).
 Nothing here is used to compute a result; notebooks and tests print or compare against it.

@@ -1,8 +1,8 @@
 """The whole pipeline of a certificate, stage after stage (`certify`):
 
-1. the quadratic certificate {V_P <= c2} (Section IX-A, `safedoa.quadratic`);
+1. the quadratic certificate {V_P <= c2} (Section X-A, `safedoa.quadratic`);
 2. the neural levels of a form (`safedoa.certificate`: the shell form (s), or (a), (b), (c)
-   of the Proposition, Section IX-B) and their verification;
+   of the Proposition, Section X-B) and their verification;
 3. the Lyapunov core {L <= level} where the system has a candidate (`safedoa.lyapunov`);
 4. the growth by verified backward reachability (`safedoa.grow`);
 5. the areas on a grid, and the statement of what was proved (`safedoa.statement`).

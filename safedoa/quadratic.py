@@ -1,7 +1,7 @@
-"""The quadratic certificate of Section IX-A: V_P(x) = x^T P x, c1, c2_max and c2.
+"""The quadratic certificate of Section X-A: V_P(x) = x^T P x, c1, c2_max and c2.
 
 - P solves A^T P A - P = -Q (Q = I).
-- c1 = min(a1, a2) is the closed-form local level (Section IX-A): for a box B = [-R, R]
+- c1 = min(a1, a2) is the closed-form local level (Section X-A): for a box B = [-R, R]
   inside the safe set and eta_B with |h(x)| <= |x|^2 / 2 eta_B on B (h = f - A x),
 
       alpha = |P| |eta_B|^2 / (4 lambda_min(P)),  beta = | |P^1/2| eta_B | |P^1/2 A P^-1/2|,
@@ -107,7 +107,7 @@ def box_is_safe(system: System, R: np.ndarray) -> bool:
 def c1_closed_form(P: np.ndarray, A: np.ndarray, eta_B: np.ndarray, R: np.ndarray,
                    Q: np.ndarray | None = None, eps_c1: float = 1e-3, q_min: float | None = None,
                    A_norm: float | None = None) -> tuple[float, float, float]:
-    """(c1, a1, a2) of Section IX-A. With disturbances, `q_min` <= lambda_min(Q(theta)) and
+    """(c1, a1, a2) of Section X-A. With disturbances, `q_min` <= lambda_min(Q(theta)) and
     `A_norm` >= |P^1/2 A(theta) P^-1/2| over Theta take the place of those of Q and A."""
     Q = np.eye(len(A)) if Q is None else Q
     d = (float(np.linalg.eigvalsh(Q)[0]) if q_min is None else q_min) - eps_c1

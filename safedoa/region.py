@@ -1,7 +1,7 @@
 """The certified region of a certificate file, as a set: which points it contains.
 
 A certificate (CERT.json) certifies the union of
-- the quadratic ROA {V_P(x) <= c2_quadratic} (Section IX-A);
+- the quadratic ROA {V_P(x) <= c2_quadratic} (Section X-A);
 - the neural ROA {x in X : W_N(x) <= w2}, when its conditions are verified (shell or paper form);
 - the Lyapunov core {x in X : L(x) <= level}, when it has one (`safedoa.lyapunov`);
 - the grown cells, when it has them (`safedoa.grow`).

@@ -418,7 +418,7 @@ def _safe_float(v) -> float:
         return float("nan")
 
 
-# ---- the paper's systems (Section X) ------------------------------------------------------
+# ---- the paper's systems (Section XI) ------------------------------------------------------
 
 def van_der_pol(dt: float = CATALOG["van_der_pol"].dt) -> System:
     """Reversed Van der Pol oscillator, Euler step dt, obstacle of radius 1/4 at (1, 1)."""
@@ -478,7 +478,7 @@ def two_machine_damping(lo: float = 0.4, hi: float = 0.6, dt: float = CATALOG["t
 
 
 def power_4d(dt: float = CATALOG["power_4d"].dt) -> System:
-    """4-D two-generator bus power system (Section X-C), no obstacle."""
+    """4-D two-generator bus power system (Section XI-C), no obstacle."""
     x1, x2, x3, x4 = sp.symbols("x1 x2 x3 x4")
     a1 = a2 = sp.Integer(1)
     b1 = b2 = sp.Rational(1, 2)

@@ -15,7 +15,7 @@ W(x) - W(f(x)) = beta(x) (1 - W(x)). W is the unique bounded solution of (1) tha
 continuous at 0 with W(0) = 0 (Section VII), so the fixed-point iteration
 w <- xi + (1 - xi) w(f(.)) converges to it.
 
-`mu` is the scaling of Section VIII (V_hat = mu V, i.e. alpha replaced by mu alpha).
+`mu` is the scaling of Section IX (V_hat = mu V, i.e. alpha replaced by mu alpha).
 """
 from __future__ import annotations
 
@@ -86,9 +86,9 @@ class ValueFunctions:
     Args:
         system: the system.
         alpha_scale: alpha(x) = mu * alpha_scale * |x|^2; default the system's dt (1 if none).
-        mu: the scaling of Section VIII (40 / C_max in training); 1 for the paper's V and W.
+        mu: the scaling of Section IX (40 / C_max in training); 1 for the paper's V and W.
         converge_radius: a trajectory with |x_k| <= this has converged (tail estimated).
-        diverge_radius: a trajectory with |x_k|_inf > this has diverged (C_X of Section VIII);
+        diverge_radius: a trajectory with |x_k|_inf > this has diverged (C_X of Section IX);
             default 1000 times the largest |bound| of the box.
         stall_step: a trajectory whose step |x_{k+1} - x_k|_inf falls below this while
             |x_k| > 1000 * converge_radius has settled at another equilibrium (outside).
@@ -408,7 +408,7 @@ def value_iteration(values: ValueFunctions, grid: int, w0: float | np.ndarray = 
     the paper's W: outside X, w = 1 (a trajectory leaving X counts as leaving the domain;
     exact when the safe DOA is invariant inside X, as for the Van der Pol example); within
     two grid cells of the origin, w is the local solution 1 - exp(-gamma(0) a x^T P x), which
-    is what continuity at 0 with W(0) = 0 (the uniqueness theorem of Section VII) selects.
+    is what continuity at 0 with W(0) = 0 (the uniqueness theorem of Section VIII) selects.
 
     `images`: a function of the grid points (N, n) returning a list of arrays of images,
     for a map with disturbances f(x, theta_k) at each theta_k of a grid; the iteration is

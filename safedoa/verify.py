@@ -1,4 +1,4 @@
-"""One branch-and-bound engine for every certificate condition (paper Section IX).
+"""One branch-and-bound engine for every certificate condition (paper Section X).
 
 A condition reads: for all x in the box [lo, hi],
 

@@ -1,4 +1,4 @@
-"""Neural certificates (Section IX-B): bounds, known answers, the authors' networks, end to end."""
+"""Neural certificates (Section X-B): bounds, known answers, the authors' networks, end to end."""
 import dataclasses
 import json
 import math

@@ -1,4 +1,4 @@
-"""The Zubov learner (Section VIII): losses, targets, determinism, files, resume, quality."""
+"""The Zubov learner (Section IX): losses, targets, determinism, files, resume, quality."""
 import json
 
 import numpy as np

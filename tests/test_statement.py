@@ -297,7 +297,7 @@ def test_a_system_with_what_a_statement_cannot_record_is_refused():
 ], ids=["c1 raised", "quadratic c2 raised", "B enlarged", "obstacle moved into the core"])
 def test_check_re_proves_the_quadratic_core(shell, tmp_path, change, why):
     """The quadratic core {V_P <= c2} is part of every certified region: check re-proves its
-    condition (q) from certify's leaves and derives c1's closed form (Section IX-A) again."""
+    condition (q) from certify's leaves and derives c1's closed form (Section X-A) again."""
     cert, path = shell
     assert check_certificate(path)["conditions"]["q"] == {"ok": True, "leaves": cert["evidence"]["leaves"]["q"]}
     report = check_certificate(copy_certificate(path, tmp_path, **change(cert, Statement.of_json(cert["statement"]))))

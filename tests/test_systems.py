@@ -31,7 +31,7 @@ def test_torch_map_matches_plain_evaluation(name):
 
 
 def test_paper_quadratic_lyapunov_functions():
-    # Section X: V_P = 16.3896 x1^2 + 11.4027 x2^2 - 11.1403 x1 x2 (Van der Pol) and
+    # Section XI: V_P = 16.3896 x1^2 + 11.4027 x2^2 - 11.1403 x1 x2 (Van der Pol) and
     # V_P = 21.9377 x1^2 + 33.6321 x2^2 + 21.6816 x1 x2 (two-machine), with Q = I.
     P = lyapunov_matrix(load_system("van_der_pol").A)
     assert np.allclose([P[0, 0], P[1, 1], 2 * P[0, 1]], [16.3896, 11.4027, -11.1403], atol=1e-4)

@@ -100,7 +100,7 @@ def test_value_iteration_converges_to_simulated_W():
     from_zero = value_iteration(vf, 101, w0=0.0, tol=1e-10)
     from_one = value_iteration(vf, 101, w0=1.0, tol=1e-10)
     assert from_zero.converged and from_one.converged
-    # the fixed point does not depend on the start (uniqueness, Section VII)
+    # the fixed point does not depend on the start (uniqueness, Section VIII)
     assert np.max(np.abs(from_zero.W - from_one.W)) < 1e-8
     err = np.abs(from_zero.W - doa.W)
     assert err.mean() < 0.005 and err.max() < 0.06  # interpolation error of a 101 x 101 grid

@@ -181,7 +181,7 @@ def test_above_the_optimum_is_falsified_with_a_point_in_the_obstacle(vdp_cert):
 
 
 def test_c1_closed_form_holds_by_sampling(vdp_cert):
-    """V_P < c1 implies x in B and V_P(f(x)) - V_P(x) <= -eps |x|^2 (Section IX-A)."""
+    """V_P < c1 implies x in B and V_P(f(x)) - V_P(x) <= -eps |x|^2 (Section X-A)."""
     system = load_system("van_der_pol")
     P, R = vdp_cert.P, np.array(vdp_cert.B_radius)
     c1, a1, a2 = c1_closed_form(P, system.A, eta(system, R), R)

@@ -13,7 +13,7 @@ from .intervals import INF
 def conditions(claim, n_g: int, box) -> dict:
     """(premise, conclusion) per condition: lists of (name, lo, hi, strict), from the levels
     of the claim (a `reader.Claim`, its relations discharged) and the statement's box X
-    alone: (q) of the quadratic core (Section IX-A), (a), (b), (c) of Section IX-B, or (s) of
+    alone: (q) of the quadratic core (Section X-A), (a), (b), (c) of Section X-B, or (s) of
     the shell form, (L) of a Lyapunov core."""
     c2, w1, w2, eps = claim.c2, claim.w1, claim.w2, claim.eps
     n = len(box)

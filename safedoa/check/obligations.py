@@ -1,7 +1,7 @@
 """The proof obligations of a certificate's claim, written down, and the relations discharged.
 
 A valid certificate's claim is "R is a (robust) safe ROA" with R the union of {V_P <= c2} of
-Section IX-A, {x in X : W_N(x) <= w2} of Section IX-B (or of the shell form (s), ours),
+Section X-A, {x in X : W_N(x) <= w2} of Section X-B (or of the shell form (s), ours),
 {x in X : L(x) <= level} of a Lyapunov core and the grown cells. The proof of each part uses
 relations between the recorded numbers as much as the leaves: (s) and (a)-(c) conclude
 about the union with E = {V_P <= c2} only where E is the quadratic ROA that was proved, so the
@@ -52,7 +52,7 @@ OBLIGATIONS = (
                "relation"),
     Obligation("disturbances", "the box Theta the quadratic certificate records is the statement's",
                "every condition quantifies over the statement's Theta", "relation"),
-    Obligation("closed form", "B = [-R, R] lies in S, c1 <= a1 of Section IX-A, {V_P <= c1} lies in B",
+    Obligation("closed form", "B = [-R, R] lies in S, c1 <= a1 of Section X-A, {V_P <= c1} lies in B",
                "{V_P <= c1} is a safe ROA without leaves", "own bounds of g and of the Hessians of f on a grid of B"),
     Obligation("E in X", "{V_P <= c2} lies in X (c2 of (q))", "the leaves of (q) cover X only",
                "extent sqrt(c2 (P^-1)_ii) against X, in rationals"),

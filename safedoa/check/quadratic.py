@@ -31,7 +31,7 @@ def per_axis(d: int, table: dict = PER_AXIS) -> int:
 
 def quadratic_core(checker: Checker, claim, st) -> tuple[str, str] | None:
     """(obligation, why) where {V_P <= c2_quadratic} is not, beside (q), a safe ROA of the
-    statement's system, or None (`claim`: a `reader.Claim` whose levels are finite, c1 > 0). Section IX-A, derived again: P solves A^T P A - P = -Q with Q = I up to a residual
+    statement's system, or None (`claim`: a `reader.Claim` whose levels are finite, c1 > 0). Section X-A, derived again: P solves A^T P A - P = -Q with Q = I up to a residual
     rho (A = Df(0) from f), which lowers d = 1 - rho - EPS_C1; B = [-R, R] (R recorded,
     inflated by INFLATE) lies in S and eta_B bounds the Hessians of f on it (own interval
     bounds on a grid of sub-boxes); c1 <= min(a1, a2) of the closed form, so {V_P <= c1} lies
@@ -74,7 +74,7 @@ def quadratic_core(checker: Checker, claim, st) -> tuple[str, str] | None:
     a1 = math.inf if alpha == 0 else ((-beta + math.sqrt(beta**2 + 4 * alpha * d)) / (2 * alpha)) ** 2
     inside = all(Fraction(c1) * q <= Fraction(r) ** 2 for q, r in zip(Pinv, R))  # {V_P <= c1} in B, exactly
     if not (c1 <= a1 and inside):
-        return "closed form", f"c1 = {c1:.6g} is above the closed form of Section IX-A (a1 = {a1:.6g}, or {{V_P <= c1}} not in B)"
+        return "closed form", f"c1 = {c1:.6g} is above the closed form of Section X-A (a1 = {a1:.6g}, or {{V_P <= c1}} not in B)"
     return None
 
 

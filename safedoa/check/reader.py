@@ -254,8 +254,8 @@ class GrowthClaim:
 @dataclass(frozen=True)
 class Claim:
     """Every number a certificate's claim rests on, typed (`Claim.of`); the relations between
-    them are `obligations.relations`'. The names are the paper's: P, c1, c2 of Section IX-A
-    (`c2_quadratic`), c2, w1, w2, eps of Section IX-B; `form` "paper" ((a), (b), (c)) or
+    them are `obligations.relations`'. The names are the paper's: P, c1, c2 of Section X-A
+    (`c2_quadratic`), c2, w1, w2, eps of Section X-B; `form` "paper" ((a), (b), (c)) or
     "shell" ((s), ours); `theta`: the disturbance box the quadratic certificate records (None:
     none recorded)."""
 

@@ -140,7 +140,7 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
                 out["conditions"][k] |= {"ok": False, "reason": f"obligation {core[0]}: {core[1]}"}
                 return fails(*core)
             done += [{"key": "P", "by": "symmetric positive definite, by exact elimination in rationals"},
-                     {"key": "closed form", "by": f"B in S, c1 = {claim.c1:.6g} <= a1 of Section IX-A: own bounds on B"},
+                     {"key": "closed form", "by": f"B in S, c1 = {claim.c1:.6g} <= a1 of Section X-A: own bounds on B"},
                      {"key": "E in X", "by": f"{{V_P <= {claim.c2_quadratic:.6g}}} in X: exact extents"}]
         done.append({"key": _KEY.get(k, f"({k})"), "by": ("" if k in ("q", "L") else f"({k}): ")
                      + f"{len(lo)} leaves partitioning X"
