@@ -31,4 +31,5 @@ parts:
       - file: notebooks/15-guide-scale
   - caption: Back matter
     chapters:
+      - file: notebooks/17-methods
       - file: references

@@ -19,8 +19,13 @@ each lives in the module of its stage, where there is more:
 - `Cache` (`safedoa.cache`): where computed results are kept, keyed by their inputs.
 
 Each is imported on first use, so that `import safedoa` (and the command line's --help)
-imports neither torch nor sympy.
+imports neither torch nor sympy. Importing it first fixes the CPU kernels of torch, MKL,
+numpy and OpenBLAS (`safedoa.kernels`), so that every machine prints the same numbers.
 """
+from .kernels import pin as _pin
+
+_pin()
+
 __version__ = "0.1.0"
 
 _LAZY = {"System": ("systems", "System"), "InvalidSystem": ("systems", "InvalidSystem"),

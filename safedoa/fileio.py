@@ -34,12 +34,16 @@ def atomic_write(path, write) -> Path:
 def code_version(notebooks: bool = False) -> str:
     """A hash of the library's source (and of the notebooks', with `notebooks`): what a
     cached model, certificate or sweep run was made by, so that a change to the code makes
-    them again instead of reusing them."""
+    them again instead of reusing them. The CPU kernels the process is pinned to
+    (`kernels.PINNED`, or "native") are hashed with it: a result computed on other kernels
+    is computed again."""
+    from . import kernels
+
     lib = Path(__file__).parent
-    files = [*lib.glob("*.py"), *((lib.parent / "notebooks").glob("*.md") if notebooks else ())]
-    h = hashlib.sha256()
+    files = [*lib.rglob("*.py"), *((lib.parent / "notebooks").glob("*.md") if notebooks else ())]
+    h = hashlib.sha256(json.dumps(kernels.PINNED if kernels.pinned() else "native", sort_keys=True).encode())
     for p in sorted(files):
-        h.update(p.name.encode())
+        h.update(p.relative_to(lib.parent).as_posix().encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
 

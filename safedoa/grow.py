@@ -1,5 +1,5 @@
 """Verified backward reachability: a certified safe ROA grown over a grid of cells (ours,
-beyond the paper; DESIGN.md "Beyond one sublevel set").
+beyond the paper; the book's chapter 17, "Verified backward reachability").
 
 If R is a safe ROA and, for every x in a box B, x, f(x), ..., f^(j-1)(x) are in S and f^j(x)
 is in R, then every point of B is in the safe DOA: its trajectory is safe for j steps and

@@ -26,6 +26,7 @@ from .bounds import SymbolicFunction
 from .certfile import write_certificate
 from .check.reader import FORMAT, read_json, sha256
 from .certificate import FORMS, S_NAME, ShellLevel, check_levels, find, paper_form_refused
+from . import kernels
 from .fileio import code_version
 from .network import MLP
 from .statement import Statement
@@ -283,7 +284,7 @@ def quadratic_of(quadratic):
 def _request(system: System, **options) -> dict:
     """What a certificate is asked for (beside its system and model), as JSON: `certify`'s
     options with its defaults, the quadratic certificate given (its levels) or how one is
-    computed, and the library's code version."""
+    computed, the library's code version and the CPU kernels in force (`kernels.state`)."""
     o = _CERTIFY_DEFAULTS | options
     if o["form"] != "shell":
         paper_form_refused(system)
@@ -297,7 +298,7 @@ def _request(system: System, **options) -> dict:
                              else {"given": {"c1": q.c1, "c2": q.c2, "P": np.asarray(q.P).tolist()}}),
                "grow": None if grow is None else dataclasses.asdict(grow) | {"shape": grow.shape and list(grow.shape)},
                "lyapunov": str(system.lyapunov) if o["lyapunov"] and system.lyapunov is not None else None,
-               "code": code_version()}
+               "code": code_version(), "kernels": kernels.state()}
     return json.loads(json.dumps(request))
 
 

@@ -5,6 +5,8 @@ from pathlib import Path
 import pytest
 import sympy as sp
 
+import safedoa  # noqa: F401  # first: pins the CPU kernels (safedoa.kernels) before numpy loads
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # torch on one thread, here and in nbval's kernels (which inherit it), as the book's build runs

@@ -8,8 +8,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 HTML = ROOT / "book" / "_build" / "html"
 CHAPTERS = sorted(p.stem for p in (ROOT / "notebooks").glob("*.md"))
-# chapters that draw figures (9, 10 and 12 show tables; 13 to 15 are the user guide)
-WITH_FIGURES = [c for c in CHAPTERS if c[:2] not in ("09", "10", "12") and "guide" not in c]
+# chapters that draw figures (9, 10 and 12 show tables; 13 to 15 are the user guide, 17 the methods)
+WITH_FIGURES = [c for c in CHAPTERS if c[:2] not in ("09", "10", "12", "17") and "guide" not in c]
 
 pytestmark = pytest.mark.skipif(not (HTML / "index.html").is_file(),
                                 reason="the book is not built (make book builds it)")
@@ -17,7 +17,7 @@ pytestmark = pytest.mark.skipif(not (HTML / "index.html").is_file(),
 
 def test_every_chapter_and_guide_page_in_the_toc():
     toc = (ROOT / "book" / "_toc.yml").read_text()
-    assert len(CHAPTERS) == 16 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
+    assert len(CHAPTERS) == 17 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
     assert toc.index("User guide") < toc.index("notebooks/13-guide") < toc.index("notebooks/15-guide")
 
 
@@ -203,3 +203,16 @@ def test_the_probe_sees_a_line_wider_than_the_page(tmp_path):
     seen = _probe(page)
     assert seen["wide"] and seen["bare"] == 1 and seen["tables"] == 0
     assert seen["long"] == ["x" * 70, "z" * 70]
+
+
+def test_the_book_and_the_code_cite_nothing_outside_the_repository():
+    """The proofs the code relies on are in the book (chapter 17), not in a file the
+    repository does not have."""
+    files = [*ROOT.glob("safedoa/**/*.py"), *ROOT.glob("notebooks/*.md"), ROOT / "README.md",
+             *ROOT.glob("book/*.md"), *ROOT.glob("benchmarks/*.py"), *ROOT.glob("tools/*.py")]
+    cited = [p.relative_to(ROOT).as_posix() for p in files if "DESIGN.md" in p.read_text()]
+    assert cited == []
+    methods = (ROOT / "notebooks" / "17-methods.md").read_text()
+    for module in ("certificate", "grow", "reach", "lyapunov", "robust"):  # each cites its section
+        section = re.search(r'chapter 17, "([^"]+)"', (ROOT / "safedoa" / f"{module}.py").read_text())
+        assert section and f"## {section[1]}" in methods, module

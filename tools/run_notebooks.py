@@ -12,7 +12,9 @@ chapters 6 and 7 write), so that nothing is computed twice, and the chapters oth
 first; any chapter still computes what
 it needs when run alone (`--only`). Every kernel runs torch on one thread (OMP_NUM_THREADS=1,
 as nbval's kernels do, tests/conftest.py), so that what the book prints does not depend on
-the machine's number of cores.
+the machine's number of cores, and on the CPU kernels `import safedoa` pins
+(`safedoa.kernels`; the kernels inherit the environment), so that it does not depend on the
+machine's CPU.
 
     python tools/run_notebooks.py --profile quick [--only 02-value-functions] [-p grid 101] [--jobs 2]
 """
@@ -28,6 +30,8 @@ from pathlib import Path
 import jupytext
 import papermill as pm
 from tqdm import tqdm
+
+import safedoa  # noqa: F401  # pins the CPU kernels in the environment the kernels inherit
 
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ROOT / "notebooks"
@@ -51,10 +55,13 @@ def execute(src: Path, profile: str, overrides: dict, out: Path) -> float:
     kernel on `KERNEL_THREADS` torch threads; its seconds."""
     os.environ["OMP_NUM_THREADS"] = KERNEL_THREADS  # the kernel inherits it
     staged, target = out / f".{src.stem}.tmp.ipynb", out / f"{src.stem}.ipynb"
-    jupytext.write(jupytext.read(src), staged, fmt="ipynb")
+    nb = jupytext.read(src)
+    jupytext.write(nb, staged, fmt="ipynb")
+    # a page without a parameters cell (the methods appendix: text only) is run as it is
+    takes = any("parameters" in c.metadata.get("tags", []) for c in nb.cells)
     start = time.perf_counter()
     try:
-        pm.execute_notebook(str(staged), str(staged), parameters={"profile": profile, **overrides},
+        pm.execute_notebook(str(staged), str(staged), parameters={"profile": profile, **overrides} if takes else {},
                             cwd=str(out), progress_bar=False, kernel_name="python3")
     except BaseException:
         FAILED.mkdir(parents=True, exist_ok=True)
