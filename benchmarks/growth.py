@@ -26,14 +26,14 @@ import torch
 
 from safedoa import load_system
 from safedoa.certfile import write_certificate
-from safedoa.pipeline import certify
 from safedoa.check import check_certificate
 from safedoa.grow import Growth
+from safedoa.learner import settings_for, train
 from safedoa.montecarlo import monte_carlo
 from safedoa.network import load_model
+from safedoa.pipeline import certify
 from safedoa.quadratic import quadratic_certificate
 from safedoa.region import load_region
-from safedoa.learner import settings_for, train
 from safedoa.verify import Budget
 
 SYSTEMS = ["van_der_pol", "two_machine", "benchmarks/user_systems.py:mine", "tests/user_systems.py:flow3", "power_4d"]

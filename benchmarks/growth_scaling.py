@@ -24,11 +24,11 @@ import time
 
 import numpy as np
 import torch
+from scaling import lpt  # benchmarks/scaling.py
 
 from safedoa.cluster import Cluster
 from safedoa.grow import Growth, grow_region
 from safedoa.region import load_region
-from scaling import lpt  # benchmarks/scaling.py
 
 
 def main(argv=None):

@@ -29,10 +29,10 @@ import torch
 
 from safedoa import load_system
 from safedoa.certificate import conclusion_c
-from safedoa.pipeline import certify
 from safedoa.grow import Growth
-from safedoa.quadratic import quadratic_certificate
 from safedoa.learner import PAPER_SCALE, Settings, data_targets, evaluate, settings_for, train
+from safedoa.pipeline import certify
+from safedoa.quadratic import quadratic_certificate
 from safedoa.verify import Budget
 
 SYSTEMS = ["van_der_pol", "two_machine", "power_4d", "tests/user_systems.py:fast",

@@ -17,9 +17,10 @@ import json
 import time
 
 from learner import limit  # benchmarks/learner.py
+
 from safedoa import load_system
-from safedoa.pipeline import certify
 from safedoa.learner import evaluate, settings_for, train
+from safedoa.pipeline import certify
 from safedoa.quadratic import quadratic_certificate
 from safedoa.verify import Budget
 

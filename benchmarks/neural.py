@@ -22,8 +22,8 @@ import torch
 
 from safedoa import load_system
 from safedoa.certificate import find_levels
-from safedoa.pipeline import certify
 from safedoa.learner import evaluate, settings_for, train
+from safedoa.pipeline import certify
 
 SYSTEMS = ["van_der_pol", "two_machine", "power_4d"]
 GRID = {2: 201, 4: 15}

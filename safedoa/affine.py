@@ -33,15 +33,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .bounds import INTERVAL, Interval, _ulp
-
-_U = 2.0 ** -52
-_TINY = 1e-300
-
-
-def _up(x, k: int):
-    """Above a sum of at most 2k + 8 non-negative floats computed in floats."""
-    return x * (1 + (2 * k + 8) * _U) + _TINY
+from .bounds import INTERVAL, Interval, half, neg, point
+from .rounding import TINY, U, sum_bound, ulp
 
 
 @dataclass
@@ -57,20 +50,20 @@ class Lin:
 
     def radius(self) -> torch.Tensor:
         """R >= sum_k |g_k|: the linear part lies in [c - R, c + R]."""
-        return _up(self.g.abs().sum(-1), self.g.shape[-1])
+        return sum_bound(self.g.abs().sum(-1), self.g.shape[-1])
 
     def range(self) -> Interval:
         """An interval enclosing the set."""
         R = self.radius()
-        return _sum_out((self.c - R, self.c + R), (self.lo, self.hi), mag=(self.c.abs() + R, 0))
+        return sum_out((self.c - R, self.c + R), (self.lo, self.hi), mag=(self.c.abs() + R, 0))
 
     def linear_range(self) -> Interval:
         """An interval enclosing c + g . w."""
         R = self.radius()
-        return _sum_out((self.c - R, self.c + R), mag=(self.c.abs() + R, 0))
+        return sum_out((self.c - R, self.c + R), mag=(self.c.abs() + R, 0))
 
 
-def _sum_out(*terms, mag=(0, 0)) -> Interval:
+def sum_out(*terms, mag=(0, 0)) -> Interval:
     """The interval sum of (lo, hi) terms, rounded outward: m float additions of terms whose
     magnitudes add to at most M err by at most m 2^-53 M (`mag`: more magnitude, of terms
     that are themselves computed with one rounding each; NaN becomes -inf / inf)."""
@@ -78,28 +71,16 @@ def _sum_out(*terms, mag=(0, 0)) -> Interval:
     mlo, mhi = lo.abs() + mag[0], hi.abs() + mag[0]
     for a, b in terms[1:]:
         lo, hi, mlo, mhi = lo + a, hi + b, mlo + a.abs(), mhi + b.abs()
-    k = (len(terms) + 4) * _U
-    lo, hi = lo - (k * mlo + _TINY), hi + (k * mhi + _TINY)
+    k = (len(terms) + 4) * U
+    lo, hi = lo - (k * mlo + TINY), hi + (k * mhi + TINY)
     return Interval(torch.nan_to_num(lo, nan=-torch.inf), torch.nan_to_num(hi, nan=torch.inf))
 
 
 def _with(c, g, err, *parts: Interval) -> Lin:
     """The set c + g . w + (sum of the interval parts) + [-err, err], its remainder rounded
-    outward (`_sum_out`)."""
-    r = _sum_out((-err, err), *((p.lo, p.hi) for p in parts))
+    outward (`sum_out`)."""
+    r = sum_out((-err, err), *((p.lo, p.hi) for p in parts))
     return Lin(c, g, r.lo, r.hi)
-
-
-def _point(x) -> Interval:
-    return Interval(x, x)
-
-
-def _neg(a: Interval) -> Interval:
-    return Interval(-a.hi, -a.lo)
-
-
-def _half(a: Interval) -> Interval:
-    return Interval(a.lo / 2, a.hi / 2)  # exact: a power of two
 
 
 def _where(mask, a: Lin, b: Lin) -> Lin:
@@ -114,7 +95,7 @@ class AffineOps:
     def const(self, value, like: Lin) -> Lin:
         iv = INTERVAL.const(value, Interval(like.c, like.c))  # the constant's float, rounded outward
         c = torch.full_like(like.c, float(value))
-        out = _with(c, torch.zeros_like(like.g), torch.zeros_like(c), Interval(*_ulp(iv.lo - c, iv.hi - c)))
+        out = _with(c, torch.zeros_like(like.g), torch.zeros_like(c), Interval(*ulp(iv.lo - c, iv.hi - c)))
         out.value = float(value)
         return out
 
@@ -127,7 +108,7 @@ class AffineOps:
     def add(self, a: Lin, b: Lin) -> Lin:
         p = a.g.shape[-1]
         c, g = a.c + b.c, a.g + b.g
-        err = _up(_U * (c.abs() + g.abs().sum(-1)), p)
+        err = sum_bound(U * (c.abs() + g.abs().sum(-1)), p)
         return _with(c, g, err, Interval(a.lo, a.hi), Interval(b.lo, b.hi))
 
     def mul(self, a: Lin, b: Lin) -> Lin:
@@ -138,11 +119,11 @@ class AffineOps:
         p = a.g.shape[-1]
         c = a.c * b.c
         g = a.c.unsqueeze(-1) * b.g + b.c.unsqueeze(-1) * a.g
-        err = _up(_U * c.abs() + 4 * _U * (a.c.abs().unsqueeze(-1) * b.g.abs()
+        err = sum_bound(U * c.abs() + 4 * U * (a.c.abs().unsqueeze(-1) * b.g.abs()
                                           + b.c.abs().unsqueeze(-1) * a.g.abs()).sum(-1), p)
         Ra, Rb = a.radius(), b.radius()
-        RR = _up(Ra * Rb, p)
-        slack = _up((2 * p + 8) * _U * RR, p)  # the rounding of the sums below (each term <= RR)
+        RR = sum_bound(Ra * Rb, p)
+        slack = sum_bound((2 * p + 8) * U * RR, p)  # the rounding of the sums below (each term <= RR)
         if a is b:  # (g . w)^2 in [0, R^2]
             quad = Interval(torch.zeros_like(c), RR)
         else:
@@ -156,9 +137,9 @@ class AffineOps:
     def _scale(self, k: Lin, b: Lin) -> Lin:
         v = k.value
         c, g = v * b.c, v * b.g
-        err = _up(_U * (c.abs() + g.abs().sum(-1)), b.g.shape[-1])
+        err = sum_bound(U * (c.abs() + g.abs().sum(-1)), b.g.shape[-1])
         vr = Interval(v * b.lo, v * b.hi) if v >= 0 else Interval(v * b.hi, v * b.lo)
-        vr = Interval(vr.lo - (_U * vr.lo.abs() + _TINY), vr.hi + (_U * vr.hi.abs() + _TINY))
+        vr = Interval(vr.lo - (U * vr.lo.abs() + TINY), vr.hi + (U * vr.hi.abs() + TINY))
         return _with(c, g, err, vr, INTERVAL.mul(Interval(k.lo, k.hi), b.range()))
 
     def _phi(self, a: Lin, f0: Interval, f1: Interval, f2, phi) -> Lin:
@@ -168,17 +149,17 @@ class AffineOps:
         p = a.g.shape[-1]
         rng = a.range()
         c0 = (f0.lo + f0.hi) / 2
-        e0 = _up(torch.maximum(f0.hi - c0, c0 - f0.lo), 1)
+        e0 = sum_bound(torch.maximum(f0.hi - c0, c0 - f0.lo), 1)
         m1 = (f1.lo + f1.hi) / 2
-        r1 = _up(torch.maximum(f1.hi - m1, m1 - f1.lo), 1)
+        r1 = sum_bound(torch.maximum(f1.hi - m1, m1 - f1.lo), 1)
         g = m1.unsqueeze(-1) * a.g
         R = a.radius()
-        err = _up(e0 + r1 * R + _U * g.abs().sum(-1), p)
-        D = _up(R + torch.maximum(a.lo.abs(), a.hi.abs()), 1)  # |d| <= D
+        err = sum_bound(e0 + r1 * R + U * g.abs().sum(-1), p)
+        D = sum_bound(R + torch.maximum(a.lo.abs(), a.hi.abs()), 1)  # |d| <= D
         # xi lies between c and x: in the hull of the range and c (c may lie outside the range
         # where the remainder does not contain 0)
         hull = Interval(torch.minimum(rng.lo, a.c), torch.maximum(rng.hi, a.c))
-        second = _half(INTERVAL.mul(f2(hull), Interval(torch.zeros_like(D), _up(D * D, 1))))
+        second = half(INTERVAL.mul(f2(hull), Interval(torch.zeros_like(D), sum_bound(D * D, 1))))
         out = _with(c0, g, err, INTERVAL.mul(f1, Interval(a.lo, a.hi)), second)
         bad = ~(torch.isfinite(out.lo) & torch.isfinite(out.hi) & torch.isfinite(c0) & torch.isfinite(g).all(-1))
         return _where(bad, self.interval(phi(rng), a), out) if bad.any() else out
@@ -190,49 +171,49 @@ class AffineOps:
             return a
         if k == 2:
             return self.mul(a, a)
-        I, pc = INTERVAL, _point(a.c)
+        I, pc = INTERVAL, point(a.c)
         return self._phi(a, I.pow_int(pc, k), I.mul(I.const(float(k), pc), I.pow_int(pc, k - 1)),
                          lambda r: I.mul(I.const(float(k * (k - 1)), r), I.pow_int(r, k - 2)),
                          lambda r: I.pow_int(r, k))
 
     def sqrt(self, a: Lin) -> Lin:
-        I, pc = INTERVAL, _point(a.c)
+        I, pc = INTERVAL, point(a.c)
         s = I.sqrt(pc)
         return self._phi(a, s, I.mul(I.const(0.5, pc), I.recip(s)),
                          lambda r: I.mul(I.const(-0.25, r), I.recip(I.pow_int(I.sqrt(r), 3))), I.sqrt)
 
     def sin(self, a: Lin) -> Lin:
-        I, pc = INTERVAL, _point(a.c)
-        return self._phi(a, I.sin(pc), I.cos(pc), lambda r: _neg(I.sin(r)), I.sin)
+        I, pc = INTERVAL, point(a.c)
+        return self._phi(a, I.sin(pc), I.cos(pc), lambda r: neg(I.sin(r)), I.sin)
 
     def cos(self, a: Lin) -> Lin:
-        I, pc = INTERVAL, _point(a.c)
-        return self._phi(a, I.cos(pc), _neg(I.sin(pc)), lambda r: _neg(I.cos(r)), I.cos)
+        I, pc = INTERVAL, point(a.c)
+        return self._phi(a, I.cos(pc), neg(I.sin(pc)), lambda r: neg(I.cos(r)), I.cos)
 
     def tan(self, a: Lin) -> Lin:
-        I, pc = INTERVAL, _point(a.c)
+        I, pc = INTERVAL, point(a.c)
         sec2 = lambda t: I.add(I.const(1.0, t), I.pow_int(t, 2))  # noqa: E731
         return self._phi(a, I.tan(pc), sec2(I.tan(pc)),
                          lambda r: I.mul(I.const(2.0, r), I.mul(I.tan(r), sec2(I.tan(r)))), I.tan)
 
     def exp(self, a: Lin) -> Lin:
-        I, pc = INTERVAL, _point(a.c)
+        I, pc = INTERVAL, point(a.c)
         e = I.exp(pc)
         return self._phi(a, e, e, I.exp, I.exp)
 
     def log(self, a: Lin) -> Lin:
-        I, pc = INTERVAL, _point(a.c)
-        return self._phi(a, I.log(pc), I.recip(pc), lambda r: _neg(I.recip(I.pow_int(r, 2))), I.log)
+        I, pc = INTERVAL, point(a.c)
+        return self._phi(a, I.log(pc), I.recip(pc), lambda r: neg(I.recip(I.pow_int(r, 2))), I.log)
 
     def tanh(self, a: Lin) -> Lin:
-        I, pc = INTERVAL, _point(a.c)
-        sech2 = lambda t: I.add(I.const(1.0, t), _neg(I.pow_int(t, 2)))  # noqa: E731
+        I, pc = INTERVAL, point(a.c)
+        sech2 = lambda t: I.add(I.const(1.0, t), neg(I.pow_int(t, 2)))  # noqa: E731
         t = I.tanh(pc)
         return self._phi(a, t, sech2(t),
                          lambda r: I.mul(I.const(-2.0, r), I.mul(I.tanh(r), sech2(I.tanh(r)))), I.tanh)
 
     def atan(self, a: Lin) -> Lin:
-        I, pc = INTERVAL, _point(a.c)
+        I, pc = INTERVAL, point(a.c)
         den = lambda x: I.add(I.const(1.0, x), I.pow_int(x, 2))  # noqa: E731
         return self._phi(a, I.atan(pc), I.recip(den(pc)),
                          lambda r: I.mul(I.const(-2.0, r), I.mul(r, I.recip(I.pow_int(den(r), 2)))), I.atan)

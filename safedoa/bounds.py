@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import sympy as sp
 import torch
 
+from .rounding import ulp
 from .symbolic import FLOAT, TORCH, check_supported, evaluate
 
 REL = 1e-15  # outward rounding, relative
@@ -32,17 +33,6 @@ ABS = 1e-300  # outward rounding, absolute
 def _out(lo, hi, rel=REL):
     """Round an enclosure outward by a relative `rel` (elementary functions, powers)."""
     return lo - (lo.abs() * rel + ABS), hi + (hi.abs() * rel + ABS)
-
-
-_NEG, _POS = torch.tensor(-math.inf, dtype=torch.float64), torch.tensor(math.inf, dtype=torch.float64)
-
-
-def _ulp(lo, hi, k: int = 1):
-    """Round outward by k units in the last place: covers k correctly rounded operations
-    (IEEE +, -, * round to nearest, an error of at most half an ulp each)."""
-    for _ in range(k):
-        lo, hi = torch.nextafter(lo, _NEG.to(lo)), torch.nextafter(hi, _POS.to(hi))
-    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -55,6 +45,21 @@ class Interval:
     value: float | None = None
 
 
+def point(x) -> Interval:
+    """The degenerate intervals [x, x]."""
+    return Interval(x, x)
+
+
+def neg(a: Interval) -> Interval:
+    """-a, exactly."""
+    return Interval(-a.hi, -a.lo)
+
+
+def half(a: Interval) -> Interval:
+    """a / 2, exactly (a power of two)."""
+    return Interval(a.lo / 2, a.hi / 2)
+
+
 class IntervalOps:
     """Interval arithmetic on batches of intervals (the `ops` of `symbolic.evaluate`)."""
 
@@ -63,7 +68,7 @@ class IntervalOps:
         return Interval(*_out(v, v), value=float(value))
 
     def add(self, a, b):
-        return Interval(*_ulp(a.lo + b.lo, a.hi + b.hi))
+        return Interval(*ulp(a.lo + b.lo, a.hi + b.hi))
 
     def mul(self, a, b):
         if b.value is not None:
@@ -73,10 +78,10 @@ class IntervalOps:
             if c == 0:
                 return a
             lo, hi = (c * b.lo, c * b.hi) if c >= 0 else (c * b.hi, c * b.lo)
-            return Interval(*_ulp(lo, hi, 2))  # the rounding of c and of the product
+            return Interval(*ulp(lo, hi, 2))  # the rounding of c and of the product
         p = torch.stack([a.lo * b.lo, a.lo * b.hi, a.hi * b.lo, a.hi * b.hi])
         p = torch.nan_to_num(p, nan=0.0)  # 0 * inf
-        return Interval(*_ulp(p.amin(0), p.amax(0)))
+        return Interval(*ulp(p.amin(0), p.amax(0)))
 
     def pow_int(self, a, k):
         if k == 0:

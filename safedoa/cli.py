@@ -235,8 +235,8 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
-    from .network import load_model
     from .learner import evaluate
+    from .network import load_model
 
     system = _load(args)
     result = evaluate(system, load_model(args.model, system.n), grid=args.grid, progress=not args.json)
@@ -364,7 +364,7 @@ def _cmd_certify(args) -> int:
     from .grow import Growth
     from .learner import settings_for, train
     from .network import load_model
-    from .pipeline import _request, certify
+    from .pipeline import certify, requested
     from .statement import Statement
 
     system = _load(args)
@@ -382,7 +382,7 @@ def _cmd_certify(args) -> int:
         raise ValueError(f"--out {out} is not a file path")
     grow = None if args.no_grow else Growth(cells=args.cells, steps=args.steps, split=args.split, order=args.order)
     budget, quad_budget = _budget(args, system.n), _budget(args, system.n, quadratic=True)
-    _request(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow,
+    requested(system, form=args.form, eps=args.eps, tol=args.tol, budget=budget, quad_budget=quad_budget, grow=grow,
              grid=args.grid)
     if args.model and args.no_network:
         raise ValueError("--model gives a network and --no-network certifies without one: use one of them")

@@ -133,12 +133,6 @@ def _restore(environ: dict):
     os.environ.update(environ)
 
 
-def _restore(environ: dict):
-    for k in set(os.environ) - set(environ):
-        del os.environ[k]
-    os.environ.update(environ)
-
-
 def _threaded(task, threads: int, *args):
     torch = sys.modules.get("torch")  # imported with the task's module where it uses torch
     if torch is not None:

@@ -31,8 +31,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .verify import (FALSIFIED, UNKNOWN, VERIFIED, Budget, Condition, LevelResult, Result, Stats,
-                     _below, level_search as _level_search, verify as _verify)
+from .verify import FALSIFIED, UNKNOWN, VERIFIED, Budget, Condition, LevelResult, Result, Stats, strictly_below
+from .verify import level_search as _level_search
+from .verify import verify as _verify
 
 
 def pieces(lo, hi, k: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -169,7 +170,7 @@ def level_search(cond: Condition, fn: str, cap: float, budget: Budget, rel_tol: 
     # a bound offered by a piece whose worker was lost and whose rerun did not find it again
     if point is not None and final < upper and cond.violates(point):
         upper, best = float(cond.functions[fn].point(point)), point
-    lower = min(min(r.lower for r in results), _below(upper))
+    lower = min(min(r.lower for r in results), strictly_below(upper))
     stats.total_s = time.perf_counter() - t0
     return LevelResult(fn, lower, upper, best, capped=best is None, stats=stats,
                       iterations=sum(r.iterations for r in results), leaves=sum(r.leaves for r in results),

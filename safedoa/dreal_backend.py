@@ -21,7 +21,7 @@ import time
 import numpy as np
 import torch
 
-from .export import _CMP, ScalarNetwork, _holds, _violations, function_term
+from .export import CMP, ScalarNetwork, function_term, holds, violations
 from .verify import FALSIFIED, UNKNOWN, VERIFIED, Condition, Result, Stats
 
 
@@ -68,10 +68,10 @@ def formula(cond: Condition, dreal):
     """(variables, the counterexample formula of `cond` as a dReal Formula)."""
     x = [dreal.Variable(f"x{i}") for i in range(cond.lo.size)]
     ops = DrealOps(dreal)
-    term = {name: function_term(cond.functions[name], x, ops) for name in cond._used()}
+    term = {name: function_term(cond.functions[name], x, ops) for name in cond.used()}
     parts = [v >= float(lo) for v, lo in zip(x, cond.lo)] + [v <= float(hi) for v, hi in zip(x, cond.hi)]
-    parts += [_CMP[op](term[lim.fn], c) for lim in cond.premise for op, c in _holds(lim)]
-    fails = [_CMP[op](term[lim.fn], c) for lim in cond.conclusion for op, c in _violations(lim)]
+    parts += [CMP[op](term[lim.fn], c) for lim in cond.premise for op, c in holds(lim)]
+    fails = [CMP[op](term[lim.fn], c) for lim in cond.conclusion for op, c in violations(lim)]
     parts.append(dreal.Or(*fails) if len(fails) > 1 else fails[0])
     return x, dreal.And(*parts)
 
@@ -132,9 +132,9 @@ def near_box(cond: Condition, lo, hi, radii=RADII, starts: int = 64, steps: int 
 
     For each radius r of `radii` in turn, the box grown by r times the sides of the
     condition's box (and clipped to it): its centre, random points and, from
-    them, `steps` of projected gradient ascent on the violation (`verify._ascend`). Every
+    them, `steps` of projected gradient ascent on the violation (`verify.ascend`). Every
     candidate is re-checked by plain float64 evaluation; the first confirmed one is returned."""
-    from .verify import _ascend
+    from .verify import ascend
 
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     side = cond.hi - cond.lo
@@ -145,7 +145,7 @@ def near_box(cond: Condition, lo, hi, radii=RADII, starts: int = 64, steps: int 
             continue
         x0 = np.vstack([(blo + bhi) / 2, gen.uniform(blo, bhi, (starts - 1, lo.size))])
         tlo, thi = (torch.from_numpy(np.broadcast_to(v, x0.shape).copy()) for v in (blo, bhi))
-        x = _ascend(cond, torch.from_numpy(x0), tlo, thi, steps)
+        x = ascend(cond, torch.from_numpy(x0), tlo, thi, steps)
         for p in np.vstack([x0, x.numpy()]):
             p = [float(v) for v in p]
             if all(math.isfinite(v) for v in p) and cond.violates(p):

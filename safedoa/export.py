@@ -48,7 +48,7 @@ ORDER = ("dW", "Wf", "W", "g", "V", "dV", "f", "dL", "L")  # output order: the a
 
 def outputs(conditions) -> list[str]:
     """Names of the functions the conditions use, in the order of the ONNX outputs."""
-    used = {name for c in conditions for name in c._used()}
+    used = {name for c in conditions for name in c.used()}
     key = lambda name: (next(i for i, p in enumerate(ORDER) if name.startswith(p)), name)  # noqa: E731
     return sorted(used, key=key)
 
@@ -137,11 +137,13 @@ def _comparisons(lim: Limit, fails: bool):
     return [(below, lim.lo)] * (lim.lo > -math.inf) + [(above, lim.hi)] * (lim.hi < math.inf)
 
 
-def _holds(lim: Limit):
+def holds(lim: Limit):
+    """The comparisons [(op, bound)] that say the limit holds (SMT2's operators)."""
     return _comparisons(lim, fails=False)
 
 
-def _violations(lim: Limit):
+def violations(lim: Limit):
+    """The comparisons [(op, bound)] of which one says the limit fails."""
     return _comparisons(lim, fails=True)
 
 
@@ -152,7 +154,7 @@ def smt2(cond: Condition) -> str:
     n = cond.lo.size
     x = [f"x{i}" for i in range(n)]
     ops = Smt2Ops()
-    term = {name: function_term(cond.functions[name], x, ops) for name in cond._used()}
+    term = {name: function_term(cond.functions[name], x, ops) for name in cond.used()}
     lines = [f"; safedoa export of {cond.name}",
              "; exists x in the box: premise(x) and not conclusion(x).",
              "; unsat: the condition holds; delta-sat: a box that may hold a counterexample.",
@@ -161,8 +163,8 @@ def smt2(cond: Condition) -> str:
     for v, lo, hi in zip(x, cond.lo, cond.hi):
         lines += [f"(assert (<= {_num(lo)} {v}))", f"(assert (<= {v} {_num(hi)}))"]
     for lim in cond.premise:
-        lines += [f"; premise {lim}"] + [f"(assert ({op} {term[lim.fn]} {_num(c)}))" for op, c in _holds(lim)]
-    fails = [f"({op} {term[lim.fn]} {_num(c)})" for lim in cond.conclusion for op, c in _violations(lim)]
+        lines += [f"; premise {lim}"] + [f"(assert ({op} {term[lim.fn]} {_num(c)}))" for op, c in holds(lim)]
+    fails = [f"({op} {term[lim.fn]} {_num(c)})" for lim in cond.conclusion for op, c in violations(lim)]
     lines += ["; not conclusion: " + ", ".join(map(str, cond.conclusion)),
               f"(assert (or {' '.join(fails)}))" if len(fails) > 1 else f"(assert {fails[0]})",
               "(check-sat)", "(exit)"]
@@ -253,8 +255,8 @@ def _vnnlib_clauses(cond: Condition, names: list[str]) -> tuple[list[str], list[
     """(premise comparisons, one comparison per way the conclusion fails) over Y = names."""
     y = {name: f"Y_{k}" for k, name in enumerate(names)}
     op = {"<": "<=", "<=": "<=", ">": ">=", ">=": ">="}  # VNN-LIB: non-strict only (see module doc)
-    prem = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.premise for o, c in _holds(lim)]
-    fails = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.conclusion for o, c in _violations(lim)]
+    prem = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.premise for o, c in holds(lim)]
+    fails = [f"({op[o]} {y[lim.fn]} {_decimal(c)})" for lim in cond.conclusion for o, c in violations(lim)]
     return prem, fails
 
 
@@ -322,24 +324,24 @@ def float32_margins(conditions: dict, points: int = 4096, seed: int = 0, descend
     function is the largest |float32 - float64| at `points` uniform points of the box, in the
     order of the ONNX graph (`NumpyOps`); the margin is the limit's smallest slack where the
     premise holds, over those points and over `descend` more found by gradient steps from the
-    tightest of them towards a violation (`verify._ascend`). Both are estimates (the true
+    tightest of them towards a violation (`verify.ascend`). Both are estimates (the true
     smallest margin can only be smaller); a float32 verdict proves little where the error is
     not well below the margin."""
-    from .verify import _ascend
+    from .verify import ascend
 
     out = {}
     gen = np.random.default_rng(seed)
     for key, cond in conditions.items():
         x = gen.uniform(cond.lo, cond.hi, (points, cond.lo.size))
         err = {}
-        for name in cond._used():
+        for name in cond.used():
             exact = function_term(cond.functions[name], list(x.T), NumpyOps(np.float64))
             rounded = function_term(cond.functions[name], list(x.T.astype(np.float32)), NumpyOps(np.float32))
             err[name] = float(np.nanmax(np.abs(np.asarray(rounded, np.float64) - np.asarray(exact, np.float64))))
 
         def slacks(pts):
             with torch.no_grad():
-                v = {name: cond.functions[name](pts) for name in cond._used()}
+                v = {name: cond.functions[name](pts) for name in cond.used()}
             prem = torch.ones(pts.shape[0], dtype=torch.bool)
             for lim in cond.premise:
                 prem &= lim.holds(v[lim.fn])
@@ -350,7 +352,7 @@ def float32_margins(conditions: dict, points: int = 4096, seed: int = 0, descend
         tight = torch.where(prem, torch.stack(sl).min(0).values, torch.inf)
         start = pts[torch.argsort(tight)[:descend]]
         lo, hi = (torch.from_numpy(np.broadcast_to(v, start.shape).copy()) for v in (cond.lo, cond.hi))
-        pts = torch.cat([pts, _ascend(cond, start, lo, hi, steps=30)])
+        pts = torch.cat([pts, ascend(cond, start, lo, hi, steps=30)])
         prem, sl = slacks(pts)
         worst = None
         for lim, slack in zip(cond.conclusion, sl):
@@ -485,8 +487,8 @@ def parse_sexpr(text: str) -> list:
 
 _FUNCS = {"tanh": math.tanh, "sin": math.sin, "cos": math.cos, "tan": math.tan, "exp": math.exp,
           "log": math.log, "sqrt": math.sqrt, "abs": abs, "atan": math.atan}
-_CMP = {"<": lambda a, b: a < b, "<=": lambda a, b: a <= b, ">": lambda a, b: a > b,
-        ">=": lambda a, b: a >= b, "=": lambda a, b: a == b}
+CMP = {"<": lambda a, b: a < b, "<=": lambda a, b: a <= b, ">": lambda a, b: a > b,  # SMT2's, in floats
+       ">=": lambda a, b: a >= b, "=": lambda a, b: a == b}
 
 
 def eval_term(t, env: dict):
@@ -501,8 +503,8 @@ def eval_term(t, env: dict):
     if head == "not":
         return not eval_term(args[0], env)
     v = [eval_term(a, env) for a in args]
-    if head in _CMP:
-        return _CMP[head](v[0], v[1])
+    if head in CMP:
+        return CMP[head](v[0], v[1])
     if head == "+":
         return math.fsum(v)
     if head == "-":

@@ -42,7 +42,6 @@ from .defaults import CELLS, SPLIT, by_dimension
 from .reach import Reach
 from .systems import System
 
-
 V_MARGIN = 1e-9  # an affine enclosure joins {V_P <= c2} at V_P <= c2 (1 - V_MARGIN): room for the checker's rounding
 
 

@@ -39,8 +39,9 @@ from dataclasses import dataclass, field
 import sympy as sp
 import torch
 
-from .bounds import REL, Interval, SymbolicFunction, _ulp, interval_extension
+from .bounds import REL, Interval, SymbolicFunction, interval_extension
 from .network import MLP
+from .rounding import ulp
 from .symbolic import FLOAT, TORCH, evaluate
 
 U = 2.0**-53
@@ -59,7 +60,7 @@ def _cr(lo, hi):
 
 
 def _lohi(c, r):
-    return _ulp(c - r, c + r)
+    return ulp(c - r, c + r)
 
 
 def _matmul(c, r, W, b=None):
@@ -92,7 +93,7 @@ def _dtanh(lo, hi):
 def _imul(al, ah, bl, bh):
     """Elementwise interval product, rounded outward."""
     p = torch.stack([al * bl, al * bh, ah * bl, ah * bh])
-    return _ulp(p.amin(0), p.amax(0))
+    return ulp(p.amin(0), p.amax(0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -470,16 +471,16 @@ class NetworkFunction:
         spread = torch.maximum(gl.abs(), gh.abs()) * r
         widths = 2 * spread
         s = _up(spread.sum(1) * (1 + 4 * lo.shape[1] * U))
-        mL, mU = _ulp(cL - s, cU + s)
+        mL, mU = ulp(cL - s, cU + s)
         return torch.maximum(L, mL), torch.minimum(Up, mU), widths
 
 
 def _add_col(gl, gh, i, pl, ph):
     gl, gh = gl.clone(), gh.clone()
-    gl[:, i], gh[:, i] = _ulp(gl[:, i] + pl, gh[:, i] + ph)
+    gl[:, i], gh[:, i] = ulp(gl[:, i] + pl, gh[:, i] + ph)
     return gl, gh
 
 
 def _sub(al, ah, bl, bh):
     """[al, ah] - [bl, bh], rounded outward."""
-    return _ulp(al - bh, ah - bl)
+    return ulp(al - bh, ah - bl)

@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import kernels
 from .bounds import SymbolicFunction
 from .certfile import write_certificate
-from .check.reader import FORMAT, read_json, sha256
 from .certificate import FORMS, S_NAME, ShellLevel, check_levels, find, paper_form_refused
-from . import kernels
+from .check.reader import FORMAT, read_json, sha256
 from .fileio import code_version
 from .network import MLP
 from .statement import Statement
@@ -162,7 +162,7 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     given = quadratic = quadratic_of(quadratic)
     grid = grid or default_grid(system)
     budget, quad_budget = budgets(system, budget, quad_budget)
-    request = _request(system, form=form, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
+    request = requested(system, form=form, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
                        quad_budget=quad_budget, levels_s=levels_s, grow=grow, quadratic=given, lyapunov=lyapunov)
     if quadratic is None:
         quadratic = quadratic_certificate(system, eps=quad_eps, budget=quad_budget, progress=progress)
@@ -281,7 +281,7 @@ def quadratic_of(quadratic):
     return QuadraticCertificate.of(quadratic["quadratic"]) if isinstance(quadratic, dict) else quadratic
 
 
-def _request(system: System, **options) -> dict:
+def requested(system: System, **options) -> dict:
     """What a certificate is asked for (beside its system and model), as JSON: `certify`'s
     options with its defaults, the quadratic certificate given (its levels) or how one is
     computed, the library's code version and the CPU kernels in force (`kernels.state`)."""
@@ -314,7 +314,7 @@ def reusable(path, system: System, model_file, **options) -> dict | None:
         return None
     options = {k: v for k, v in options.items() if k not in ("progress", "doa")}  # not what is computed
     model = None if model_file is None else sha256(model_file)  # None: a certificate without a network
-    same = (cert.get("request") == _request(system, **options) and cert.get("model_sha256") == model
+    same = (cert.get("request") == requested(system, **options) and cert.get("model_sha256") == model
             and recorded.box == tuple(system.domain) and recorded.mismatch(Statement.of(system, lyapunov=recorded.lyapunov is not None)) is None)
     return cert if same else None
 

@@ -46,12 +46,11 @@ import sympy as sp
 import torch
 
 from .affine import AFFINE, Lin
-from .bounds import INTERVAL, Interval, SymbolicFunction, _ulp, interval_extension
+from .bounds import INTERVAL, Interval, SymbolicFunction, interval_extension
+from .rounding import U, sum_bound, ulp
 from .symbolic import evaluate
 from .systems import System
 from .taylor2 import SECOND_ORDER, Quad, quad_range
-
-_U = 2.0 ** -52
 
 
 def _meet(a: Interval, b: Interval) -> Interval:
@@ -80,15 +79,10 @@ def _matmul(D, J):
 
 # ---- rigorous floating-point linear algebra, batched ------------------------------------------
 
-def _up(x, n: int):
-    """An upper bound of a sum of at most 2n + 8 non-negative floats computed in floats."""
-    return x * (1 + (2 * n + 8) * _U) + 1e-300
-
-
 def _mm(A, B):
     """(fl(A B), a bound of |fl(A B) - A B|) for batches of matrices."""
     k = A.shape[-1]
-    return A @ B, _up((k + 2) * _U * (A.abs() @ B.abs()), k)
+    return A @ B, sum_bound((k + 2) * U * (A.abs() @ B.abs()), k)
 
 
 def _mv(A, x):
@@ -101,7 +95,7 @@ def _sum(terms, up: bool):
     """A sum of floats rounded down (or up) by one ulp after every addition."""
     acc = terms[0]
     for t in terms[1:]:
-        lo, hi = _ulp(acc + t, acc + t)
+        lo, hi = ulp(acc + t, acc + t)
         acc = hi if up else lo
     return acc
 
@@ -109,7 +103,7 @@ def _sum(terms, up: bool):
 def _mid_rad(lo, hi, n: int):
     """Centre m and radius r with [lo, hi] ⊂ [m - r, m + r]."""
     m = (lo + hi) / 2
-    return m, _up(torch.maximum(hi - m, m - lo), n)
+    return m, sum_bound(torch.maximum(hi - m, m - lo), n)
 
 
 def _quad_box(H):
@@ -139,7 +133,7 @@ class Affine:
         c, h = (lo + hi) / 2, (hi - lo) / 2
         # c and h are each within half an ulp of the exact centre and half-width, so
         # c - h and c + h are within |x| 2^-52 of lo and hi
-        e = 2 * _U * torch.maximum(lo.abs(), hi.abs()) + 1e-300
+        e = 2 * U * torch.maximum(lo.abs(), hi.abs()) + 1e-300
         slo, shi = -e, e
         eye = torch.eye(n, dtype=lo.dtype).expand(N, n, n).clone()
         return cls(c, torch.diag_embed(h), eye, slo, shi)
@@ -153,11 +147,11 @@ class Affine:
         n = self.c.shape[1]
         sm, sr = _mid_rad(self.slo, self.shi, n)
         ym, eym = _mv(self.Q, sm)
-        yr = _up(_mv(self.Q.abs(), sr)[0] + eym, n)
+        yr = sum_bound(_mv(self.Q.abs(), sr)[0] + eym, n)
         if self.H is not None:
             qm, qr = _mid_rad(*_quad_box(self.H), n)
             ym = ym + qm
-            yr = _up(yr + qr + _U * ym.abs(), n)
+            yr = sum_bound(yr + qr + U * ym.abs(), n)
         return ym, yr
 
     def quadratic_max(self, P: torch.Tensor) -> torch.Tensor:
@@ -170,17 +164,17 @@ class Affine:
         v = torch.tensor([[(k >> d & 1) * 2.0 - 1 for d in range(n)] for k in range(2 ** n)], dtype=self.c.dtype)
         ym, yr = self._y()
         Av = torch.einsum("bij,kj->bki", self.A, v)  # (N, 2^n, n), exact up to rounding:
-        eAv = _up((n + 2) * _U * self.A.abs().sum(-1), n)  # |A| |v| with |v| = 1
+        eAv = sum_bound((n + 2) * U * self.A.abs().sum(-1), n)  # |A| |v| with |v| = 1
         q = (self.c + ym).unsqueeze(1) + Av
-        r = _up(yr.unsqueeze(1) + eAv.unsqueeze(1) + 2 * _U * (self.c.abs() + ym.abs()).unsqueeze(1)
-                + 2 * _U * q.abs(), n)
+        r = sum_bound(yr.unsqueeze(1) + eAv.unsqueeze(1) + 2 * U * (self.c.abs() + ym.abs()).unsqueeze(1)
+                + 2 * U * q.abs(), n)
         Pq = q @ P.T
         qPq = (q * Pq).sum(-1)
         Pa = P.abs()
         mag = (q.abs() @ Pa.T * q.abs()).sum(-1)
-        bound = qPq + (2 * n + 4) * _U * mag + 2 * ((Pq.abs() + (n + 2) * _U * (q.abs() @ Pa.T)) * r).sum(-1) \
+        bound = qPq + (2 * n + 4) * U * mag + 2 * ((Pq.abs() + (n + 2) * U * (q.abs() @ Pa.T)) * r).sum(-1) \
             + ((r @ Pa.T) * r).sum(-1)
-        out = _up(bound, 4 * n).amax(1)
+        out = sum_bound(bound, 4 * n).amax(1)
         return torch.where(torch.isnan(out), torch.inf, out)
 
     def hull(self):
@@ -188,11 +182,11 @@ class Affine:
         n = self.c.shape[1]
         sm, sr = _mid_rad(self.slo, self.shi, n)
         y, ey = _mv(self.Q, sm)
-        rad = _up(self.A.abs().sum(-1) + _mv(self.Q.abs(), sr)[0] + ey, n)
+        rad = sum_bound(self.A.abs().sum(-1) + _mv(self.Q.abs(), sr)[0] + ey, n)
         if self.H is not None:
             qm, qr = _mid_rad(*_quad_box(self.H), n)
             y = y + qm
-            rad = _up(rad + qr + _U * y.abs(), n)
+            rad = sum_bound(rad + qr + U * y.abs(), n)
         lo, hi = _sum([self.c, y, -rad], False), _sum([self.c, y, rad], True)
         lo = torch.where(torch.isnan(lo), -torch.inf, lo)
         hi = torch.where(torch.isnan(hi), torch.inf, hi)
@@ -255,13 +249,13 @@ class Reach:
         y, ey = _mv(a.Q, sm)
         x0 = a.c + y
         Gq = a.Q * sr.unsqueeze(1)  # column k of Q times r_k
-        e0 = _up(ey + _U * x0.abs() + _U * Gq.abs().sum(-1), n)
+        e0 = sum_bound(ey + U * x0.abs() + U * Gq.abs().sum(-1), n)
         G = torch.cat([a.A, Gq], 2)
         p = self.p
         if p:  # theta = its centre + its radius times a fresh symbol of its own, one per disturbance
             tc = (self.theta_lo + self.theta_hi).to(x0) / 2
-            tr = _up(torch.maximum(self.theta_hi.to(x0) - tc, tc - self.theta_lo.to(x0)), 1)
-            te = _U * tc.abs() + 1e-300  # the rounding of the centre
+            tr = sum_bound(torch.maximum(self.theta_hi.to(x0) - tc, tc - self.theta_lo.to(x0)), 1)
+            te = U * tc.abs() + 1e-300  # the rounding of the centre
             G = torch.cat([G, x0.new_zeros(N, n, p)], 2)
             Gt = torch.cat([x0.new_zeros(N, p, 2 * n), torch.diag_embed(tr.expand(N, p))], 2)
         if self.order == 2:
@@ -287,19 +281,19 @@ class Reach:
         Q1 = torch.linalg.qr(torch.nan_to_num(Wm))[0]
         Qi = Q1.transpose(1, 2)
         P, eP = _mm(Qi, Q1)
-        E = _up((torch.eye(n, dtype=x0.dtype) - P).abs() + eP, n)
-        theta = _up(E.sum(-1).amax(-1), n)
+        E = sum_bound((torch.eye(n, dtype=x0.dtype) - P).abs() + eP, n)
+        theta = sum_bound(E.sum(-1).amax(-1), n)
         # S' = Qi (T w + e) + (Q'^-1 - Qi) (T w + e), the first with the matrix K = Qi T, whose
         # near-triangular form is what keeps S' from wrapping
         K, eK = _mm(Qi, T)
         em, er = _mid_rad(eplo, ephi, n)
         ze, eze = _mv(Qi, em)
-        zr = _up((K.abs() + eK).sum(-1) + _mv(Qi.abs(), er)[0] + eze, n)
+        zr = sum_bound((K.abs() + eK).sum(-1) + _mv(Qi.abs(), er)[0] + eze, n)
         # ||T w + e||_inf, for the Neumann term
-        ybig = _up((T.abs().sum(-1) + em.abs() + er).amax(-1), n)
-        qnorm = _up(Qi.abs().sum(-1).amax(-1), n)
-        neumann = torch.where(theta < 0.5, _up(theta / (1 - theta), n) * qnorm * ybig * (1 + 8 * _U), torch.inf)
-        zr = _up(zr + neumann.unsqueeze(1), n)
+        ybig = sum_bound((T.abs().sum(-1) + em.abs() + er).amax(-1), n)
+        qnorm = sum_bound(Qi.abs().sum(-1).amax(-1), n)
+        neumann = torch.where(theta < 0.5, sum_bound(theta / (1 - theta), n) * qnorm * ybig * (1 + 8 * U), torch.inf)
+        zr = sum_bound(zr + neumann.unsqueeze(1), n)
         slo, shi = _sum([ze, -zr], False), _sum([ze, zr], True)
         bad = ~(torch.isfinite(slo) & torch.isfinite(shi)).all(1)
         slo, shi = torch.where(bad.unsqueeze(1), -torch.inf, slo), torch.where(bad.unsqueeze(1), torch.inf, shi)
@@ -315,7 +309,7 @@ class Reach:
         n = self.n
         idx = torch.arange(lo.shape[0])
         c = (lo + hi) / 2
-        r = [Interval(*_ulp(lo[:, d] - c[:, d], hi[:, d] - c[:, d])) for d in range(n)]
+        r = [Interval(*ulp(lo[:, d] - c[:, d], hi[:, d] - c[:, d])) for d in range(n)]
         one = torch.ones_like(c[:, 0])
         J = [[Interval(one if i == k else 0 * one, one if i == k else 0 * one, value=float(i == k))
               for k in range(n)] for i in range(n)]
@@ -327,7 +321,7 @@ class Reach:
             F, D = self.f_and_Df(Xlo, Xhi)
             m = (Xlo + Xhi) / 2
             Fm = self.f(m, m)
-            dm = [Interval(*_ulp(Xlo[:, d] - m[:, d], Xhi[:, d] - m[:, d])) for d in range(n)]
+            dm = [Interval(*ulp(Xlo[:, d] - m[:, d], Xhi[:, d] - m[:, d])) for d in range(n)]
             step_mv = [INTERVAL.add(Fm[i], v) for i, v in enumerate(_matvec(D, dm))]
             J = _matmul(D, J)
             C = self.f(Clo, Chi)

@@ -273,7 +273,7 @@ class System:
 
     def f_theta_torch(self, x: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
         """Batched f(x, theta): x (batch, n) and theta (batch, p) -> (batch, n)."""
-        self._check_batch(x)
+        self.check_batch(x)
         env = {s: x[:, i] for i, s in enumerate(self.states)} | {s: theta[:, i] for i, s in enumerate(self.theta)}
         return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
 
@@ -363,13 +363,13 @@ class System:
     def f_torch(self, x: torch.Tensor) -> torch.Tensor:
         """Batched f: x of shape (batch, n) -> (batch, n), same dtype and device as x."""
         self._nominal_only("f(x)")
-        self._check_batch(x)
+        self.check_batch(x)
         env = {s: x[:, i] for i, s in enumerate(self.states)}
         return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
 
     def g_torch(self, x: torch.Tensor) -> torch.Tensor:
         """Batched g = max_j g_j: (batch, n) -> (batch,); -inf everywhere without obstacles."""
-        self._check_batch(x)
+        self.check_batch(x)
         if not self.g:
             return torch.full_like(x[:, 0], -torch.inf)
         env = {s: x[:, i] for i, s in enumerate(self.states)}
@@ -381,7 +381,8 @@ class System:
         hi = torch.as_tensor(self.hi, dtype=x.dtype, device=x.device)
         return ((x >= lo) & (x <= hi)).all(dim=1)
 
-    def _check_batch(self, x):
+    def check_batch(self, x):
+        """Refuse `x` unless it is a tensor of shape (batch, n)."""
         if not isinstance(x, torch.Tensor) or x.ndim != 2 or x.shape[1] != self.n:
             shape = tuple(x.shape) if hasattr(x, "shape") else type(x).__name__
             raise InvalidSystem(

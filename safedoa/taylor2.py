@@ -33,10 +33,9 @@ from dataclasses import dataclass
 
 import torch
 
-from .affine import AFFINE, Lin, _half, _neg, _point, _sum_out, _up
-from .bounds import INTERVAL, Interval, _ulp
-
-_U = 2.0 ** -52
+from .affine import AFFINE, Lin, sum_out
+from .bounds import INTERVAL, Interval, half, neg, point
+from .rounding import U, sum_bound, ulp
 
 
 def quad_range(H: torch.Tensor) -> Interval:
@@ -46,7 +45,7 @@ def quad_range(H: torch.Tensor) -> Interval:
     d = torch.diagonal(H, dim1=-2, dim2=-1)
     mag = H.abs().sum((-2, -1))
     off = mag - d.abs().sum(-1)
-    slack = _up((2 * m * m + 8) * _U * mag, m * m)
+    slack = sum_bound((2 * m * m + 8) * U * mag, m * m)
     lo = d.clamp(max=0).sum(-1) - off - slack
     hi = d.clamp(min=0).sum(-1) + off + slack
     return Interval(torch.nan_to_num(lo, nan=-torch.inf), torch.nan_to_num(hi, nan=torch.inf))
@@ -66,28 +65,28 @@ class Quad:
 
     def radius(self) -> torch.Tensor:
         """R >= sum_k |g_k|."""
-        return _up(self.g.abs().sum(-1), self.g.shape[-1])
+        return sum_bound(self.g.abs().sum(-1), self.g.shape[-1])
 
     def poly_range(self) -> Interval:
         """An interval enclosing c + g . w + u^T H u."""
         R, q = self.radius(), quad_range(self.H)
-        return _sum_out((self.c - R, self.c + R), (q.lo, q.hi), mag=(self.c.abs() + R, 0))
+        return sum_out((self.c - R, self.c + R), (q.lo, q.hi), mag=(self.c.abs() + R, 0))
 
     def range(self) -> Interval:
         """An interval enclosing the set."""
         R, q = self.radius(), quad_range(self.H)
-        return _sum_out((self.c - R, self.c + R), (q.lo, q.hi), (self.lo, self.hi), mag=(self.c.abs() + R, 0))
+        return sum_out((self.c - R, self.c + R), (q.lo, q.hi), (self.lo, self.hi), mag=(self.c.abs() + R, 0))
 
     def first_order(self) -> Lin:
         """The same set as a first-order model: u^T H u moved into the remainder."""
         q = quad_range(self.H)
-        r = _sum_out((self.lo, self.hi), (q.lo, q.hi))
+        r = sum_out((self.lo, self.hi), (q.lo, q.hi))
         return Lin(self.c, self.g, r.lo, r.hi)
 
 
 def _with(c, g, H, err, *parts: Interval) -> Quad:
     """c + g . w + u^T H u + (the interval parts) + [-err, err], rounded outward."""
-    r = _sum_out((-err, err), *((p.lo, p.hi) for p in parts))
+    r = sum_out((-err, err), *((p.lo, p.hi) for p in parts))
     return Quad(c, g, H, r.lo, r.hi)
 
 
@@ -105,10 +104,10 @@ def _products(ga, gb, same: bool) -> Interval:
     """An interval enclosing sum_(k, l) ga_k gb_l w_k w_l over the cube (w_k^2 in [0, 1]:
     a square is one-sided)."""
     p = ga.shape[-1]
-    RR = _up(_up(ga.abs().sum(-1), p) * _up(gb.abs().sum(-1), p), p)
+    RR = sum_bound(sum_bound(ga.abs().sum(-1), p) * sum_bound(gb.abs().sum(-1), p), p)
     if same:
         return Interval(torch.zeros_like(RR), RR)
-    slack = _up((2 * p + 8) * _U * RR, p)
+    slack = sum_bound((2 * p + 8) * U * RR, p)
     pr = ga * gb
     off = RR - pr.abs().sum(-1)  # >= the sum over k != l of |ga_k gb_l|
     return Interval(pr.clamp(max=0).sum(-1) - off - slack, pr.clamp(min=0).sum(-1) + off + slack)
@@ -121,7 +120,7 @@ class SecondOrderOps:
         iv = INTERVAL.const(value, Interval(like.c, like.c))
         c = torch.full_like(like.c, float(value))
         out = _with(c, torch.zeros_like(like.g), torch.zeros_like(like.H), torch.zeros_like(c),
-                    Interval(*_ulp(iv.lo - c, iv.hi - c)))
+                    Interval(*ulp(iv.lo - c, iv.hi - c)))
         out.value = float(value)
         return out
 
@@ -133,7 +132,7 @@ class SecondOrderOps:
     def add(self, a: Quad, b: Quad) -> Quad:
         k = a.g.shape[-1] + a.H.shape[-1] ** 2
         c, g, H = a.c + b.c, a.g + b.g, a.H + b.H
-        err = _up(_U * (c.abs() + g.abs().sum(-1) + H.abs().sum((-2, -1))), k)
+        err = sum_bound(U * (c.abs() + g.abs().sum(-1) + H.abs().sum((-2, -1))), k)
         return _with(c, g, H, err, Interval(a.lo, a.hi), Interval(b.lo, b.hi))
 
     def scale(self, k: torch.Tensor, dev: Interval, b: Quad) -> Quad:
@@ -141,9 +140,9 @@ class SecondOrderOps:
         dev [b] in the remainder."""
         n = b.g.shape[-1] + b.H.shape[-1] ** 2
         c, g, H = k * b.c, k.unsqueeze(-1) * b.g, k[:, None, None] * b.H
-        err = _up(_U * (c.abs() + g.abs().sum(-1) + H.abs().sum((-2, -1))), n)
+        err = sum_bound(U * (c.abs() + g.abs().sum(-1) + H.abs().sum((-2, -1))), n)
         lo, hi = torch.minimum(k * b.lo, k * b.hi), torch.maximum(k * b.lo, k * b.hi)
-        kr = Interval(lo - (_U * lo.abs() + 1e-300), hi + (_U * hi.abs() + 1e-300))
+        kr = Interval(lo - (U * lo.abs() + 1e-300), hi + (U * hi.abs() + 1e-300))
         return _with(c, g, H, err, kr, INTERVAL.mul(dev, b.range()))
 
     def mul(self, a: Quad, b: Quad) -> Quad:
@@ -158,16 +157,16 @@ class SecondOrderOps:
         ua, ub = a.g[..., :m], b.g[..., :m]
         outer = ua.unsqueeze(-1) * ub.unsqueeze(-2)
         H = a.c[:, None, None] * b.H + b.c[:, None, None] * a.H + (outer + outer.transpose(-1, -2)) / 2
-        eH = 5 * _U * (a.c.abs()[:, None, None] * b.H.abs() + b.c.abs()[:, None, None] * a.H.abs()
+        eH = 5 * U * (a.c.abs()[:, None, None] * b.H.abs() + b.c.abs()[:, None, None] * a.H.abs()
                        + outer.abs()).sum((-2, -1))
-        err = _up(_U * c.abs() + 4 * _U * (a.c.abs().unsqueeze(-1) * b.g.abs()
+        err = sum_bound(U * c.abs() + 4 * U * (a.c.abs().unsqueeze(-1) * b.g.abs()
                                           + b.c.abs().unsqueeze(-1) * a.g.abs()).sum(-1) + eH, p + m * m)
         # (g_a . w)(g_b . w) less its terms in u alone: the u-w cross terms and the w-w terms
         same = a is b
         ww = _products(a.g[..., m:], b.g[..., m:], same)
-        uw = _up(_up(ua.abs().sum(-1), m) * _up(b.g[..., m:].abs().sum(-1), p)
-                 + _up(a.g[..., m:].abs().sum(-1), p) * _up(ub.abs().sum(-1), m), 2)
-        cross = Interval(ww.lo - _up(uw, 1), ww.hi + _up(uw, 1))
+        uw = sum_bound(sum_bound(ua.abs().sum(-1), m) * sum_bound(b.g[..., m:].abs().sum(-1), p)
+                 + sum_bound(a.g[..., m:].abs().sum(-1), p) * sum_bound(ub.abs().sum(-1), m), 2)
+        cross = Interval(ww.lo - sum_bound(uw, 1), ww.hi + sum_bound(uw, 1))
         la, lb = Interval(-a.radius(), a.radius()), Interval(-b.radius(), b.radius())
         qa, qb = quad_range(a.H), quad_range(b.H)
         high = INTERVAL.add(INTERVAL.mul(INTERVAL.add(la, qa), qb), INTERVAL.mul(qa, lb))
@@ -185,18 +184,18 @@ class SecondOrderOps:
 
         def mid_dev(f: Interval):
             m = (f.lo + f.hi) / 2
-            return m, Interval(*_ulp(f.lo - m, f.hi - m))
+            return m, Interval(*ulp(f.lo - m, f.hi - m))
 
         c0, e0 = mid_dev(f0)
         m1, dev1 = mid_dev(f1)
-        m2, dev2 = mid_dev(_half(f2))
+        m2, dev2 = mid_dev(half(f2))
         s = self.add(self.scale(m1, dev1, d), self.scale(m2, dev2, d2))
         hull = Interval(torch.minimum(rng.lo, a.c), torch.maximum(rng.hi, a.c))
         t3 = INTERVAL.mul(f3(hull), INTERVAL.pow_int(d.range(), 3))
-        t3 = Interval(*_ulp(t3.lo / 6, t3.hi / 6))
+        t3 = Interval(*ulp(t3.lo / 6, t3.hi / 6))
         c = c0 + s.c
         k = a.g.shape[-1] + a.H.shape[-1] ** 2
-        err = _up(_U * (c.abs()), k)
+        err = sum_bound(U * (c.abs()), k)
         out = _with(c, s.g, s.H, err, Interval(s.lo, s.hi), e0, t3)
         bad = ~(torch.isfinite(out.lo) & torch.isfinite(out.hi) & torch.isfinite(c)
                 & torch.isfinite(out.g).all(-1) & torch.isfinite(out.H).all(-1).all(-1))
@@ -209,7 +208,7 @@ class SecondOrderOps:
             return a
         if k == 2:
             return self.mul(a, a)
-        I, pc = INTERVAL, _point(a.c)
+        I, pc = INTERVAL, point(a.c)
         K = lambda v, r: I.const(float(v), r)  # noqa: E731
         return self._phi(a, I.pow_int(pc, k), I.mul(K(k, pc), I.pow_int(pc, k - 1)),
                          I.mul(K(k * (k - 1), pc), I.pow_int(pc, k - 2)),
@@ -217,28 +216,28 @@ class SecondOrderOps:
                          lambda r: I.pow_int(r, k))
 
     def sqrt(self, a: Quad) -> Quad:
-        I, pc = INTERVAL, _point(a.c)
+        I, pc = INTERVAL, point(a.c)
         s = I.sqrt(pc)
         return self._phi(a, s, I.mul(I.const(0.5, pc), I.recip(s)),
                          I.mul(I.const(-0.25, pc), I.recip(I.pow_int(s, 3))),
                          lambda r: I.mul(I.const(0.375, r), I.recip(I.pow_int(I.sqrt(r), 5))), I.sqrt)
 
     def sin(self, a: Quad) -> Quad:
-        I, pc = INTERVAL, _point(a.c)
-        return self._phi(a, I.sin(pc), I.cos(pc), _neg(I.sin(pc)), lambda r: _neg(I.cos(r)), I.sin)
+        I, pc = INTERVAL, point(a.c)
+        return self._phi(a, I.sin(pc), I.cos(pc), neg(I.sin(pc)), lambda r: neg(I.cos(r)), I.sin)
 
     def cos(self, a: Quad) -> Quad:
-        I, pc = INTERVAL, _point(a.c)
-        return self._phi(a, I.cos(pc), _neg(I.sin(pc)), _neg(I.cos(pc)), I.sin, I.cos)
+        I, pc = INTERVAL, point(a.c)
+        return self._phi(a, I.cos(pc), neg(I.sin(pc)), neg(I.cos(pc)), I.sin, I.cos)
 
     def exp(self, a: Quad) -> Quad:
-        I, pc = INTERVAL, _point(a.c)
+        I, pc = INTERVAL, point(a.c)
         e = I.exp(pc)
         return self._phi(a, e, e, e, I.exp, I.exp)
 
     def log(self, a: Quad) -> Quad:
-        I, pc = INTERVAL, _point(a.c)
-        return self._phi(a, I.log(pc), I.recip(pc), _neg(I.recip(I.pow_int(pc, 2))),
+        I, pc = INTERVAL, point(a.c)
+        return self._phi(a, I.log(pc), I.recip(pc), neg(I.recip(I.pow_int(pc, 2))),
                          lambda r: I.mul(I.const(2.0, r), I.recip(I.pow_int(r, 3))), I.log)
 
     def _first(self, name: str, a: Quad) -> Quad:

@@ -152,7 +152,7 @@ class ValueFunctions:
         system with disturbances (`robust.adversarial_values`); one that draws random numbers
         (random switching) draws them for the rows still running, so there a row's values do
         depend on the others."""
-        self.system._check_batch(x)
+        self.system.check_batch(x)
         step = step or self.system.f_torch
         if not torch.isfinite(x).all():
             raise ValueError("initial states must be finite")

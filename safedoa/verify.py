@@ -120,7 +120,7 @@ class Condition:
 
     # point checks, in plain float64 arithmetic, independent of the batched code
     def point_values(self, x) -> dict:
-        return {name: self.functions[name].point(x) for name in self._used()}
+        return {name: self.functions[name].point(x) for name in self.used()}
 
     def violates(self, x) -> bool:
         """Premise holds and the conclusion fails at x (plain float64 evaluation)."""
@@ -129,7 +129,8 @@ class Condition:
         conc = all(bool(lim.holds(torch.tensor(v[lim.fn]))) for lim in self.conclusion)
         return prem and not conc and all(math.isfinite(v[k]) for k in v)
 
-    def _used(self):
+    def used(self):
+        """The names of the functions the premise and the conclusion read."""
         return sorted({lim.fn for lim in self.premise + self.conclusion})
 
 
@@ -234,7 +235,7 @@ class Budget:
 def _bounds(cond: Condition, lo, hi, names=None):
     """name -> (L, U, widths or None) for every function the condition uses."""
     out = {}
-    for name in names or cond._used():
+    for name in names or cond.used():
         fn = cond.functions[name]
         if hasattr(fn, "bounds_and_widths"):
             out[name] = fn.bounds_and_widths(lo, hi)
@@ -342,7 +343,7 @@ def _spread(w, L, U, undecided):
 
 def _violating(cond: Condition, x):
     """Mask of points where the premise holds and the conclusion fails (batched)."""
-    v = {name: cond.functions[name](x) for name in cond._used()}
+    v = {name: cond.functions[name](x) for name in cond.used()}
     prem = torch.ones(x.shape[0], dtype=torch.bool, device=x.device)
     for lim in cond.premise:
         prem &= lim.holds(v[lim.fn])
@@ -353,7 +354,7 @@ def _violating(cond: Condition, x):
     return prem & ~conc & finite, v
 
 
-def _ascend(cond: Condition, x, lo, hi, steps: int = 8):
+def ascend(cond: Condition, x, lo, hi, steps: int = 8):
     """Projected sign-gradient ascent on the violation min(premise slack, conclusion excess)
     from the points x, each kept inside its box [lo, hi]; returns the final points.
 
@@ -365,7 +366,7 @@ def _ascend(cond: Condition, x, lo, hi, steps: int = 8):
     width = hi - lo
     for k in range(steps):
         x.requires_grad_(True)
-        v = {name: cond.functions[name](x) for name in cond._used()}
+        v = {name: cond.functions[name](x) for name in cond.used()}
         slack = [lim.slack(v[lim.fn], v[lim.fn]) for lim in cond.premise]
         obj = -torch.stack([lim.slack(v[lim.fn], v[lim.fn]) for lim in cond.conclusion]).min(0).values
         if slack:
@@ -384,7 +385,7 @@ def _search(cond: Condition, lo, hi, gen, ascent: int):
     bad, v = _violating(cond, pts)
     if ascent and not bad.any():
         k = min(ascent, lo.shape[0])
-        pts = torch.cat([pts, _ascend(cond, pts[:k], lo[:k], hi[:k])])
+        pts = torch.cat([pts, ascend(cond, pts[:k], lo[:k], hi[:k])])
         bad, v = _violating(cond, pts)
     return pts, bad, v
 
@@ -552,7 +553,7 @@ class LevelResult:
                 "stop": self.stop, "stats": self.stats.as_dict()}
 
 
-def _below(v: float) -> float:
+def strictly_below(v: float) -> float:
     """A float strictly below v (for a strict certified level)."""
     return v - (abs(v) * 1e-12 + 1e-300)
 
@@ -662,7 +663,7 @@ def level_search(cond: Condition, fn: str, cap: float, rel_tol: float = 1e-3,
                             open=lo.shape[0])
     bar.close()
     raw = min(float(key.min()) if key.numel() else upper, upper)
-    lower = _below(raw)
+    lower = strictly_below(raw)
     record(lo, hi, 0)  # every open box has fn >= raw > lower: premise impossible at `lower`
     stats.total_s = time.perf_counter() - t0
     return LevelResult(fn, lower, own, best, capped=best is None, stats=stats, iterations=it,

@@ -1,9 +1,7 @@
 import os
-import sys
 from pathlib import Path
 
 import pytest
-import sympy as sp
 
 import safedoa  # noqa: F401  # first: pins the CPU kernels (safedoa.kernels) before numpy loads
 
@@ -55,8 +53,8 @@ def artifacts(tmp_path_factory):
 @pytest.fixture(scope="session")
 def vdp_model(artifacts):
     """The quick-profile Van der Pol network (seed 0) of chapters 4 and 6: (MLP, path)."""
-    from safedoa.systems import load_system
     from safedoa.learner import cached_model, settings_for
+    from safedoa.systems import load_system
 
     vdp = load_system("van_der_pol")
     return cached_model(vdp, settings_for(vdp, "quick"), 0, artifacts)
@@ -66,8 +64,8 @@ def vdp_model(artifacts):
 def vdp_mu_model(artifacts):
     """Chapter 16's network of van_der_pol_mu(0.2) (mu in [0.8, 1.2]), trained on the robust
     Zubov equation with chapter 6's settings (quick profile, seed 0): (MLP, path)."""
-    from safedoa.systems import load_system, van_der_pol_mu
     from safedoa.learner import cached_model, settings_for
+    from safedoa.systems import load_system, van_der_pol_mu
 
     return cached_model(van_der_pol_mu(0.2), settings_for(load_system("van_der_pol"), "quick"), 0, artifacts)
 
@@ -76,8 +74,8 @@ def vdp_mu_model(artifacts):
 def vdp_certificates(artifacts, vdp_model):
     """Chapter 6's certificates of that network, made as it makes them (grid 201): {"paper":
     (cert, path), "shell": (cert, path)}, the shell form with 200000 cells of growth."""
-    from safedoa.pipeline import certified
     from safedoa.grow import Growth
+    from safedoa.pipeline import certified
     from safedoa.systems import load_system
     from safedoa.values import cached_safe_doa
 

@@ -7,9 +7,11 @@ import sympy as sp
 import torch
 
 from safedoa.affine import AFFINE, Lin
-from safedoa.check.affine import Lin as OwnLin, lin_eval
+from safedoa.check.affine import Lin as OwnLin
+from safedoa.check.affine import lin_eval
 from safedoa.check.intervals import I
-from safedoa.check.taylor2 import Quad as OwnQuad, quad_eval
+from safedoa.check.taylor2 import Quad as OwnQuad
+from safedoa.check.taylor2 import quad_eval
 from safedoa.symbolic import FLOAT, evaluate
 from safedoa.taylor2 import SECOND_ORDER, Quad
 

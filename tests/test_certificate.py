@@ -1,21 +1,18 @@
 """Neural certificates (Section X-B): bounds, known answers, the authors' networks, end to end."""
 import dataclasses
 import json
-import math
 
 import numpy as np
 import pytest
 import torch
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
+
 from safedoa.certificate import check_levels, conclusion_c, find_levels, functions
-from safedoa.pipeline import certify
 from safedoa.check import check_certificate
 from safedoa.netbounds import NetworkFunction
 from safedoa.network import MLP, load_model
 from safedoa.paper import AUTHOR_SPECS
 from safedoa.systems import load_system
-from safedoa.learner import settings_for, train
 from safedoa.values import ValueFunctions, lyapunov_matrix
 from safedoa.verify import FALSIFIED, UNKNOWN, VERIFIED, Budget, Condition, Limit, verify
 
@@ -50,7 +47,7 @@ def test_network_bounds_enclose_sampled_values(kind, tight, crown):
 def test_our_crown_is_sound_and_as_tight_as_interval_bounds():
     """crown_tanh against sampled values (and the tanh relaxation against tanh itself), on a
     deeper random network and wide boxes, where its relaxations matter."""
-    from safedoa.netbounds import _Tensors, _tanh_relaxation, crown_tanh, network_interval
+    from safedoa.netbounds import _tanh_relaxation, _Tensors, crown_tanh, network_interval
 
     gen = torch.Generator().manual_seed(3)
     l = (torch.rand(2000, generator=gen, dtype=torch.float64) - 0.5) * 8
@@ -175,8 +172,8 @@ def vdp_certificate(vdp_certificates, vdp_model):
 def test_a_certificate_is_reused_only_when_made_the_same_way(vdp_certificate, vdp_model, tmp_path, monkeypatch):
     """`certified` reads a certificate back only where this model file, these options and
     this code made it; anything else is computed again."""
-    import safedoa.pipeline as C
     import safedoa.fileio
+    import safedoa.pipeline as C
 
     path, cert, mlp = vdp_certificate
     model = vdp_model[1]

@@ -4,7 +4,6 @@ import subprocess
 import sys
 
 import pytest
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
 

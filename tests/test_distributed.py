@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from safedoa.certfile import write_certificate
-from safedoa.pipeline import certify
 from safedoa.check import check_certificate, partition_error
 from safedoa.cluster import Cluster
 from safedoa.distributed import pieces
 from safedoa.grow import Growth
+from safedoa.pipeline import certify
 from safedoa.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition
 from safedoa.systems import load_system, van_der_pol_mu
 from safedoa.verify import FALSIFIED, VERIFIED, Budget, Limit, level_search, verify

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import sympy as sp
 import torch
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
+
 from safedoa import System
 from safedoa.robust import adversaries, counterexample, outer_estimate
 from safedoa.systems import InvalidSystem, load_system
@@ -253,7 +253,8 @@ def test_enclosures_with_a_fresh_theta_each_step_contain_switched_trajectories(w
     Reach(system, order=order).run(lo, hi, 40, visit)
     assert len(seen) == 40 and len(last) >= 5
     # check's own enclosures with theta (checker.Reach), at the last step
-    from safedoa.check import Checker, Reach as CheckReach
+    from safedoa.check import Checker
+    from safedoa.check import Reach as CheckReach
 
     checker = Checker(system.states, system.f, system.g, P.numpy(), [], [], theta=system.disturbances)
     (L, U), _, vmax = CheckReach(checker, order=order).run(lo.numpy(), hi.numpy(), 40, P.numpy())
@@ -386,8 +387,7 @@ def test_a_robust_certificate_with_theta_widened_by_hand_is_refused(tmp_path):
     import json
 
     from safedoa.certfile import write_certificate
-    from safedoa.check import read_certificate
-    from safedoa.check import check_certificate
+    from safedoa.check import check_certificate, read_certificate
     from safedoa.grow import Growth
     from safedoa.pipeline import certify
     from safedoa.statement import Statement, StatementError
@@ -435,7 +435,7 @@ def test_the_exports_of_q_quantify_theta_as_inputs_with_their_bounds(tmp_path):
     certified level the engine's counterexample (an x and a theta) satisfies both."""
     import onnxruntime as ort
 
-    from safedoa.export import onnx_model, outputs, smt2_counterexample, vnnlib_counterexample
+    from safedoa.export import outputs, smt2_counterexample, vnnlib_counterexample
     from safedoa.quadratic import quadratic_certificate, quadratic_condition
     from safedoa.verify import FALSIFIED, Budget, Limit, verify
 
@@ -503,7 +503,6 @@ def test_a_lyapunov_core_for_every_theta_is_certified_checked_and_holds_against_
     """(L) on boxes of X x Theta: the energy's level is certified for every damping in
     [0.4, 0.6], check re-proves (q) and (L) from the file, no adversary breaks a point of the
     core, and the same leaves with Theta widened by hand to [0.1, 0.6] are refused."""
-    import json
 
     from safedoa.bounds import SymbolicFunction
     from safedoa.certfile import write_certificate

@@ -6,8 +6,8 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 import torch
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
+
 from safedoa import dreal_backend
 from safedoa.certificate import conditions, functions
 from safedoa.export import export, onnx_model, outputs, parse_sexpr, smt2_counterexample, vnnlib_counterexample

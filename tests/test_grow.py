@@ -4,9 +4,9 @@ import json
 import numpy as np
 import pytest
 import sympy as sp
+from command import run  # safedoa ARGS in this process (tests/command.py)
 
 from safedoa import System
-from command import run  # safedoa ARGS in this process (tests/command.py)
 from safedoa.check import check_certificate, sha256
 from safedoa.grow import Core, Growth, grow_region
 from safedoa.quadratic import quadratic_certificate
@@ -236,7 +236,7 @@ def test_check_rejects_tampered_cells_and_levels(grown, tmp_path):
     path, _, _ = grown
     cert = json.loads(path.read_text())
     data = np.load(path.with_name(cert["leaves_file"]))
-    index, rounds = data["cells_index"], data["cells_round"]
+    rounds = data["cells_round"]
     shape = tuple(cert["growth"]["shape"])
     late = int(np.argmax(rounds))  # a cell of the last round
     assert rounds[late] >= 3

@@ -5,10 +5,19 @@ import numpy as np
 import pytest
 import torch
 
+from safedoa.learner import (
+    Settings,
+    counterexamples,
+    data_targets,
+    evaluate,
+    loss_terms,
+    make_network,
+    settings_for,
+    train,
+    value_functions,
+)
 from safedoa.network import MLP, ModelFileError, load_model
 from safedoa.systems import load_system
-from safedoa.learner import (Settings, counterexamples, data_targets, evaluate, loss_terms, make_network, settings_for,
-                           train, value_functions)
 from safedoa.values import ValueFunctions, safe_doa_grid
 
 VDP = load_system("van_der_pol")

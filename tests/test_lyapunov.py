@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import sympy as sp
 import torch
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
+
 from safedoa import System
 from safedoa.lyapunov import StepDifference, find_lyapunov_level
 from safedoa.network import MLP
@@ -100,8 +100,8 @@ def test_a_candidate_given_apart_is_certified_checked_and_exported(tmp_path):
     (L) with it without the file, refuses to tie it to the file once the file says otherwise,
     and export writes (L) as formulas that agree with the condition's own re-check."""
     from safedoa.export import smt2_counterexample
-    from safedoa.statement import Statement
     from safedoa.lyapunov import condition_L, lyapunov_functions
+    from safedoa.statement import Statement
     from safedoa.systems import load_system, with_lyapunov
     from safedoa.values import lyapunov_matrix
 

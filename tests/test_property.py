@@ -5,12 +5,10 @@ certificate that `safedoa check` accepts, or in one line that names the problem;
 traceback fails the test. The generated cases are derandomised (the same ones every run)."""
 import json
 
-import numpy as np
 import pytest
+from command import run  # safedoa ARGS in this process (tests/command.py)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from command import run  # safedoa ARGS in this process (tests/command.py)
 
 CASES = 30
 SEEN = {"cases": 0, "certified": 0, "refused": []}

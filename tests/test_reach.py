@@ -7,9 +7,10 @@ import sympy as sp
 import torch
 
 from safedoa import System
-from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, Reach as CheckReach, check_cells
+from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, check_cells
+from safedoa.check import Reach as CheckReach
 from safedoa.grow import Core, Growth, grow_region
-from safedoa.reach import Affine, Reach, widths
+from safedoa.reach import Reach, widths
 from safedoa.systems import load_system
 
 CELLS, POINTS = 20, 500  # 10 000 sampled trajectories per system

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 import sympy as sp
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
+
 from safedoa import System
 from safedoa.systems import InvalidSystem
 

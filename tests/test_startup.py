@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,7 +75,7 @@ def verdicts(*args) -> dict:
 
 
 def test_one_condition_has_the_verdict_of_the_whole_form(vdp_certificates, tmp_path):
-    (paper, paper_path), (shell, shell_path) = vdp_certificates["paper"], vdp_certificates["shell"]
+    (paper, paper_path), (shell, _) = vdp_certificates["paper"], vdp_certificates["shell"]
     model = str(paper_path.with_name(paper["model_file"]))
     # a Lyapunov candidate for (L): V_P itself, as a user file
     P = paper["P"]

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import HealthCheck, given, settings, strategies as st
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from safedoa import System
-from safedoa.check import CertificateError, read_certificate, read_json, sha256
-from safedoa.check import check_certificate
+from safedoa.check import CertificateError, check_certificate, read_certificate, read_json, sha256
 from safedoa.statement import MAX_DEPTH, MAX_NODES, Statement, StatementError, digest_of
 from safedoa.systems import REGISTRY, load_system
 

@@ -4,9 +4,8 @@ import json
 from pathlib import Path
 
 import pandas as pd
-import pytest
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
+
 from safedoa.sweep import RESULT, plan, split_values
 
 ROOT = Path(__file__).resolve().parents[1]

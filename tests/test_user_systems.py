@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from command import run  # safedoa ARGS in this process (tests/command.py)
-from safedoa.systems import load_system
+
 from safedoa.learner import PAPER_SCALE, Settings, auto_alpha_scale, evaluate, settings_for
+from safedoa.systems import load_system
 from safedoa.values import ValueFunctions, safe_doa_grid
 
 HERE = Path(__file__).parent
@@ -24,8 +24,9 @@ def test_the_scale_is_chosen_for_user_systems_and_kept_for_the_papers():
     a = auto_alpha_scale(fast, s)
     assert a > 10  # the map converges in tens of steps: the paper's scale leaves W_hat near 0 on the DOA
     # the rule: the median of W_hat = 1 - exp(-a V_1) over safely converging samples is 1/2
-    from safedoa.values import CONVERGED
     import torch
+
+    from safedoa.values import CONVERGED
     z = torch.from_numpy(fast.lo + (fast.hi - fast.lo) * np.random.default_rng(0).random((2000, 2)))
     sim = ValueFunctions(fast, alpha_scale=a, mu=s.mu).simulate(z)
     w = -torch.expm1(-sim.V[sim.outcome == CONVERGED])
@@ -41,9 +42,9 @@ FLOOR = {"fast": 0.85, "slow": 0.85, "three": 0.85}
 @pytest.mark.parametrize("spec", SPECS, ids=["map without dt", "slow Euler", "3-D"])
 def test_user_system_trains_and_certifies(spec, tmp_path):
     from safedoa.certfile import write_certificate
-    from safedoa.pipeline import certify
     from safedoa.grow import Growth
     from safedoa.network import load_model
+    from safedoa.pipeline import certify
     from safedoa.verify import Budget
 
     system = load_system(spec)

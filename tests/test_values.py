@@ -6,7 +6,6 @@ import sympy as sp
 import torch
 
 from safedoa import InvalidSystem, System, ValueFunctions, load_system, safe_doa_grid, value_iteration
-from safedoa.values import CONVERGED
 
 ROUNDING = 1e-12  # float64 rounding in sums of O(10) terms
 

@@ -9,11 +9,20 @@ import torch
 
 from safedoa import load_system
 from safedoa.bounds import SymbolicFunction
-from safedoa.quadratic import (c1_closed_form, c2_max, eta, quadratic_certificate,
-                               quadratic_condition)
+from safedoa.quadratic import c1_closed_form, c2_max, eta, quadratic_certificate, quadratic_condition
 from safedoa.values import lyapunov_matrix
-from safedoa.verify import (FALSIFIED, UNKNOWN, VERIFIED, Budget, Condition, Limit,
-                            VerificationError, bisection, level_search, verify)
+from safedoa.verify import (
+    FALSIFIED,
+    UNKNOWN,
+    VERIFIED,
+    Budget,
+    Condition,
+    Limit,
+    VerificationError,
+    bisection,
+    level_search,
+    verify,
+)
 
 x, y = sp.symbols("x y")
 S = (x, y)

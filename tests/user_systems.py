@@ -1,6 +1,7 @@
 """User systems of our own, none from the paper, for tests/test_user_systems.py (and
 `safedoa ... tests/user_systems.py:NAME` from the command line)."""
 import sympy as sp
+
 from safedoa import System
 
 x, y, z = sp.symbols("x y z")

@@ -144,6 +144,8 @@ def main(argv=None) -> int:
         jupytext.write(jupytext.read(src), staged, fmt="ipynb")
         declared = pm.inspect_notebook(str(staged))
         staged.unlink()
+        if not declared:  # a page that takes no parameters (the methods appendix) runs as it is
+            continue
         unknown = sorted(set(overrides) | {"profile"} - set(declared))
         if unknown:
             ap.error(f"{src.name} has no parameter {', '.join(unknown)} "

@@ -28,8 +28,18 @@ from .intervals import I
 from .leaves import conditions, partition_error, prove
 from .obligations import OBLIGATIONS, Obligation, relations
 from .reach import Reach, Taylor
-from .reader import (FORMAT, Certificate, CertificateError, Claim, GrowthClaim, NotACertificate, printable,
-                     read_certificate, read_json, sha256)
+from .reader import (
+                     FORMAT,
+                     Certificate,
+                     CertificateError,
+                     Claim,
+                     GrowthClaim,
+                     NotACertificate,
+                     printable,
+                     read_certificate,
+                     read_json,
+                     sha256,
+)
 from .verdict import check_certificate, kept_check
 
 __all__ = ["CELL_ARRAYS", "OBLIGATIONS", "FORMAT", "Certificate", "CertificateError", "Checker", "Claim", "GrowthClaim",

@@ -11,6 +11,7 @@ import numpy as np
 
 from .intervals import EPS, INF, I, centre_radius, compile_expr, cst, dn, ub, up
 
+
 @dataclass
 class Lin:
     """An own affine-arithmetic value {c + g . w + r : |w_k| <= 1, r in [r.lo, r.hi]}, a batch

@@ -10,6 +10,7 @@ import sympy as sp
 
 from .intervals import I, dn, evaluate, meet, up
 
+
 def _affine(x: I, W, b=None):
     """W x + b for intervals x (batch, k): centre-radius with an explicit rounding bound."""
     c, r = (x.lo + x.hi) / 2, up(np.maximum(x.hi - (x.lo + x.hi) / 2, (x.lo + x.hi) / 2 - x.lo))

@@ -10,9 +10,26 @@ import numpy as np
 
 from .affine import Lin, lin_eval
 from .functions import Checker
-from .intervals import (EPS, INF, TINY, I, apply_err, bounds_of, centre_radius, chain, dn, dot, evaluate, matmul_err,
-                        meet, take, ub, up)
+from .intervals import (
+    EPS,
+    INF,
+    TINY,
+    I,
+    apply_err,
+    bounds_of,
+    centre_radius,
+    chain,
+    dn,
+    dot,
+    evaluate,
+    matmul_err,
+    meet,
+    take,
+    ub,
+    up,
+)
 from .taylor2 import Quad, cube_quadratic, quad_eval
+
 
 @dataclass
 class Taylor:

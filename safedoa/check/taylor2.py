@@ -11,6 +11,7 @@ import numpy as np
 from .affine import Lin, lin_fn
 from .intervals import EPS, I, centre_radius, compile_expr, cst, dn, ub, up
 
+
 def cube_quadratic(H) -> I:
     """Own interval of u^T H u over the cube [-1, 1]^m, H a stack (N, m, m) of symmetric
     matrices: H_ii u_i^2 in [min(H_ii, 0), max(H_ii, 0)], the other terms in +-|H_ij|."""
