@@ -109,11 +109,11 @@ def test_check_on_two_workers_gives_the_verdicts_and_reasons_of_one_process(tmp_
     assert drop(json.loads(r.stdout)) == drop(here) | {"workers": 2}
     r = run("check", str(path), "--workers", "0")
     assert r.returncode == 2 and "must be positive" in r.stderr
-    from safedoa import cli
+    from safedoa.cli import certificates
     from safedoa.threads import cores
 
     assert json.loads(run("check", str(path), "--json").stdout)["workers"] == 1  # small: in this process
-    monkeypatch.setattr(cli, "CHECK_ALONE", 100)  # the default's threshold, below this certificate's work
+    monkeypatch.setattr(certificates, "CHECK_ALONE", 100)  # the default's threshold, below this certificate's work
     assert json.loads(run("check", str(path), "--json").stdout)["workers"] == min(2, len(cores()))
     data = dict(np.load(tmp_path / "vdp.leaves.npz"))
     late = int(np.argmax(data["cells_steps"]))
