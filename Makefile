@@ -7,7 +7,7 @@ PROFILE ?= quick
 STAMP   := $(VENV)/.installed
 
 CHROMIUM ?= $(shell command -v chromium || command -v chromium-browser)
-SHOTS   := 06-van-der-pol 08-power-4d 11-grown-region
+SHOTS   := 06-van-der-pol 08-power-4d 09-grown-region
 
 .PHONY: env notebooks sweep html screenshot book test lock clean
 

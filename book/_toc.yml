@@ -15,20 +15,20 @@ parts:
       - file: notebooks/08-power-4d
   - caption: Beyond the paper
     chapters:
-      - file: notebooks/11-grown-region
-      - file: notebooks/16-robust-doa
+      - file: notebooks/09-grown-region
+      - file: notebooks/10-robust-doa
   - caption: Verification
     chapters:
-      - file: notebooks/09-verification-times
-      - file: notebooks/10-authors-networks
+      - file: notebooks/11-verification-times
+      - file: notebooks/12-authors-networks
   - caption: Results
     chapters:
-      - file: notebooks/12-results
+      - file: notebooks/13-results
   - caption: User guide
     chapters:
-      - file: notebooks/13-guide-your-system
-      - file: notebooks/14-guide-certificates
-      - file: notebooks/15-guide-scale
+      - file: notebooks/14-guide-your-system
+      - file: notebooks/15-guide-certificates
+      - file: notebooks/16-guide-scale
   - caption: Back matter
     chapters:
       - file: notebooks/17-methods

@@ -49,8 +49,11 @@ class Cache:
     def certificate(self, system, mlp, model_file, label: str = "", **options) -> tuple[dict, Path]:
         """(certificate, its file): `pipeline.certify(system, mlp, model_file, **options)`,
         kept as `path(system.name, label)`; where that file holds a certificate made
-        otherwise (another chapter's, say), this one is kept beside it, under a name with a
-        hash of the options."""
+        otherwise by this code (another chapter's, say), this one is kept beside it, under a
+        name with a hash of the options. A file made by another version of the code is stale
+        and is replaced."""
+        from .check.reader import read_json
+        from .fileio import code_version
         from .pipeline import certified, reusable
 
         out = self.path(system.name, label)
@@ -58,6 +61,12 @@ class Cache:
             cert = reusable(out, system, model_file, **options)  # read once: certified would read it again
             if cert is not None:
                 return cert, out
+            try:
+                stale = read_json(out).get("request", {}).get("code") != code_version()
+            except (OSError, ValueError, AttributeError):
+                stale = True  # unreadable: nothing to keep
+            if stale:
+                return certified(out, system, mlp, model_file, **options)
             key = json.dumps({k: v for k, v in options.items() if k not in ("progress", "doa")}, sort_keys=True,
                              default=repr)
             out = self.path(system.name, "-".join(filter(None, [label, hashlib.sha256(key.encode()).hexdigest()[:8]])))

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import json
+import math
 import time
 from pathlib import Path
 
@@ -271,6 +272,37 @@ def budgets(system: System, budget: Budget | None, quad_budget: Budget | None) -
     quad = quad_budget or Budget.for_quadratic(system.n, time_s=budget.time_s, device=budget.device,
                                                cluster=budget.cluster)
     return budget, quad
+
+
+def certify_options(system: System, max_boxes: int | None = None, stall: int | None = None,
+                    quad_max_boxes: int | None = None, time_budget: float | None = None, cells: int | None = None,
+                    steps: int | None = None, split: int | None = None, order: int = 1, grow: bool = True,
+                    device: str = "cpu", cluster=None) -> dict:
+    """`certify`'s `budget`, `quad_budget` and `grow` for the options of `safedoa certify`
+    (`--max-boxes`, `--stall`, `--quad-max-boxes`, `--time-budget`, `--cells`, `--steps`,
+    `--split`, `--order`, `--no-grow`; None: the default of the system's dimension), as the
+    command line passes them; `certify_command` writes the command."""
+    from .grow import Growth
+
+    changes = {k: v for k, v in (("stall", stall),) if v is not None}
+    common = {"time_s": math.inf if time_budget is None else time_budget, "device": device, "cluster": cluster}
+    budget = Budget.for_dimension(system.n, **common, **changes, **({} if max_boxes is None else {"boxes": max_boxes}))
+    quad = Budget.for_quadratic(system.n, **common, **changes,
+                                **({} if quad_max_boxes is None else {"boxes": quad_max_boxes}))
+    return {"budget": budget, "quad_budget": quad,
+            "grow": Growth(cells=cells, steps=steps, split=split, order=order) if grow else None}
+
+
+def certify_command(system: str, width: int = 80, **options) -> str:
+    """`safedoa certify SYSTEM --out CERT.json` with `options` (`certify_options`' names; None
+    left out), over lines of at most `width` characters, as a shell command."""
+    words = [f"safedoa certify {system} --out CERT.json"] + [
+        f"--{k.replace('_', '-')}" + ("" if v is True else f" {v}") for k, v in options.items()
+        if v is not None and v is not False]
+    lines = [words[0]]
+    for w in words[1:]:
+        lines[-1:] = [lines[-1] + " " + w] if len(lines[-1]) + len(w) + 3 <= width else [lines[-1], "    " + w]
+    return " \\\n".join(lines)
 
 
 def quadratic_of(quadratic):

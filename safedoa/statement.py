@@ -10,7 +10,7 @@ running any code the certificate names:
 - the box X, the step dt and the alpha(x) = a |x|^2 that W_N was trained for (no condition
   depends on alpha: it says which Zubov equation (Section V, eq. (1)) the network solves);
 - where the system has disturbances, the box Theta of theta: the map is x+ = f(x, theta) and
-  every claim holds for every sequence (theta_k) in Theta (book, chapter 16). The key
+  every claim holds for every sequence (theta_k) in Theta (book, chapter 10). The key
   "disturbances" is written only then, so that a nominal statement and its digest are as
   they were before disturbances existed.
 

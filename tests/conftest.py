@@ -62,7 +62,7 @@ def vdp_model(artifacts):
 
 @pytest.fixture(scope="session")
 def vdp_mu_model(artifacts):
-    """Chapter 16's network of van_der_pol_mu(0.2) (mu in [0.8, 1.2]), trained on the robust
+    """Chapter 10's network of van_der_pol_mu(0.2) (mu in [0.8, 1.2]), trained on the robust
     Zubov equation with chapter 6's settings (quick profile, seed 0): (MLP, path)."""
     from safedoa.learner import cached_model, settings_for
     from safedoa.systems import load_system, van_der_pol_mu

@@ -409,3 +409,20 @@ def test_bad_levels_and_files_are_refused(tmp_path):
     assert out.returncode == 2 and "does not exist" in out.stderr
     out = run("check", str(tmp_path / "none.json"))
     assert out.returncode == 2 and "does not exist" in out.stderr
+
+
+def test_the_cache_replaces_a_certificate_of_older_code_and_keeps_another_beside_it(tmp_path):
+    """A certificate file made by another version of the code is stale: the book's cache makes
+    it again under its own name, where one made otherwise by this code (another chapter's) is
+    kept and the new one goes beside it."""
+    import safedoa
+
+    cache = safedoa.Cache(tmp_path, "quick")
+    cert, path = cache.certificate(VDP, None, None, grid=41)  # no network: the quadratic core alone
+    data = json.loads(path.read_text())
+    data["request"]["code"] = "an-older-version"
+    path.write_text(json.dumps(data))
+    again, where = cache.certificate(VDP, None, None, grid=41)
+    assert where == path and json.loads(path.read_text())["request"]["code"] != "an-older-version"
+    other, beside = cache.certificate(VDP, None, None, grid=51)
+    assert beside != path and beside.parent == path.parent and json.loads(path.read_text())["request"]["grid"] == 41

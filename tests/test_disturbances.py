@@ -605,9 +605,9 @@ def test_the_robust_losses_take_the_max_over_the_theta_set_and_targets_the_worst
 
 
 def test_the_robust_zubov_residual_of_the_trained_network_is_below_the_chapters_figure(vdp_mu_model):
-    """Chapter 16's network of van_der_pol_mu(0.2), trained on the robust Zubov equation: on a
+    """Chapter 10's network of van_der_pol_mu(0.2), trained on the robust Zubov equation: on a
     grid over X that is none of its training points, the mean robust residual (its sup over
-    11 values of mu) is below 0.02, the bound chapter 16 states."""
+    11 values of mu) is below 0.02, the bound chapter 10 states."""
     from safedoa.learner import evaluate
     from safedoa.systems import van_der_pol_mu
 

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from . import options as o
-from .common import Stopped, budget, emit, load, with_lyapunov
+from .common import Stopped, emit, load, placement, with_lyapunov
 
 
 def add_certify(p):
@@ -37,10 +37,9 @@ def certify(args) -> int:
     from ..certfile import write_certificate
     from ..check.reader import FORMAT
     from ..fileio import atomic_write
-    from ..grow import Growth
     from ..learner import settings_for, train
     from ..network import load_model
-    from ..pipeline import certify, requested
+    from ..pipeline import certify, certify_options, requested
     from ..statement import Statement
 
     system = load(args)
@@ -54,10 +53,12 @@ def certify(args) -> int:
     # everything that can be refused is refused before any work starts
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         raise ValueError(f"--out {out} is not a file path")
-    grow = None if args.no_grow else Growth(cells=args.cells, steps=args.steps, split=args.split, order=args.order)
-    neural, quad = budget(args, system.n), budget(args, system.n, quadratic=True)
-    requested(system, form=args.form, eps=args.eps, tol=args.tol, budget=neural, quad_budget=quad, grow=grow,
-              grid=args.grid)
+    device, cluster = placement(args)
+    chosen = certify_options(system, max_boxes=args.max_boxes, stall=args.stall, quad_max_boxes=args.quad_max_boxes,
+                             time_budget=args.time_budget, cells=args.cells, steps=args.steps, split=args.split,
+                             order=args.order, grow=not args.no_grow, device=device, cluster=cluster)
+    neural, quad, grow = chosen["budget"], chosen["quad_budget"], chosen["grow"]
+    requested(system, form=args.form, eps=args.eps, tol=args.tol, grid=args.grid, **chosen)
     if args.model and args.no_network:
         raise ValueError("--model gives a network and --no-network certifies without one: use one of them")
     if args.no_network:

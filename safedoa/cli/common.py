@@ -64,30 +64,34 @@ def load(args):
     return system
 
 
-def budget(args, n: int | None = None, quadratic: bool = False):
-    """The search budget of a command: --max-boxes per search (`quadratic`: --quad-max-boxes),
-    and the stall rule --stall, by default those of a level search on an n-dimensional system
-    (`Budget.for_dimension(n)`; `quadratic`: `Budget.for_quadratic(n)`; n None: `Budget()`'s,
-    for fixed-level proofs), --time-budget seconds as a safety net (none by default), on
-    --device (auto: CUDA if torch sees a CUDA device, else the CPU), split over a Dask cluster
-    with --workers or --scheduler (kept in args.cluster, closed by `main`)."""
-    from ..verify import Budget
-
-    boxes, stall = args.quad_max_boxes if quadratic else args.max_boxes, args.stall
+def placement(args) -> tuple:
+    """(device, cluster) of a command that searches: --device (auto: CUDA if torch sees a CUDA
+    device, else the CPU) and a Dask cluster for --workers or --scheduler (kept in
+    args.cluster, closed by `main`), else None."""
     device = args.device
     if device == "auto":
         import torch
 
         device = "cuda" if torch.cuda.is_available() else "cpu"
-    if args.workers is not None or args.scheduler:
+    if (args.workers is not None or args.scheduler) and getattr(args, "cluster", None) is None:
         from ..cluster import Cluster
 
-        if getattr(args, "cluster", None) is None:
-            args.cluster = Cluster.start(args.workers, args.scheduler, args.pieces)
-    changes = {k: v for k, v in (("boxes", boxes), ("stall", stall)) if v is not None}
-    make = Budget if n is None else functools.partial(Budget.for_quadratic if quadratic else Budget.for_dimension, n)
+        args.cluster = Cluster.start(args.workers, args.scheduler, args.pieces)
+    return device, getattr(args, "cluster", None)
+
+
+def budget(args, n: int | None = None):
+    """The search budget of a command: --max-boxes per search and the stall rule --stall, by
+    default those of a level search on an n-dimensional system (`Budget.for_dimension(n)`; n
+    None: `Budget()`'s, for fixed-level proofs), --time-budget seconds as a safety net (none
+    by default), where `placement` says."""
+    from ..verify import Budget
+
+    device, cluster = placement(args)
+    changes = {k: v for k, v in (("boxes", args.max_boxes), ("stall", args.stall)) if v is not None}
+    make = Budget if n is None else functools.partial(Budget.for_dimension, n)
     return make(time_s=args.time_budget if args.time_budget is not None else float("inf"),
-                device=device, cluster=getattr(args, "cluster", None), **changes)
+                device=device, cluster=cluster, **changes)
 
 
 def network_and_P(system, path):
