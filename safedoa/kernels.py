@@ -40,7 +40,9 @@ OPT_OUT = "SAFEDOA_KERNELS"  # "native": pin nothing
 PINNED = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "COMPATIBLE", "MKL_DYNAMIC": "FALSE",
           "ONEDNN_MAX_CPU_ISA": "AVX2", "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
           "OPENBLAS_CORETYPE": "Haswell"}
-READ_AT_IMPORT = {"NPY_DISABLE_CPU_FEATURES": "numpy", "OPENBLAS_CORETYPE": "numpy"}  # too late after it
+# numpy reads NPY_DISABLE_CPU_FEATURES and loads OpenBLAS (OPENBLAS_CORETYPE) when it is imported: a pin
+# after that is too late for both; whether numpy was there when safedoa was first imported
+NUMPY_BEFORE_PIN = "numpy" in sys.modules
 
 
 def pinned(environ=os.environ) -> bool:
@@ -69,15 +71,18 @@ def numpy_loops() -> str:
 def state() -> dict:
     """The kernels in force in this process, as a model file or certificate records them:
     torch's CPU capability, MKL's branch, numpy's loops, and whether numpy was loaded before
-    the pin could reach it (`late`)."""
+    the pin could reach it (`late`: ["numpy"], whose loops and OpenBLAS are then the
+    machine's own)."""
     import torch
 
-    environ = os.environ
-    late = [k for k, module in READ_AT_IMPORT.items()
-            if pinned() and _loaded_before_pin.get(module, False)]
     return {"pinned": pinned(), "torch": torch.backends.cpu.get_cpu_capability(),
-            "mkl_cbwr": environ.get("MKL_CBWR", "AUTO"), "numpy": numpy_loops(),
-            "openblas": environ.get("OPENBLAS_CORETYPE", "auto"), "late": late}
+            "mkl_cbwr": os.environ.get("MKL_CBWR", "AUTO"), "numpy": numpy_loops(),
+            "openblas": os.environ.get("OPENBLAS_CORETYPE", "auto"),
+            "late": ["numpy"] if pinned() and NUMPY_BEFORE_PIN else []}
 
 
-_loaded_before_pin = {"numpy": "numpy" in sys.modules}  # seen when safedoa was first imported
+def key() -> dict:
+    """What decides the numbers, as a cache key compares it: torch's capability, MKL's branch
+    and numpy's loops in force (the same whether the pin or the machine chose them)."""
+    s = state()
+    return {k: s[k] for k in ("torch", "mkl_cbwr", "numpy")}

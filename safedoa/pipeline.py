@@ -211,6 +211,7 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     statement = Statement.of(system, alpha=mlp and mlp.metadata.get("alpha"), lyapunov=L is not None)
     cert["statement"], cert["statement_sha256"] = statement.to_json(), statement.digest
     cert["request"] = request
+    cert["kernels"] = kernels.state()  # as made: the pin, and whether numpy was loaded before it
     cert["areas"] = roa_areas(system, mlp, q.P, q.c2, w2, grid, doa=doa, cells=cells, lyapunov=(L, level),
                               progress=progress)
     cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
@@ -316,7 +317,7 @@ def quadratic_of(quadratic):
 def requested(system: System, **options) -> dict:
     """What a certificate is asked for (beside its system and model), as JSON: `certify`'s
     options with its defaults, the quadratic certificate given (its levels) or how one is
-    computed, the library's code version and the CPU kernels in force (`kernels.state`)."""
+    computed, the library's code version and the CPU kernels in force (`kernels.key`)."""
     o = _CERTIFY_DEFAULTS | options
     if o["form"] != "shell":
         paper_form_refused(system)
@@ -330,7 +331,7 @@ def requested(system: System, **options) -> dict:
                              else {"given": {"c1": q.c1, "c2": q.c2, "P": np.asarray(q.P).tolist()}}),
                "grow": None if grow is None else dataclasses.asdict(grow) | {"shape": grow.shape and list(grow.shape)},
                "lyapunov": str(system.lyapunov) if o["lyapunov"] and system.lyapunov is not None else None,
-               "code": code_version(), "kernels": kernels.state()}
+               "code": code_version(), "kernels": kernels.key()}
     return json.loads(json.dumps(request))
 
 
