@@ -10,7 +10,7 @@ dt |x|^2, `values.ValueFunctions`) lies below its --quantile quantile:
 
 Each candidate, and none, is certified as the system's `lyapunov` with no network
 (`certify --no-network`): the quadratic core, the largest level of L that (L) proves
-(`safedoa.lyapunov`: a candidate is kept only where it is proved) and the growth from both,
+(`safedoa.certificates.lyapunov`: a candidate is kept only where it is proved) and the growth from both,
 with the default budgets and growth. Printed per system and candidate: the level of (L), the
 share of the safe DOA in the cores and after growth (Monte Carlo, --samples points), the
 certified points outside the DOA, the grown cells and the time.
@@ -33,13 +33,13 @@ import sympy as sp
 import torch
 
 from safedoa import load_system
-from safedoa.certfile import write_certificate
-from safedoa.grow import Growth
-from safedoa.montecarlo import monte_carlo
-from safedoa.pipeline import certify
-from safedoa.quadratic import quadratic_certificate
-from safedoa.region import load_region
-from safedoa.values import ValueFunctions
+from safedoa.certificates.certfile import write_certificate
+from safedoa.certificates.grow import Growth
+from safedoa.certificates.pipeline import certify
+from safedoa.certificates.quadratic import quadratic_certificate
+from safedoa.certificates.region import load_region
+from safedoa.reports.montecarlo import monte_carlo
+from safedoa.truth.values import ValueFunctions
 
 SYSTEMS = ["tests/user_systems.py:duffing4", "power_4d"]
 

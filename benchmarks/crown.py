@@ -14,8 +14,8 @@ from pathlib import Path
 
 import torch
 
-from safedoa.netbounds import _Tensors, crown_bounds, crown_tanh, network_interval
-from safedoa.network import load_model
+from safedoa.enclosures.netbounds import _Tensors, crown_bounds, crown_tanh, network_interval
+from safedoa.enclosures.network import load_model
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference"
 

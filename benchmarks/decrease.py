@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from safedoa.certificate import condition_c, functions
-from safedoa.netbounds import NetworkFunction
-from safedoa.network import load_model
-from safedoa.systems import power_4d
-from safedoa.values import lyapunov_matrix
-from safedoa.verify import Budget, Condition, verify
+from safedoa.certificates.certificate import condition_c, functions
+from safedoa.enclosures.netbounds import NetworkFunction
+from safedoa.enclosures.network import load_model
+from safedoa.problem.systems import power_4d
+from safedoa.search.verify import Budget, Condition, verify
+from safedoa.truth.values import lyapunov_matrix
 
 HERE = Path(__file__).resolve().parent
 DEFAULTS = [HERE / "out" / "power_4d-paper-0.npz", HERE.parents[1] / "shared" / "reference" / "power_4d.npz"]

@@ -3,7 +3,7 @@ other option (the quick profile's training, the dimension's budgets and growth g
 
 For each system (with and without its Lyapunov candidate, `--no-lyapunov`, where it has one):
 the wall time of the whole command (a new process), its stage times, what stopped the neural
-level search, the certified share of the safe DOA by Monte Carlo (`safedoa.montecarlo`,
+level search, the certified share of the safe DOA by Monte Carlo (`safedoa.reports.montecarlo`,
 --samples points, 95% interval) with the certified points outside the DOA (0 for a sound
 certificate), and the wall time and verdict of `safedoa check` on it. One JSON line per run,
 then a table.
@@ -40,8 +40,8 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/out/defaults", help="folder for the certificates")
     args = ap.parse_args(argv)
     from safedoa import load_system
-    from safedoa.montecarlo import monte_carlo
-    from safedoa.region import load_region
+    from safedoa.certificates.region import load_region
+    from safedoa.reports.montecarlo import monte_carlo
 
     print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
     Path(args.out).mkdir(parents=True, exist_ok=True)

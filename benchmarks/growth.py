@@ -25,16 +25,16 @@ from pathlib import Path
 import torch
 
 from safedoa import load_system
-from safedoa.certfile import write_certificate
+from safedoa.certificates.certfile import write_certificate
+from safedoa.certificates.grow import Growth
+from safedoa.certificates.pipeline import certify
+from safedoa.certificates.quadratic import quadratic_certificate
+from safedoa.certificates.region import load_region
 from safedoa.check import check_certificate
-from safedoa.grow import Growth
-from safedoa.learner import settings_for, train
-from safedoa.montecarlo import monte_carlo
-from safedoa.network import load_model
-from safedoa.pipeline import certify
-from safedoa.quadratic import quadratic_certificate
-from safedoa.region import load_region
-from safedoa.verify import Budget
+from safedoa.enclosures.network import load_model
+from safedoa.learning.learner import settings_for, train
+from safedoa.reports.montecarlo import monte_carlo
+from safedoa.search.verify import Budget
 
 SYSTEMS = ["van_der_pol", "two_machine", "benchmarks/user_systems.py:mine", "tests/user_systems.py:flow3", "power_4d"]
 CELLS = {"quick": {2: 400_000, 3: 100_000, 4: 160_000}, "paper": {2: 1_000_000, 3: 400_000, 4: 614_656}}

@@ -26,9 +26,9 @@ import numpy as np
 import torch
 from scaling import lpt  # benchmarks/scaling.py
 
-from safedoa.cluster import Cluster
-from safedoa.grow import Growth, grow_region
-from safedoa.region import load_region
+from safedoa.certificates.grow import Growth, grow_region
+from safedoa.certificates.region import load_region
+from safedoa.search.cluster import Cluster
 
 
 def main(argv=None):

@@ -1,4 +1,4 @@
-"""What the CPU kernels change, and what pinning them costs (safedoa.kernels).
+"""What the CPU kernels change, and what pinning them costs (safedoa.base.kernels).
 
 Trains chapter 6's quick network (`safedoa train van_der_pol`, seed 0, one thread) in a new
 process per setting and prints a hash of its weights, the kernels its model file records
@@ -34,8 +34,8 @@ def digest(*arrays) -> str:
 
 
 def train(environ: dict, folder: Path) -> tuple[str, dict, float]:
-    from safedoa import kernels
-    from safedoa.network import load_model
+    from safedoa.base import kernels
+    from safedoa.enclosures.network import load_model
 
     out = folder / "w.npz"
     env = {k: v for k, v in os.environ.items() if k not in kernels.PINNED and k != kernels.OPT_OUT} | environ

@@ -28,12 +28,12 @@ import time
 import torch
 
 from safedoa import load_system
-from safedoa.certificate import conclusion_c
-from safedoa.grow import Growth
-from safedoa.learner import PAPER_SCALE, Settings, data_targets, evaluate, settings_for, train
-from safedoa.pipeline import certify
-from safedoa.quadratic import quadratic_certificate
-from safedoa.verify import Budget
+from safedoa.certificates.certificate import conclusion_c
+from safedoa.certificates.grow import Growth
+from safedoa.certificates.pipeline import certify
+from safedoa.certificates.quadratic import quadratic_certificate
+from safedoa.learning.learner import PAPER_SCALE, Settings, data_targets, evaluate, settings_for, train
+from safedoa.search.verify import Budget
 
 SYSTEMS = ["van_der_pol", "two_machine", "power_4d", "tests/user_systems.py:fast",
            "tests/user_systems.py:slow", "tests/user_systems.py:three", "tests/user_systems.py:poly",

@@ -19,10 +19,10 @@ import time
 from learner import limit  # benchmarks/learner.py
 
 from safedoa import load_system
-from safedoa.learner import evaluate, settings_for, train
-from safedoa.pipeline import certify
-from safedoa.quadratic import quadratic_certificate
-from safedoa.verify import Budget
+from safedoa.certificates.pipeline import certify
+from safedoa.certificates.quadratic import quadratic_certificate
+from safedoa.learning.learner import evaluate, settings_for, train
+from safedoa.search.verify import Budget
 
 
 def main(argv=None):

@@ -1,4 +1,4 @@
-"""Benchmark: a certificate against Monte Carlo (`safedoa.montecarlo`). Uniform points of X
+"""Benchmark: a certificate against Monte Carlo (`safedoa.reports.montecarlo`). Uniform points of X
 (a fixed seed), each simulated on its own in plain float64: prints the true safe DOA's share
 of X and the certified region's share of the DOA, with 95% confidence intervals, and the
 number of certified points that are not in the safe DOA (0 for a sound certificate).
@@ -11,8 +11,8 @@ import argparse
 import json
 import time
 
-from safedoa.montecarlo import monte_carlo
-from safedoa.region import load_region
+from safedoa.certificates.region import load_region
+from safedoa.reports.montecarlo import monte_carlo
 
 
 def main(argv=None):

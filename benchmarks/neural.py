@@ -21,9 +21,9 @@ from pathlib import Path
 import torch
 
 from safedoa import load_system
-from safedoa.certificate import find_levels
-from safedoa.learner import evaluate, settings_for, train
-from safedoa.pipeline import certify
+from safedoa.certificates.certificate import find_levels
+from safedoa.certificates.pipeline import certify
+from safedoa.learning.learner import evaluate, settings_for, train
 
 SYSTEMS = ["van_der_pol", "two_machine", "power_4d"]
 GRID = {2: 201, 4: 15}
@@ -57,7 +57,7 @@ def main(argv=None):
                "final_verify_s": cert["times"]["final_verify_s"]}
         if args.bisection:
             start = time.perf_counter()
-            from safedoa.quadratic import quadratic_certificate
+            from safedoa.certificates.quadratic import quadratic_certificate
             q = quadratic_certificate(system)
             lv = find_levels(system, mlp, q.P, q.c2, q.c1, method="bisection")
             row |= {"levels_bisection_s": time.perf_counter() - start - q.times["total_s"], "w2_bisection": lv.w2}

@@ -16,8 +16,8 @@ import time
 import torch
 
 from safedoa import load_system
-from safedoa.quadratic import quadratic_certificate
-from safedoa.verify import Budget
+from safedoa.certificates.quadratic import quadratic_certificate
+from safedoa.search.verify import Budget
 
 PROFILES = {"quick": ["van_der_pol", "two_machine"], "paper": ["van_der_pol", "two_machine", "power_4d"]}
 

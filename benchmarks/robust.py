@@ -1,13 +1,13 @@
 """Benchmark: certified robust safe regions under bounded disturbances (the paper's future work,
 Section XII), against the outer estimate of the robust safe DOA.
 
-For each system and disturbance interval, `safedoa.pipeline.certify` as `safedoa certify`
+For each system and disturbance interval, `safedoa.certificates.pipeline.certify` as `safedoa certify`
 runs it: the quadratic certificate with disturbances (P common to all theta, c1 from the worst
 case, c2 on X x Theta), with --learn the network trained on the robust Zubov equation with the
 defaults (`learner.settings_for`, quick profile) and its core proved by (s) on X x Theta, and
 the growth with a fresh theta at every step; the certificate written and re-proved from the
 file by `safedoa check`'s code. Then uniform points of X (seed 0) against the adversaries of
-`safedoa.robust.outer_estimate` over --steps steps (with a network, the value-guided one on
+`safedoa.truth.robust.outer_estimate` over --steps steps (with a network, the value-guided one on
 it too): the share of X no adversary breaks (an over-approximation of D_Theta), the certified
 share of it (a lower bound of the true share), the certified points some adversary breaks
 (0 for a sound region), and the nominal safe DOA's share beside it (delta = 0). With --learn
@@ -36,14 +36,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from safedoa.certfile import write_certificate
+from safedoa.certificates.certfile import write_certificate
+from safedoa.certificates.grow import Growth
+from safedoa.certificates.pipeline import certify
+from safedoa.certificates.region import load_region
 from safedoa.check import check_certificate
-from safedoa.grow import Growth
-from safedoa.learner import evaluate, settings_for, train
-from safedoa.pipeline import certify
-from safedoa.region import load_region
-from safedoa.robust import outer_estimate
-from safedoa.systems import two_machine_damping, van_der_pol_mu
+from safedoa.learning.learner import evaluate, settings_for, train
+from safedoa.problem.systems import two_machine_damping, van_der_pol_mu
+from safedoa.truth.robust import outer_estimate
 
 
 def certified_points(region, k: int, seed: int = 7) -> np.ndarray:
@@ -107,7 +107,7 @@ def main(argv=None):
     ap.add_argument("--value", nargs="*", default=[], metavar="SYSTEM=MODEL",
                     help="a network for the value-guided adversary of SYSTEM (its name)")
     args = ap.parse_args(argv)
-    from safedoa.network import load_model
+    from safedoa.enclosures.network import load_model
 
     values = {}
     for item in args.value:

@@ -29,9 +29,9 @@ import numpy as np
 import torch
 
 from safedoa import load_system
-from safedoa.cluster import Cluster
-from safedoa.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition
-from safedoa.verify import Budget, level_search
+from safedoa.certificates.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition
+from safedoa.search.cluster import Cluster
+from safedoa.search.verify import Budget, level_search
 
 
 def lpt(times, workers: int) -> float:

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-import safedoa  # noqa: F401  # first: pins the CPU kernels (safedoa.kernels) before numpy loads
+import safedoa  # noqa: F401  # first: pins the CPU kernels (safedoa.base.kernels) before numpy loads
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,8 +53,8 @@ def artifacts(tmp_path_factory):
 @pytest.fixture(scope="session")
 def vdp_model(artifacts):
     """The quick-profile Van der Pol network (seed 0) of chapters 4 and 6: (MLP, path)."""
-    from safedoa.learner import cached_model, settings_for
-    from safedoa.systems import load_system
+    from safedoa.learning.learner import cached_model, settings_for
+    from safedoa.problem.systems import load_system
 
     vdp = load_system("van_der_pol")
     return cached_model(vdp, settings_for(vdp, "quick"), 0, artifacts)
@@ -64,8 +64,8 @@ def vdp_model(artifacts):
 def vdp_mu_model(artifacts):
     """Chapter 10's network of van_der_pol_mu(0.2) (mu in [0.8, 1.2]), trained on the robust
     Zubov equation with chapter 6's settings (quick profile, seed 0): (MLP, path)."""
-    from safedoa.learner import cached_model, settings_for
-    from safedoa.systems import load_system, van_der_pol_mu
+    from safedoa.learning.learner import cached_model, settings_for
+    from safedoa.problem.systems import load_system, van_der_pol_mu
 
     return cached_model(van_der_pol_mu(0.2), settings_for(load_system("van_der_pol"), "quick"), 0, artifacts)
 
@@ -74,10 +74,10 @@ def vdp_mu_model(artifacts):
 def vdp_certificates(artifacts, vdp_model):
     """Chapter 6's certificates of that network, made as it makes them (grid 201): {"paper":
     (cert, path), "shell": (cert, path)}, the shell form with 200000 cells of growth."""
-    from safedoa.grow import Growth
-    from safedoa.pipeline import certified
-    from safedoa.systems import load_system
-    from safedoa.values import cached_safe_doa
+    from safedoa.certificates.grow import Growth
+    from safedoa.certificates.pipeline import certified
+    from safedoa.problem.systems import load_system
+    from safedoa.truth.values import cached_safe_doa
 
     vdp, (mlp, model) = load_system("van_der_pol"), vdp_model
     doa = cached_safe_doa(vdp, 201, artifacts)

@@ -1,19 +1,19 @@
-"""Affine arithmetic (`safedoa.affine`, and the checker's own `check.affine.Lin`) and second-order Taylor
-models (`safedoa.taylor2`, the checker's `check.taylor2.Quad`): every set encloses the exact values it
+"""Affine arithmetic (`safedoa.enclosures.affine`, and the checker's own `check.affine.Lin`) and second-order Taylor
+models (`safedoa.enclosures.taylor2`, the checker's `check.taylor2.Quad`): every set encloses the exact values it
 stands for, and it keeps the correlations an interval loses."""
 import numpy as np
 import pytest
 import sympy as sp
 import torch
 
-from safedoa.affine import AFFINE, Lin
 from safedoa.check.affine import Lin as OwnLin
 from safedoa.check.affine import lin_eval
 from safedoa.check.intervals import I
 from safedoa.check.taylor2 import Quad as OwnQuad
 from safedoa.check.taylor2 import quad_eval
-from safedoa.symbolic import FLOAT, evaluate
-from safedoa.taylor2 import SECOND_ORDER, Quad
+from safedoa.enclosures.affine import AFFINE, Lin
+from safedoa.enclosures.taylor2 import SECOND_ORDER, Quad
+from safedoa.problem.symbolic import FLOAT, evaluate
 
 x, y = sp.symbols("x y")
 EXPRS = [x * y - 3 * x**2, sp.sin(x - y) * y, sp.cos(2 * x) + x**3, sp.exp(x) * sp.tanh(y), sp.atan(x * y),
@@ -83,7 +83,7 @@ def _quads(seed, m=2):
 
 @pytest.mark.parametrize("expr", EXPRS, ids=str)
 def test_second_order_sets_enclose_sampled_values(expr):
-    """`safedoa.taylor2` and the checker's own `Quad`: c + g . w + u^T H u + r holds the
+    """`safedoa.enclosures.taylor2` and the checker's own `Quad`: c + g . w + u^T H u + r holds the
     value at every sampled w (u its first m symbols) and remainder point."""
     c, g, H, rlo, rhi = _quads(0)
     N, p, m = c.shape[1], g.shape[2], H.shape[-1]

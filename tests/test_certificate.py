@@ -7,14 +7,14 @@ import pytest
 import torch
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
-from safedoa.certificate import check_levels, conclusion_c, find_levels, functions
+from safedoa.certificates.certificate import check_levels, conclusion_c, find_levels, functions
 from safedoa.check import check_certificate
-from safedoa.netbounds import NetworkFunction
-from safedoa.network import MLP, load_model
-from safedoa.paper import AUTHOR_SPECS
-from safedoa.systems import load_system
-from safedoa.values import ValueFunctions, lyapunov_matrix
-from safedoa.verify import FALSIFIED, UNKNOWN, VERIFIED, Budget, Condition, Limit, verify
+from safedoa.enclosures.netbounds import NetworkFunction
+from safedoa.enclosures.network import MLP, load_model
+from safedoa.problem.systems import load_system
+from safedoa.reports.paper import AUTHOR_SPECS
+from safedoa.search.verify import FALSIFIED, UNKNOWN, VERIFIED, Budget, Condition, Limit, verify
+from safedoa.truth.values import ValueFunctions, lyapunov_matrix
 
 VDP = load_system("van_der_pol")
 
@@ -47,7 +47,7 @@ def test_network_bounds_enclose_sampled_values(kind, tight, crown):
 def test_our_crown_is_sound_and_as_tight_as_interval_bounds():
     """crown_tanh against sampled values (and the tanh relaxation against tanh itself), on a
     deeper random network and wide boxes, where its relaxations matter."""
-    from safedoa.netbounds import _tanh_relaxation, _Tensors, crown_tanh, network_interval
+    from safedoa.enclosures.netbounds import _tanh_relaxation, _Tensors, crown_tanh, network_interval
 
     gen = torch.Generator().manual_seed(3)
     l = (torch.rand(2000, generator=gen, dtype=torch.float64) - 0.5) * 8
@@ -76,8 +76,14 @@ def test_network_derivatives_and_segment_gradient_enclose_autograd():
     W_N(f(x)) - W_N(x) from the Hessian on the segment [x, f(x)], against autograd at
     sampled points; on small boxes of the 4-D system the segment form is much narrower than
     the first-order one (the gradients of the two terms alone), which is why it exists."""
-    from safedoa.bounds import interval_extension
-    from safedoa.netbounds import _Tensors, crown_tanh, network_derivatives, network_interval, segment_gradient
+    from safedoa.enclosures.bounds import interval_extension
+    from safedoa.enclosures.netbounds import (
+        _Tensors,
+        crown_tanh,
+        network_derivatives,
+        network_interval,
+        segment_gradient,
+    )
 
     gen = torch.Generator().manual_seed(5)
     mlp = random_mlp(n=3, hidden=(20, 15, 10), seed=6)
@@ -155,7 +161,7 @@ def test_authors_4d_network_fails_the_decrease(reference):
     path = reference / "power_4d.npz"
     mlp, P = load_model(path, 4), np.load(path)["P"]
     fns = functions(sys_, mlp, P)
-    from safedoa.certificate import condition_c
+    from safedoa.certificates.certificate import condition_c
     r = verify(condition_c(sys_, fns, spec["b"], spec["w2"], eps=0.0), Budget(boxes=10_000_000))
     assert r.status == FALSIFIED
     x = r.counterexample
@@ -172,8 +178,8 @@ def vdp_certificate(vdp_certificates, vdp_model):
 def test_a_certificate_is_reused_only_when_made_the_same_way(vdp_certificate, vdp_model, tmp_path, monkeypatch):
     """`certified` reads a certificate back only where this model file, these options and
     this code made it; anything else is computed again."""
-    import safedoa.fileio
-    import safedoa.pipeline as C
+    import safedoa.base.fileio
+    import safedoa.certificates.pipeline as C
 
     path, cert, mlp = vdp_certificate
     model = vdp_model[1]
@@ -188,8 +194,8 @@ def test_a_certificate_is_reused_only_when_made_the_same_way(vdp_certificate, vd
     assert C.reusable(path, VDP, other, grid=201, form="paper") is None  # another network
     (tmp_path / "bad.json").write_text("{not json")
     assert C.reusable(tmp_path / "bad.json", VDP, model, grid=201, form="paper") is None
-    monkeypatch.setattr(safedoa.fileio, "code_version", lambda notebooks=False: "changed")
-    monkeypatch.setattr(C, "code_version", safedoa.fileio.code_version)
+    monkeypatch.setattr(safedoa.base.fileio, "code_version", lambda notebooks=False: "changed")
+    monkeypatch.setattr(C, "code_version", safedoa.base.fileio.code_version)
     assert C.reusable(path, VDP, model, grid=201, form="paper") is None  # other code
 
 
@@ -199,9 +205,9 @@ def test_a_certificate_without_a_network_or_without_its_candidate_is_reused_and_
     a network; Theta a point is read back as the nominal system it is certified as."""
     import sympy as sp
 
-    import safedoa.pipeline as C
+    import safedoa.certificates.pipeline as C
     from safedoa import System
-    from safedoa.systems import van_der_pol_mu
+    from safedoa.problem.systems import van_der_pol_mu
 
     x1, x2 = sp.symbols("x1 x2")
     pend = System("pend", (x1, x2), [x1 + sp.Float(0.05) * x2, x2 + sp.Float(0.05) * (-sp.sin(x1) - x2 / 2)],
@@ -252,9 +258,9 @@ def test_why_no_levels_names_the_budget_or_the_counterexample():
     """The reason certify gives: a (c) search stopped by its budget is said to be so (even with
     a counterexample far above w1), a converged one that fails just above w1 names its
     counterexample."""
-    from safedoa.certificate import NeuralLevels
-    from safedoa.pipeline import _why_not
-    from safedoa.verify import LevelResult, Stats
+    from safedoa.certificates.certificate import NeuralLevels
+    from safedoa.certificates.pipeline import _why_not
+    from safedoa.search.verify import LevelResult, Stats
 
     def levels(c):
         a = LevelResult("W", 0.2, 0.2005, [0.0], False, Stats())

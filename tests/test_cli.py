@@ -54,7 +54,7 @@ def test_threads_follow_the_free_cores_and_bad_counts_are_refused():
     import sys as _sys
     import time as _time
 
-    from safedoa.threads import cores, free_cores, threads
+    from safedoa.base.threads import cores, free_cores, threads
 
     assert threads(3) == 3 and 1 <= threads("auto") <= len(cores())
     for bad in (0, -1, "two"):

@@ -9,15 +9,15 @@ import time
 import numpy as np
 import pytest
 
-from safedoa.certfile import write_certificate
+from safedoa.certificates.certfile import write_certificate
+from safedoa.certificates.grow import Growth
+from safedoa.certificates.pipeline import certify
+from safedoa.certificates.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition
 from safedoa.check import check_certificate, partition_error
-from safedoa.cluster import Cluster
-from safedoa.distributed import pieces
-from safedoa.grow import Growth
-from safedoa.pipeline import certify
-from safedoa.quadratic import best_c1, c2_max, lyapunov_matrix, quadratic_condition
-from safedoa.systems import load_system, van_der_pol_mu
-from safedoa.verify import FALSIFIED, VERIFIED, Budget, Limit, level_search, verify
+from safedoa.problem.systems import load_system, van_der_pol_mu
+from safedoa.search.cluster import Cluster
+from safedoa.search.distributed import pieces
+from safedoa.search.verify import FALSIFIED, VERIFIED, Budget, Limit, level_search, verify
 
 VDP = load_system("van_der_pol")
 
@@ -109,8 +109,8 @@ def test_check_on_two_workers_gives_the_verdicts_and_reasons_of_one_process(tmp_
     assert drop(json.loads(r.stdout)) == drop(here) | {"workers": 2}
     r = run("check", str(path), "--workers", "0")
     assert r.returncode == 2 and "must be positive" in r.stderr
+    from safedoa.base.threads import cores
     from safedoa.cli import certificates
-    from safedoa.threads import cores
 
     assert json.loads(run("check", str(path), "--json").stdout)["workers"] == 1  # small: in this process
     monkeypatch.setattr(certificates, "CHECK_ALONE", 100)  # the default's threshold, below this certificate's work
@@ -132,8 +132,8 @@ def test_growth_on_two_workers_gives_the_cells_of_one_process(cluster, system):
     """The bounding stage split over the workers, the rounds here: the same cells, rounds,
     steps and splits, in the same order, as the growth in this process; with disturbances
     too (mu in [0.8, 1.2], a fresh mu at every step on the workers as here)."""
-    from safedoa.grow import Core, grow_region
-    from safedoa.quadratic import quadratic_certificate
+    from safedoa.certificates.grow import Core, grow_region
+    from safedoa.certificates.quadratic import quadratic_certificate
 
     q = quadratic_certificate(system)
     settings = Growth(cells=4_000, steps=8, split=1)

@@ -1,6 +1,6 @@
 """Systems with disturbances, x+ = f(x, theta) with theta in a box Theta free at every step
-(safedoa/systems.py), and the outer estimate of their robust safe DOA by adversaries
-(safedoa/robust.py): bad declarations refused in one line, Theta a point is the nominal
+(safedoa/problem/systems.py), and the outer estimate of their robust safe DOA by adversaries
+(safedoa/truth/robust.py): bad declarations refused in one line, Theta a point is the nominal
 system, and known answers of a switched linear map."""
 import numpy as np
 import pytest
@@ -9,9 +9,9 @@ import torch
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
 from safedoa import System
-from safedoa.robust import adversaries, counterexample, outer_estimate
-from safedoa.systems import InvalidSystem, load_system
-from safedoa.values import lyapunov_matrix
+from safedoa.problem.systems import InvalidSystem, load_system
+from safedoa.truth.robust import adversaries, counterexample, outer_estimate
+from safedoa.truth.values import lyapunov_matrix
 
 x1, x2, mu, nu = sp.symbols("x1 x2 mu nu")
 DT = sp.Float(0.1)
@@ -144,7 +144,7 @@ def test_known_answer_one_P_for_every_theta_proved_below_the_switching_limit_ref
     branch and bound on theta; just past it every A(theta) is still Schur, and the
     quadratic stage refuses with a theta and an x that V_P(A(theta) x) > V_P(x), re-checked
     here by plain evaluation of f."""
-    from safedoa.quadratic import common_lyapunov
+    from safedoa.certificates.quadratic import common_lyapunov
 
     assert common_lyapunov(switched(0.61), np.eye(2)).status == "verified"
     system = switched(0.63)
@@ -161,8 +161,8 @@ def test_robust_value_iteration_is_the_nominal_one_on_a_point_and_above_it_on_an
     """The robust Zubov equation on a grid: with Theta = {1} it is `value_iteration` of the
     nominal system exactly; with mu in [0.8, 1.2] its sup over mu (the nominal mu among
     them) is a monotone operator above the nominal one, so its fixed point W is too."""
-    from safedoa.robust import robust_value_iteration
-    from safedoa.values import ValueFunctions, value_iteration
+    from safedoa.truth.robust import robust_value_iteration
+    from safedoa.truth.values import ValueFunctions, value_iteration
 
     kw = dict(max_iter=2000, tol=1e-8)
     nominal = value_iteration(ValueFunctions(load_system("van_der_pol")), 41, **kw)
@@ -177,7 +177,7 @@ def test_the_robust_quadratic_roa_holds_against_every_adversary_and_a_point_is_t
     """quadratic_certificate with disturbances: P of the centre, proved common to all of
     Theta, c1 from the worst case over Theta, c2 by the level search on X x Theta. No
     adversary breaks a point of {V_P <= c2}; Theta = {1} gives the nominal certificate."""
-    from safedoa.quadratic import quadratic_certificate
+    from safedoa.certificates.quadratic import quadratic_certificate
 
     nominal = quadratic_certificate(load_system("van_der_pol"))
     point = quadratic_certificate(vdp_mu(disturbances={mu: (1, 1)}))
@@ -196,7 +196,7 @@ def test_known_answer_a_common_lyapunov_function_certifies_up_to_the_box_and_pas
     """The switched map without an obstacle on [-1, 1]^2: with rho = 1/2 the centre's V_P
     decreases for every theta everywhere, so the certified level reaches c2_max (the largest
     ellipse in X); with rho = 0.63 the quadratic stage refuses, naming a theta and an x."""
-    from safedoa.quadratic import quadratic_certificate
+    from safedoa.certificates.quadratic import quadratic_certificate
 
     def free(rho):
         s = switched(rho)
@@ -219,7 +219,7 @@ def test_enclosures_with_a_fresh_theta_each_step_contain_switched_trajectories(w
     over Theta and the affine form with a new symbol per disturbance and step hold 10000
     trajectories of 20 cells under theta chosen at random at every step (half of them at the
     vertices)."""
-    from safedoa.reach import Reach
+    from safedoa.enclosures.reach import Reach
 
     if which == "mu":
         system = vdp_mu()
@@ -269,10 +269,10 @@ def test_robust_growth_is_rechecked_holds_against_the_adversaries_and_a_widened_
     at every step; check's own code re-proves every cell with theta, and refuses the same
     cells when Theta is widened by hand to [0.5, 1.5]. No adversary breaks a certified point,
     and the region holds most of what no adversary breaks."""
+    from safedoa.certificates.grow import Core, Growth, grow_region
+    from safedoa.certificates.quadratic import quadratic_certificate
     from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, check_cells
-    from safedoa.grow import Core, Growth, grow_region
-    from safedoa.quadratic import quadratic_certificate
-    from safedoa.systems import van_der_pol_mu
+    from safedoa.problem.systems import van_der_pol_mu
 
     system = van_der_pol_mu(0.2)
     assert system.nominal().f == load_system("van_der_pol").f
@@ -295,8 +295,8 @@ def test_a_machine_that_slips_poles_is_undecided_on_a_short_horizon_and_diverged
     (pole slipping), safely, for thousands of steps. Over 3000 steps the point is neither
     broken nor near the origin (undecided, and kept in the outer estimate); over 20000 it
     passes FAR times the box, which the replayed states show."""
-    from safedoa.robust import FAR, Adversary
-    from safedoa.systems import two_machine_damping
+    from safedoa.problem.systems import two_machine_damping
+    from safedoa.truth.robust import FAR, Adversary
 
     system, x0 = two_machine_damping(0.4, 0.6), np.array([[0.9, 0.45]])
     held = Adversary("constant (0.6,)", "constant", (0.6,))
@@ -310,7 +310,7 @@ def test_a_machine_that_slips_poles_is_undecided_on_a_short_horizon_and_diverged
 def test_the_quadratic_stage_needs_f_0_theta_identically_0_not_only_at_the_sampled_theta():
     """A term in mu alone that vanishes at every theta the definition samples, and nowhere
     else: the definition accepts it, the quadratic stage's symbolic check refuses it."""
-    from safedoa.quadratic import quadratic_certificate
+    from safedoa.certificates.quadratic import quadratic_certificate
 
     bump = sp.Mul(*[mu - sp.Float(t[0]) for t in vdp_mu().theta_samples()])
     s = vdp_mu(f=[F_VDP[0] + bump, F_VDP[1]])
@@ -325,8 +325,8 @@ def test_a_robust_certificate_file_states_theta_and_check_re_proves_it_from_the_
     certified point holds against the adversaries; member and plot read it."""
     import json
 
+    from safedoa.certificates.region import load_region
     from safedoa.check import check_certificate
-    from safedoa.region import load_region
 
     (tmp_path / "vdp_mu.py").write_text(VDP_MU)
     path = tmp_path / "c.json"
@@ -359,7 +359,7 @@ def _widen(path, out, name, was, wide):
     import io
     import json
 
-    from safedoa.statement import digest_of
+    from safedoa.problem.statement import digest_of
 
     data = json.loads(path.read_text())
     data["statement"]["disturbances"] = [[name, *wide]]
@@ -386,11 +386,11 @@ def test_a_robust_certificate_with_theta_widened_by_hand_is_refused(tmp_path):
     inverted interval or an empty list is refused as data."""
     import json
 
-    from safedoa.certfile import write_certificate
+    from safedoa.certificates.certfile import write_certificate
+    from safedoa.certificates.grow import Growth
+    from safedoa.certificates.pipeline import certify
     from safedoa.check import check_certificate, read_certificate
-    from safedoa.grow import Growth
-    from safedoa.pipeline import certify
-    from safedoa.statement import Statement, StatementError
+    from safedoa.problem.statement import Statement, StatementError
 
     cert, leaves = certify(vdp_mu(), None, grow=Growth(cells=10000), grid=21)
     path = write_certificate(cert, leaves, tmp_path / "c.json")
@@ -416,9 +416,9 @@ def test_a_robust_certificate_with_theta_widened_by_hand_is_refused(tmp_path):
 def test_delta_0_reproduces_the_nominal_certificate_to_the_cell():
     """van_der_pol_mu(0), Theta = {1}, is certified as van_der_pol itself: the same P and
     levels, a statement without disturbances, and the same grown cells to the cell."""
-    from safedoa.grow import Growth
-    from safedoa.pipeline import certify
-    from safedoa.systems import van_der_pol_mu
+    from safedoa.certificates.grow import Growth
+    from safedoa.certificates.pipeline import certify
+    from safedoa.problem.systems import van_der_pol_mu
 
     grow = Growth(cells=10000)
     a, la = certify(load_system("van_der_pol"), None, grow=grow, grid=21)
@@ -435,9 +435,9 @@ def test_the_exports_of_q_quantify_theta_as_inputs_with_their_bounds(tmp_path):
     certified level the engine's counterexample (an x and a theta) satisfies both."""
     import onnxruntime as ort
 
-    from safedoa.export import outputs, smt2_counterexample, vnnlib_counterexample
-    from safedoa.quadratic import quadratic_certificate, quadratic_condition
-    from safedoa.verify import FALSIFIED, Budget, Limit, verify
+    from safedoa.certificates.quadratic import quadratic_certificate, quadratic_condition
+    from safedoa.exports.export import outputs, smt2_counterexample, vnnlib_counterexample
+    from safedoa.search.verify import FALSIFIED, Budget, Limit, verify
 
     (tmp_path / "vdp_mu.py").write_text(VDP_MU)
     spec = f"{tmp_path / 'vdp_mu.py'}:vdp_mu"
@@ -474,8 +474,8 @@ def test_the_value_guided_adversary_breaks_points_and_its_theta_sequence_replays
     """With the nominal Van der Pol network as the value W, the adversary that maximises
     W(f(x, theta)) breaks points of mu in [0.7, 1.3] that the nominal system keeps, and the
     theta sequence of one replays in plain float evaluation."""
-    from safedoa.robust import Adversary
-    from safedoa.systems import van_der_pol_mu
+    from safedoa.problem.systems import van_der_pol_mu
+    from safedoa.truth.robust import Adversary
 
     mlp, _ = vdp_model
     system = van_der_pol_mu(0.3)
@@ -504,10 +504,10 @@ def test_a_lyapunov_core_for_every_theta_is_certified_checked_and_holds_against_
     [0.4, 0.6], check re-proves (q) and (L) from the file, no adversary breaks a point of the
     core, and the same leaves with Theta widened by hand to [0.1, 0.6] are refused."""
 
-    from safedoa.bounds import SymbolicFunction
-    from safedoa.certfile import write_certificate
+    from safedoa.certificates.certfile import write_certificate
+    from safedoa.certificates.pipeline import certify
     from safedoa.check import check_certificate
-    from safedoa.pipeline import certify
+    from safedoa.enclosures.bounds import SymbolicFunction
 
     system = pendulum_d()
     cert, leaves = certify(system, None, grid=21)
@@ -529,10 +529,10 @@ def test_a_nominal_network_is_proved_robust_by_s_on_X_x_Theta_and_check_re_prove
     is proved on boxes of X x Theta (W_N reads x, f(x, mu) every column), check re-proves its
     leaves, no adversary breaks a point of {W_N <= w2}, and the same leaves with Theta
     widened by hand are refused; the paper form is refused with disturbances."""
-    from safedoa.certfile import write_certificate
+    from safedoa.certificates.certfile import write_certificate
+    from safedoa.certificates.pipeline import certify
     from safedoa.check import check_certificate
-    from safedoa.pipeline import certify
-    from safedoa.systems import van_der_pol_mu
+    from safedoa.problem.systems import van_der_pol_mu
 
     mlp, model = vdp_model
     system = van_der_pol_mu(0.2)
@@ -564,8 +564,8 @@ def test_the_robust_learner_on_theta_a_point_is_the_nominal_learner_number_for_n
     """Theta = {1} runs the robust code (images at the theta set, the adversaries' targets,
     the max in every loss) and trains, weight for weight, the network that the nominal
     learner trains for van_der_pol, refinement rounds included."""
-    from safedoa.learner import Settings, train
-    from safedoa.systems import van_der_pol_mu
+    from safedoa.learning.learner import Settings, train
+    from safedoa.problem.systems import van_der_pol_mu
 
     s = Settings(**TINY)
     point = van_der_pol_mu(0.0)
@@ -579,9 +579,17 @@ def test_the_robust_losses_take_the_max_over_the_theta_set_and_targets_the_worst
     """The theta set holds Theta's vertices and fresh samples; the loss's W_N(f(x)) is the max
     over it (against a plain evaluation of f(x, theta) and W_N point by point); a target is at
     least the one of every constant theta, so the robust targets dominate the nominal ones."""
-    from safedoa.learner import Settings, data_targets, images, loss_terms, make_network, theta_set, value_functions
-    from safedoa.network import MLP
-    from safedoa.systems import van_der_pol_mu
+    from safedoa.enclosures.network import MLP
+    from safedoa.learning.learner import (
+        Settings,
+        data_targets,
+        images,
+        loss_terms,
+        make_network,
+        theta_set,
+        value_functions,
+    )
+    from safedoa.problem.systems import van_der_pol_mu
 
     system, s = van_der_pol_mu(0.3), Settings(**TINY)
     thetas = theta_set(system, s, key=3)
@@ -608,8 +616,8 @@ def test_the_robust_zubov_residual_of_the_trained_network_is_below_the_chapters_
     """Chapter 10's network of van_der_pol_mu(0.2), trained on the robust Zubov equation: on a
     grid over X that is none of its training points, the mean robust residual (its sup over
     11 values of mu) is below 0.02, the bound chapter 10 states."""
-    from safedoa.learner import evaluate
-    from safedoa.systems import van_der_pol_mu
+    from safedoa.learning.learner import evaluate
+    from safedoa.problem.systems import van_der_pol_mu
 
     mlp, _ = vdp_mu_model
     system = van_der_pol_mu(0.2)
@@ -623,13 +631,13 @@ def test_the_exports_of_s_quantify_theta_and_agree_with_the_network(vdp_mu_model
     VNN-LIB formulas agree with the condition at random points of X x Theta."""
     import onnxruntime as ort
 
-    from safedoa.certificate import condition_s, functions
-    from safedoa.export import outputs, smt2_counterexample, vnnlib_counterexample
-    from safedoa.quadratic import quadratic_certificate
-    from safedoa.systems import van_der_pol_mu
+    from safedoa.certificates.certificate import condition_s, functions
+    from safedoa.certificates.quadratic import quadratic_certificate
+    from safedoa.exports.export import outputs, smt2_counterexample, vnnlib_counterexample
+    from safedoa.problem.systems import van_der_pol_mu
 
     mlp, model = vdp_mu_model
-    (tmp_path / "vdp_mu.py").write_text("from safedoa.systems import van_der_pol_mu\nvdp_mu = van_der_pol_mu(0.2)\n")
+    (tmp_path / "vdp_mu.py").write_text("from safedoa.problem.systems import van_der_pol_mu\nvdp_mu = van_der_pol_mu(0.2)\n")
     system, q = van_der_pol_mu(0.2), quadratic_certificate(van_der_pol_mu(0.2))
     out = run("export", f"{tmp_path / 'vdp_mu.py'}:vdp_mu", "--weights", model, "--c2", q.c2, "--w2", 0.6,
               "--out", tmp_path / "e")

@@ -8,13 +8,13 @@ import pytest
 import torch
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
-from safedoa import dreal_backend
-from safedoa.certificate import conditions, functions
-from safedoa.export import export, onnx_model, outputs, parse_sexpr, smt2_counterexample, vnnlib_counterexample
-from safedoa.network import load_model
-from safedoa.paper import AUTHOR_SPECS
-from safedoa.systems import load_system
-from safedoa.verify import FALSIFIED, VERIFIED, Budget, verify
+from safedoa.certificates.certificate import conditions, functions
+from safedoa.enclosures.network import load_model
+from safedoa.exports import dreal_backend
+from safedoa.exports.export import export, onnx_model, outputs, parse_sexpr, smt2_counterexample, vnnlib_counterexample
+from safedoa.problem.systems import load_system
+from safedoa.reports.paper import AUTHOR_SPECS
+from safedoa.search.verify import FALSIFIED, VERIFIED, Budget, verify
 
 SYSTEMS = ["van_der_pol", "two_machine", "power_4d"]
 DREAL_OK, DREAL_WHY = dreal_backend.available()
@@ -142,7 +142,7 @@ def test_onnx_biases_are_vectors_as_auto_lirpa_needs(reference):
 def test_abcrown_configurations_run_from_anywhere(reference, dtype, tmp_path, monkeypatch):
     import yaml
 
-    from safedoa.export import or_of_ands
+    from safedoa.exports.export import or_of_ands
 
     _, _, _, conds = _authors(reference, "van_der_pol")
     monkeypatch.chdir(tmp_path)
@@ -168,7 +168,7 @@ def test_abcrown_configurations_run_from_anywhere(reference, dtype, tmp_path, mo
 
 
 def test_float32_export_warns_where_its_rounding_reaches_the_margins(reference, tmp_path):
-    from safedoa.export import float32_margins
+    from safedoa.exports.export import float32_margins
 
     spec = AUTHOR_SPECS["two_machine"]
     sys_, _, fns, _ = _authors(reference, "two_machine")
@@ -205,7 +205,7 @@ def test_dreal_unavailable_says_why():
 
 
 def _tiny_mlp():
-    from safedoa.network import MLP
+    from safedoa.enclosures.network import MLP
 
     rng = np.random.default_rng(0)
     return MLP((rng.normal(size=(4, 2)), rng.normal(size=(1, 4))), (rng.normal(size=4), np.zeros(1)))

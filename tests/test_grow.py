@@ -7,12 +7,12 @@ import sympy as sp
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
 from safedoa import System
+from safedoa.certificates.grow import Core, Growth, grow_region
+from safedoa.certificates.quadratic import quadratic_certificate
+from safedoa.certificates.region import load_region
 from safedoa.check import check_certificate, sha256
-from safedoa.grow import Core, Growth, grow_region
-from safedoa.quadratic import quadratic_certificate
-from safedoa.region import load_region
-from safedoa.systems import load_system
-from safedoa.verify import VERIFIED
+from safedoa.problem.systems import load_system
+from safedoa.search.verify import VERIFIED
 
 VDP = load_system("van_der_pol")
 
@@ -62,7 +62,7 @@ def test_known_answer_the_grown_region_approaches_the_exact_safe_doa():
         # every cell lies in the exact safe DOA, the open square (-1, 1)^2 ...
         assert np.all(lo > -1) and np.all(hi < 1)
         # ... and every grid cell that does, joins: the largest union of cells inside it
-        from safedoa.grow import grid_edges
+        from safedoa.certificates.grow import grid_edges
         e = grid_edges(-1.5, 1.5, region.cells.shape[0])
         inside = int(np.sum((e[:-1] > -1) & (e[1:] < 1)))
         assert len(region.cells.index) == inside**2
@@ -76,8 +76,8 @@ def test_known_answer_split_cells_fill_the_boundary_layer_and_are_rechecked():
     grid split twice: every cell of it inside the square is in the region, as a cell of one
     of the three grids. `check_cells` re-proves them, and refuses a child moved to its
     parent's grid or recorded beside its parent."""
+    from safedoa.certificates.grow import grid_edges
     from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, check_cells
-    from safedoa.grow import grid_edges
 
     system = cubic(obstacle=False)
     q, core = quad_core(system)
@@ -111,8 +111,8 @@ def test_known_answer_split_cells_fill_the_boundary_layer_in_4d(order):
     rest down to their own grid: 8^4 cells of 14^4, re-proved by `check_cells` with the
     affine form of the recorded order, which refuses a cell whose recorded step count is
     lowered."""
+    from safedoa.certificates.grow import grid_edges
     from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, NotACertificate, check_cells
-    from safedoa.grow import grid_edges
 
     system = cubic(obstacle=False, n=4)
     q, core = quad_core(system)
@@ -262,7 +262,7 @@ def test_check_rejects_tampered_cells_and_levels(grown, tmp_path):
 def test_the_default_steps_cover_the_same_time_whatever_the_time_step():
     from pathlib import Path
 
-    from safedoa.grow import default_steps
+    from safedoa.certificates.grow import default_steps
 
     users = Path(__file__).parent / "user_systems.py"
     slow, fast = load_system(f"{users}:slow"), load_system(f"{users}:fast")

@@ -1,4 +1,4 @@
-"""The CPU kernels are pinned (safedoa.kernels): chapter 6's quick network trains to the same
+"""The CPU kernels are pinned (safedoa.base.kernels): chapter 6's quick network trains to the same
 bits whichever kernels the environment asks for, and the pin is what makes it so."""
 import os
 import subprocess
@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from safedoa import kernels
-from safedoa.network import load_model
+from safedoa.base import kernels
+from safedoa.enclosures.network import load_model
 
 # what another machine's CPU would pick, as far as this one can run it: torch's scalar kernels,
 # MKL's own branch, numpy's baseline loops, OpenBLAS's older kernels

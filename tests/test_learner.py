@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from safedoa.learner import (
+from safedoa.enclosures.network import MLP, ModelFileError, load_model
+from safedoa.learning.learner import (
     Settings,
     counterexamples,
     data_targets,
@@ -16,9 +17,8 @@ from safedoa.learner import (
     train,
     value_functions,
 )
-from safedoa.network import MLP, ModelFileError, load_model
-from safedoa.systems import load_system
-from safedoa.values import ValueFunctions, safe_doa_grid
+from safedoa.problem.systems import load_system
+from safedoa.truth.values import ValueFunctions, safe_doa_grid
 
 VDP = load_system("van_der_pol")
 TINY = Settings(hidden=(8, 8), collocation=512, data=64, epochs=3, batch=64, refine_rounds=2, refine_sample=4000,
@@ -144,7 +144,7 @@ def test_targets_stop_simulating_at_the_cap_with_the_same_values():
     there (ValueFunctions.simulate's cap): the targets are those of the full simulation,
     bit for bit, and on the two-machine system (whose trajectories past the saddle run off
     for thousands of steps) far fewer steps are simulated."""
-    from safedoa.values import CAPPED, CONVERGED
+    from safedoa.truth.values import CAPPED, CONVERGED
 
     tm = load_system("two_machine")
     s = settings_for(tm, "quick")
@@ -191,7 +191,7 @@ def test_refinement_rounds_remove_sampled_counterexamples_of_condition_c(tmp_pat
 def test_our_adam_is_torchs():
     """The flat-vector Adam of training takes torch.optim.Adam's steps (same update, same
     defaults), and its state round-trips through a checkpoint."""
-    from safedoa.learner import Adam
+    from safedoa.learning.learner import Adam
 
     nets = [make_network(2, (7, 5), torch.float64, torch.Generator().manual_seed(0)) for _ in range(2)]
     ours, theirs = Adam(nets[0].parameters(), lr=1e-2), torch.optim.Adam(nets[1].parameters(), lr=1e-2)
@@ -217,9 +217,9 @@ def test_guided_rounds_raise_the_certified_level_and_resume(tmp_path):
     same weights."""
     from pathlib import Path
 
-    from safedoa.certificate import find_shell_level
-    from safedoa.quadratic import quadratic_certificate
-    from safedoa.verify import Budget
+    from safedoa.certificates.certificate import find_shell_level
+    from safedoa.certificates.quadratic import quadratic_certificate
+    from safedoa.search.verify import Budget
 
     poly = load_system(f"{Path(__file__).parent / 'user_systems.py'}:poly")
     s = settings_for(poly, "quick").replace(collocation=20_000, epochs=8, guided_rounds=6, guided_steps=300,

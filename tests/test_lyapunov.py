@@ -1,4 +1,4 @@
-"""A symbolic Lyapunov candidate as a core (safedoa/lyapunov.py): the step difference's
+"""A symbolic Lyapunov candidate as a core (safedoa/certificates/lyapunov.py): the step difference's
 bounds enclose sampled values and keep the O(dt) cancellation, the level certified on
 power_4d holds by simulation, and check re-proves (L) and refuses a raised level."""
 import json
@@ -10,10 +10,10 @@ import torch
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
 from safedoa import System
-from safedoa.lyapunov import StepDifference, find_lyapunov_level
-from safedoa.network import MLP
-from safedoa.quadratic import quadratic_certificate
-from safedoa.systems import load_system
+from safedoa.certificates.lyapunov import StepDifference, find_lyapunov_level
+from safedoa.certificates.quadratic import quadratic_certificate
+from safedoa.enclosures.network import MLP
+from safedoa.problem.systems import load_system
 
 P4 = load_system("power_4d")
 
@@ -42,14 +42,14 @@ def test_step_difference_bounds_enclose_samples_and_keep_the_cancellation(system
 
 
 def test_the_certified_energy_level_of_power_4d_holds_by_simulation():
-    q = quadratic_certificate(P4, budget=__import__("safedoa.verify", fromlist=["Budget"]).Budget(boxes=20_000))
+    q = quadratic_certificate(P4, budget=__import__("safedoa.search.verify", fromlist=["Budget"]).Budget(boxes=20_000))
     core = find_lyapunov_level(P4, P4.lyapunov, q.P, q.c2, top=8.0)
     assert core.level > 2.5 and core.result.status == "verified"
     # 2000 points of {x in X : L <= level}: L decreases along each trajectory while V_P > c2
     g = torch.Generator().manual_seed(1)
     x = -3.5 + 7 * torch.rand(200_000, 4, generator=g, dtype=torch.float64)
     Lf = lambda z: torch.from_numpy(np.array([float(core.L.subs(dict(zip(P4.states, p)))) for p in z.numpy()]))  # noqa: E731
-    from safedoa.bounds import SymbolicFunction
+    from safedoa.enclosures.bounds import SymbolicFunction
     L = SymbolicFunction(core.L, P4.states)
     x = x[L(x) <= core.level][:2000]
     assert len(x) == 2000 and torch.allclose(Lf(x[:5]), L(x[:5]))
@@ -99,11 +99,11 @@ def test_a_candidate_given_apart_is_certified_checked_and_exported(tmp_path):
     """`--lyapunov FILE:NAME`: certify records L in the certificate's statement, check re-proves
     (L) with it without the file, refuses to tie it to the file once the file says otherwise,
     and export writes (L) as formulas that agree with the condition's own re-check."""
-    from safedoa.export import smt2_counterexample
-    from safedoa.lyapunov import condition_L, lyapunov_functions
-    from safedoa.statement import Statement
-    from safedoa.systems import load_system, with_lyapunov
-    from safedoa.values import lyapunov_matrix
+    from safedoa.certificates.lyapunov import condition_L, lyapunov_functions
+    from safedoa.exports.export import smt2_counterexample
+    from safedoa.problem.statement import Statement
+    from safedoa.problem.systems import load_system, with_lyapunov
+    from safedoa.truth.values import lyapunov_matrix
 
     user = tmp_path / "pend.py"
     user.write_text(PENDULUM_FILE)

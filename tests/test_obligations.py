@@ -27,11 +27,11 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from safedoa.certfile import write_certificate
+from safedoa.certificates.certfile import write_certificate
+from safedoa.certificates.region import load_region
 from safedoa.check import OBLIGATIONS, CertificateError, check_certificate, read_certificate
-from safedoa.region import load_region
-from safedoa.statement import digest_of
-from safedoa.systems import System, van_der_pol_mu
+from safedoa.problem.statement import digest_of
+from safedoa.problem.systems import System, van_der_pol_mu
 
 x1, x2, nu = sp.symbols("x1 x2 nu")
 # parts of a certificate's JSON that record how it was made, not what it claims: mutated too
@@ -54,8 +54,8 @@ def pendulum():
 @pytest.fixture(scope="module")
 def genuine(vdp_certificates, tmp_path_factory):
     """{form: path}: genuine certificates, each alone in a folder with its files."""
-    from safedoa.grow import Growth
-    from safedoa.pipeline import certify
+    from safedoa.certificates.grow import Growth
+    from safedoa.certificates.pipeline import certify
 
     root = tmp_path_factory.mktemp("genuine")
     out = {}
@@ -281,7 +281,7 @@ def run_check(path, limit_s=60, memory=8 * 2**30):
 
 def _hostile(genuine, tmp_path) -> dict:
     """{what: path} of the hostile inputs, made from the genuine shell certificate."""
-    from safedoa.statement import Statement
+    from safedoa.problem.statement import Statement
 
     src = genuine["shell"]
     cert = json.loads(src.read_text())
@@ -354,16 +354,16 @@ def test_hostile_inputs_are_refused_in_one_line_within_bounds(genuine, tmp_path)
     print(f"hostile inputs: the slowest refused in {worst:.1f} s")
 
 
-ENGINE = ("safedoa.bounds", "safedoa.netbounds", "safedoa.verify", "safedoa.grow", "safedoa.reach", "safedoa.affine",
-          "safedoa.taylor2", "safedoa.learner", "torch")
+ENGINE = ("safedoa.enclosures.bounds", "safedoa.enclosures.netbounds", "safedoa.search.verify", "safedoa.certificates.grow", "safedoa.enclosures.reach", "safedoa.enclosures.affine",
+          "safedoa.enclosures.taylor2", "safedoa.learning.learner", "torch")
 
 
 def test_check_imports_none_of_the_engine_and_bounds_every_function_a_system_may_use(genuine):
     """A check of a certificate with a network and grown cells, in a fresh process, imports
     none of the engine's modules (nor torch); the functions the checker bounds are the ones
-    `safedoa.symbolic` lets a system use (sqrt: a power of 1/2 in sympy)."""
+    `safedoa.problem.symbolic` lets a system use (sqrt: a power of 1/2 in sympy)."""
     from safedoa.check.intervals import FUNCTIONS as OWN
-    from safedoa.symbolic import FUNCTIONS
+    from safedoa.problem.symbolic import FUNCTIONS
 
     code = ("import sys; from safedoa.check import check_certificate; "
             f"assert check_certificate({str(genuine['shell'])!r})['valid']; "
@@ -374,10 +374,10 @@ def test_check_imports_none_of_the_engine_and_bounds_every_function_a_system_may
 
 
 def test_a_system_with_tan_certifies_and_checks(tmp_path):
-    """tan, which `safedoa.symbolic` lets a system use, is bounded by the checker too: a
+    """tan, which `safedoa.problem.symbolic` lets a system use, is bounded by the checker too: a
     system with tan certifies, grows and checks VALID."""
-    from safedoa.grow import Growth
-    from safedoa.pipeline import certify
+    from safedoa.certificates.grow import Growth
+    from safedoa.certificates.pipeline import certify
 
     h = sp.Rational(1, 10)
     system = System("tan_pendulum", (x1, x2), [x1 + h * x2, x2 - h * (sp.tan(x1 / 2) + x2)], [(-2, 2), (-2, 2)], dt=0.1)
@@ -393,7 +393,7 @@ def test_the_quadratic_cores_grids_are_bounded_in_any_dimension(n):
     14-state linear system is derived on them."""
     from safedoa.check import Checker, Claim
     from safedoa.check.quadratic import MAX_BOXES, PER_AXIS, per_axis, quadratic_core
-    from safedoa.statement import Statement
+    from safedoa.problem.statement import Statement
 
     assert per_axis(n) ** n <= MAX_BOXES and per_axis(n) >= 1
     assert n not in PER_AXIS or per_axis(n) == PER_AXIS[n]

@@ -1,4 +1,4 @@
-"""Enclosures of f^j over boxes (safedoa/reach.py, and check's own): every sampled trajectory
+"""Enclosures of f^j over boxes (safedoa/enclosures/reach.py, and check's own): every sampled trajectory
 inside at every step, the affine form tighter than the box forms where trajectories rotate,
 and a known answer in 4-D."""
 import numpy as np
@@ -7,11 +7,11 @@ import sympy as sp
 import torch
 
 from safedoa import System
+from safedoa.certificates.grow import Core, Growth, grow_region
 from safedoa.check import CELL_ARRAYS, Checker, GrowthClaim, check_cells
 from safedoa.check import Reach as CheckReach
-from safedoa.grow import Core, Growth, grow_region
-from safedoa.reach import Reach, widths
-from safedoa.systems import load_system
+from safedoa.enclosures.reach import Reach, widths
+from safedoa.problem.systems import load_system
 
 CELLS, POINTS = 20, 500  # 10 000 sampled trajectories per system
 

@@ -8,7 +8,7 @@ import sympy as sp
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
 from safedoa import System
-from safedoa.systems import InvalidSystem
+from safedoa.problem.systems import InvalidSystem
 
 x, y = sp.symbols("x y")
 NUMBERS = [1, 1.0, np.float32(1.0), np.int64(1), sp.Integer(1), sp.Rational(3, 2), sp.Float(1.25), sp.pi / 3]
@@ -84,12 +84,12 @@ def test_a_system_written_with_sympy_rationals_certifies_and_checks(tmp_path):
 def test_a_late_failure_keeps_the_model_and_the_levels(tmp_path, vdp_model, monkeypatch):
     """The growth fails after the levels were found: one line, exit 2, no certificate, and a
     partial record with the quadratic certificate and the levels beside it."""
-    import safedoa.grow
+    import safedoa.certificates.grow
 
     def broken(*args, **kwargs):
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(safedoa.grow, "grow_region", broken)
+    monkeypatch.setattr(safedoa.certificates.grow, "grow_region", broken)
     _, model = vdp_model
     out = tmp_path / "vdp.json"
     r = run("certify", "van_der_pol", "--model", model, "--out", out, "--cells", "1000", "--max-boxes", "20000",
@@ -244,9 +244,9 @@ def test_a_certify_killed_during_the_growth_leaves_nothing_half_written(vdp_mode
 
 def test_a_failure_in_the_growth_rounds_keeps_the_rounds_done(vdp_model, tmp_path, monkeypatch):
     """The rounds before a failing one are a certified region themselves: written, checked."""
-    import safedoa.grow
+    import safedoa.certificates.grow
 
-    calls, covered = [0], safedoa.grow._Grid.covered
+    calls, covered = [0], safedoa.certificates.grow._Grid.covered
 
     def failing(self, *args):
         calls[0] += 1
@@ -254,7 +254,7 @@ def test_a_failure_in_the_growth_rounds_keeps_the_rounds_done(vdp_model, tmp_pat
             raise MemoryError("out of memory")
         return covered(self, *args)
 
-    monkeypatch.setattr(safedoa.grow._Grid, "covered", failing)
+    monkeypatch.setattr(safedoa.certificates.grow._Grid, "covered", failing)
     _, model = vdp_model
     out = tmp_path / "c.json"
     r = run("certify", "van_der_pol", "--model", model, "--out", out, "--cells", "20000", "--max-boxes", "20000",

@@ -58,8 +58,8 @@ def test_check_does_not_import_torch(vdp_certificates):
 
 
 def test_the_catalog_lists_each_system_as_it_is_built():
-    from safedoa.catalog import CATALOG
-    from safedoa.systems import REGISTRY
+    from safedoa.problem.catalog import CATALOG
+    from safedoa.problem.systems import REGISTRY
 
     assert list(CATALOG) == list(REGISTRY)
     for name, entry in CATALOG.items():

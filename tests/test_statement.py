@@ -1,4 +1,4 @@
-"""A certificate states what it proves (`safedoa.statement`, `safedoa.certfile`): the statement
+"""A certificate states what it proves (`safedoa.problem.statement`, `safedoa.certificates.certfile`): the statement
 travels in the certificate as data, checking runs no code the certificate names, tampering and
 hostile payloads are refused in one line."""
 import dataclasses
@@ -17,8 +17,8 @@ from hypothesis import strategies as st
 
 from safedoa import System
 from safedoa.check import CertificateError, check_certificate, read_certificate, read_json, sha256
-from safedoa.statement import MAX_DEPTH, MAX_NODES, Statement, StatementError, digest_of
-from safedoa.systems import REGISTRY, load_system
+from safedoa.problem.statement import MAX_DEPTH, MAX_NODES, Statement, StatementError, digest_of
+from safedoa.problem.systems import REGISTRY, load_system
 
 USER = Path(__file__).parent / "user_systems.py"
 USER_SYSTEMS = ["fast", "slow", "three", "flow3", "poly", "flow2"]
@@ -64,12 +64,12 @@ MARKER_SYSTEM = """
 import pathlib
 import sympy as sp
 from safedoa import System
-from safedoa.systems import van_der_pol
+from safedoa.problem.systems import van_der_pol
 pathlib.Path(__file__).with_name("marker").write_text("this file ran")
 vdp = van_der_pol()
 x1, x2 = sp.symbols("x1 x2")
 L = x1**2 + x2**2
-# the same map as safedoa.systems.van_der_pol, written otherwise (equal after expansion; not
+# the same map as safedoa.problem.systems.van_der_pol, written otherwise (equal after expansion; not
 # x2 - 0.1 x2 = 0.9 x2, which sympy rounds to another float than 1 - 0.1)
 written_out = System("van_der_pol", [x1, x2], [x1 - 0.1 * x2, x2 + 0.1 * x1 + 0.1 * x2 * (x1 - 1) * (x1 + 1)],
                      [(-2.5, 2.5), (-3.5, 3.5)], vdp.g, 0.1)

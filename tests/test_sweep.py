@@ -6,7 +6,7 @@ from pathlib import Path
 import pandas as pd
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
-from safedoa.sweep import RESULT, plan, split_values
+from safedoa.reports.sweep import RESULT, plan, split_values
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK = ROOT / "notebooks" / "01-safe-doa.md"  # small: the safe DOA on a coarse grid
@@ -52,7 +52,7 @@ def test_a_two_worker_sweep_records_every_run_and_failure_and_a_rerun_retries_on
 
 def test_certificate_files_are_paired_with_their_paper_form_in_either_profile(tmp_path):
     from safedoa.check import FORMAT
-    from safedoa.report import certificates
+    from safedoa.reports.report import certificates
 
     for profile in ("quick", "paper"):
         d = tmp_path / profile

@@ -5,7 +5,7 @@ import sympy as sp
 import torch
 
 from safedoa import InvalidSystem, System, load_system, lyapunov_matrix
-from safedoa.systems import REGISTRY
+from safedoa.problem.systems import REGISTRY
 
 x1, x2 = sp.symbols("x1 x2")
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
-from safedoa.learner import PAPER_SCALE, Settings, auto_alpha_scale, evaluate, settings_for
-from safedoa.systems import load_system
-from safedoa.values import ValueFunctions, safe_doa_grid
+from safedoa.learning.learner import PAPER_SCALE, Settings, auto_alpha_scale, evaluate, settings_for
+from safedoa.problem.systems import load_system
+from safedoa.truth.values import ValueFunctions, safe_doa_grid
 
 HERE = Path(__file__).parent
 SPECS = [f"{HERE / 'user_systems.py'}:{name}" for name in ("fast", "slow", "three")]
@@ -26,7 +26,7 @@ def test_the_scale_is_chosen_for_user_systems_and_kept_for_the_papers():
     # the rule: the median of W_hat = 1 - exp(-a V_1) over safely converging samples is 1/2
     import torch
 
-    from safedoa.values import CONVERGED
+    from safedoa.truth.values import CONVERGED
     z = torch.from_numpy(fast.lo + (fast.hi - fast.lo) * np.random.default_rng(0).random((2000, 2)))
     sim = ValueFunctions(fast, alpha_scale=a, mu=s.mu).simulate(z)
     w = -torch.expm1(-sim.V[sim.outcome == CONVERGED])
@@ -41,11 +41,11 @@ FLOOR = {"fast": 0.85, "slow": 0.85, "three": 0.85}
 
 @pytest.mark.parametrize("spec", SPECS, ids=["map without dt", "slow Euler", "3-D"])
 def test_user_system_trains_and_certifies(spec, tmp_path):
-    from safedoa.certfile import write_certificate
-    from safedoa.grow import Growth
-    from safedoa.network import load_model
-    from safedoa.pipeline import certify
-    from safedoa.verify import Budget
+    from safedoa.certificates.certfile import write_certificate
+    from safedoa.certificates.grow import Growth
+    from safedoa.certificates.pipeline import certify
+    from safedoa.enclosures.network import load_model
+    from safedoa.search.verify import Budget
 
     system = load_system(spec)
     model = tmp_path / "m.npz"
@@ -92,7 +92,7 @@ def test_the_defaults_finish_in_4d_and_the_certificate_says_what_stopped_the_sea
     chapter 8 runs the whole default command; `benchmarks/growth.py` measures it)."""
     import math
 
-    from safedoa.verify import Budget
+    from safedoa.search.verify import Budget
 
     out = tmp_path / "c.json"
     r = run("certify", f"{HERE / 'user_systems.py'}:duffing4", "--out", out, "--no-grow", "--json")

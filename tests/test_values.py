@@ -135,8 +135,8 @@ def test_bad_parameters():
 
 
 def test_the_cached_safe_doa_is_the_simulated_one_and_is_read_back(tmp_path, monkeypatch):
-    import safedoa.values as values
-    from safedoa.values import cached_safe_doa
+    import safedoa.truth.values as values
+    from safedoa.truth.values import cached_safe_doa
 
     vdp = load_system("van_der_pol")
     fresh = safe_doa_grid(ValueFunctions(vdp), 41)
@@ -153,7 +153,7 @@ def test_the_cached_safe_doa_is_the_simulated_one_and_is_read_back(tmp_path, mon
         monkeypatch.undo()
         assert np.array_equal(cached_safe_doa(vdp, 41, tmp_path).inside, fresh.inside)
     # the figures' slices of the true safe DOA are kept the same way
-    from safedoa.plots import slice_doa
+    from safedoa.reports.plots import slice_doa
     axes, inside = slice_doa(vdp, (0, 1), 41, tmp_path)
     assert np.array_equal(inside, fresh.inside) and np.allclose(axes[0], fresh.axes[0])
     monkeypatch.setattr(ValueFunctions, "simulate", lambda *a, **k: pytest.fail("simulated again"))

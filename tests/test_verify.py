@@ -8,10 +8,9 @@ import sympy as sp
 import torch
 
 from safedoa import load_system
-from safedoa.bounds import SymbolicFunction
-from safedoa.quadratic import c1_closed_form, c2_max, eta, quadratic_certificate, quadratic_condition
-from safedoa.values import lyapunov_matrix
-from safedoa.verify import (
+from safedoa.certificates.quadratic import c1_closed_form, c2_max, eta, quadratic_certificate, quadratic_condition
+from safedoa.enclosures.bounds import SymbolicFunction
+from safedoa.search.verify import (
     FALSIFIED,
     UNKNOWN,
     VERIFIED,
@@ -23,6 +22,7 @@ from safedoa.verify import (
     level_search,
     verify,
 )
+from safedoa.truth.values import lyapunov_matrix
 
 x, y = sp.symbols("x y")
 S = (x, y)
@@ -212,7 +212,7 @@ def test_c2_max_remark():
     c = c2_max(P, np.array([-2.5, -3.5]), np.array([2.5, 3.5]))
     # the ellipse {V_P <= c} touches the box, lowered by the margin that keeps it inside in exact
     # arithmetic: its extent along x_i is sqrt(c (P^-1)_ii)
-    from safedoa.quadratic import C2_MAX_MARGIN
+    from safedoa.certificates.quadratic import C2_MAX_MARGIN
 
     ext = np.sqrt(c * np.diag(np.linalg.inv(P)))
     assert 0 < min(2.5 - ext[0], 3.5 - ext[1]) < 3.5 * C2_MAX_MARGIN
@@ -246,8 +246,8 @@ def test_chapter_8_searches_give_the_same_numbers_with_a_clock_1000_times_fast(r
     (a machine 1000 times busier), where any limit in seconds would stop them early."""
     import time
 
-    from safedoa.certificate import find_shell_level
-    from safedoa.network import load_model
+    from safedoa.certificates.certificate import find_shell_level
+    from safedoa.enclosures.network import load_model
 
     sys_ = load_system("power_4d")
     mlp = load_model(reference / "power_4d.npz", 4)
@@ -269,9 +269,9 @@ def test_a_level_search_takes_the_tight_bound_of_its_key_when_the_policy_has_sto
     (CROWN for W_N) on every undecided box even once the policy has stopped tight bounds for
     the rest; without a key it keeps the interval bound then (the 3-D map's certified level
     stayed at -3 while its counterexamples lay at 0.73)."""
-    from safedoa.certificate import condition_s, functions
-    from safedoa.network import load_model
-    from safedoa.verify import _assess
+    from safedoa.certificates.certificate import condition_s, functions
+    from safedoa.enclosures.network import load_model
+    from safedoa.search.verify import _assess
 
     vdp = load_system("van_der_pol")
     mlp = load_model(reference / "van_der_pol.npz", 2)

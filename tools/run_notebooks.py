@@ -13,7 +13,7 @@ first; any chapter still computes what
 it needs when run alone (`--only`). Every kernel runs torch on one thread (OMP_NUM_THREADS=1,
 as nbval's kernels do, tests/conftest.py), so that what the book prints does not depend on
 the machine's number of cores, and on the CPU kernels `import safedoa` pins
-(`safedoa.kernels`; the kernels inherit the environment), so that it does not depend on the
+(`safedoa.base.kernels`; the kernels inherit the environment), so that it does not depend on the
 machine's CPU.
 
     python tools/run_notebooks.py --profile quick [--only 02-value-functions] [-p grid 101] [--jobs 2]
@@ -84,7 +84,7 @@ def run(names, profile: str, overrides: dict, out: Path = OUT, jobs: int = 1, af
                 for src in tqdm(names, desc=f"notebooks ({profile})", unit="nb")}
     from distributed import wait
 
-    from safedoa.cluster import Cluster
+    from safedoa.search.cluster import Cluster
 
     stems = {src.stem: src for src in names}
     # a chapter others wait for first, then the longest (`LONG`), so that the two runs end together
@@ -150,7 +150,7 @@ def main(argv=None) -> int:
         if unknown:
             ap.error(f"{src.name} has no parameter {', '.join(unknown)} "
                      f"(its parameters: {', '.join(declared)})")
-    from safedoa.threads import cores
+    from safedoa.base.threads import cores
 
     jobs = len(cores()) if args.jobs is None else args.jobs
     if jobs < 1:

@@ -8,17 +8,17 @@ certificate; each module has its twin there, written again:
 
 | module          | what it holds                                               | the engine's twin |
 |-----------------|-------------------------------------------------------------|-------------------|
-| `intervals`     | the interval kernel, outward-rounded over numpy             | `safedoa.bounds` |
-| `affine`        | affine (first-order) arithmetic with a rounding remainder   | `safedoa.affine` |
-| `taylor2`       | second-order arithmetic on [-1, 1]^n                        | `safedoa.taylor2` |
-| `functions`     | the bounded functions of the conditions (V_P, g, f, L, W_N) | `safedoa.bounds`, `safedoa.netbounds` |
-| `leaves`        | the conditions, the partition of X, the re-proof of leaves  | `safedoa.verify` |
-| `reach`         | own enclosures of f^j (Lohner's QR frame)                   | `safedoa.reach` |
-| `cells`         | the grown cells, re-proved round by round                   | `safedoa.grow` |
-| `quadratic`     | the closed form of c1 and the extents of {V_P <= c}         | `safedoa.quadratic` |
-| `reader`        | the files read within limits, the claim typed               | `safedoa.certfile` (writing) |
-| `obligations`   | the obligations, and the relations between the numbers      | `safedoa.certificate` |
-| `verdict`       | the obligations discharged in order, the answer             | `safedoa.pipeline` |
+| `intervals`     | the interval kernel, outward-rounded over numpy             | `safedoa.enclosures.bounds` |
+| `affine`        | affine (first-order) arithmetic with a rounding remainder   | `safedoa.enclosures.affine` |
+| `taylor2`       | second-order arithmetic on [-1, 1]^n                        | `safedoa.enclosures.taylor2` |
+| `functions`     | the bounded functions of the conditions (V_P, g, f, L, W_N) | `safedoa.enclosures.bounds`, `safedoa.enclosures.netbounds` |
+| `leaves`        | the conditions, the partition of X, the re-proof of leaves  | `safedoa.search.verify` |
+| `reach`         | own enclosures of f^j (Lohner's QR frame)                   | `safedoa.enclosures.reach` |
+| `cells`         | the grown cells, re-proved round by round                   | `safedoa.certificates.grow` |
+| `quadratic`     | the closed form of c1 and the extents of {V_P <= c}         | `safedoa.certificates.quadratic` |
+| `reader`        | the files read within limits, the claim typed               | `safedoa.certificates.certfile` (writing) |
+| `obligations`   | the obligations, and the relations between the numbers      | `safedoa.certificates.certificate` |
+| `verdict`       | the obligations discharged in order, the answer             | `safedoa.certificates.pipeline` |
 
 The book's chapter 15 tabulates the obligations (`OBLIGATIONS`).
 """

@@ -1,6 +1,6 @@
 """The checker's own affine arithmetic: values c + g . w + r (|w_k| <= 1, r an interval), a
 first-order Taylor model with an interval remainder, every float error bounded into r. The
-engine's twin is `safedoa.affine` (torch); this is the same mathematics written again over
+engine's twin is `safedoa.enclosures.affine` (torch); this is the same mathematics written again over
 `intervals.I` and numpy.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ from .intervals import EPS, INF, I, centre_radius, compile_expr, cst, dn, ub, up
 @dataclass
 class Lin:
     """An own affine-arithmetic value {c + g . w + r : |w_k| <= 1, r in [r.lo, r.hi]}, a batch
-    (the mathematics of `safedoa.affine`, written again over `I` and numpy)."""
+    (the mathematics of `safedoa.enclosures.affine`, written again over `I` and numpy)."""
 
     c: np.ndarray
     g: np.ndarray

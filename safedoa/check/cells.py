@@ -1,6 +1,6 @@
 """The evidence of grown cells (verified backward reachability), re-proved round by round:
 a cell of round r >= 1 with j steps has B and [f^i](B), i < j, in S and [f^j](B) in X and in
-the core or in the cells of earlier rounds. The engine's twin is `safedoa.grow`.
+the core or in the cells of earlier rounds. The engine's twin is `safedoa.certificates.grow`.
 """
 from __future__ import annotations
 
@@ -194,7 +194,7 @@ def check_cells(checker: Checker, growth, arrays: dict, P, c2: float, w2: float 
     round (`prove_cells`), once they are cells of it (`cell_arrays`): the core is
     {V_P <= c2} (P, c2 of (q)), with {x in X : W_N <= w2} where the neural levels are
     verified (w2 not None) and {x in X : L <= level} with a Lyapunov core. With a `cluster`
-    (`safedoa.cluster.Cluster`), the rounds' parts of at most `CELLS_PER_TASK` cells are
+    (`safedoa.search.cluster.Cluster`), the rounds' parts of at most `CELLS_PER_TASK` cells are
     re-proved on its workers, the same proofs. Returns {"ok": bool, "cells": count, "reason":
     ..., "obligation": the one that fails}. `tick(k)`: told as k more cells are re-proved."""
     g = growth

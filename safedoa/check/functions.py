@@ -1,7 +1,7 @@
 """The bounded functions of the conditions: V_P, g_j, f_i, L and its step difference, W_N
 and W_N(f(x)) - W_N(x), each enclosed on a batch of boxes by its natural interval extension
 intersected with a mean-value form (interval gradients by the chain rule). The engine's twins
-are `safedoa.bounds` and `safedoa.netbounds` (CROWN on the network).
+are `safedoa.enclosures.bounds` and `safedoa.enclosures.netbounds` (CROWN on the network).
 """
 from __future__ import annotations
 

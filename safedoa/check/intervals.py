@@ -5,7 +5,7 @@ Every operation rounds outward by at least one ulp (`dn`, `up`), elementary func
 (numpy's are not correctly rounded). `compile_expr` turns a sympy expression into a function
 of an environment (symbol -> value) once, in the arithmetic of a `kind` (`INTERVALS` here,
 `affine.LINS` and `taylor2.QUADS` in the other modules), a shared sub-expression compiled
-once. The engine's twin is `safedoa.bounds` (torch, natural extension and CROWN).
+once. The engine's twin is `safedoa.enclosures.bounds` (torch, natural extension and CROWN).
 """
 from __future__ import annotations
 

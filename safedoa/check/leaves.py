@@ -1,6 +1,6 @@
 """The evidence of leaves: the conditions rebuilt from the claim, the partition of X (x Theta)
 by a condition's leaves, and the re-proof of every leaf by bisection within counted budgets.
-The engine's twin is `safedoa.verify` (best-first branch and bound with CROWN).
+The engine's twin is `safedoa.search.verify` (best-first branch and bound with CROWN).
 """
 from __future__ import annotations
 

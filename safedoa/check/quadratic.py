@@ -1,6 +1,6 @@
 """The evidence of the quadratic core: {V_P <= c2_quadratic} is a safe ROA beside (q), by the
 closed form of c1 (the paper's Section X-A, derived again) and exact rational tests of the
-sets' extents. The engine's twin is `safedoa.quadratic`.
+sets' extents. The engine's twin is `safedoa.certificates.quadratic`.
 """
 from __future__ import annotations
 

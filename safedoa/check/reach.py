@@ -1,6 +1,6 @@
 """Own enclosures of f^j over boxes, for the grown cells: per step the natural extension, a
 mean-value form, and an affine (or second-order) enclosure with Lohner's QR frame
-(`Taylor`). The engine's twin is `safedoa.reach`.
+(`Taylor`). The engine's twin is `safedoa.enclosures.reach`.
 """
 from __future__ import annotations
 

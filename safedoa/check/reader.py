@@ -1,8 +1,8 @@
 """The reader: a certificate's files read back within limits, and its claim typed.
 
-A certificate is three files side by side (`safedoa.certfile` writes them):
+A certificate is three files side by side (`safedoa.certificates.certfile` writes them):
 
-- CERT.json: the statement (`safedoa.statement`: the system, as data, and its sha256), the
+- CERT.json: the statement (`safedoa.problem.statement`: the system, as data, and its sha256), the
   claim (the form, its levels, the quadratic certificate, the Lyapunov core, the growth) and
   what the evidence holds (`evidence`: leaves per condition, cells, splits);
 - CERT.leaves.npz: the leaf boxes of every condition and the grown cells (its sha256 in the
@@ -13,7 +13,7 @@ A certificate is three files side by side (`safedoa.certfile` writes them):
 `region.load_region`, bounded by construction: every file is opened once, refused unless it
 is a regular file (a FIFO, a device, a directory are not read), its size read before its
 content and held to a limit; the statement is rebuilt from its data within the limits of
-`safedoa.statement` (no file the certificate names is imported) and its digest checked; every
+`safedoa.problem.statement` (no file the certificate names is imported) and its digest checked; every
 file's sha256 is checked; every path resolves inside the certificate's folder unless the
 caller passes that file; the arrays of an .npz are measured from their headers (shapes,
 dtypes, total bytes) before any is loaded; and every field the claim reads is type-checked
@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..statement import Statement, StatementError
+from ..problem.statement import Statement, StatementError
 
 FORMAT = "safedoa-certificate/2"  # what a certificate file's "format" says (1: before statements)
 MAX_JSON_BYTES = 64 * 2**20       # a certificate's JSON file

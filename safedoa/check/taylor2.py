@@ -1,5 +1,5 @@
 """The checker's own second-order arithmetic: values c + g . w + u^T H u + r, u the first m
-noise symbols. The engine's twin is `safedoa.taylor2`; tanh, atan, tan and Abs fall back to first
+noise symbols. The engine's twin is `safedoa.enclosures.taylor2`; tanh, atan, tan and Abs fall back to first
 order (`affine.lin_fn`).
 """
 from __future__ import annotations
@@ -26,7 +26,7 @@ def cube_quadratic(H) -> I:
 @dataclass
 class Quad:
     """An own second-order value {c + g . w + u^T H u + r : |w_k| <= 1, r in [r.lo, r.hi]},
-    u the first m symbols of w (the mathematics of `safedoa.taylor2`, written again over `I`
+    u the first m symbols of w (the mathematics of `safedoa.enclosures.taylor2`, written again over `I`
     and numpy)."""
 
     c: np.ndarray

@@ -5,7 +5,7 @@ The certificate is read within limits (`reader`); the relations between its numb
 discharged (`obligations.relations`); then, by evidence, the equilibrium, the quadratic core
 (`quadratic`), every condition's leaves (`leaves`) and the grown cells (`cells`). The answer
 lists each obligation discharged, in order, or names the first that is not. The engine's
-twin is `safedoa.pipeline` (certify).
+twin is `safedoa.certificates.pipeline` (certify).
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def kept_check(cert_path) -> dict:
     it reads (the certificate, its leaves, its model) and the library's code are the same, by
     their sha256 (`fileio.cached_json`): the book's chapters and their tests read the answer
     of one check."""
-    from ..fileio import cached_json, code_version
+    from ..base.fileio import cached_json, code_version
 
     path = Path(cert_path)
     files = {str(path): sha256(path)}
@@ -58,7 +58,7 @@ def check_certificate(cert, depth: int = 16, budget: int = 2048, given=None, mod
     certificate to, or passes from outside its folder (`reader.read_certificate`). A file
     that is not a certificate, or is beyond the reader's limits, is an error
     (`reader.NotACertificate`), not a verdict. `progress`: a bar per condition and one for
-    the cells (tqdm, on stderr). `cluster` (`safedoa.cluster.Cluster`): the leaves and cells
+    the cells (tqdm, on stderr). `cluster` (`safedoa.search.cluster.Cluster`): the leaves and cells
     are re-proved in parts on its workers, the same proofs and the same verdict."""
     start = time.perf_counter()
     path = cert.path if isinstance(cert, Certificate) else Path(cert)
@@ -79,7 +79,7 @@ def check_certificate(cert, depth: int = 16, budget: int = 2048, given=None, mod
 
 
 def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluster=None) -> dict:
-    from ..network import load_model
+    from ..enclosures.network import load_model
 
     claim, st = c.claim, c.statement
     done = out["obligations"] = [{"key": "statement", "by": f"rebuilt from its data, sha256 {st.digest[:16]}..."},

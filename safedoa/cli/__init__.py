@@ -78,7 +78,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..threads import threads, use
+    from ..base.threads import threads, use
 
     args = parse(argv)
     try:

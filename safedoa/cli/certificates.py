@@ -20,7 +20,7 @@ def add_member(p):
 def member(args) -> int:
     import numpy as np
 
-    from ..region import load_region
+    from ..certificates.region import load_region
 
     region = load_region(args.certificate, model=args.model, given=given(args))
     try:
@@ -56,13 +56,13 @@ def check_cluster(args, evidence: dict):
     and bounded before any worker starts), else this process."""
     workers = args.workers
     if workers is None and not args.scheduler:
-        from ..threads import cores
+        from ..base.threads import cores
 
         work = sum(evidence.get("leaves", {}).values()) + evidence.get("cells", 0)
         workers = min(2, len(cores())) if work > CHECK_ALONE else 1
     if workers == 1 and not args.scheduler:
         return None
-    from ..cluster import Cluster
+    from ..search.cluster import Cluster
 
     args.cluster = Cluster.start(workers, args.scheduler)
     return args.cluster
@@ -121,7 +121,7 @@ def add_plot(p):
 
 
 def plot(args) -> int:
-    from ..plots import certificate_figure
+    from ..reports.plots import certificate_figure
 
     fig = certificate_figure(args.certificate, grid=args.grid, model=args.model, given=given(args))
     fig.savefig(args.out, dpi=150, bbox_inches="tight")

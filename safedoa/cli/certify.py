@@ -34,13 +34,13 @@ def add_certify(p):
 
 
 def certify(args) -> int:
-    from ..certfile import write_certificate
+    from ..base.fileio import atomic_write
+    from ..certificates.certfile import write_certificate
+    from ..certificates.pipeline import certify, certify_options, requested
     from ..check.reader import FORMAT
-    from ..fileio import atomic_write
-    from ..learner import settings_for, train
-    from ..network import load_model
-    from ..pipeline import certify, certify_options, requested
-    from ..statement import Statement
+    from ..enclosures.network import load_model
+    from ..learning.learner import settings_for, train
+    from ..problem.statement import Statement
 
     system = load(args)
     if args.lyapunov and args.no_lyapunov:
@@ -134,7 +134,7 @@ def lines(r: dict) -> list:
                + f"; {r['times']['total_s']:.1f} s; wrote {r['out']}")
     if r["n"] >= 3:
         out.append(f"  (shares counted on a grid of {a['grid']} points per axis, coarse in {r['n']}-D; "
-                   "safedoa.montecarlo measures them with confidence intervals)")
+                   "safedoa.reports.montecarlo measures them with confidence intervals)")
     return out
 
 
@@ -155,6 +155,6 @@ def robust_lines(r: dict) -> list:
     out.append(f"  quadratic ROA {a['quadratic_roa']:.4g} ({100 * a['quadratic_coverage']:.1f}% of the outer estimate "
                f"{a['true_doa']:.4g} of the robust safe DOA)" + (f", {grown(r)}" if r["growth"] else "")
                + f"; {r['times']['total_s']:.1f} s; wrote {r['out']}")
-    out.append(f"  (the outer estimate: what no adversary of safedoa.robust breaks, on a grid of {a['grid']} points "
+    out.append(f"  (the outer estimate: what no adversary of safedoa.truth.robust breaks, on a grid of {a['grid']} points "
                "per axis; the true shares are at least these)")
     return out

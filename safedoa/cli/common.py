@@ -25,15 +25,15 @@ def emit(args, out: dict, render) -> None:
 
 
 def load_system(spec):
-    """`safedoa.systems.load_system`, imported by the first command that builds a system."""
-    from ..systems import load_system
+    """`safedoa.problem.systems.load_system`, imported by the first command that builds a system."""
+    from ..problem.systems import load_system
 
     return load_system(spec)
 
 
 def with_lyapunov(system, spec):
-    """`safedoa.systems.with_lyapunov`, imported where a command takes --lyapunov."""
-    from ..systems import with_lyapunov
+    """`safedoa.problem.systems.with_lyapunov`, imported where a command takes --lyapunov."""
+    from ..problem.systems import with_lyapunov
 
     return with_lyapunov(system, spec)
 
@@ -74,7 +74,7 @@ def placement(args) -> tuple:
 
         device = "cuda" if torch.cuda.is_available() else "cpu"
     if (args.workers is not None or args.scheduler) and getattr(args, "cluster", None) is None:
-        from ..cluster import Cluster
+        from ..search.cluster import Cluster
 
         args.cluster = Cluster.start(args.workers, args.scheduler, args.pieces)
     return device, getattr(args, "cluster", None)
@@ -85,7 +85,7 @@ def budget(args, n: int | None = None):
     default those of a level search on an n-dimensional system (`Budget.for_dimension(n)`; n
     None: `Budget()`'s, for fixed-level proofs), --time-budget seconds as a safety net (none
     by default), where `placement` says."""
-    from ..verify import Budget
+    from ..search.verify import Budget
 
     device, cluster = placement(args)
     changes = {k: v for k, v in (("boxes", args.max_boxes), ("stall", args.stall)) if v is not None}
@@ -99,8 +99,8 @@ def network_and_P(system, path):
     or the solution of the discrete Lyapunov equation."""
     import numpy as np
 
-    from ..network import load_model
-    from ..values import lyapunov_matrix
+    from ..enclosures.network import load_model
+    from ..truth.values import lyapunov_matrix
 
     mlp = load_model(path, system.n)
     with np.load(path, allow_pickle=False) as data:
@@ -124,12 +124,12 @@ def conditions(args, system, mlp, P, crown: bool) -> dict:
     """The conditions that --c2, --w1, --w2, --eps (and --shell-from) state: (a), (b), (c) of
     the paper form or (s) of the shell form, with (L) of a Lyapunov core at --lyapunov-level
     (of --lyapunov, default the system's own candidate)."""
-    from ..certificate import conditions, functions
+    from ..certificates.certificate import conditions, functions
 
     conds = conditions(system, functions(system, mlp, P, crown), args.c2, form_and_w1(args), args.w2, args.eps,
                        getattr(args, "shell_from", None))
     if args.lyapunov_level is not None:
-        from ..lyapunov import condition_L, lyapunov_functions
+        from ..certificates.lyapunov import condition_L, lyapunov_functions
 
         if args.lyapunov:
             system = with_lyapunov(system, args.lyapunov)
@@ -145,7 +145,7 @@ def given(args):
     --system (its file is loaded) on the certificate's box, or the certificate's own
     statement, with the candidate of --lyapunov; None without either option."""
     from ..check.reader import read_json
-    from ..statement import Statement
+    from ..problem.statement import Statement
 
     if not (args.system or args.lyapunov):
         return None

@@ -37,7 +37,7 @@ def verify(args) -> int:
         if args.condition not in has:
             raise ValueError(f"--condition {args.condition}: the {args.form} form has ({'), ('.join(has)})"
                              + ("" if "L" in has else "; (L) needs --lyapunov-level"))
-    from ..verify import verify
+    from ..search.verify import verify
 
     startup = startup_s()
     start = time.perf_counter()
@@ -74,8 +74,8 @@ def add_levels(p):
 
 
 def levels(args) -> int:
-    from ..certificate import find, paper_form_refused
-    from ..quadratic import quadratic_certificate
+    from ..certificates.certificate import find, paper_form_refused
+    from ..certificates.quadratic import quadratic_certificate
 
     system = load(args)
     if args.form == "paper":
@@ -129,7 +129,7 @@ def add_export(p):
 
 
 def export(args) -> int:
-    from ..export import export
+    from ..exports.export import export
 
     formats = ("smt2", "vnnlib") if args.format == "all" else (args.format,)
     if args.quadratic:
@@ -154,7 +154,7 @@ def export(args) -> int:
     for f in files:
         print(f)
     if args.dtype == "float32" and "vnnlib" in formats:
-        from ..export import float32_margins
+        from ..exports.export import float32_margins
 
         for k, m in float32_margins(conds).items():
             if not m["float32_error"] < m["margin"]:
@@ -169,9 +169,9 @@ def quadratic_export(args):
     """(system, conditions, what, levels) of `export --quadratic`: (q) at --c1 and --c2 for the
     system's P (the Lyapunov matrix of its linearisation, at Theta's centre with disturbances),
     on X x Theta with disturbances."""
-    from ..quadratic import quadratic_condition
-    from ..values import lyapunov_matrix
-    from ..verify import Limit
+    from ..certificates.quadratic import quadratic_condition
+    from ..search.verify import Limit
+    from ..truth.values import lyapunov_matrix
 
     given = [k for k, v in (("--weights", args.weights), ("--w1", args.w1), ("--w2", args.w2),
                             ("--lyapunov-level", args.lyapunov_level), ("--shell-from", args.shell_from))

@@ -12,7 +12,7 @@ import argparse
 import math
 from dataclasses import dataclass, field
 
-from ..defaults import CELLS, DEFAULT_BOXES, DEFAULT_STALL, QUAD_BOXES, SPLIT
+from ..base.defaults import CELLS, DEFAULT_BOXES, DEFAULT_STALL, QUAD_BOXES, SPLIT
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ def add_systems(p):
 
 
 def systems(args) -> int:
-    from ..catalog import CATALOG
+    from ..problem.catalog import CATALOG
 
     for entry in CATALOG.values():
         print(entry.line())
@@ -28,7 +28,7 @@ def add_doa(p):
 
 
 def doa(args) -> int:
-    from ..values import ValueFunctions, safe_doa_grid
+    from ..truth.values import ValueFunctions, safe_doa_grid
 
     system = load_system(args.system)
     values = ValueFunctions(system, max_steps=args.max_steps)
@@ -51,7 +51,7 @@ def add_quadratic(p):
 
 
 def quadratic(args) -> int:
-    from ..quadratic import quadratic_certificate
+    from ..certificates.quadratic import quadratic_certificate
 
     system = load_system(args.system)
     cert = quadratic_certificate(system, method=args.method, eps=args.eps, rel_tol=args.rel_tol,
@@ -78,7 +78,7 @@ def add_train(p):
 
 
 def train(args) -> int:
-    from ..learner import settings_for, train
+    from ..learning.learner import settings_for, train
 
     system = load(args)  # with disturbances: the robust Zubov equation
     settings = settings_for(system, args.profile).parse(args.set)
@@ -107,8 +107,8 @@ def add_evaluate(p):
 
 
 def evaluate(args) -> int:
-    from ..learner import evaluate
-    from ..network import load_model
+    from ..enclosures.network import load_model
+    from ..learning.learner import evaluate
 
     system = load(args)
     result = evaluate(system, load_model(args.model, system.n), grid=args.grid, progress=not args.json)

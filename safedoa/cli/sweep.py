@@ -18,7 +18,7 @@ def add_sweep(p):
 
 
 def sweep(args) -> int:
-    from ..sweep import split_values, sweep
+    from ..reports.sweep import split_values, sweep
 
     grid = {}
     for name, values in args.p:

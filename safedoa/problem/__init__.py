@@ -1,0 +1,3 @@
+"""Stage 1, what is certified: symbolic maps checked as data (`symbolic`), the registered
+systems' facts (`catalog`), the system x+ = f(x) with its safe set and box (`systems`,
+Section III) and the statement of what a certificate proves (`statement`)."""

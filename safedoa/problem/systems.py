@@ -1,0 +1,552 @@
+"""Discrete-time systems x+ = f(x) with a safe set and a verification box.
+
+A `System` is defined once, symbolically (sympy), and everything later stages need is
+derived from that definition: the batched torch map, the Jacobian A = Df(0), the Hessians
+of f, the safe-set function g(x) = max_j g_j(x) with S = {x : g(x) < 1} (paper, Remark on
+the transformation), and the box X = [lo, hi] on which training and verification happen.
+
+The definition is checked against the paper's standing assumptions (Section III): f(0) = 0,
+A Schur (local exponential stability), 0 strictly inside S and inside X.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import sympy as sp
+import torch
+
+from .catalog import CATALOG
+from .symbolic import FLOAT, TORCH, UnsupportedExpression, check_supported, evaluate
+
+ZERO_TOL = 1e-12  # |f(0)| above this is "origin not an equilibrium"
+
+
+class InvalidSystem(ValueError):
+    """A system definition that violates the paper's assumptions or is malformed."""
+
+
+@dataclass(frozen=True, eq=False)
+class System:
+    """x+ = f(x) on R^n, safe set S = {g_j(x) < 1 for all j}, verification box X.
+
+    Args:
+        name: identifier used in files and on the command line.
+        states: the n sympy symbols x_1..x_n.
+        f: n sympy expressions in `states`, the map x+ = f(x).
+        domain: n pairs (lo_i, hi_i), the box X with lo_i < 0 < hi_i.
+        g: sympy expressions g_j; S = {x : max_j g_j(x) < 1}. Empty: S = R^n.
+        dt: the discretisation step, used as the default scale of alpha(x) = dt |x|^2.
+        description: one line for listings.
+        lyapunov: optionally, a sympy expression L in `states`, a Lyapunov candidate whose
+            certified sublevel set serves as a core of the growth (`safedoa.certificates.lyapunov`).
+        disturbances: optionally, {theta: (lo, hi), ...}: symbols of f that are not states,
+            each free to take any value in its interval at every step (x+ = f(x, theta),
+            theta in the box Theta); f(0, theta) = 0 on Theta. A system with disturbances is
+            evaluated at a given theta (`at`, `f_theta_torch`); the stages that need one
+            map x+ = f(x) ask for `at(theta)` or `nominal()` (`safedoa.truth.robust`: the outer
+            estimate of the robust safe DOA).
+    """
+
+    name: str
+    states: Sequence[sp.Symbol]
+    f: Sequence[sp.Expr]
+    domain: Sequence[tuple[float, float]]
+    g: Sequence[sp.Expr] = ()
+    dt: float | None = None
+    description: str = ""
+    lyapunov: sp.Expr | None = None
+    disturbances: object = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "states", tuple(self.states))
+        for label in ("f", "g"):
+            try:
+                object.__setattr__(self, label, tuple(sp.sympify(e) for e in getattr(self, label)))
+            except (TypeError, ValueError, sp.SympifyError) as exc:
+                self._fail(f"{label} must be a sequence of sympy expressions ({exc})")
+        # every number is a Python float from here on, however it was written (int, numpy,
+        # sympy Integer, Rational, Float, pi / 3, ...): nothing downstream meets a sympy number
+        try:
+            pairs = [tuple(b) for b in self.domain]
+        except TypeError:
+            self._fail(f"domain must be pairs (lo, hi), one per state, got {self.domain!r}")
+        if any(len(b) != 2 for b in pairs):
+            self._fail(f"domain must be pairs (lo, hi), one per state, got {self.domain!r}")
+        object.__setattr__(self, "domain", tuple(
+            (self._real(lo, f"domain[{i}] lo"), self._real(hi, f"domain[{i}] hi")) for i, (lo, hi) in enumerate(pairs)))
+        if self.dt is not None:
+            dt = self._real(self.dt, "dt")
+            if dt <= 0:
+                self._fail(f"dt must be positive, got {dt}")
+            object.__setattr__(self, "dt", dt)
+        if self.lyapunov is not None:
+            try:
+                object.__setattr__(self, "lyapunov", sp.sympify(self.lyapunov))
+            except (TypeError, ValueError, sp.SympifyError) as exc:
+                self._fail(f"lyapunov must be a sympy expression ({exc})")
+        object.__setattr__(self, "name", str(self.name))
+        object.__setattr__(self, "description", str(self.description))
+        object.__setattr__(self, "disturbances", self._intervals(self.disturbances))
+        self._validate()
+
+    def _intervals(self, spec) -> tuple:
+        """{theta: (lo, hi)} (or pairs (theta, (lo, hi)), or triples (theta, lo, hi), as
+        `disturbances` holds them) as a tuple of (symbol, lo, hi)."""
+        try:
+            items = list(spec.items()) if hasattr(spec, "items") else [tuple(p) for p in spec]
+            out = []
+            for item in items:
+                sym, *bounds = item
+                lo, hi = tuple(bounds[0]) if len(bounds) == 1 else bounds
+                out.append((sp.Symbol(sym) if isinstance(sym, str) else sym, lo, hi))
+        except (TypeError, ValueError):
+            self._fail(f"disturbances must be {{symbol: (lo, hi), ...}}, got {spec!r}")
+        for sym, lo, hi in out:
+            if not isinstance(sym, sp.Symbol):
+                self._fail(f"a disturbance must be a sympy symbol, got {sym!r}")
+        return tuple((sym, self._real(lo, f"disturbance {sym} lo"), self._real(hi, f"disturbance {sym} hi"))
+                     for sym, lo, hi in out)
+
+    def _real(self, value, field: str) -> float:
+        """`value` as a finite Python float, or an error naming `field`."""
+        try:
+            v = float(value) if isinstance(value, (int, float, np.number)) and not isinstance(value, bool) \
+                else float(sp.sympify(value))
+        except (TypeError, ValueError, sp.SympifyError):
+            self._fail(f"{field} must be a real number, got {value!r}")
+        if not np.isfinite(v):
+            self._fail(f"{field} must be finite, got {value!r}")
+        return v
+
+    # ---- validation -------------------------------------------------------------------
+    def _fail(self, msg):
+        raise InvalidSystem(f"system {self.name!r}: {msg}")
+
+    def _validate(self):
+        n = len(self.states)
+        if n == 0:
+            self._fail("no states given")
+        if not all(isinstance(s, sp.Symbol) for s in self.states):
+            self._fail("states must be sympy symbols")
+        if len(set(self.states)) != n:
+            self._fail("states must be distinct symbols")
+        if len(self.f) != n:
+            self._fail(f"f has {len(self.f)} components but there are {n} states")
+        if len(self.domain) != n:
+            self._fail(f"domain must be {n} pairs (lo, hi), one per state, got {len(self.domain)}")
+        known = set(self.states)
+        if self.disturbances:
+            self._validate_disturbances()
+        for label, exprs in (("f", self.f), ("g", self.g), ("lyapunov", () if self.lyapunov is None else (self.lyapunov,))):
+            for j, e in enumerate(exprs):
+                extra = e.free_symbols - known - (set(self.theta) if label == "f" else set())
+                if extra:
+                    self._fail(f"{label}[{j}] uses symbols {sorted(map(str, extra))} that are not states")
+                try:
+                    check_supported(e, f"{label}[{j}]")
+                except UnsupportedExpression as exc:
+                    self._fail(str(exc))
+        lo, hi = self.lo, self.hi
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            self._fail(f"domain bounds must be finite, got {self.domain}")
+        if np.any(lo >= hi):
+            i = int(np.argmax(lo >= hi))
+            self._fail(f"domain is empty along {self.states[i]}: lo = {lo[i]} >= hi = {hi[i]}")
+        if np.any(lo >= 0) or np.any(hi <= 0):
+            i = int(np.argmax((lo >= 0) | (hi <= 0)))
+            self._fail(
+                f"the origin is not inside the box X: {self.states[i]} ranges over [{lo[i]}, {hi[i]}]"
+            )
+        if self.disturbances:  # every check below, on the system at sampled theta
+            for theta in self.theta_samples():
+                try:
+                    self.at(theta)
+                except InvalidSystem as exc:
+                    where = ", ".join(f"{s} = {v:.6g}" for s, v in zip(self.theta, theta))
+                    self._fail(f"at {where}: {str(exc).split(': ', 1)[1]}")
+            return
+        f0 = self.evaluate_point(np.zeros(n))
+        if not np.all(np.isfinite(f0)):
+            self._fail(f"f(0) is not finite: {f0.tolist()}")
+        if np.max(np.abs(f0)) > ZERO_TOL:
+            self._fail(f"the origin is not an equilibrium: f(0) = {f0.tolist()}")
+        if self.g:
+            g0 = [evaluate(e, dict(zip(self.states, [0.0] * n)), FLOAT) for e in self.g]
+            if not np.all(np.isfinite(g0)):
+                self._fail(f"g(0) is not finite: {g0}")
+            if max(g0) >= 1:
+                self._fail(f"the origin is not strictly safe: g(0) = {max(g0)} >= 1")
+        self._check_finite_on_X()
+        A = self.A
+        if not np.all(np.isfinite(A)):
+            self._fail(f"Df(0) is not finite: {A.tolist()}")
+        if self.spectral_radius >= 1:
+            self._fail(
+                f"the linearisation A = Df(0) is not Schur: spectral radius {self.spectral_radius:.6g} >= 1"
+            )
+
+    def _validate_disturbances(self):
+        names = [s for s, _, _ in self.disturbances]
+        if len(set(names)) != len(names):
+            self._fail(f"a disturbance is declared twice: {[str(s) for s in names]}")
+        for sym, lo, hi in self.disturbances:
+            if sym in set(self.states):
+                self._fail(f"the disturbance {sym} is also a state")
+            if lo > hi:
+                self._fail(f"the disturbance {sym} has an empty interval [{lo}, {hi}] (lo > hi)")
+        for label, exprs in (("g", self.g), ("lyapunov", () if self.lyapunov is None else (self.lyapunov,))):
+            for j, e in enumerate(exprs):
+                used = e.free_symbols & set(names)
+                if used:
+                    self._fail(f"{label}[{j}] uses the disturbance {sorted(map(str, used))}: the safe set and "
+                               "a Lyapunov candidate are functions of the states alone")
+
+    @property
+    def theta(self) -> tuple:
+        """The disturbance symbols (empty without disturbances)."""
+        return tuple(s for s, _, _ in self.disturbances)
+
+    @property
+    def axes(self) -> tuple:
+        """The symbols of a box's columns, those of `X_Theta`: the states, then the disturbances."""
+        return (*self.states, *self.theta)
+
+    @property
+    def Theta(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the disturbance box."""
+        return (np.array([lo for _, lo, _ in self.disturbances], float),
+                np.array([hi for _, _, hi in self.disturbances], float))
+
+    @property
+    def X_Theta(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the box the conditions are proved on: X, or X x Theta (the states'
+        columns first) with disturbances."""
+        lo_T, hi_T = self.Theta
+        return np.concatenate([self.lo, lo_T]), np.concatenate([self.hi, hi_T])
+
+    def theta_samples(self, random: int = 16) -> np.ndarray:
+        """Theta's vertices (up to 2^10), its centre and `random` points of a fixed sequence:
+        where a system with disturbances is checked."""
+        lo, hi = self.Theta
+        p = len(lo)
+        corners = np.array([[(c >> d) & 1 for d in range(min(p, 10))] for c in range(2 ** min(p, 10))], float)
+        corners = np.hstack([corners, np.full((len(corners), p - corners.shape[1]), 0.5)])
+        k = np.arange(1, random + 1)
+        u = np.stack([_radical_inverse(k, [2, 3, 5, 7, 11, 13][d % 6]) for d in range(p)], 1)
+        return np.unique(lo + np.vstack([corners, np.full((1, p), 0.5), u]) * (hi - lo), axis=0)
+
+    def at(self, theta) -> "System":
+        """The system x+ = f(x, theta) at one value of the disturbances (a sequence in the
+        order of `theta`, or {symbol or name: value}), without disturbances."""
+        if hasattr(theta, "items"):
+            given = {str(k): v for k, v in theta.items()}
+            unknown = set(given) - {str(s) for s in self.theta}
+            if unknown:
+                self._fail(f"unknown disturbance {sorted(unknown)}: the system has {[str(s) for s in self.theta]}")
+            theta = [given.get(str(s), (lo + hi) / 2) for s, lo, hi in self.disturbances]
+        values = [float(v) for v in theta]
+        if len(values) != len(self.theta):
+            self._fail(f"expected {len(self.theta)} disturbance values, got {len(values)}")
+        sub = {t: _number(v) for t, v in zip(self.theta, values)}
+        return dataclasses.replace(self, f=[e.subs(sub) for e in self.f], disturbances=())
+
+    def nominal(self) -> "System":
+        """The system at the centre of Theta (the system itself without disturbances)."""
+        lo, hi = self.Theta
+        return self.at((lo + hi) / 2) if self.disturbances else self
+
+    def with_disturbances(self, changes: dict) -> "System":
+        """The system with some disturbance intervals replaced ({name: (lo, hi)}): an unknown
+        name is refused."""
+        known = {str(s): (s, lo, hi) for s, lo, hi in self.disturbances}
+        unknown = set(changes) - set(known)
+        if unknown:
+            self._fail(f"unknown disturbance {sorted(unknown)}: the system has {sorted(known) or 'none'}")
+        return dataclasses.replace(self, disturbances={s: changes.get(name, (lo, hi))
+                                                       for name, (s, lo, hi) in known.items()})
+
+    def f_theta_torch(self, x: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
+        """Batched f(x, theta): x (batch, n) and theta (batch, p) -> (batch, n)."""
+        self.check_batch(x)
+        env = {s: x[:, i] for i, s in enumerate(self.states)} | {s: theta[:, i] for i, s in enumerate(self.theta)}
+        return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
+
+    def _nominal_only(self, what: str):
+        if self.disturbances:
+            where = ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in self.disturbances)
+            self._fail(f"it has disturbances ({where}): {what} needs a value of them, "
+                       "System.at(theta) or System.nominal()")
+
+    def _check_finite_on_X(self, samples: int = 4096):
+        """f and g must be finite on X: evaluated at its corners (2^n, up to 10 axes), its
+        centre and `samples` points of a fixed Halton-like sequence (a NaN there, from sqrt or
+        log of a negative number, 0 / 0, ..., would poison training and verification)."""
+        n, lo, hi = self.n, self.lo, self.hi
+        primes = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53]
+        k = np.arange(1, samples + 1)
+        u = np.stack([_radical_inverse(k, primes[d % len(primes)]) for d in range(n)], 1)
+        corners = np.array([[(c >> d) & 1 for d in range(min(n, 10))] for c in range(2 ** min(n, 10))], float)
+        if n > 10:
+            corners = np.hstack([corners, np.zeros((len(corners), n - 10))])
+        pts = lo + np.vstack([corners, np.full((1, n), 0.5), u]) * (hi - lo)
+        x = torch.from_numpy(pts)
+        with torch.no_grad():
+            bad_f = ~torch.isfinite(self.f_torch(x)).all(1)
+            bad_g = torch.isnan(self.g_torch(x))
+        for which, bad in (("f", bad_f), ("g", bad_g)):
+            if bad.any():
+                p = pts[int(bad.nonzero()[0, 0])]
+                self._fail(f"{which} is not {'finite' if which == 'f' else 'defined'} at x = "
+                           f"{np.round(p, 6).tolist()} in X")
+
+    # ---- derived data -------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def lo(self) -> np.ndarray:
+        return np.array([b[0] for b in self.domain], dtype=float)
+
+    @property
+    def hi(self) -> np.ndarray:
+        return np.array([b[1] for b in self.domain], dtype=float)
+
+    @property
+    def volume(self) -> float:
+        """Volume (area in 2-D) of the box X."""
+        return float(np.prod(self.hi - self.lo))
+
+    @cached_property
+    def jacobian(self) -> sp.Matrix:
+        self._nominal_only("Df")
+        return sp.Matrix(self.f).jacobian(self.states)
+
+    @cached_property
+    def hessians(self) -> list[sp.Matrix]:
+        """Hessian of each component f_i, as sympy matrices."""
+        self._nominal_only("the Hessians of f")
+        return [sp.hessian(e, self.states) for e in self.f]
+
+    @cached_property
+    def A(self) -> np.ndarray:
+        """A = Df(0)."""
+        zero = dict(zip(self.states, [0.0] * self.n))
+        return np.array(
+            [[evaluate(e, zero, FLOAT) for e in row] for row in self.jacobian.tolist()], dtype=float
+        )
+
+    @cached_property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(self.A))))
+
+    # ---- evaluation -------------------------------------------------------------------
+    def evaluate_point(self, x, theta=None) -> np.ndarray:
+        """f(x) (with disturbances: f(x, theta)) at one point in plain float64 arithmetic (the
+        reference evaluation)."""
+        if theta is None:
+            self._nominal_only("f(x)")
+        env = dict(zip(self.states, map(float, x))) | dict(zip(self.theta, map(float, () if theta is None else theta)))
+        return np.array([_safe_float(evaluate(e, env, FLOAT)) for e in self.f])
+
+    def g_point(self, x) -> float:
+        """g(x) = max_j g_j(x) at one point in float64; -inf when there is no obstacle."""
+        env = dict(zip(self.states, map(float, x)))
+        return max((_safe_float(evaluate(e, env, FLOAT)) for e in self.g), default=-np.inf)
+
+    def f_torch(self, x: torch.Tensor) -> torch.Tensor:
+        """Batched f: x of shape (batch, n) -> (batch, n), same dtype and device as x."""
+        self._nominal_only("f(x)")
+        self.check_batch(x)
+        env = {s: x[:, i] for i, s in enumerate(self.states)}
+        return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
+
+    def g_torch(self, x: torch.Tensor) -> torch.Tensor:
+        """Batched g = max_j g_j: (batch, n) -> (batch,); -inf everywhere without obstacles."""
+        self.check_batch(x)
+        if not self.g:
+            return torch.full_like(x[:, 0], -torch.inf)
+        env = {s: x[:, i] for i, s in enumerate(self.states)}
+        gs = [evaluate(e, env, TORCH, like=x[:, 0]) for e in self.g]
+        return torch.stack(gs, dim=1).amax(dim=1)
+
+    def in_box(self, x: torch.Tensor) -> torch.Tensor:
+        lo = torch.as_tensor(self.lo, dtype=x.dtype, device=x.device)
+        hi = torch.as_tensor(self.hi, dtype=x.dtype, device=x.device)
+        return ((x >= lo) & (x <= hi)).all(dim=1)
+
+    def check_batch(self, x):
+        """Refuse `x` unless it is a tensor of shape (batch, n)."""
+        if not isinstance(x, torch.Tensor) or x.ndim != 2 or x.shape[1] != self.n:
+            shape = tuple(x.shape) if hasattr(x, "shape") else type(x).__name__
+            raise InvalidSystem(
+                f"system {self.name!r}: expected a tensor of shape (batch, {self.n}), got {shape}"
+            )
+
+    def __repr__(self):
+        theta = f", disturbances={[(str(s), lo, hi) for s, lo, hi in self.disturbances]}" if self.disturbances else ""
+        return f"System({self.name!r}, n={self.n}, obstacles={len(self.g)}, box={list(self.domain)}{theta})"
+
+
+def _radical_inverse(k: np.ndarray, base: int) -> np.ndarray:
+    """The van der Corput sequence in `base` at the integers k (points of [0, 1))."""
+    out, f = np.zeros(len(k)), 1.0 / base
+    k = k.copy()
+    while k.any():
+        out += f * (k % base)
+        k //= base
+        f /= base
+    return out
+
+
+def _number(v: float) -> sp.Expr:
+    """v as sympy writes a coefficient: an integer or a short binary fraction exactly (so that
+    mu = 1 in mu * x is x itself, and 0.5 is 1/2), other values as floats."""
+    r = sp.Rational(v)
+    return r if r.q <= 2**20 else sp.Float(v)
+
+
+def _safe_float(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+# ---- the paper's systems (Section XI) ------------------------------------------------------
+
+def van_der_pol(dt: float = CATALOG["van_der_pol"].dt) -> System:
+    """Reversed Van der Pol oscillator, Euler step dt, obstacle of radius 1/4 at (1, 1)."""
+    x1, x2 = sp.symbols("x1 x2")
+    dt_ = sp.Float(dt)
+    return System(
+        name="van_der_pol",
+        states=[x1, x2],
+        f=[x1 - dt_ * x2, x2 + dt_ * (x1 + (x1**2 - 1) * x2)],
+        domain=list(CATALOG["van_der_pol"].domain),
+        g=[1 + sp.Rational(1, 4) - ((x1 - 1) ** 2 + (x2 - 1) ** 2) / sp.Rational(1, 4)],
+        dt=dt,
+        description=CATALOG["van_der_pol"].description,
+    )
+
+
+def two_machine(dt: float = CATALOG["two_machine"].dt) -> System:
+    """Two-machine power system, Euler step dt, two obstacles of radius 1/8."""
+    x1, x2 = sp.symbols("x1 x2")
+    dt_ = sp.Float(dt)
+    r2 = sp.Rational(1, 64)
+    return System(
+        name="two_machine",
+        states=[x1, x2],
+        f=[
+            x1 + dt_ * x2,
+            x2 - dt_ * (x2 / 2 + sp.sin(x1 + sp.pi / 3) - sp.sin(sp.pi / 3)),
+        ],
+        domain=list(CATALOG["two_machine"].domain),
+        g=[
+            1 + r2 - ((x1 - sp.Rational(1, 4)) ** 2 + (x2 - sp.Rational(1, 4)) ** 2),
+            1 + r2 - ((x1 - sp.Rational(1, 4)) ** 2 + (x2 + sp.Rational(1, 4)) ** 2),
+        ],
+        dt=dt,
+        description=CATALOG["two_machine"].description,
+    )
+
+
+def van_der_pol_mu(delta: float = 0.2, dt: float = CATALOG["van_der_pol"].dt) -> System:
+    """`van_der_pol` with its damping coefficient mu a disturbance in [1 - delta, 1 + delta]:
+    x2+ = x2 + dt (x1 + mu (x1^2 - 1) x2). At mu = 1 it is `van_der_pol` itself."""
+    base, mu = van_der_pol(dt), sp.Symbol("mu")
+    x1, x2 = base.states
+    f = [base.f[0], x2 + sp.Float(dt) * (x1 + mu * (x1**2 - 1) * x2)]
+    return dataclasses.replace(base, name="van_der_pol_mu", f=f, disturbances={mu: (1 - delta, 1 + delta)},
+                               description=f"{base.description}; damping mu in [{1 - delta:g}, {1 + delta:g}]")
+
+
+def two_machine_damping(lo: float = 0.4, hi: float = 0.6, dt: float = CATALOG["two_machine"].dt) -> System:
+    """`two_machine` with its damping 1/2 a disturbance d in [lo, hi]:
+    x2+ = x2 - dt (d x2 + sin(x1 + pi/3) - sin(pi/3)). At d = 1/2 it is `two_machine` itself."""
+    base, d = two_machine(dt), sp.Symbol("d")
+    x1, x2 = base.states
+    f = [base.f[0], x2 - sp.Float(dt) * (d * x2 + sp.sin(x1 + sp.pi / 3) - sp.sin(sp.pi / 3))]
+    return dataclasses.replace(base, name="two_machine_damping", f=f, disturbances={d: (lo, hi)},
+                               description=f"{base.description}; damping in [{lo:g}, {hi:g}]")
+
+
+def power_4d(dt: float = CATALOG["power_4d"].dt) -> System:
+    """4-D two-generator bus power system (Section XI-C), no obstacle."""
+    x1, x2, x3, x4 = sp.symbols("x1 x2 x3 x4")
+    a1 = a2 = sp.Integer(1)
+    b1 = b2 = sp.Rational(1, 2)
+    d1, d2 = sp.Rational(2, 5), sp.Rational(1, 2)
+    dt_ = sp.Float(dt)
+    R2 = -a1 * sp.sin(x1) - b1 * sp.sin(x1 - x3) - d1 * x2
+    R4 = -a2 * sp.sin(x3) - b2 * sp.sin(x3 - x1) - d2 * x4
+    # the swing equations' energy (Chiang, Chapter 5), plus a small damping cross term
+    energy = (x2**2 + x4**2) / 2 + a1 * (1 - sp.cos(x1)) + a2 * (1 - sp.cos(x3)) + b1 * (1 - sp.cos(x1 - x3))
+    L = energy + sp.Rational(1, 10) * (x1 * x2 + x3 * x4) + sp.Rational(1, 20) * (d1 * x1**2 + d2 * x3**2)
+    return System(
+        name="power_4d",
+        states=[x1, x2, x3, x4],
+        f=[x1 + dt_ * x2, x2 + dt_ * R2, x3 + dt_ * x4, x4 + dt_ * R4],
+        domain=list(CATALOG["power_4d"].domain),
+        dt=dt,
+        description=CATALOG["power_4d"].description,
+        lyapunov=L,
+    )
+
+
+REGISTRY = {"van_der_pol": van_der_pol, "two_machine": two_machine, "power_4d": power_4d}  # the makers of `CATALOG`
+
+
+def _from_file(spec: str):
+    """The object NAME that the Python file of `path/to/file.py:NAME` defines."""
+    path, name = spec.rsplit(":", 1)
+    file = Path(path)
+    if not file.is_file():
+        raise InvalidSystem(f"system file {path!r} does not exist")
+    module_spec = importlib.util.spec_from_file_location(f"safedoa_user_{file.stem}", file)
+    module = importlib.util.module_from_spec(module_spec)
+    try:
+        module_spec.loader.exec_module(module)
+    except InvalidSystem:
+        raise
+    except Exception as exc:  # a user file that does not run: say which and why
+        raise InvalidSystem(f"system file {path!r} failed to load: {type(exc).__name__}: {exc}") from exc
+    if not hasattr(module, name):
+        raise InvalidSystem(f"system file {path!r} defines no {name!r}")
+    return getattr(module, name)
+
+
+def load_system(spec: str | System) -> System:
+    """A registered name (`van_der_pol`) or a user file `path/to/file.py:NAME`."""
+    if isinstance(spec, System):
+        return spec
+    if spec in REGISTRY:
+        return REGISTRY[spec]()
+    if ":" not in spec:
+        raise InvalidSystem(
+            f"unknown system {spec!r}: use one of {', '.join(REGISTRY)} or path/to/file.py:NAME"
+        )
+    obj = _from_file(spec)
+    if callable(obj) and not isinstance(obj, System):
+        obj = obj()
+    if not isinstance(obj, System):
+        raise InvalidSystem(f"{spec!r} is a {type(obj).__name__}, not a safedoa.System")
+    return obj
+
+
+def with_lyapunov(system: System, spec: str) -> System:
+    """The system with the Lyapunov candidate L that `path/to/file.py:NAME` defines (a sympy
+    expression in the system's states, or a function of the system that returns one)."""
+    if ":" not in spec:
+        raise InvalidSystem(f"a Lyapunov candidate is given as path/to/file.py:NAME, got {spec!r}")
+    L = _from_file(spec)
+    if callable(L) and not isinstance(L, sp.Basic):
+        L = L(system)
+    return dataclasses.replace(system, lyapunov=L)

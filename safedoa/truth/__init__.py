@@ -1,0 +1,2 @@
+"""Stage 2, the ground truth: the value functions V and W and the true safe DOA on a grid
+(`values`, Sections V to VII), and the outer estimate of a robust safe DOA (`robust`)."""
