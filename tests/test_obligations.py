@@ -30,6 +30,7 @@ import sympy as sp
 from safedoa.certificates.certfile import write_certificate
 from safedoa.certificates.region import load_region
 from safedoa.check import OBLIGATIONS, CertificateError, check_certificate, read_certificate
+from safedoa.problem import schema
 from safedoa.problem.statement import digest_of
 from safedoa.problem.systems import System, van_der_pol_mu
 
@@ -261,6 +262,13 @@ def test_every_obligation_the_check_discharges_is_listed_and_a_genuine_certifica
     assert {"neural levels", "neural margin", "(q)", "(a), (b), (c) or (s)", "cells re-proved", "closed form"} <= set(done)
     robust = check_certificate(genuine["robust"])
     assert robust["valid"] and "disturbances" in [o["key"] for o in robust["obligations"]], robust
+
+
+def test_every_genuine_certificate_follows_the_schema_field_by_field(genuine):
+    """The paper and shell forms, the Lyapunov core without a network, the robust grown one:
+    each field declared (safedoa/problem/schema.py), each of its declared type."""
+    for form, path in genuine.items():
+        assert schema.problems(json.loads(path.read_text()), closed=True) == [], form
 
 
 # ---- hostile inputs ------------------------------------------------------------------------

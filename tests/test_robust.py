@@ -8,6 +8,7 @@ import sympy as sp
 from command import run  # safedoa ARGS in this process (tests/command.py)
 
 from safedoa import System
+from safedoa.problem import schema
 from safedoa.problem.systems import InvalidSystem
 
 x, y = sp.symbols("x y")
@@ -100,6 +101,7 @@ def test_a_late_failure_keeps_the_model_and_the_levels(tmp_path, vdp_model, monk
     kept = json.loads((tmp_path / "vdp.partial.json").read_text())
     assert kept["partial"] and not kept["verified"] and kept["c2_quadratic"] > 11 and kept["w2"] > 0
     assert kept["request"]["grow"]["cells"] == 1000
+    assert schema.problems(kept, closed=True) == []  # the partial record declares each of its fields
 
 
 def test_bad_certify_options_are_refused_before_any_work(tmp_path):
@@ -211,6 +213,7 @@ def test_ctrl_c_during_the_growth_keeps_the_levels(vdp_model, tmp_path):
     assert last.startswith("safedoa certify: certify interrupted; kept the model") and "levels" in last, last
     kept = json.loads((tmp_path / "c.partial.json").read_text())
     assert kept["error"] == "interrupted" and kept["w2"] > 0 and not (tmp_path / "c.json").exists()
+    assert schema.problems(kept, closed=True) == []
 
 
 def test_a_certify_killed_during_the_growth_leaves_nothing_half_written(vdp_model, tmp_path):

@@ -23,10 +23,11 @@ from pathlib import Path
 import numpy as np
 
 from ..base.fileio import atomic_write
-from ..check.reader import FORMAT, sha256
+from ..check.reader import sha256
+from ..problem.schema import FORMAT, Certificate
 
 
-def write_certificate(cert: dict, leaves: dict, out) -> Path:
+def write_certificate(cert: Certificate, leaves: dict, out) -> Path:
     """CERT.json, its leaf boxes (and grown cells: index, round, steps, splits) in
     CERT.leaves.npz, and its model beside it (see the module docstring), each written to a
     temporary file and renamed, the JSON last. The JSON records the files relative to its

@@ -25,9 +25,10 @@ import torch
 
 from ..base import kernels
 from ..base.fileio import code_version
-from ..check.reader import FORMAT, read_json, sha256
+from ..check.reader import read_json, sha256
 from ..enclosures.bounds import SymbolicFunction
 from ..enclosures.network import MLP
+from ..problem.schema import FORMAT, Certificate
 from ..problem.statement import Statement
 from ..problem.systems import System
 from ..search.verify import VERIFIED, Budget
@@ -119,7 +120,7 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
             tol: float = 1e-3, progress: bool = False, quad_budget: Budget | None = None,
             levels_s: float | None = None, form: str = "shell", grow=None,
             quadratic=None, doa=None, record: dict | None = None,
-            lyapunov: bool = True) -> tuple[dict, dict]:
+            lyapunov: bool = True) -> tuple[Certificate, dict]:
     """Quadratic certificate, neural levels of `form` ("shell": (s), ours, the default, whose
     region contains the paper form's; "paper": (a), (b), (c) of the Proposition), their
     verification at the levels found, whose leaf boxes are returned for `check` (the shell
@@ -153,8 +154,9 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     ends (the quadratic certificate, the levels), so that a caller can keep it when a later
     stage fails or is interrupted.
 
-    Returns (certificate as a JSON-ready dict, leaf boxes {"a": (lo, hi, kind), ...}; with
-    growth also "cells": (index, round, steps, splits))."""
+    Returns (the certificate, a JSON-ready dict of the schema `safedoa.problem.schema.Certificate`,
+    leaf boxes {"a": (lo, hi, kind), ...}; with growth also "cells": (index, round, steps,
+    splits))."""
     from .quadratic import quadratic_certificate, with_leaves
 
     t0 = time.perf_counter()
@@ -171,10 +173,8 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     record |= {"request": request, "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary()}
     t_q = time.perf_counter()
     if mlp is None:  # no network: the quadratic core (and L's) alone, grown
-        cert = {"format": FORMAT, "form": form, "region": FORMS[form], "system": system.name, "model_file": None,
-                "network": None, "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
-                "c2": q.c2, "w1": None, "w2": None, "c2_b": None, "eps": eps, "levels": {}, "conditions": {},
-                "verified": False, "reason": "no network: no neural core was certified"}
+        cert = fields(system, q, form, eps) | {"conditions": {}, "verified": False,
+                                                "reason": "no network: no neural core was certified"}
         record |= {"c2": q.c2, "w1": None, "w2": None}
         leaves, t_l = {"q": q.leaf_boxes}, time.perf_counter()
     else:
@@ -220,13 +220,19 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     return cert, leaves
 
 
+def fields(system: System, q, form: str, eps: float, mlp: MLP | None = None, model_file=None, lv=None) -> Certificate:
+    """The certificate's fields (`safedoa.problem.schema.Certificate`) of the quadratic
+    certificate `q` and, with a network, of its levels `lv`; without one, its c2 is q's."""
+    return {"format": FORMAT, "form": form, "region": FORMS[form], "system": system.name, "model_file": model_file,
+            "network": None if mlp is None else {"hidden": list(mlp.hidden), "n": mlp.n},
+            "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
+            "c2": q.c2 if lv is None else lv.c2, "w1": None if lv is None else lv.w1, "w2": None if lv is None else lv.w2,
+            "c2_b": getattr(lv, "c2_b", None), "eps": eps, "levels": {} if lv is None else lv.summary()}
+
+
 def _neural(system: System, mlp: MLP, q, lv, form: str, model_file, eps: float, budget: Budget, progress: bool):
     """The certificate's fields of the neural levels `lv` and their leaf boxes (with (q)'s)."""
-    cert = {"format": FORMAT, "form": form, "region": FORMS[form], "system": system.name, "model_file": model_file,
-            "network": {"hidden": list(mlp.hidden), "n": mlp.n},
-            "P": q.P.tolist(), "c1": q.c1, "c2_quadratic": q.c2, "quadratic": q.summary(),
-            "c2": lv.c2, "w1": lv.w1, "w2": lv.w2, "c2_b": getattr(lv, "c2_b", None), "eps": eps,
-            "levels": lv.summary()}
+    cert = fields(system, q, form, eps, mlp, model_file, lv)
     leaves = {"q": q.leaf_boxes}
     if lv.valid:
         # the shell form's search recorded leaves that prove (s) at the w2 it returns; the

@@ -35,9 +35,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..problem import schema
+from ..problem.schema import FORMAT
 from ..problem.statement import Statement, StatementError
 
-FORMAT = "safedoa-certificate/2"  # what a certificate file's "format" says (1: before statements)
 MAX_JSON_BYTES = 64 * 2**20       # a certificate's JSON file
 MAX_FILE_BYTES = 2**31            # a leaves or model file, as stored
 MAX_ARRAY_BYTES = 2**30           # the arrays of one .npz, all together, once loaded
@@ -343,18 +344,19 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
     path = None if isinstance(cert, dict) else Path(cert)
     data = cert if path is None else read_json(path)
     name = f"certificate {printable(path)}" if path is not None else "the certificate"
-    missing = [k for k in ("model_file", "P", "c2_quadratic", "w2") if k not in data]
+    missing = [k for k in sorted(schema.Certificate.__required_keys__) if k not in data]
     if missing:
         raise NotACertificate(f"{name} lacks {', '.join(missing)}: not a safedoa certificate")
+    wrong = schema.problems(data)  # the schema's types, field by field (`safedoa.problem.schema`)
+    if wrong:
+        raise _refused(name, wrong[0])
     statement = _statement(data, name, given)
     if data["model_file"] is None and model is None and data.get("verified") is True:  # nothing neural to claim
         raise CertificateError(f"{name} claims verified neural levels and names no model file")
     try:
         claim = Claim.of(data, statement.n)
     except NotACertificate as exc:
-        field = str(exc).split(" ", 1)[0].split("[", 1)[0]
-        key = next((k for f, k in EVIDENCE_OF if field == f or field.startswith(f + ".")), None)
-        raise NotACertificate(f"{name}: {exc}" + (f" (the evidence of the obligation {key!r})" if key else "")) from None
+        raise _refused(name, str(exc)) from None
     folder = path.parent if path is not None else None
     if data["model_file"] is None and model is None:  # no network
         model_path = None
@@ -379,6 +381,14 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
     if claim.lyapunov and statement.lyapunov is None:
         raise CertificateError(f"{name} claims a Lyapunov core, and its statement has no Lyapunov candidate L")
     return Certificate(path, data, statement, claim, model_path, leaves)
+
+
+def _refused(name: str, problem: str) -> NotACertificate:
+    """A certificate refused for `problem` ("FIELD is ..."), saying which obligation the field
+    is the evidence of."""
+    field = problem.split(" ", 1)[0].split("[", 1)[0]
+    key = next((k for f, k in EVIDENCE_OF if field == f or field.startswith(f + ".")), None)
+    return NotACertificate(f"{name}: {printable(problem)}" + (f" (the evidence of the obligation {key!r})" if key else ""))
 
 
 def _statement(data: dict, name: str, given: Statement | None) -> Statement:

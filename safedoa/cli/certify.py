@@ -37,9 +37,9 @@ def certify(args) -> int:
     from ..base.fileio import atomic_write
     from ..certificates.certfile import write_certificate
     from ..certificates.pipeline import certify, certify_options, requested
-    from ..check.reader import FORMAT
     from ..enclosures.network import load_model
     from ..learning.learner import settings_for, train
+    from ..problem.schema import FORMAT
     from ..problem.statement import Statement
 
     system = load(args)

@@ -33,20 +33,20 @@ def results(certs: dict, published: dict | None = None) -> pd.DataFrame:
     """One column per certificate ({label: cert}) and one for `published` (the paper's
     values, `safedoa.reports.paper.PUBLISHED[system]`), one row per quantity."""
     cols = {}
-    for label, c in certs.items():
-        a, ok = c["areas"], c["verified"]
+    for label, cert in certs.items():
+        a, ok = cert["areas"], cert["verified"]
         cols[label] = {
-            "P": _matrix(c["P"]) if len(c["P"]) <= 2 else f"{len(c['P'])} x {len(c['P'])}",
-            "c1": _r(c["c1"]), "c2, quadratic": _r(c["c2_quadratic"]),
-            "c2, neural certificate": _r(c["c2"]) if ok else None,
-            "w1": _r(c["w1"]) if ok and c["w1"] is not None else None, "w2": _r(c["w2"]) if ok else None,
+            "P": _matrix(cert["P"]) if len(cert["P"]) <= 2 else f"{len(cert['P'])} x {len(cert['P'])}",
+            "c1": _r(cert["c1"]), "c2, quadratic": _r(cert["c2_quadratic"]),
+            "c2, neural certificate": _r(cert["c2"]) if ok else None,
+            "w1": _r(cert["w1"]) if ok and cert["w1"] is not None else None, "w2": _r(cert["w2"]) if ok else None,
             "true safe DOA [area]": _r(a["true_doa"]),
             "quadratic ROA [% of safe DOA]": _pct(a["quadratic_coverage"]),
             "neural ROA [% of safe DOA]": _pct(a["neural_coverage"]) if ok else None,
-            "Lyapunov level l": _r(c["lyapunov"]["level"]) if c.get("lyapunov") else None,
+            "Lyapunov level l": _r(cert["lyapunov"]["level"]) if cert.get("lyapunov") else None,
             "{L <= l} [% of safe DOA]": _pct(a["lyapunov_coverage"]) if "lyapunov_coverage" in a else None,
             "certified region [% of safe DOA]": _pct(a["certified_coverage"]),
-            "grown cells": c["growth"]["grown_cells"] if "growth" in c else None,
+            "grown cells": cert["growth"]["grown_cells"] if "growth" in cert else None,
         }
     if published is not None:
         cols[PAPER] = {"P": _matrix(published["P"]) if "P" in published else None,
@@ -166,7 +166,7 @@ def _training_s(cert: dict, folder: Path):
 def certificates(folder, profile: str = "quick") -> list[tuple[dict, dict | None]]:
     """The certificates the example chapters wrote under `folder`: (ours, the paper form's or
     None) for each SYSTEM-PROFILE.json beside its SYSTEM-PROFILE-paper.json."""
-    from ..check.reader import FORMAT
+    from ..problem.schema import FORMAT
 
     folder = Path(folder)
     out = []
