@@ -214,5 +214,5 @@ def test_the_book_and_the_code_cite_nothing_outside_the_repository():
     assert cited == []
     methods = (ROOT / "notebooks" / "17-methods.md").read_text()
     for module in ("certificate", "grow", "reach", "lyapunov", "robust"):  # each cites its section
-        section = re.search(r'chapter 17, "([^"]+)"', (ROOT / "safedoa" / f"{module}.py").read_text())
+        section = re.search(r'chapter 17, "([^"]+)"', next(ROOT.glob(f"safedoa/*/{module}.py")).read_text())
         assert section and f"## {section[1]}" in methods, module

@@ -39,7 +39,7 @@ def write_certificate(cert: Certificate, leaves: dict, out) -> Path:
         leaves_path = out.with_name(out.stem + ".leaves.npz")
         arrays = {}
         for k, v in leaves.items():
-            names = ("index", "round", "steps", "splits") if k == "cells" else ("lo", "hi", "kind")
+            names = ("index", "round", "steps", "splits", "control") if k == "cells" else ("lo", "hi", "kind")
             arrays |= {f"{k}_{name}": a for name, a in zip(names, v)}
             if k == "cells":
                 evidence["cells"] = int(len(v[0]))

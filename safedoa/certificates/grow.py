@@ -193,6 +193,7 @@ class Cells:
     round: np.ndarray
     steps: np.ndarray
     splits: np.ndarray | None = None
+    control: np.ndarray | None = None  # with inputs: each cell's control, an index into the candidates (-1: the core's)
 
     def __post_init__(self):
         if self.splits is None:
@@ -251,7 +252,8 @@ class Cells:
         return float(np.sum(cell * 2.0 ** (-len(self.shape) * self.splits[sel].astype(np.float64))))
 
     def arrays(self) -> tuple:
-        return self.index, self.round, self.steps, self.splits
+        base = (self.index, self.round, self.steps, self.splits)
+        return base if self.control is None else (*base, self.control)
 
 
 @dataclass
@@ -266,6 +268,7 @@ class GrownRegion:
     times: dict = field(default_factory=dict)
     stop: str = ""
     screened: int = 0  # cells never bounded: their centre does not reach the core in simulation
+    controls: np.ndarray | None = None  # with inputs: the candidate controls u (K, m), by index
 
     def arrays(self) -> tuple:
         return self.cells.arrays()
@@ -279,7 +282,7 @@ class GrownRegion:
                 "core_cells": int((c.round == 0).sum()), "grown_cells": c.grown(),
                 "grown_volume": c.volume("grown"), "rounds": self.rounds, "added_per_round": self.per_round,
                 "fixed_point": self.fixed_point, "stop": self.stop, "screened_out": self.screened,
-                "times": self.times}
+                "times": self.times} | ({} if self.controls is None else {"controls": self.controls.tolist()})
 
 
 # ---- the grid: coverage by a summed-area table --------------------------------------------------
@@ -494,31 +497,59 @@ def _border(mask: torch.Tensor) -> torch.Tensor:
     return near & ~mask
 
 
-def _bound_all(system, core, settings, shape, todo, progress, cluster, s, marked=None):
-    """`_bound` on the cells `todo` here, or in `cluster.pieces` parts with `cluster.map` (on
-    its workers); the parts joined."""
-    if cluster is None:
-        with tqdm(total=todo.numel(), desc=f"growth: cells bounded (split {s})", unit="cell",
-                  disable=not progress) as bar:
-            parts = [_bound(system, core, settings, shape, todo, bar, marked)]
-    else:
-        items = [(system, core, settings, shape, p, None, marked)
-                 for p in torch.tensor_split(todo, min(cluster.pieces, todo.numel()))]
-        parts = cluster.map(_bound, items, f"growth: cell parts bounded (split {s})", progress)
-    joined = [torch.cat(t) for t in list(zip(*parts))[:3]]
-    return (*joined, _cat([p[3] for p in parts]), sum(p[4] for p in parts), [p[5] for p in parts])
+def _bound_all(maps, core, settings, shape, todo, progress, cluster, s, marked=None):
+    """`_bound` on the cells `todo` for each map of `maps` (the system; with inputs, the
+    system at each candidate control), here or in `cluster.pieces` parts with `cluster.map`
+    (on its workers); the parts and the maps joined, each candidate's steps keyed
+    j * len(maps) + k for map k, so that the rounds take a cell's smallest j, then its first
+    control."""
+    K, out = len(maps), []
+    for k, system in enumerate(maps):
+        if cluster is None:
+            with tqdm(total=todo.numel(), desc=f"growth: cells bounded (split {s})" + (f", control {k + 1}/{K}" if K > 1 else ""),
+                      unit="cell", disable=not progress) as bar:
+                parts = [_bound(system, core, settings, shape, todo, bar, marked)]
+        else:
+            items = [(system, core, settings, shape, p, None, marked)
+                     for p in torch.tensor_split(todo, min(cluster.pieces, todo.numel()))]
+            parts = cluster.map(_bound, items, f"growth: cell parts bounded (split {s})", progress)
+        inner, fflat, fj = (torch.cat(t) for t in list(zip(*parts))[:3])
+        cell, j, i0, i1 = _cat([p[3] for p in parts])
+        out.append((inner, fflat, fj.int() * K + k, (cell, j.int() * K + k, i0, i1), sum(p[4] for p in parts),
+                    [p[5] for p in parts]))
+    inner = out[0][0]  # the cells inside the core: the same for every map
+    fflat, fkey = torch.cat([o[1] for o in out]), torch.cat([o[2] for o in out])
+    if K > 1 and fflat.numel():  # a cell reached directly under several controls: its smallest key
+        none = torch.iinfo(torch.int32).max
+        best = torch.full((int(fflat.max()) + 1,), none, dtype=torch.int32)
+        best.scatter_reduce_(0, fflat.long(), fkey, "amin")
+        fflat = (best < none).nonzero()[:, 0].to(fflat.dtype)
+        fkey = best[fflat.long()]
+    return (inner, fflat, fkey, _cat([o[3] for o in out]), sum(o[4] for o in out), [t for o in out for t in o[5]])
 
 
 def grow_region(system: System, core: Core, settings: Growth = Growth(), progress: bool = False,
-                cluster=None) -> GrownRegion:
+                cluster=None, controls=None) -> GrownRegion:
     """Grow the certified core over a grid of cells by verified backward reachability (see the
     module docstring), then, `settings.split` times, over the children of the border cells
     that did not join. Deterministic: bounded by counts (cells, steps, rounds), not by time.
     With a `cluster` (`safedoa.search.cluster.Cluster`, or any object with `pieces` and an
     ordered `map(task, items, desc, progress)`), the bounding stage (every cell's enclosures,
     most of the work) runs in `cluster.pieces` parts through its `map`, on its Dask
-    workers; the rounds, table lookups on the grid, run here. The result is the same."""
+    workers; the rounds, table lookups on the grid, run here. The result is the same.
+
+    `controls` (a system with inputs: candidate values u (K, m) in U): a cell joins with one
+    step under one constant control, the first candidate whose enclosure [f](B, u) lies in
+    the core or in the cells of earlier rounds (the book's chapter 18: one step, so that the
+    feedback u_C of the cell is memoryless); each cell records its control's index."""
     t0 = time.perf_counter()
+    if controls is not None:
+        controls = np.asarray(controls, float).reshape(-1, len(system.inputs))
+        maps = [system.at_input(u) for u in controls]
+        settings = dataclasses.replace(settings, steps=1, screen=0)  # one step under a constant u; no screen
+        system = maps[0]
+    else:
+        maps = [system]
     settings = settings.resolved(system)
     base, B = settings.grid(system), settings.batch
     levels, per_round, times = [], [], {"bound_s": 0.0, "rounds_s": 0.0, "parts_s": []}
@@ -536,31 +567,34 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
                 break
             tb = time.perf_counter()
             try:
-                inner, fflat, fj, steps, out, part_s = _bound_all(system, core, settings, grid.shape, todo,
-                                                                  progress, cluster, s, marked)
+                inner, fflat, fkey, steps, out, part_s = _bound_all(maps, core, settings, grid.shape, todo,
+                                                                    progress, cluster, s, marked)
             finally:
                 times["bound_s"] += time.perf_counter() - tb
             tr = time.perf_counter()
             screened += out
             times["parts_s"] += part_s
             round_of = torch.full((grid.size,), -1, dtype=torch.int32)  # -1: not recorded on this grid
-            steps_of = torch.zeros(grid.size, dtype=torch.int16)
-            levels.append((s, round_of, steps_of))
+            key_of = torch.zeros(grid.size, dtype=torch.int32)  # j * len(maps) + the control's index
+            levels.append((s, round_of, key_of))
             round_of[inner] = 0
             marked[inner] = True
             if fflat.numel():
-                steps_of[fflat], round_of[fflat] = fj, r + 1
+                key_of[fflat], round_of[fflat] = fkey, r + 1
                 marked[fflat] = True
                 r += 1
                 per_round.append(int(fflat.numel()))
+            if len(maps) > 1:  # a cell that joined under one control is no candidate under another
+                keep = ~marked[steps[0].long()]
+                steps = tuple(t[keep] for t in steps)
             fixed = False
             while True:
                 if r >= settings.rounds:
                     stop = f"round limit ({settings.rounds}) reached before the fixed point"
                     break
                 S, (cell, j, i0, i1) = grid.table(marked), steps
-                none = torch.iinfo(torch.int16).max
-                added = torch.full((grid.size,), none, dtype=torch.int16)  # each cell's first covered j
+                none = torch.iinfo(torch.int32).max
+                added = torch.full((grid.size,), none, dtype=torch.int32)  # each cell's first covered key
                 for a in range(0, cell.numel(), 4 * B):
                     sl = slice(a, a + 4 * B)
                     cov = grid.covered(S, i0[sl], i1[sl])
@@ -569,7 +603,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
                 if not new.numel():
                     fixed = True
                     break
-                steps_of[new] = added[new]
+                key_of[new] = added[new]
                 round_of[new] = r + 1  # one operation: a round joins whole or not at all
                 marked[new] = True
                 r += 1
@@ -589,11 +623,14 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
         if not levels:
             raise
         stop = f"failed after round {r} ({type(exc).__name__}: {exc}); the cells of the rounds before are kept"
-    parts = []
-    for s, round_of, steps_of in levels:
+    parts, K = [], len(maps)
+    for s, round_of, key_of in levels:
         member = (round_of >= 0).nonzero()[:, 0]
-        parts.append((member.numpy().astype(np.int64), round_of[member].numpy().astype(np.int32),
-                      steps_of[member].numpy().astype(np.int16), np.full(member.numel(), s, np.int8)))
-    cells = Cells(system.lo.copy(), system.hi.copy(), base, *(np.concatenate(a) for a in zip(*parts)))
+        key, rounds = key_of[member].numpy(), round_of[member].numpy().astype(np.int32)
+        parts.append((member.numpy().astype(np.int64), rounds, (key // K).astype(np.int16),
+                      np.full(member.numel(), s, np.int8), np.where(rounds > 0, key % K, -1).astype(np.int16)))
+    index, rounds, steps, splits, control = (np.concatenate(a) for a in zip(*parts))
+    cells = Cells(system.lo.copy(), system.hi.copy(), base, index, rounds, steps, splits,
+                  None if controls is None else control)
     times["total_s"] = time.perf_counter() - t0
-    return GrownRegion(cells, settings, r, per_round, fixed, times, stop, screened)
+    return GrownRegion(cells, settings, r, per_round, fixed, times, stop, screened, controls)

@@ -161,6 +161,9 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
 
     t0 = time.perf_counter()
     system = at_point(system)
+    if system.inputs:
+        return certify_controlled(system, mlp, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
+                                  progress=progress, quad_budget=quad_budget, grow=grow, record=record)
     record = {} if record is None else record
     given = quadratic = quadratic_of(quadratic)
     grid = grid or default_grid(system)
@@ -217,6 +220,51 @@ def certify(system: System, mlp: MLP | None, model_file: str | None = None, eps:
     cert["times"] = {"quadratic_s": t_q - t0, "levels_s": t_l - t_q, "final_verify_s": t_v - t_l,
                      "lyapunov_s": t_L - t_v, "growth_s": t_g - t_L, "areas_s": time.perf_counter() - t_g,
                      "total_s": time.perf_counter() - t0}
+    return cert, leaves
+
+
+def certify_controlled(system: System, mlp: MLP | None = None, eps: float = 1e-6, quad_eps: float = 1e-4,
+                       grid: int | None = None, budget: Budget | None = None, tol: float = 1e-3,
+                       progress: bool = False, quad_budget: Budget | None = None, grow=None,
+                       record: dict | None = None, per_axis: int = 5) -> tuple[Certificate, dict]:
+    """The certificate of a system with inputs (`safedoa.certificates.control`; the book's
+    chapter 18): the LQR feedback K of the linearisation, the quadratic certificate of the
+    closed loop x+ = f(x, K x) with K x in U in its safe set (`certify` of
+    `System.closed_loop(K)`, no network), then, with `grow`, cells that join under one of
+    the `per_axis`^m candidate controls each (`grow.grow_region` with `controls`). Its
+    statement is the controlled system's, its feedback K under "control"; its areas are
+    shares of the reference estimate of the safe null-controllability region
+    (`safedoa.truth.control.reference_region`, not a proof)."""
+    from ..truth.control import reference_region
+    from .control import candidates, lqr
+    from .grow import Core, grow_region
+
+    if mlp is not None:
+        raise ValueError(f"system {system.name!r} has inputs: it is certified without a network (its core is the "
+                         "quadratic certificate of the LQR closed loop)")
+    t0 = time.perf_counter()
+    K, _ = lqr(system)
+    closed = system.closed_loop(K)
+    grid = grid or default_grid(system)
+    ref = reference_region(system, grid)
+    request = requested(system, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
+                        quad_budget=quad_budget, grow=grow, lyapunov=False) | {"controls_per_axis": per_axis}
+    cert, leaves = certify(closed, None, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
+                           progress=progress, quad_budget=quad_budget, record=record, lyapunov=False,
+                           doa=dataclasses.replace(ref, system=closed.name))
+    t_g, cells = time.perf_counter(), None
+    if grow is not None:
+        region = grow_region(system, Core(np.asarray(cert["P"]), cert["c2_quadratic"]), grow, progress=progress,
+                             cluster=budget and budget.cluster, controls=candidates(system, per_axis))
+        cert["growth"], leaves["cells"], cells = region.summary(), region.arrays(), region.cells
+    statement = Statement.of(system, lyapunov=False)
+    cert |= {"system": system.name, "statement": statement.to_json(), "statement_sha256": statement.digest,
+             "control": {"K": K.tolist()}, "request": request,
+             "areas": roa_areas(system, None, np.asarray(cert["P"]), cert["c2_quadratic"], -np.inf, grid, doa=ref,
+                                cells=cells)
+             | {"reference": "reference estimate of the safe null-controllability region (grid backward "
+                             "reachability over a control grid: not a proof)"}}
+    cert["times"] |= {"growth_s": time.perf_counter() - t_g, "total_s": time.perf_counter() - t0}
     return cert, leaves
 
 

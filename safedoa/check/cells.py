@@ -122,12 +122,14 @@ class GrownCells:
         return (self.round_of >= 0) & (self.round_of < r)
 
 
-def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, budget: int, tick=None):
+def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, budget: int, tick=None, table=None):
     """Re-prove the cells `sel`, all of round r: round 0 inside the core; round r >= 1 with
     steps j in S, so their enclosures [f^i] for i < j, and [f^j] in X and in the core or in
     the cells of rounds < r. Returns the position (in `cells`) of the first cell not re-proved,
     or None. Depends on the cells of earlier rounds only through their record, so rounds and
-    parts of a round can be re-proved in any order, or at once on a cluster."""
+    parts of a round can be re-proved in any order, or at once on a cluster. `table`: the
+    summed-area table of the marks of rounds < r, where the caller made it already (the
+    parts of one round share it)."""
     n = len(cells.shape)
 
     def core(L, U):  # the boxes lie in X (the callers make sure of it)
@@ -143,13 +145,13 @@ def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, bu
     else:
         fine = [_edges(cells.lo_X[d], cells.hi_X[d], cells.shape[d] << cells.D) for d in range(n)]
         reach = Reach(checker, affine=cells.affine, order=cells.order)
-        test = _reaches(reach, cells.steps[sel], _table(cells.marks(r)), fine, cells.lo_X, cells.hi_X, core,
-                        cells.P, cells.c2)
+        test = _reaches(reach, cells.steps[sel], _table(cells.marks(r)) if table is None else table, fine,
+                        cells.lo_X, cells.hi_X, core, cells.P, cells.c2)
     k = prove(test, *cells.boxes(sel), depth, budget, tick=tick)
     return None if k is None else int(sel[k])
 
 
-CELL_ARRAYS = ("cells_index", "cells_round", "cells_steps", "cells_splits")  # their names in the leaves file
+CELL_ARRAYS = ("cells_index", "cells_round", "cells_steps", "cells_splits")  # their names in the leaves file (and cells_control)
 
 
 def cell_arrays(growth, arrays: dict):
@@ -157,7 +159,8 @@ def cell_arrays(growth, arrays: dict):
     (`CELL_ARRAYS`; without cells_splits none is split), as (index, rounds, steps, splits)
     int64 arrays, and None; or None and why they are not cells of the claimed growth: every
     index inside its grid, rounds >= 0, steps in 1..horizon (0 in round 0), splits in range,
-    no cell twice, no two cells overlapping."""
+    no cell twice, no two cells overlapping; with candidate controls (`growth.controls`),
+    cells_control names one of them for every cell of a round >= 1 (-1 in round 0)."""
     g = growth
     shape, n = g.shape, len(g.shape)
     cols = [arrays.get(k) for k in CELL_ARRAYS]
@@ -177,6 +180,13 @@ def cell_arrays(growth, arrays: dict):
         return None, "a cell index is not a cell of its grid"
     if np.any(rounds < 0) or np.any(steps < 0) or np.any(steps > g.steps) or np.any((rounds == 0) != (steps == 0)):
         return None, "a cell's round or steps are out of range"
+    if g.controls is not None:
+        control = arrays.get("cells_control")
+        if control is None or control.ndim != 1 or control.dtype.kind not in "iu" or len(control) != len(index):
+            return None, "the leaves file holds no control for each cell (cells_control)"
+        control = np.asarray(control, np.int64)
+        if np.any((rounds == 0) != (control == -1)) or np.any(control >= len(g.controls)) or np.any(control < -1):
+            return None, "a cell's control is not one of the candidates (or a core cell records one)"
     count = np.zeros([k << D for k in shape], np.int8)
     for t in np.unique(splits):
         sel = splits == t
@@ -188,7 +198,7 @@ def cell_arrays(growth, arrays: dict):
     return (index, rounds, steps, splits), None
 
 
-def check_cells(checker: Checker, growth, arrays: dict, P, c2: float, w2: float | None = None,
+def check_cells(checker, growth, arrays: dict, P, c2: float, w2: float | None = None,
                 level: float | None = None, depth: int = 16, budget: int = 2048, tick=None, cluster=None) -> dict:
     """Re-validate the grown cells of `growth` (a `reader.GrowthClaim`) in `arrays` round by
     round (`prove_cells`), once they are cells of it (`cell_arrays`): the core is
@@ -196,14 +206,19 @@ def check_cells(checker: Checker, growth, arrays: dict, P, c2: float, w2: float 
     verified (w2 not None) and {x in X : L <= level} with a Lyapunov core. With a `cluster`
     (`safedoa.search.cluster.Cluster`), the rounds' parts of at most `CELLS_PER_TASK` cells are
     re-proved on its workers, the same proofs. Returns {"ok": bool, "cells": count, "reason":
-    ..., "obligation": the one that fails}. `tick(k)`: told as k more cells are re-proved."""
+    ..., "obligation": the one that fails}. `tick(k)`: told as k more cells are re-proved.
+    With candidate controls (`growth.controls`), `checker` is a list, one `Checker` of
+    f(., u) per candidate: each cell is re-proved with its control's, one step."""
     g = growth
     cols, why = cell_arrays(g, arrays)
     out = {"ok": False, "cells": int(len(cols[0])) if cols else 0}
     if why:
         return out | {"obligation": "cells", "reason": why}
     index, rounds, steps, splits = cols
-    out["obligation"] = "cells re-proved"
+    controlled = g.controls is not None
+    out["obligation"] = "controlled cells re-proved" if controlled else "cells re-proved"
+    control = np.asarray(arrays["cells_control"], np.int64) if controlled else np.zeros(len(index), np.int64)
+    checkers = checker if controlled else [checker]
     cells = GrownCells(g.shape, g.lo, g.hi, index, rounds, steps, splits, np.asarray(P, float), c2,
                        w2, level, g.affine, g.order)
     order = np.argsort(cells.rounds, kind="stable")
@@ -211,27 +226,40 @@ def check_cells(checker: Checker, growth, arrays: dict, P, c2: float, w2: float 
     for r in np.unique(cells.rounds):
         sel = order[cells.rounds[order] == r]
         sel = sel[np.argsort(cells.steps[sel], kind="stable")]  # parts of like steps: none waits on a long one
-        step = CELLS_PER_TASK if cluster is not None else len(sel)
-        parts += [(int(r), sel[a:a + step]) for a in range(0, len(sel), step)]
+        for k in np.unique(np.maximum(control[sel], 0)):  # with controls: each candidate's cells with its checker
+            own = sel[np.maximum(control[sel], 0) == k]
+            step = CELLS_PER_TASK if cluster is not None else len(own)
+            parts += [(int(r), int(k), own[a:a + step]) for a in range(0, len(own), step)]
     if cluster is None:
-        bad = (prove_cells(checker, cells, r, sel, depth, budget, tick) for r, sel in parts)
+        bad = _serial(checkers, cells, parts, depth, budget, tick)
     else:
-        on = cluster.scatter((checker, cells))
-        bad = cluster.map(_prove_part, [(on, r, sel, depth, budget) for r, sel in parts],
-                          sizes=[len(sel) for _, sel in parts], tick=tick, window=2 * cluster.workers)
+        on = cluster.scatter((checkers, cells))
+        bad = cluster.map(_prove_part, [(on, r, k, sel, depth, budget) for r, k, sel in parts],
+                          sizes=[len(sel) for _, _, sel in parts], tick=tick, window=2 * cluster.workers)
     i = next((k for k in bad if k is not None), None)  # the first cell not re-proved, in the order of rounds
     if i is not None:
         lo, hi = cells.boxes(np.array([i]))
         out["reason"] = (f"cell {int(index[i])} (split {int(splits[i])}, round {int(rounds[i])}, "
-                         f"{int(steps[i])} steps) {lo[0].tolist()} .. {hi[0].tolist()} is not re-proved")
+                         f"{int(steps[i])} steps" + (f", control {g.controls[control[i]].tolist()}" if controlled else "")
+                         + f") {lo[0].tolist()} .. {hi[0].tolist()} is not re-proved")
         return out
     out["ok"] = True
     return out
 
 
-def _prove_part(on, r, sel, depth, budget):
-    checker, cells = on
+def _serial(checkers, cells, parts, depth, budget, tick):
+    """`prove_cells` on each part (r, control k, cells) in turn, the marks' table made once a
+    round."""
+    made = None, None
+    for r, k, sel in parts:
+        if made[0] != r:
+            made = r, (_table(cells.marks(r)) if r else None)
+        yield prove_cells(checkers[k], cells, r, sel, depth, budget, tick, made[1])
+
+
+def _prove_part(on, r, k, sel, depth, budget):
+    checkers, cells = on
     with np.errstate(over="ignore", invalid="ignore"):  # as `check_certificate`, on a worker
-        return prove_cells(checker, cells, r, sel, depth, budget)
+        return prove_cells(checkers[k], cells, r, sel, depth, budget)
 
 

@@ -79,6 +79,16 @@ OBLIGATIONS = (
     Obligation("cells re-proved", "a cell of round r: in S for its steps j, [f^j] in X and in the core or the "
                "cells of rounds < r", "the union is a safe ROA by induction on the rounds",
                "own enclosures of f^j (natural, mean-value, affine or second order), each cell re-proved"),
+    Obligation("feedback", "with inputs: K is a finite m x n matrix; (q) and E are those of the closed loop "
+               "x+ = f(x, K x) with the bound K x in U among its obstacles, derived here from the statement and K",
+               "on E the feedback K x is admissible, and E is a safe ROA of the closed loop",
+               "relation, and the closed loop's statement built by the checker"),
+    Obligation("controls", "with inputs: every candidate control u_C lies in U; the growth's horizon is 1; "
+               "a grown cell records one candidate", "kappa(x) = u_C is admissible, and memoryless",
+               "relation, and the cell arrays (cells)"),
+    Obligation("controlled cells re-proved", "a cell of round r with control u_C: in S, [f](B, u_C) in X and "
+               "in E or the cells of rounds < r", "the region is safely null-controllable by kappa, by induction "
+               "on the rounds", "own enclosures of f(., u_C), each cell re-proved"),
 )
 KEYS = tuple(o.key for o in OBLIGATIONS)
 
@@ -120,7 +130,17 @@ def relations(claim: Claim, st) -> list[tuple[str, str | None, str]]:
         out.append(("Lyapunov core", None if st.lyapunov is not None and _finite(ly.level, ly.eps) and ly.eps >= 0
                     else f"level {ly.level!r}, eps {ly.eps!r}: not finite with eps >= 0, or the statement has no L",
                     f"level {ly.level:.6g}, eps = {ly.eps:.3g}"))
+    if st.inputs:
+        K = claim.K
+        out.append(("feedback", None if K is not None and np.all(np.isfinite(K)) else "K is not finite",
+                    f"K = {np.array2string(K, precision=4)}, u = K x on E, K x in U among the closed loop's obstacles"))
     g = claim.growth
+    if st.inputs and g is not None:
+        lo, hi = np.array([b[1] for b in st.inputs]), np.array([b[2] for b in st.inputs])
+        C = g.controls
+        ok = C is not None and np.all((C >= lo) & (C <= hi)) and g.steps == 1
+        out.append(("controls", None if ok else "a candidate control lies outside U, or the growth's horizon "
+                    "is not 1 (a cell holds its control for one step)", f"{len(C)} candidates in U, horizon 1"))
     if g is not None:
         same = np.array_equal(g.lo, st.lo) and np.array_equal(g.hi, st.hi)
         out.append(("growth grid", None if same else

@@ -161,7 +161,8 @@ EVIDENCE_OF = (("P", "P"), ("c1", "quadratic levels"), ("c2_quadratic", "quadrat
                ("quadratic.eps", "quadratic margin"), ("quadratic.B_radius", "closed form"),
                ("quadratic.theta", "disturbances"), ("quadratic", "(q)"), ("verified", "form"), ("form", "form"),
                ("c2", "neural levels"), ("w1", "neural levels"), ("w2", "neural levels"), ("eps", "neural margin"),
-               ("lyapunov", "Lyapunov core"), ("growth", "growth grid"))  # field -> the obligation it is evidence of
+               ("lyapunov", "Lyapunov core"), ("growth.controls", "controls"), ("growth", "growth grid"),
+               ("control", "feedback"))  # field -> the obligation it is evidence of
 
 def _number(value, where: str, optional: bool = False) -> float | None:
     """A JSON number as a float (inf and NaN kept: finiteness is an obligation), None where
@@ -199,6 +200,17 @@ def _object(data: dict, key: str, where: str, optional: bool = False) -> dict | 
     return value
 
 
+def _controls(value, m: int) -> np.ndarray | None:
+    """The growth's candidate controls (k, m) with m inputs (required then), else None."""
+    if not m:
+        if value is not None:
+            raise NotACertificate("growth.controls is recorded, and the statement has no inputs")
+        return None
+    if not (isinstance(value, list) and 0 < len(value) <= 2**16 and all(isinstance(u, list) and len(u) == m for u in value)):
+        raise NotACertificate(f"growth.controls is not a list of 1 to 65536 controls of {m} numbers")
+    return np.array([[_number(v, f"growth.controls[{i}]") for v in u] for i, u in enumerate(value)], float)
+
+
 def _short(v) -> str:
     text = json.dumps(v) if isinstance(v, (str, int, float, bool, type(None))) else type(v).__name__
     return text if len(text) <= 40 else text[:37] + "..."
@@ -224,12 +236,14 @@ class GrowthClaim:
     split: int
     order: int
     affine: bool
+    controls: np.ndarray | None = None  # with m inputs: the candidate controls (k, m) its cells index
 
     @classmethod
-    def of(cls, g: dict, n: int) -> "GrowthClaim":
+    def of(cls, g: dict, n: int, m: int = 0) -> "GrowthClaim":
         """The growth a certificate's "growth" object (`grow.GrownRegion.summary`) claims for
-        n states, refused (`NotACertificate`) where a field has the wrong type, or the finest
-        grid passes `MAX_FINE_CELLS`, before any array is made."""
+        n states (and m inputs: its candidate controls), refused (`NotACertificate`) where a
+        field has the wrong type, or the finest grid passes `MAX_FINE_CELLS`, before any
+        array is made."""
         shape = g.get("shape")
         if not isinstance(shape, list) or len(shape) != n:
             raise NotACertificate(f"growth.shape is not a list of {n} cell counts")
@@ -240,7 +254,7 @@ class GrowthClaim:
         out = cls(shape, _vector(g.get("lo"), n, "growth.lo"), _vector(g.get("hi"), n, "growth.hi"),
                   _integer(g.get("steps"), "growth.steps", 1, MAX_STEPS),
                   _integer(g.get("split", 0), "growth.split", 0, MAX_SPLITS),
-                  _integer(g.get("order", 1), "growth.order", 1, 2), affine)
+                  _integer(g.get("order", 1), "growth.order", 1, 2), affine, _controls(g.get("controls"), m))
         if out.fine_cells > MAX_FINE_CELLS:
             raise NotACertificate(f"growth.shape {list(shape)} split {out.split} times is a grid of "
                                   f"{out.fine_cells} cells, more than the limit {MAX_FINE_CELLS}")
@@ -274,11 +288,13 @@ class Claim:
     eps: float | None
     lyapunov: Lyapunov | None
     growth: GrowthClaim | None
+    K: np.ndarray | None = None  # with inputs: the core's feedback u = K x (m x n)
 
     @classmethod
-    def of(cls, data: dict, n: int) -> "Claim":
-        """The claim of a certificate's JSON `data` for n states, refused (`NotACertificate`,
-        naming the field) where a field has the wrong type or shape."""
+    def of(cls, data: dict, n: int, m: int = 0) -> "Claim":
+        """The claim of a certificate's JSON `data` for n states (and m inputs: the feedback K
+        is part of it), refused (`NotACertificate`, naming the field) where a field has the
+        wrong type or shape."""
         P = data.get("P")
         if not (isinstance(P, list) and len(P) == n and all(isinstance(r, list) and len(r) == n for r in P)):
             raise NotACertificate(f"P is not a list of {n} rows of {n} numbers")
@@ -302,13 +318,21 @@ class Claim:
             level = _number(ly.get("level"), "lyapunov.level")
             ly = None if level == -math.inf else Lyapunov(level, _number(ly.get("eps"), "lyapunov.eps"))
         g = _object(data, "growth", "", optional=True)
-        g = None if g is None else GrowthClaim.of(g, n)
+        g = None if g is None else GrowthClaim.of(g, n, m)
+        K = None
+        if m:
+            K = _object(data, "control", "").get("K")
+            if not (isinstance(K, list) and len(K) == m and all(isinstance(r, list) and len(r) == n for r in K)):
+                raise NotACertificate(f"control.K is not a list of {m} rows of {n} numbers")
+            K = np.array([[_number(v, f"control.K[{i}][{j}]") for j, v in enumerate(r)] for i, r in enumerate(K)])
+        elif data.get("control") is not None:
+            raise NotACertificate("control is recorded, and the statement has no inputs")
         return cls(P, _number(data.get("c1"), "c1"), _number(data.get("c2_quadratic"), "c2_quadratic"),
                    _number(q.get("eps"), "quadratic.eps"), _vector(q.get("B_radius"), n, "quadratic.B_radius"),
                    theta, verified, form,
                    _number(data.get("c2"), "c2", optional=not verified), _number(data.get("w1"), "w1", optional=True),
                    _number(data.get("w2"), "w2", optional=not verified),
-                   _number(data.get("eps"), "eps", optional=not verified), ly, g)
+                   _number(data.get("eps"), "eps", optional=not verified), ly, g, K)
 
 
 # ---- the certificate ------------------------------------------------------------------------
@@ -354,7 +378,7 @@ def read_certificate(cert, given: Statement | None = None, model=None) -> Certif
     if data["model_file"] is None and model is None and data.get("verified") is True:  # nothing neural to claim
         raise CertificateError(f"{name} claims verified neural levels and names no model file")
     try:
-        claim = Claim.of(data, statement.n)
+        claim = Claim.of(data, statement.n, len(statement.inputs))
     except NotACertificate as exc:
         raise _refused(name, str(exc)) from None
     folder = path.parent if path is not None else None

@@ -81,7 +81,8 @@ def check_certificate(cert, depth: int = 16, budget: int = 2048, given=None, mod
 def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluster=None) -> dict:
     from ..enclosures.network import load_model
 
-    claim, st = c.claim, c.statement
+    claim, controlled = c.claim, c.statement
+    st = controlled.closed_loop(claim.K) if controlled.inputs and claim.K is not None else controlled  # (q)'s system
     done = out["obligations"] = [{"key": "statement", "by": f"rebuilt from its data, sha256 {st.digest[:16]}..."},
                                  {"key": "files", "by": "sha256 of " + " and ".join(
                                      w for w, f in (("the model", c.model), ("the leaves", c.leaves)) if f) or "none"}]
@@ -96,7 +97,7 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
         return fails("statement", "the certificate does not claim verified levels, a Lyapunov core or cells")
     if c.leaves is None:
         return fails("files", "the certificate names no leaves file: no evidence for (q)")
-    for key, why, holds in relations(claim, st):
+    for key, why, holds in relations(claim, controlled):
         if why is not None:
             return fails(key, why)
         done.append({"key": key, "by": holds})
@@ -148,14 +149,23 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
     if growth:
         began = time.perf_counter()
         with _bar(len(data.get("cells_index", ())), "check: grown cells re-proved", "cell", progress) as bar:
-            out["cells"] = check_cells(checker, growth, data, claim.P, claim.c2_quadratic,
-                                       claim.w2 if verified else None, ly.level if ly else None,
-                                       depth=depth, budget=budget, tick=bar.update, cluster=cluster)
+            if controlled.inputs:  # each cell under its control: f(., u_C) of the statement, its own checker
+                maps = [Checker(controlled.states, [fi.xreplace({v: sp.Float(float(x)) for (v, _, _), x in zip(controlled.inputs, u)})
+                                                    for fi in controlled.f], controlled.g, claim.P, [], [])
+                        for u in growth.controls]
+                out["cells"] = check_cells(maps, growth, data, claim.P, claim.c2_quadratic, depth=depth, budget=budget,
+                                           tick=bar.update, cluster=cluster)
+            else:
+                out["cells"] = check_cells(checker, growth, data, claim.P, claim.c2_quadratic,
+                                           claim.w2 if verified else None, ly.level if ly else None,
+                                           depth=depth, budget=budget, tick=bar.update, cluster=cluster)
         out["times"]["cells_s"] = time.perf_counter() - began
         if not out["cells"]["ok"]:
             return fails(out["cells"].get("obligation", "cells re-proved"), out["cells"]["reason"])
         done += [{"key": "cells", "by": f"{out['cells']['cells']} cells inside the grid, none twice, none overlapping"},
-                 {"key": "cells re-proved", "by": f"{out['cells']['cells']} cells, round by round"}]
+                 {"key": "controlled cells re-proved" if controlled.inputs else "cells re-proved",
+                  "by": f"{out['cells']['cells']} cells, round by round"
+                  + (", each under its own control for one step" if controlled.inputs else "")}]
     out["valid"] = True
     out["claim"] = claim_text(c, out.get("cells", {}).get("cells", 0), list(out["conditions"]))
     return out
@@ -193,6 +203,11 @@ def claim_text(c, cells: int, proved: list) -> str:
         parts.append(f"{{x in X : L(x) <= {claim.lyapunov.level:.6g}}}")
     if cells:
         parts.append(f"{cells} grown cells")
+    if c.statement.inputs:
+        return (f"R = {' u '.join(parts)} is safely null-controllable with the feedback kappa = K x on "
+                f"{parts[0]}, u_C of its cell elsewhere (controls in U): every closed-loop trajectory from R "
+                f"stays in S and converges to 0 (re-proved here: {', '.join(f'({k})' for k in proved)}"
+                f"{' and the cells' if cells else ''})")
     theta = bool(c.statement.disturbances)
     every = ("for every sequence theta_k in Theta, " if theta else "")
     return (f"R = {' u '.join(parts)} is a {'robust ' if theta else ''}safe ROA: {every}every trajectory from R "

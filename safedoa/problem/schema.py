@@ -53,10 +53,10 @@ class Quadratic(TypedDict):
 
 class Lyapunov(TypedDict):
     """The Lyapunov core {x in X : L(x) <= level} (`lyapunov.LyapunovLevel`), decrease margin
-    `eps`; level -inf: none certified."""
+    `eps`; level -inf: none certified (and no margin needed)."""
 
     level: float
-    eps: float
+    eps: NotRequired[float]
     expr: NotRequired[str]
     first_failed: NotRequired[float | None]
     verifications: NotRequired[int]
@@ -90,6 +90,7 @@ class Growth(TypedDict):
     stop: NotRequired[str]
     screened_out: NotRequired[int]
     times: NotRequired[dict]
+    controls: NotRequired[list[list[float]]]  # with inputs: the candidate controls u_C, by index
 
 
 class Evidence(TypedDict):
@@ -105,6 +106,14 @@ class Network(TypedDict):
 
     hidden: list[int]
     n: int
+
+
+class Control(TypedDict):
+    """The feedback of a certificate of a system with inputs: u = K x on the core (K: one row
+    per input), u_C of its cell on a grown cell (`Growth.controls`, the leaves file's
+    cells_control)."""
+
+    K: list[list[float]]
 
 
 class Certificate(TypedDict):
@@ -143,6 +152,7 @@ class Certificate(TypedDict):
     leaves_sha256: NotRequired[str]
     model_sha256: NotRequired[str]
     evidence: NotRequired[Evidence]
+    control: NotRequired[Control]   # with inputs: the feedback (the book's chapter 18)
     partial: NotRequired[bool]      # CERT.partial.json, kept by a `certify` that stopped: what it
     error: NotRequired[str]         # certified before it stopped, and why it stopped
     box: NotRequired[list[list[float]]]  # the box X, in a file of version 1 (no statement)

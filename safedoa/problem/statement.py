@@ -12,7 +12,10 @@ running any code the certificate names:
 - where the system has disturbances, the box Theta of theta: the map is x+ = f(x, theta) and
   every claim holds for every sequence (theta_k) in Theta (book, chapter 10). The key
   "disturbances" is written only then, so that a nominal statement and its digest are as
-  they were before disturbances existed.
+  they were before disturbances existed;
+- where the system has inputs, the box U of u: the map is x+ = f(x, u), and a certificate of
+  it proves a region together with its controller (book, chapter 18); "inputs" is written
+  only then.
 
 Expressions are stored as a list of nodes, each a JSON list naming an operation and
 pointing to earlier nodes by index (a shared sub-expression is stored once):
@@ -34,6 +37,7 @@ one `to_json` writes), so that its digest, the sha256 of that form, names it.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -45,7 +49,7 @@ from functools import cached_property
 import numpy as np
 import sympy as sp
 
-from .symbolic import FUNCTIONS, UnsupportedExpression, check_supported
+from .symbolic import FUNCTIONS, UnsupportedExpression, check_supported, closed_loop
 
 FORMAT = "safedoa-statement/1"
 MAX_STATES = 32       # states of a system
@@ -80,6 +84,7 @@ class Statement:
         alpha: alpha(x), the running cost W_N was trained for (informational).
         lyapunov: the Lyapunov candidate L of a core, or None.
         disturbances: (theta, lo, hi) per disturbance (symbols of f only), or ().
+        inputs: (u, lo, hi) per input (symbols of f only), or ().
     """
 
     name: str
@@ -91,6 +96,7 @@ class Statement:
     alpha: sp.Expr
     lyapunov: sp.Expr | None = None
     disturbances: tuple = ()
+    inputs: tuple = ()
 
     @classmethod
     def of(cls, system, alpha: float | None = None, lyapunov: bool = True) -> "Statement":
@@ -102,7 +108,8 @@ class Statement:
                    tuple((float(lo), float(hi)) for lo, hi in system.domain), system.dt,
                    sp.Float(float(a)) * sum(s**2 for s in system.states),
                    system.lyapunov if lyapunov else None,
-                   tuple((s, float(lo), float(hi)) for s, lo, hi in system.disturbances))
+                   tuple((s, float(lo), float(hi)) for s, lo, hi in system.disturbances),
+                   tuple((s, float(lo), float(hi)) for s, lo, hi in system.inputs))
 
     # ---- the data form ----------------------------------------------------------------------
     def to_json(self) -> dict:
@@ -126,6 +133,8 @@ class Statement:
                "nodes": nodes, **exprs}
         if self.disturbances:
             out["disturbances"] = [[str(s), lo, hi] for s, lo, hi in self.disturbances]
+        if self.inputs:
+            out["inputs"] = [[str(s), lo, hi] for s, lo, hi in self.inputs]
         return out
 
     @cached_property
@@ -161,8 +170,10 @@ class Statement:
             raise StatementError(f"dt must be a positive finite number or null, got {_short(dt)}")
         if not isinstance(data["name"], str) or len(data["name"]) > 200 or not data["name"].isprintable():
             raise StatementError("the statement's name must be a string of at most 200 printable characters")
-        theta = _disturbances(data.get("disturbances", []), states)
-        built, size = _build(data["nodes"], states + [t for t, _, _ in theta])
+        theta = _parameters(data.get("disturbances", []), states, "disturbance")
+        inputs = _parameters(data.get("inputs", []), states + [t for t, _, _ in theta], "input")
+        params = [t for t, _, _ in theta + inputs]
+        built, size = _build(data["nodes"], states + params)
         f = _refs(data["f"], built, "f", n)
         g = _refs(data["g"], built, "g", None)
         alpha = _refs([data["alpha"]], built, "alpha", 1)[0]
@@ -173,10 +184,11 @@ class Statement:
                                  "nodes (shared nodes counted each time they are used)")
         symbols = set(sp.Symbol(s) for s in states)
         for label, exprs in (("f", f), ("g", g), ("alpha", [alpha]), ("lyapunov", [] if L is None else [L])):
-            for j, e in enumerate(exprs):  # only f is a function of theta
-                _check_built(e, f"{label}[{j}]", symbols | ({sp.Symbol(t) for t, _, _ in theta} if label == "f" else set()))
+            for j, e in enumerate(exprs):  # only f is a function of theta and u
+                _check_built(e, f"{label}[{j}]", symbols | ({sp.Symbol(t) for t in params} if label == "f" else set()))
         out = cls(data["name"], tuple(sp.Symbol(s) for s in states), tuple(f), tuple(g), box,
-                  None if dt is None else float(dt), alpha, L, tuple((sp.Symbol(t), lo, hi) for t, lo, hi in theta))
+                  None if dt is None else float(dt), alpha, L, tuple((sp.Symbol(t), lo, hi) for t, lo, hi in theta),
+                  tuple((sp.Symbol(t), lo, hi) for t, lo, hi in inputs))
         if out.to_json() != data:
             raise StatementError("the statement is not in its canonical form (the one certify writes): "
                                  "its digest would not name it")
@@ -205,7 +217,15 @@ class Statement:
         from .systems import System
 
         return System(self.name, self.states, self.f, self.box, self.g, self.dt, lyapunov=self.lyapunov,
-                      disturbances={s: (lo, hi) for s, lo, hi in self.disturbances})
+                      disturbances={s: (lo, hi) for s, lo, hi in self.disturbances},
+                      inputs={s: (lo, hi) for s, lo, hi in self.inputs})
+
+    def closed_loop(self, K) -> "Statement":
+        """The statement of x+ = f(x, K x) with the bound K x in U among its obstacles
+        (`safedoa.problem.symbolic.closed_loop`, as `System.closed_loop` builds it): what a
+        controlled certificate's core and grown cells of the feedback prove."""
+        f, g = closed_loop(self.f, self.g, self.states, self.inputs, K)
+        return dataclasses.replace(self, name=f"{self.name}_closed_loop", f=f, g=g, inputs=())
 
     def mismatch(self, other: "Statement") -> str | None:
         """None if `other` states the same (the same states, f, g, L and dt: structurally,
@@ -217,6 +237,9 @@ class Statement:
         if self.disturbances != other.disturbances:
             text = lambda d: ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in d) or "none"  # noqa: E731
             return f"the disturbances differ: {text(self.disturbances)} here, {text(other.disturbances)} there"
+        if self.inputs != other.inputs:
+            text = lambda d: ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in d) or "none"  # noqa: E731
+            return f"the inputs differ: {text(self.inputs)} here, {text(other.inputs)} there"
         if len(self.g) != len(other.g):
             return f"the number of obstacles g differs: {len(self.g)} here, {len(other.g)} there"
         if (self.lyapunov is None) != (other.lyapunov is None):
@@ -239,6 +262,11 @@ class Statement:
             out = [f"system {self.name}: x+ = f(x, theta), x = ({s}), theta = ({t})",
                    "  equilibrium 0 for every theta; theta_k is any point of Theta at every step, Theta = "
                    + " x ".join(f"[{lo:g}, {hi:g}]" for _, lo, hi in self.disturbances)]
+        elif self.inputs:
+            u = ", ".join(str(v) for v, _, _ in self.inputs)
+            out = [f"system {self.name}: x+ = f(x, u), x = ({s}), u = ({u})",
+                   "  equilibrium 0 at u = 0; u_k is chosen in U = "
+                   + " x ".join(f"[{lo:g}, {hi:g}]" for _, lo, hi in self.inputs)]
         else:
             out = [f"system {self.name}: x+ = f(x), x = ({s}), equilibrium 0"]
         out += [f"  {x}+ = {_text(e)}" for x, e in zip(self.states, self.f)]
@@ -439,21 +467,23 @@ def _box(box, n: int) -> tuple:
     return tuple((float(lo), float(hi)) for lo, hi in box)
 
 
-def _disturbances(spec, states: list) -> list:
-    """The recorded disturbances [[name, lo, hi], ...], refused where a name is not one, is
-    a state or is declared twice, or an interval is not finite lo <= hi."""
+def _parameters(spec, taken: list, what: str) -> list:
+    """The recorded disturbances or inputs (`what`) [[name, lo, hi], ...], refused where a
+    name is not one, is a state (or another name `taken`) or is declared twice, or an
+    interval is not finite lo <= hi (for an input, lo < 0 < hi)."""
     if not isinstance(spec, list) or len(spec) > MAX_STATES:
-        raise StatementError(f"the statement's disturbances must be a list of at most {MAX_STATES} [name, lo, hi]")
+        raise StatementError(f"the statement's {what}s must be a list of at most {MAX_STATES} [name, lo, hi]")
     out = []
     for d in spec:
         if not (isinstance(d, list) and len(d) == 3 and isinstance(d[0], str) and len(d[0]) <= MAX_TEXT
                 and _NAME.match(d[0])):
-            raise StatementError(f"disturbance {_short(d)} is not [name, lo, hi]")
+            raise StatementError(f"{what} {_short(d)} is not [name, lo, hi]")
         name, lo, hi = d
-        if name in states or name in [t for t, _, _ in out]:
-            raise StatementError(f"the disturbance {name} is also a state or declared twice")
-        if not (_real(lo) and _real(hi) and lo <= hi):
-            raise StatementError(f"the disturbance {name}'s interval must be finite numbers lo <= hi, got {_short([lo, hi])}")
+        if name in taken or name in [t for t, _, _ in out]:
+            raise StatementError(f"the {what} {name} is also a state or declared twice")
+        if not (_real(lo) and _real(hi) and lo <= hi) or (what == "input" and not lo < 0 < hi):
+            need = "lo < 0 < hi" if what == "input" else "lo <= hi"
+            raise StatementError(f"the {what} {name}'s interval must be finite numbers {need}, got {_short([lo, hi])}")
         out.append((name, float(lo), float(hi)))
     return out
 

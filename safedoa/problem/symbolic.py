@@ -33,6 +33,25 @@ class UnsupportedExpression(ValueError):
     """The expression uses an operation that no backend can evaluate."""
 
 
+def number(v: float) -> sp.Expr:
+    """v as sympy writes a coefficient: an integer or a short binary fraction exactly (so that
+    mu = 1 in mu * x is x itself, and 0.5 is 1/2), other values as floats."""
+    r = sp.Rational(float(v))
+    return r if r.q <= 2**20 else sp.Float(float(v))
+
+
+def closed_loop(f, g, states, inputs, K) -> tuple[tuple, tuple]:
+    """(f, g) of x+ = f(x, u) under the feedback u = K x (K: one row per input, (symbol, lo,
+    hi) per input in `inputs`, lo < 0 < hi): f(x, K x), and g with the bound K x in U added
+    as two obstacles per input, (K x)_i / hi_i < 1 and (K x)_i / lo_i < 1. The system and its
+    statement (`safedoa.problem.statement`) build it here alike, so that the checker derives
+    the same closed loop from the certificate's statement and K."""
+    Kx = [sp.Add(*(number(k) * x for k, x in zip(row, states))) for row in K]
+    sub = {u: kx for (u, _, _), kx in zip(inputs, Kx)}
+    bounds = [e for kx, (_, lo, hi) in zip(Kx, inputs) for e in (kx / number(hi), kx / number(lo))]
+    return tuple(e.subs(sub) for e in f), (*g, *bounds)
+
+
 def check_supported(expr: sp.Expr, where: str) -> None:
     """Raise `UnsupportedExpression` naming `where` if `expr` uses an unknown operation."""
     for node in sp.preorder_traversal(expr):

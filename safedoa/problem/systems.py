@@ -10,6 +10,7 @@ A Schur (local exponential stability), 0 strictly inside S and inside X.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import importlib.util
 from dataclasses import dataclass
@@ -22,7 +23,7 @@ import sympy as sp
 import torch
 
 from .catalog import CATALOG
-from .symbolic import FLOAT, TORCH, UnsupportedExpression, check_supported, evaluate
+from .symbolic import FLOAT, TORCH, UnsupportedExpression, check_supported, closed_loop, evaluate, number
 
 ZERO_TOL = 1e-12  # |f(0)| above this is "origin not an equilibrium"
 
@@ -51,6 +52,11 @@ class System:
             evaluated at a given theta (`at`, `f_theta_torch`); the stages that need one
             map x+ = f(x) ask for `at(theta)` or `nominal()` (`safedoa.truth.robust`: the outer
             estimate of the robust safe DOA).
+        inputs: optionally, {u: (lo, hi), ...}: symbols of f that a controller chooses, u in
+            the box U with lo < 0 < hi, f(0, 0) = 0 and (A, B) = (D_x f, D_u f)(0, 0)
+            stabilisable (x+ = f(x, u); the book's chapter 18, the controlled case). Every stage
+            that needs a map x+ = f(x) asks for `closed_loop(K)` (a linear feedback, its bound
+            u in U added to the safe set) or `at_input(u)` (one value, for one step).
     """
 
     name: str
@@ -62,6 +68,7 @@ class System:
     description: str = ""
     lyapunov: sp.Expr | None = None
     disturbances: object = ()
+    inputs: object = ()
 
     def __post_init__(self):
         object.__setattr__(self, "states", tuple(self.states))
@@ -92,12 +99,13 @@ class System:
                 self._fail(f"lyapunov must be a sympy expression ({exc})")
         object.__setattr__(self, "name", str(self.name))
         object.__setattr__(self, "description", str(self.description))
-        object.__setattr__(self, "disturbances", self._intervals(self.disturbances))
+        object.__setattr__(self, "disturbances", self._intervals(self.disturbances, "disturbance"))
+        object.__setattr__(self, "inputs", self._intervals(self.inputs, "input"))
         self._validate()
 
-    def _intervals(self, spec) -> tuple:
+    def _intervals(self, spec, what: str) -> tuple:
         """{theta: (lo, hi)} (or pairs (theta, (lo, hi)), or triples (theta, lo, hi), as
-        `disturbances` holds them) as a tuple of (symbol, lo, hi)."""
+        `disturbances` and `inputs` hold them) as a tuple of (symbol, lo, hi)."""
         try:
             items = list(spec.items()) if hasattr(spec, "items") else [tuple(p) for p in spec]
             out = []
@@ -106,11 +114,11 @@ class System:
                 lo, hi = tuple(bounds[0]) if len(bounds) == 1 else bounds
                 out.append((sp.Symbol(sym) if isinstance(sym, str) else sym, lo, hi))
         except (TypeError, ValueError):
-            self._fail(f"disturbances must be {{symbol: (lo, hi), ...}}, got {spec!r}")
+            self._fail(f"{what}s must be {{symbol: (lo, hi), ...}}, got {spec!r}")
         for sym, lo, hi in out:
             if not isinstance(sym, sp.Symbol):
-                self._fail(f"a disturbance must be a sympy symbol, got {sym!r}")
-        return tuple((sym, self._real(lo, f"disturbance {sym} lo"), self._real(hi, f"disturbance {sym} hi"))
+                self._fail(f"{'an' if what[0] in 'aeiou' else 'a'} {what} must be a sympy symbol, got {sym!r}")
+        return tuple((sym, self._real(lo, f"{what} {sym} lo"), self._real(hi, f"{what} {sym} hi"))
                      for sym, lo, hi in out)
 
     def _real(self, value, field: str) -> float:
@@ -141,11 +149,14 @@ class System:
         if len(self.domain) != n:
             self._fail(f"domain must be {n} pairs (lo, hi), one per state, got {len(self.domain)}")
         known = set(self.states)
-        if self.disturbances:
-            self._validate_disturbances()
+        if self.disturbances and self.inputs:
+            self._fail("inputs and disturbances together are not supported: certify the controlled system "
+                       "without disturbances, or the disturbed one without inputs")
+        if self.disturbances or self.inputs:
+            self._validate_parameters()
         for label, exprs in (("f", self.f), ("g", self.g), ("lyapunov", () if self.lyapunov is None else (self.lyapunov,))):
             for j, e in enumerate(exprs):
-                extra = e.free_symbols - known - (set(self.theta) if label == "f" else set())
+                extra = e.free_symbols - known - (set(self.theta) | set(self.u) if label == "f" else set())
                 if extra:
                     self._fail(f"{label}[{j}] uses symbols {sorted(map(str, extra))} that are not states")
                 try:
@@ -171,6 +182,9 @@ class System:
                     where = ", ".join(f"{s} = {v:.6g}" for s, v in zip(self.theta, theta))
                     self._fail(f"at {where}: {str(exc).split(': ', 1)[1]}")
             return
+        if self.inputs:  # the checks below at u = 0 and at U's corners, then (A, B) stabilisable
+            self._validate_inputs()
+            return
         f0 = self.evaluate_point(np.zeros(n))
         if not np.all(np.isfinite(f0)):
             self._fail(f"f(0) is not finite: {f0.tolist()}")
@@ -191,26 +205,92 @@ class System:
                 f"the linearisation A = Df(0) is not Schur: spectral radius {self.spectral_radius:.6g} >= 1"
             )
 
-    def _validate_disturbances(self):
-        names = [s for s, _, _ in self.disturbances]
+    def _validate_parameters(self):
+        what, declared = ("input", self.inputs) if self.inputs else ("disturbance", self.disturbances)
+        names = [s for s, _, _ in declared]
         if len(set(names)) != len(names):
-            self._fail(f"a disturbance is declared twice: {[str(s) for s in names]}")
-        for sym, lo, hi in self.disturbances:
+            self._fail(f"{'an' if what == 'input' else 'a'} {what} is declared twice: {[str(s) for s in names]}")
+        for sym, lo, hi in declared:
             if sym in set(self.states):
-                self._fail(f"the disturbance {sym} is also a state")
+                self._fail(f"the {what} {sym} is also a state")
             if lo > hi:
-                self._fail(f"the disturbance {sym} has an empty interval [{lo}, {hi}] (lo > hi)")
+                self._fail(f"the {what} {sym} has an empty interval [{lo}, {hi}] (lo > hi)")
+            if what == "input" and not lo < 0 < hi:
+                self._fail(f"0 is not inside U: the input {sym} ranges over [{lo:g}, {hi:g}] (the core's "
+                           "linear feedback u = K x takes both signs near the origin)")
         for label, exprs in (("g", self.g), ("lyapunov", () if self.lyapunov is None else (self.lyapunov,))):
             for j, e in enumerate(exprs):
                 used = e.free_symbols & set(names)
                 if used:
-                    self._fail(f"{label}[{j}] uses the disturbance {sorted(map(str, used))}: the safe set and "
+                    self._fail(f"{label}[{j}] uses the {what} {sorted(map(str, used))}: the safe set and "
                                "a Lyapunov candidate are functions of the states alone")
+
+    def _validate_inputs(self):
+        """f(0, 0) = 0, the origin strictly safe, f finite on X at u = 0 and at U's corners,
+        and (A, B) stabilisable (the Hautus test: rank [A - lambda I, B] = n at every
+        eigenvalue |lambda| >= 1 of A)."""
+        lo, hi = self.U
+        corners = [lo + (hi - lo) * np.array([(c >> d) & 1 for d in range(len(lo))], float)
+                   for c in range(2 ** min(len(lo), 8))]
+        for u in [np.zeros(len(lo)), *corners]:
+            try:
+                self.at_input(u)._check_finite_on_X()
+            except InvalidSystem as exc:
+                where = ", ".join(f"{s} = {v:.6g}" for s, v in zip(self.u, u))
+                self._fail(f"at {where}: {str(exc).split(': ', 1)[1]}")
+        zero = self.at_input(np.zeros(len(lo)))
+        f0 = zero.evaluate_point(np.zeros(self.n))
+        if not np.all(np.isfinite(f0)) or np.max(np.abs(f0)) > ZERO_TOL:
+            self._fail(f"the origin is not an equilibrium at u = 0: f(0, 0) = {f0.tolist()}")
+        if self.g and zero.g_point(np.zeros(self.n)) >= 1:
+            self._fail(f"the origin is not strictly safe: g(0) = {zero.g_point(np.zeros(self.n))} >= 1")
+        A, B = self.A, self.B
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            self._fail(f"D_x f(0, 0) or D_u f(0, 0) is not finite: A = {A.tolist()}, B = {B.tolist()}")
+        for lam in np.linalg.eigvals(A):
+            if abs(lam) >= 1 - 1e-12 and np.linalg.matrix_rank(np.hstack([A - lam * np.eye(self.n), B]), tol=1e-9) < self.n:
+                self._fail(f"(A, B) of the linearisation is not stabilisable: the mode of A at eigenvalue "
+                           f"{complex(lam):.6g} (|lambda| >= 1) is not reached by the inputs")
 
     @property
     def theta(self) -> tuple:
         """The disturbance symbols (empty without disturbances)."""
         return tuple(s for s, _, _ in self.disturbances)
+
+    @property
+    def u(self) -> tuple:
+        """The input symbols (empty without inputs)."""
+        return tuple(s for s, _, _ in self.inputs)
+
+    @property
+    def U(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the input box U."""
+        return (np.array([lo for _, lo, _ in self.inputs], float), np.array([hi for _, _, hi in self.inputs], float))
+
+    def at_input(self, u) -> "System":
+        """The map x+ = f(x, u) at one input value u (in the order of `u`), without inputs:
+        what one step of a grown cell bounds. It is not validated as a system to certify (its
+        origin is an equilibrium only at u = 0)."""
+        values = [float(v) for v in np.asarray(u, float).reshape(-1)]
+        if len(values) != len(self.inputs):
+            self._fail(f"expected {len(self.inputs)} input values, got {len(values)}")
+        sub = {s: number(v) for s, v in zip(self.u, values)}
+        out = copy.copy(self)
+        for k in ("jacobian", "hessians", "A", "spectral_radius", "B"):
+            out.__dict__.pop(k, None)  # cached for the controlled system: not this map's
+        object.__setattr__(out, "f", tuple(e.subs(sub) for e in self.f))
+        object.__setattr__(out, "inputs", ())
+        return out
+
+    def closed_loop(self, K) -> "System":
+        """The plain system x+ = f(x, K x) under the linear feedback u = K x (K: m x n), its
+        safe set S with the bound K x in U added (g = (K x)_i / hi_i and (K x)_i / lo_i below
+        1): a safe ROA of it is one of the controlled system with u = K x admissible on it."""
+        K = np.asarray(K, float)
+        if K.shape != (len(self.inputs), self.n) or not np.all(np.isfinite(K)):
+            self._fail(f"a feedback K must be a finite {len(self.inputs)} x {self.n} matrix, got shape {K.shape}")
+        f, g = closed_loop(self.f, self.g, self.states, self.inputs, K)
+        return dataclasses.replace(self, name=f"{self.name}_closed_loop", f=f, g=g, inputs=())
 
     @property
     def axes(self) -> tuple:
@@ -253,7 +333,7 @@ class System:
         values = [float(v) for v in theta]
         if len(values) != len(self.theta):
             self._fail(f"expected {len(self.theta)} disturbance values, got {len(values)}")
-        sub = {t: _number(v) for t, v in zip(self.theta, values)}
+        sub = {t: number(v) for t, v in zip(self.theta, values)}
         return dataclasses.replace(self, f=[e.subs(sub) for e in self.f], disturbances=())
 
     def nominal(self) -> "System":
@@ -278,6 +358,10 @@ class System:
         return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
 
     def _nominal_only(self, what: str):
+        if self.inputs:
+            where = ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in self.inputs)
+            self._fail(f"it has inputs ({where}): {what} needs a feedback, System.closed_loop(K) or "
+                       "System.at_input(u)")
         if self.disturbances:
             where = ", ".join(f"{s} in [{lo:g}, {hi:g}]" for s, lo, hi in self.disturbances)
             self._fail(f"it has disturbances ({where}): {what} needs a value of them, "
@@ -325,7 +409,8 @@ class System:
 
     @cached_property
     def jacobian(self) -> sp.Matrix:
-        self._nominal_only("Df")
+        if not self.inputs:
+            self._nominal_only("Df")
         return sp.Matrix(self.f).jacobian(self.states)
 
     @cached_property
@@ -336,11 +421,18 @@ class System:
 
     @cached_property
     def A(self) -> np.ndarray:
-        """A = Df(0)."""
-        zero = dict(zip(self.states, [0.0] * self.n))
+        """A = Df(0) (with inputs: D_x f(0, 0))."""
+        zero = dict(zip(self.states + self.u, [0.0] * (self.n + len(self.u))))
         return np.array(
             [[evaluate(e, zero, FLOAT) for e in row] for row in self.jacobian.tolist()], dtype=float
         )
+
+    @cached_property
+    def B(self) -> np.ndarray:
+        """B = D_u f(0, 0), n x m (m inputs; n x 0 without)."""
+        zero = dict(zip(self.states + self.u, [0.0] * (self.n + len(self.u))))
+        rows = sp.Matrix(self.f).jacobian(self.u).tolist() if self.u else [[] for _ in self.f]
+        return np.array([[evaluate(e, zero, FLOAT) for e in row] for row in rows], dtype=float).reshape(self.n, len(self.u))
 
     @cached_property
     def spectral_radius(self) -> float:
@@ -391,7 +483,8 @@ class System:
 
     def __repr__(self):
         theta = f", disturbances={[(str(s), lo, hi) for s, lo, hi in self.disturbances]}" if self.disturbances else ""
-        return f"System({self.name!r}, n={self.n}, obstacles={len(self.g)}, box={list(self.domain)}{theta})"
+        u = f", inputs={[(str(s), lo, hi) for s, lo, hi in self.inputs]}" if self.inputs else ""
+        return f"System({self.name!r}, n={self.n}, obstacles={len(self.g)}, box={list(self.domain)}{theta}{u})"
 
 
 def _radical_inverse(k: np.ndarray, base: int) -> np.ndarray:
@@ -403,13 +496,6 @@ def _radical_inverse(k: np.ndarray, base: int) -> np.ndarray:
         k //= base
         f /= base
     return out
-
-
-def _number(v: float) -> sp.Expr:
-    """v as sympy writes a coefficient: an integer or a short binary fraction exactly (so that
-    mu = 1 in mu * x is x itself, and 0.5 is 1/2), other values as floats."""
-    r = sp.Rational(v)
-    return r if r.q <= 2**20 else sp.Float(v)
 
 
 def _safe_float(v) -> float:

@@ -1,0 +1,121 @@
+"""The controlled case (ours, beyond the paper; its second future work, Section XII; the book's
+chapter 18): a certified inner estimate R of the safe null-controllability region N of
+x+ = f(x, u), u in the box U, with the memoryless feedback kappa that realises it.
+
+- The core: the linearisation's LQR feedback u = K x (`lqr`: the discrete Riccati equation
+  of (A, B) = (D_x f, D_u f)(0, 0)), and the quadratic certificate of the closed loop
+  x+ = f(x, K x) whose safe set carries the bound K x in U (`System.closed_loop`): on
+  E = {V_P <= c2} the feedback is admissible, E is invariant and every trajectory from it
+  stays safe and converges.
+- The growth (`grow.grow_region` with `controls`): a cell C joins in round r when, for one
+  candidate u_C in U (`candidates`), C lies in S and the enclosure [f](C, u_C) lies in X and
+  in E or in the cells of rounds before r. By induction on the round, from x in C the
+  control u_C puts the state in E or in a cell of an earlier round, safely, so within r
+  steps the state is in E, where K x takes over.
+- The feedback (`Controller`): kappa(x) = K x on E, else u_C of the earliest-round cell that
+  holds x (a point on shared faces takes the earliest round, then the lowest index), NaN
+  outside R.
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from ..problem.systems import System
+from .grow import grid_edges
+
+
+def lqr(system: System, q: float = 1.0, r: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(K, P) of the discrete LQR of the linearisation, cost sum q |x_k|^2 + r |u_k|^2:
+    P the stabilising solution of the Riccati equation, K = -(r I + B^T P B)^-1 B^T P A, so
+    that A + B K is Schur ((A, B) is stabilisable: `System` checks it)."""
+    A, B = system.A, system.B
+    m = B.shape[1]
+    P = scipy.linalg.solve_discrete_are(A, B, q * np.eye(system.n), r * np.eye(m))
+    K = -np.linalg.solve(r * np.eye(m) + B.T @ P @ B, B.T @ P @ A)
+    return K, P
+
+
+def candidates(system: System, per_axis: int = 5) -> np.ndarray:
+    """The controls a grown cell tries, in order: `per_axis` equally spaced values of each
+    input over U (its bounds among them), every combination, the smallest first (by the
+    largest share of its bound any input uses; ties in the order of the grid)."""
+    lo, hi = system.U
+    axes = [np.linspace(a, b, per_axis) for a, b in zip(lo, hi)]
+    grid = np.array(list(itertools.product(*axes)), float).reshape(-1, len(lo))
+    share = np.max(np.where(grid < 0, grid / lo, grid / hi), 1)
+    return grid[np.argsort(share, kind="stable")]
+
+
+@dataclass(frozen=True)
+class Controller:
+    """The certificate's feedback kappa (module docstring) as a function of (N, n) states,
+    returning (N, m) controls, NaN outside the certified region. `Controller.load(path)`
+    reads a certificate (through the checker's reader: nothing it names is run)."""
+
+    K: np.ndarray
+    P: np.ndarray
+    c2: float
+    lo: np.ndarray           # the growth's grid over X
+    hi: np.ndarray
+    shape: tuple
+    index: np.ndarray        # the grown cells: flat index on shape * 2^splits
+    rounds: np.ndarray
+    splits: np.ndarray
+    control: np.ndarray      # each cell's control, an index into `controls` (-1: none, a core cell)
+    controls: np.ndarray
+
+    @classmethod
+    def load(cls, path, model=None) -> "Controller":
+        """The feedback of the controlled certificate at `path`, its files checked as `check`
+        reads them (hashes, limits; not its obligations: `safedoa check` proves those)."""
+        from ..check import cell_arrays, read_certificate
+
+        cert = read_certificate(path, model=model)
+        claim = cert.claim
+        if claim.K is None:
+            raise ValueError(f"{path} is not a certificate of a system with inputs: it has no feedback")
+        n, m = claim.K.shape[1], claim.K.shape[0]
+        g, empty = claim.growth, np.zeros(0, np.int64)
+        if g is None:
+            return cls(claim.K, claim.P, claim.c2_quadratic, np.zeros(n), np.ones(n), (1,) * n, empty, empty, empty,
+                       empty, np.zeros((0, m)))
+        arrays = cert.arrays()
+        cols, why = cell_arrays(g, arrays)
+        if why:
+            raise ValueError(f"{path}: {why}")
+        index, rounds, _, splits = cols
+        control = np.asarray(arrays.get("cells_control", np.full(len(index), -1)), np.int64)
+        return cls(claim.K, claim.P, claim.c2_quadratic, g.lo, g.hi, g.shape, index, rounds, splits, control,
+                   np.asarray(g.controls, float).reshape(-1, m))
+
+    def __call__(self, x) -> np.ndarray:
+        x = np.atleast_2d(np.asarray(x, float))
+        n, m = self.K.shape[1], self.K.shape[0]
+        if x.ndim != 2 or x.shape[1] != n:
+            raise ValueError(f"the controller takes states of shape (N, {n}), got {np.shape(x)}")
+        out = np.full((len(x), m), np.nan)
+        core = np.einsum("bi,ij,bj->b", x, self.P, x) <= self.c2
+        out[core] = x[core] @ self.K.T
+        best = np.full(len(x), np.iinfo(np.int64).max)
+        pick = np.full(len(x), -1)
+        inside = np.all((x >= self.lo) & (x <= self.hi), 1) & ~core
+        grown = self.rounds > 0
+        for s in np.unique(self.splits[grown]) if len(self.index) else ():
+            sel = grown & (self.splits == s)
+            shape = tuple(int(k) << int(s) for k in self.shape)
+            table = {int(i): (int(r), int(c)) for i, r, c in zip(self.index[sel], self.rounds[sel], self.control[sel])}
+            edges = [grid_edges(a, b, k) for a, b, k in zip(self.lo, self.hi, shape)]
+            for p in np.nonzero(inside)[0]:
+                ranges = [sorted({int(np.clip(np.searchsorted(e, v, side) - 1, 0, len(e) - 2)) for side in ("left", "right")})
+                          for v, e in zip(x[p], edges)]  # a point on a shared face lies in both cells
+                for sub in itertools.product(*ranges):
+                    hit = table.get(int(np.ravel_multi_index(sub, shape)))
+                    if hit is not None and hit < (best[p], pick[p] if pick[p] >= 0 else 1 << 62):
+                        best[p], pick[p] = hit
+        found = pick >= 0
+        out[found] = self.controls[pick[found]]
+        return out
