@@ -17,19 +17,20 @@ parts:
     chapters:
       - file: notebooks/09-grown-region
       - file: notebooks/10-robust-doa
+      - file: notebooks/11-controlled-case
   - caption: Verification
     chapters:
-      - file: notebooks/11-verification-times
-      - file: notebooks/12-authors-networks
+      - file: notebooks/12-verification-times
+      - file: notebooks/13-authors-networks
   - caption: Results
     chapters:
-      - file: notebooks/13-results
+      - file: notebooks/14-results
   - caption: User guide
     chapters:
-      - file: notebooks/14-guide-your-system
-      - file: notebooks/15-guide-certificates
-      - file: notebooks/16-guide-scale
+      - file: notebooks/15-guide-your-system
+      - file: notebooks/16-guide-certificates
+      - file: notebooks/17-guide-scale
   - caption: Back matter
     chapters:
-      - file: notebooks/17-methods
+      - file: notebooks/18-methods
       - file: references

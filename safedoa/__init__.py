@@ -36,7 +36,9 @@ The names a user needs are here; each lives in the module of its stage, where th
 - `load_region` (`safedoa.certificates.region`), `monte_carlo` (`safedoa.reports.montecarlo`):
   the certified region as a set, and its share of the true safe DOA;
 - `plot` (`safedoa.reports.plots.certificate_figure`): the paper-style figure;
-- `Cache` (`safedoa.reports.cache`): where computed results are kept, keyed by their inputs.
+- `Cache` (`safedoa.reports.cache`): where computed results are kept, keyed by their inputs;
+- `Controller` (`safedoa.certificates.control`): the feedback of a certificate of a system with
+  inputs (the book's chapter 11), NaN outside its certified region.
 
 Each is imported on first use, so that `import safedoa` (and the command line's --help)
 imports neither torch nor sympy. Importing it first fixes the CPU kernels of torch, MKL,
@@ -58,7 +60,7 @@ _LAZY = {"System": ("problem.systems", "System"), "InvalidSystem": ("problem.sys
          "Growth": ("certificates.grow", "Growth"), "Budget": ("search.verify", "Budget"),
          "check": ("check", "check_certificate"), "load_region": ("certificates.region", "load_region"),
          "monte_carlo": ("reports.montecarlo", "monte_carlo"), "plot": ("reports.plots", "certificate_figure"),
-         "Cache": ("reports.cache", "Cache")}
+         "Cache": ("reports.cache", "Cache"), "Controller": ("certificates.control", "Controller")}
 
 __all__ = ["__version__", *_LAZY]
 

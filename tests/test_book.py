@@ -8,8 +8,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 HTML = ROOT / "book" / "_build" / "html"
 CHAPTERS = sorted(p.stem for p in (ROOT / "notebooks").glob("*.md"))
-# chapters that draw figures (11, 12 and 13 show tables; 14 to 16 are the user guide, 17 the methods)
-WITH_FIGURES = [c for c in CHAPTERS if c[:2] not in ("11", "12", "13", "17") and "guide" not in c]
+# chapters that draw figures (12, 13 and 14 show tables; 15 to 17 are the user guide, 18 the methods)
+WITH_FIGURES = [c for c in CHAPTERS if c[:2] not in ("12", "13", "14", "18") and "guide" not in c]
 
 pytestmark = pytest.mark.skipif(not (HTML / "index.html").is_file(),
                                 reason="the book is not built (make book builds it)")
@@ -17,13 +17,13 @@ pytestmark = pytest.mark.skipif(not (HTML / "index.html").is_file(),
 
 def test_every_chapter_and_guide_page_in_the_toc():
     toc = (ROOT / "book" / "_toc.yml").read_text()
-    assert len(CHAPTERS) == 17 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
+    assert len(CHAPTERS) == 18 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
     assert toc.index("User guide") < toc.index("notebooks/14-guide") < toc.index("notebooks/16-guide")
 
 
 def test_results_page_is_linked_and_has_a_row_per_example():
-    assert 'href="notebooks/13-results.html"' in (HTML / "index.html").read_text()
-    html = (HTML / "notebooks" / "13-results.html").read_text()
+    assert 'href="notebooks/14-results.html"' in (HTML / "index.html").read_text()
+    html = (HTML / "notebooks" / "14-results.html").read_text()
     assert all(name in html for name in ("van_der_pol", "two_machine", "power_4d"))
 
 
@@ -109,7 +109,7 @@ def test_two_at_a_time_a_chapter_runs_after_those_it_reads_from(tmp_path):
     """On the local Dask cluster, "late" waits for "early" (it reads what early wrote) while
     "free" runs beside them; every page is written, none is left staged."""
     cell = "```{code-cell} ipython3\n%s\n```\n"
-    text = (ROOT / "notebooks" / "13-results.md").read_text()
+    text = (ROOT / "notebooks" / "14-results.md").read_text()
     head = text[:text.index("---", 3) + 4]  # a chapter's front matter: jupytext's format, the kernel
     params = cell % ":tags: [parameters]\n\nprofile = 'quick'"
     src = {"early": "import time; time.sleep(3); open('early.txt', 'w').write('made')",
@@ -189,7 +189,7 @@ def test_no_page_scrolls_sideways_and_no_line_is_over_80_characters(chapter):
     seen = _probe(HTML / "notebooks" / f"{chapter}.html")
     assert seen["wide"] == [], f"{chapter}: wider than the page: {seen['wide'][:5]}"
     assert seen["long"] == [], f"{chapter}: lines over 80 characters: {seen['long'][:5]}"
-    if chapter[:2] in ("06", "07", "08", "11", "13"):  # results are HTML tables, not printed lines
+    if chapter[:2] in ("06", "07", "08", "12", "14"):  # results are HTML tables, not printed lines
         assert seen["tables"] >= 1
     assert seen["bare"] == 0, f"{chapter}: {seen['bare']} figures without a caption or an alt text"
 
@@ -206,13 +206,13 @@ def test_the_probe_sees_a_line_wider_than_the_page(tmp_path):
 
 
 def test_the_book_and_the_code_cite_nothing_outside_the_repository():
-    """The proofs the code relies on are in the book (chapter 17), not in a file the
+    """The proofs the code relies on are in the book (chapter 18), not in a file the
     repository does not have."""
     files = [*ROOT.glob("safedoa/**/*.py"), *ROOT.glob("notebooks/*.md"), ROOT / "README.md",
              *ROOT.glob("book/*.md"), *ROOT.glob("benchmarks/*.py"), *ROOT.glob("tools/*.py")]
     cited = [p.relative_to(ROOT).as_posix() for p in files if "DESIGN.md" in p.read_text()]
     assert cited == []
-    methods = (ROOT / "notebooks" / "17-methods.md").read_text()
+    methods = (ROOT / "notebooks" / "18-methods.md").read_text()
     for module in ("certificate", "grow", "reach", "lyapunov", "robust"):  # each cites its section
-        section = re.search(r'chapter 17, "([^"]+)"', next(ROOT.glob(f"safedoa/*/{module}.py")).read_text())
+        section = re.search(r'chapter 18, "([^"]+)"', next(ROOT.glob(f"safedoa/*/{module}.py")).read_text())
         assert section and f"## {section[1]}" in methods, module

@@ -37,9 +37,12 @@ def test_statement_to_expressions_to_statement_is_the_identity(system):
     assert back.f == tuple(system.f) and back.g == tuple(system.g) and back.lyapunov == system.lyapunov
     assert back.box == tuple(system.domain) and back.dt == system.dt
     rebuilt = back.system()  # validated as any system is
+    assert back.inputs == system.inputs
+    maps = (rebuilt, system) if not system.inputs else (s.at_input(system.U[1] / 3) for s in (rebuilt, system))
+    rebuilt_f, system_f = maps  # with inputs, the maps at one input value
     x = np.linspace(system.lo, system.hi, 7)[1:-1]
     for p in x:
-        assert np.array_equal(rebuilt.evaluate_point(p), system.evaluate_point(p))
+        assert np.array_equal(rebuilt_f.evaluate_point(p), system_f.evaluate_point(p))
     assert back.mismatch(Statement.of(system)) is None
 
 

@@ -18,6 +18,8 @@ def make(**kw):
 @pytest.mark.parametrize("name", list(REGISTRY))
 def test_torch_map_matches_plain_evaluation(name):
     s = load_system(name)
+    if s.inputs:  # the map at an input value off 0
+        s = s.at_input(s.U[1] / 3)
     rng = np.random.default_rng(0)
     x = rng.uniform(s.lo, s.hi, size=(50, s.n))
     ft = s.f_torch(torch.from_numpy(x)).numpy()

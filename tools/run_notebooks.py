@@ -39,14 +39,15 @@ OUT = ROOT / "book" / "notebooks"
 FAILED = ROOT / "book" / "failed"
 # what each chapter reads that another chapter makes (book/artifacts): it runs after them
 AFTER = {"05-verified-roas": ["04-neural-solution"], "06-van-der-pol": ["04-neural-solution"],
-         "11-verification-times": ["06-van-der-pol", "07-two-machine"],
+         "12-verification-times": ["06-van-der-pol", "07-two-machine"],
          "09-grown-region": ["06-van-der-pol", "08-power-4d"],
-         "13-results": ["06-van-der-pol", "07-two-machine", "08-power-4d", "09-grown-region"],
-         "15-guide-certificates": ["06-van-der-pol"]}
+         "14-results": ["06-van-der-pol", "07-two-machine", "08-power-4d", "09-grown-region"],
+         "16-guide-certificates": ["06-van-der-pol"]}
 
 
 # the chapters that take a minute or more in the quick profile (their seconds are printed at the end)
-LONG = {"06-van-der-pol", "07-two-machine", "08-power-4d", "12-authors-networks", "10-robust-doa"}
+LONG = {"06-van-der-pol", "07-two-machine", "08-power-4d", "13-authors-networks", "10-robust-doa",
+        "11-controlled-case"}
 KERNEL_THREADS = "1"
 
 

@@ -22,7 +22,7 @@ Each level is found directly by the engine (`verify.level_search`), no bisection
 If (b) fails (c2 > c2_b), c2 is lowered to c2_b and the three searches repeat (`find_levels`):
 every level 0 < c <= c2 of V_P is itself a safe ROA.
 
-The shell form (ours, beyond the paper; the book's chapter 17, "The shell form"): with
+The shell form (ours, beyond the paper; the book's chapter 18, "The shell form"): with
 E = {V_P <= c2} the certified quadratic safe ROA and Omega = {x in X : W_N(x) <= w2}, one
 condition
 

@@ -1,5 +1,5 @@
 """The controlled case (ours, beyond the paper; its second future work, Section XII; the book's
-chapter 18): a certified inner estimate R of the safe null-controllability region N of
+chapter 11): a certified inner estimate R of the safe null-controllability region N of
 x+ = f(x, u), u in the box U, with the memoryless feedback kappa that realises it.
 
 - The core: the linearisation's LQR feedback u = K x (`lqr`: the discrete Riccati equation
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
@@ -92,6 +93,20 @@ class Controller:
         return cls(claim.K, claim.P, claim.c2_quadratic, g.lo, g.hi, g.shape, index, rounds, splits, control,
                    np.asarray(g.controls, float).reshape(-1, m))
 
+    @cached_property
+    def tables(self) -> list:
+        """Per split level s of the grown cells: (its shape, its edges, each cell's key
+        round * (candidates + 1) + control on that grid, -1 where no grown cell is)."""
+        out, K = [], len(self.controls) + 1
+        grown = self.rounds > 0
+        for s in np.unique(self.splits[grown]) if len(self.index) else ():
+            sel = grown & (self.splits == s)
+            shape = tuple(int(k) << int(s) for k in self.shape)
+            key = np.full(int(np.prod(shape)), -1, np.int64)
+            key[self.index[sel]] = self.rounds[sel].astype(np.int64) * K + self.control[sel]
+            out.append((shape, [grid_edges(a, b, k) for a, b, k in zip(self.lo, self.hi, shape)], key))
+        return out
+
     def __call__(self, x) -> np.ndarray:
         x = np.atleast_2d(np.asarray(x, float))
         n, m = self.K.shape[1], self.K.shape[0]
@@ -100,22 +115,42 @@ class Controller:
         out = np.full((len(x), m), np.nan)
         core = np.einsum("bi,ij,bj->b", x, self.P, x) <= self.c2
         out[core] = x[core] @ self.K.T
-        best = np.full(len(x), np.iinfo(np.int64).max)
-        pick = np.full(len(x), -1)
-        inside = np.all((x >= self.lo) & (x <= self.hi), 1) & ~core
-        grown = self.rounds > 0
-        for s in np.unique(self.splits[grown]) if len(self.index) else ():
-            sel = grown & (self.splits == s)
-            shape = tuple(int(k) << int(s) for k in self.shape)
-            table = {int(i): (int(r), int(c)) for i, r, c in zip(self.index[sel], self.rounds[sel], self.control[sel])}
-            edges = [grid_edges(a, b, k) for a, b, k in zip(self.lo, self.hi, shape)]
-            for p in np.nonzero(inside)[0]:
-                ranges = [sorted({int(np.clip(np.searchsorted(e, v, side) - 1, 0, len(e) - 2)) for side in ("left", "right")})
-                          for v, e in zip(x[p], edges)]  # a point on a shared face lies in both cells
-                for sub in itertools.product(*ranges):
-                    hit = table.get(int(np.ravel_multi_index(sub, shape)))
-                    if hit is not None and hit < (best[p], pick[p] if pick[p] >= 0 else 1 << 62):
-                        best[p], pick[p] = hit
-        found = pick >= 0
-        out[found] = self.controls[pick[found]]
+        p = np.nonzero(np.all((x >= self.lo) & (x <= self.hi), 1) & ~core)[0]
+        best = np.full(len(p), np.iinfo(np.int64).max)
+        for shape, edges, key in self.tables:
+            # a point on a shared face lies in the cells on both sides: each axis's two candidates
+            sides = [[np.clip(np.searchsorted(e, x[p, d], side) - 1, 0, len(e) - 2) for side in ("left", "right")]
+                     for d, e in enumerate(edges)]
+            for combo in itertools.product((0, 1), repeat=n):
+                k = key[np.ravel_multi_index(tuple(sides[d][c] for d, c in enumerate(combo)), shape)]
+                best = np.where(k >= 0, np.minimum(best, np.where(k >= 0, k, best)), best)
+        found = best < np.iinfo(np.int64).max
+        out[p[found]] = self.controls[best[found] % (len(self.controls) + 1)]
         return out
+
+
+def closed_loop(system: System, kappa, x, steps: int = 2000, tol: float = 1e-3) -> dict:
+    """The closed loop x+ = f(x, kappa(x)) from the states x (N, n), in plain float64, for
+    `steps` steps: {"points", "outside R" (a state where kappa is NaN), "control outside U",
+    "unsafe" (g >= 1 or outside X at a step), "not home" (|x| >= tol at the end), "failures"
+    (points with any of these), "final" (the largest |x| at the end)}: what a sound
+    certificate with its own feedback gives as 0 failures."""
+    import torch
+
+    x = np.atleast_2d(np.asarray(x, float))
+    lo, hi = system.U
+    bad = {k: np.zeros(len(x), bool) for k in ("outside R", "control outside U", "unsafe")}
+    with torch.no_grad():
+        for _ in range(steps):
+            u = kappa(x)
+            nan = np.isnan(u).any(1)
+            bad["outside R"] |= nan
+            bad["control outside U"] |= ~nan & ~np.all((u >= lo) & (u <= hi), 1)
+            t = torch.from_numpy(x)
+            bad["unsafe"] |= (system.g_torch(t).numpy() >= 1) | ~system.in_box(t).numpy()
+            x = system.f_input_torch(t, torch.from_numpy(np.nan_to_num(u))).numpy()
+    norm = np.linalg.norm(x, axis=1)
+    home = norm < tol
+    out = {"points": len(x)} | {k: int(v.sum()) for k, v in bad.items()} | {"not home": int((~home).sum())}
+    return out | {"failures": int((bad["outside R"] | bad["control outside U"] | bad["unsafe"] | ~home).sum()),
+                  "final": float(norm.max(initial=0.0))}

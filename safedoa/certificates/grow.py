@@ -1,5 +1,5 @@
 """Verified backward reachability: a certified safe ROA grown over a grid of cells (ours,
-beyond the paper; the book's chapter 17, "Verified backward reachability").
+beyond the paper; the book's chapter 18, "Verified backward reachability").
 
 If R is a safe ROA and, for every x in a box B, x, f(x), ..., f^(j-1)(x) are in S and f^j(x)
 is in R, then every point of B is in the safe DOA: its trajectory is safe for j steps and
@@ -129,7 +129,9 @@ def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
     constant of the linearisation in steps (power_4d: rho(A) = 0.9912, m = 229; cells stop
     earlier when they land, leave S or their enclosure grows past the cap). In 2-D longer
     horizons add little (Van der Pol, 200000 cells: m = 22 adds 1.4% of cells to m = 12 in
-    1.5 times the time), and the rounds carry the cells there."""
+    1.5 times the time), and the rounds carry the cells there. With inputs, 1."""
+    if system.inputs:  # a cell holds its constant control for one step (`grow_region`'s controls)
+        return 1
     m = least if not system.dt else max(least, math.ceil(time / system.dt - 1e-9))
     if system.n >= 3:
         m = max(m, math.ceil(2 / (1 - system.nominal().spectral_radius)))
@@ -540,7 +542,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
 
     `controls` (a system with inputs: candidate values u (K, m) in U): a cell joins with one
     step under one constant control, the first candidate whose enclosure [f](B, u) lies in
-    the core or in the cells of earlier rounds (the book's chapter 18: one step, so that the
+    the core or in the cells of earlier rounds (the book's chapter 11: one step, so that the
     feedback u_C of the cell is memoryless); each cell records its control's index."""
     t0 = time.perf_counter()
     if controls is not None:

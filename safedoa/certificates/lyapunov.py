@@ -1,5 +1,5 @@
 """A symbolic Lyapunov candidate L as a certificate core (ours, beyond the paper; the book's
-chapter 17, "A Lyapunov candidate as a core").
+chapter 18, "A Lyapunov candidate as a core").
 
 The shell form's proof does not use that W_N is a network: with E = {V_P <= c2} a certified
 quadratic safe ROA and a level l, if

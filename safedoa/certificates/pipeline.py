@@ -228,7 +228,7 @@ def certify_controlled(system: System, mlp: MLP | None = None, eps: float = 1e-6
                        progress: bool = False, quad_budget: Budget | None = None, grow=None,
                        record: dict | None = None, per_axis: int = 5) -> tuple[Certificate, dict]:
     """The certificate of a system with inputs (`safedoa.certificates.control`; the book's
-    chapter 18): the LQR feedback K of the linearisation, the quadratic certificate of the
+    chapter 11): the LQR feedback K of the linearisation, the quadratic certificate of the
     closed loop x+ = f(x, K x) with K x in U in its safe set (`certify` of
     `System.closed_loop(K)`, no network), then, with `grow`, cells that join under one of
     the `per_axis`^m candidate controls each (`grow.grow_region` with `controls`). Its
@@ -248,7 +248,7 @@ def certify_controlled(system: System, mlp: MLP | None = None, eps: float = 1e-6
     grid = grid or default_grid(system)
     ref = reference_region(system, grid)
     request = requested(system, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
-                        quad_budget=quad_budget, grow=grow, lyapunov=False) | {"controls_per_axis": per_axis}
+                        quad_budget=quad_budget, grow=grow, lyapunov=False)
     cert, leaves = certify(closed, None, eps=eps, quad_eps=quad_eps, grid=grid, budget=budget, tol=tol,
                            progress=progress, quad_budget=quad_budget, record=record, lyapunov=False,
                            doa=dataclasses.replace(ref, system=closed.name))
@@ -307,9 +307,13 @@ def at_point(system: System) -> System:
 
 def default_grid(system: System) -> int:
     """Points per axis of a certificate's areas: 401 in 2-D, 15 beyond; with disturbances,
-    where every point is simulated under every adversary for 20000 steps, 101 and 11."""
+    where every point is simulated under every adversary for 20000 steps, 101 and 11; with
+    inputs, where the reference estimate of N is one step per grid point and control, 401,
+    61 in 3-D and 21 beyond."""
     if system.disturbances:
         return 101 if system.n <= 2 else 11
+    if system.inputs:
+        return 401 if system.n <= 2 else 61 if system.n == 3 else 21
     return 401 if system.n <= 2 else 15
 
 

@@ -20,7 +20,7 @@ certificate; each module has its twin there, written again:
 | `obligations`   | the obligations, and the relations between the numbers      | `safedoa.certificates.certificate` |
 | `verdict`       | the obligations discharged in order, the answer             | `safedoa.certificates.pipeline` |
 
-The book's chapter 15 tabulates the obligations (`OBLIGATIONS`).
+The book's chapter 16 tabulates the obligations (`OBLIGATIONS`).
 """
 from .cells import CELL_ARRAYS, cell_arrays, check_cells
 from .functions import Checker

@@ -37,6 +37,8 @@ COMMANDS = {
     "check": ("certificates", "re-validate a certificate independently of the branch and bound; it reads the "
                               "certificate's statement, its leaves and model, and runs no code"),
     "plot": ("certificates", "the paper-style figure of a certificate"),
+    "control": ("certificates", "the feedback of a certificate of a system with inputs at given states (null "
+                                "outside its certified region)"),
 }
 NO_TORCH = ("systems", "check")  # commands that never import torch: their --threads is checked, not applied
 

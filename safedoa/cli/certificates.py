@@ -1,5 +1,5 @@
-"""The commands that read a certificate: `member`, `check` and `plot`. `check` never imports
-torch (tests/test_startup.py)."""
+"""The commands that read a certificate: `member`, `check`, `plot` and `control`. `check`
+never imports torch (tests/test_startup.py)."""
 from __future__ import annotations
 
 import textwrap
@@ -36,6 +36,32 @@ def member(args) -> int:
     return 0
 
 
+def add_control(p):
+    o.add(p, o.CERTIFICATE)
+    p.add_argument("points", help="POINTS.npy: states, an array of shape (k, n)")
+    o.add(p, *o.READS_A_CERTIFICATE[1:], o.JSON)
+    p.set_defaults(run=control)
+
+
+def control(args) -> int:
+    import numpy as np
+
+    from ..certificates.control import Controller
+
+    kappa = Controller.load(args.certificate, model=args.model)
+    try:
+        x = np.load(args.points)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"points file {args.points!r} could not be read ({exc})") from None
+    u = kappa(x)
+    out = {"certificate": args.certificate, "points": len(u), "x": np.asarray(x).tolist(),
+           "u": [None if np.isnan(r).any() else r.tolist() for r in u]}
+    emit(args, out, lambda r: [f"{p}: {'u = ' + str(c) if c is not None else 'outside R: no control'}"
+                               for p, c in zip(r["x"], r["u"])]
+                              + [f"{sum(c is not None for c in r['u'])} of {r['points']} points in R"])
+    return 0
+
+
 def add_check(p):
     o.add(p, *o.READS_A_CERTIFICATE)
     p.add_argument("--depth", type=o.count(0), default=16,
@@ -49,16 +75,22 @@ def add_check(p):
     p.set_defaults(run=check)
 
 
-def check_cluster(args, evidence: dict):
+CONTROLLED_CELL = 0.1  # a grown cell of a certificate with inputs, one step, counts this much of another's work
+
+
+def check_cluster(args, evidence: dict, controlled: bool = False):
     """Where `check` re-proves: the Dask cluster at --scheduler, a local one of --workers
     (1: this process), and by default a local one of 2 workers (at most the cores) once the
     certificate records more than CHECK_ALONE leaves and cells (`evidence`, its counts, read
-    and bounded before any worker starts), else this process."""
+    and bounded before any worker starts; a `controlled` certificate's cells, one step each,
+    count CONTROLLED_CELL: measured, its 310549 cells of the double integrator took 9.6 s in
+    this process and 22.8 s on 2 local workers), else this process."""
     workers = args.workers
     if workers is None and not args.scheduler:
         from ..base.threads import cores
 
-        work = sum(evidence.get("leaves", {}).values()) + evidence.get("cells", 0)
+        cells = evidence.get("cells", 0) * (CONTROLLED_CELL if controlled else 1)
+        work = sum(evidence.get("leaves", {}).values()) + cells
         workers = min(2, len(cores())) if work > CHECK_ALONE else 1
     if workers == 1 and not args.scheduler:
         return None
@@ -74,7 +106,7 @@ def check(args) -> int:
     startup, tied = startup_s(), given(args)
     try:  # read and bounded whole (files, statement, evidence) before a worker starts
         cert = read_certificate(args.certificate, tied, args.model)
-        cluster = check_cluster(args, cert.data.get("evidence") or {})
+        cluster = check_cluster(args, cert.data.get("evidence") or {}, bool(cert.statement.inputs))
     except CertificateError as exc:
         if isinstance(exc, NotACertificate):
             raise

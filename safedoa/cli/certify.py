@@ -61,7 +61,10 @@ def certify(args) -> int:
     requested(system, form=args.form, eps=args.eps, tol=args.tol, grid=args.grid, **chosen)
     if args.model and args.no_network:
         raise ValueError("--model gives a network and --no-network certifies without one: use one of them")
-    if args.no_network:
+    if system.inputs and args.model:
+        raise ValueError(f"system {system.name!r} has inputs: it is certified without a network (the LQR closed "
+                         "loop's quadratic core and cells under candidate controls): leave --model out")
+    if args.no_network or system.inputs:  # with inputs no network is trained
         model, mlp = None, None
     elif args.model:
         model = Path(args.model)
@@ -93,11 +96,28 @@ def certify(args) -> int:
     summary = {k: cert.get(k) for k in ("system", "form", "c1", "c2", "c2_quadratic", "w1", "w2", "verified",
                                         "reason", "growth", "areas", "times", "lyapunov")}
     summary |= {"n": system.n, "network": mlp is not None, "out": str(out),
-                "disturbances": [list(d) for d in system.disturbances],
+                "disturbances": [list(d) for d in system.disturbances], "inputs": [list(d) for d in system.inputs],
+                "control": cert.get("control"),
                 "budgets": {"quadratic": quad.rule(), "neural": neural.rule()},
                 "searches": cert.get("levels", {}).get("searches", {})}
-    emit(args, summary, robust_lines if system.disturbances else lines)
+    emit(args, summary, robust_lines if system.disturbances else controlled_lines if system.inputs else lines)
     return 0 if cert["verified"] or "growth" in cert else 1
+
+
+def controlled_lines(r: dict) -> list:
+    """certify's text for a system with inputs: a safely null-controllable region and its feedback."""
+    a, K = r["areas"], r["control"]["K"]
+    U = " x ".join(f"{u} in [{lo:g}, {hi:g}]" for u, lo, hi in r["inputs"])
+    out = [f"{r['system']}: a safely null-controllable region with its feedback, U = {U}",
+           f"  core: u = K x, K = {[[round(k, 4) for k in row] for row in K]} (LQR), {{V_P <= {r['c2_quadratic']:.6g}}} "
+           f"with K x in U: {100 * a['quadratic_coverage']:.1f}% of the reference estimate {a['true_doa']:.4g}",
+           f"  budget: quadratic {r['budgets']['quadratic']}"]
+    out.append("  " + (grown(r) + f", each cell under one of {len(r['growth']['controls'])} controls"
+                       if r["growth"] else f"certified region {a['certified_roa']:.4g}")
+               + f"; {r['times']['total_s']:.1f} s; wrote {r['out']}")
+    out.append(f"  (the reference estimate of the safe null-controllability region: grid backward reachability over "
+               f"a control grid, {a['grid']} points per axis, not a proof)")
+    return out
 
 
 def lyapunov_line(r: dict, reference: str) -> list:

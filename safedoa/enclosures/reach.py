@@ -1,5 +1,5 @@
 """Outward-rounded enclosures of f^j over batches of boxes, j = 1, 2, ... (the growth's
-engine; the book's chapter 17, "Long horizons").
+engine; the book's chapter 18, "Long horizons").
 
 Three enclosures of X_j ⊇ f^j(B) are kept, each sound, and intersected at every step:
 

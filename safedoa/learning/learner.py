@@ -37,7 +37,7 @@ which: `guided_kept`, the epochs it had). `settings_for` turns 40 such rounds on
 other than the paper's in 1-D and 2-D, and in 3-D 5 sampled rounds with `refine_weight` 0.
 
 With disturbances (x+ = f(x, theta), theta in the box Theta at every step; ours, beyond the
-paper: the book's chapter 17, "A robust safe DOA") W_N learns the robust Zubov equation
+paper: the book's chapter 18, "A robust safe DOA") W_N learns the robust Zubov equation
 W(x) = sup_theta [1 - (1 - W(f(x, theta))) exp(-alpha(x))]: wherever W_N(f(x)) enters above,
 it is max_j W_N(f(x, theta_j)) over a theta set (`theta_set`: Theta's vertices and
 `theta_samples` uniform points, drawn afresh every epoch and round), and the data targets are

@@ -33,4 +33,8 @@ CATALOG = {e.name: e for e in (
           "two-machine power system (Section XI-B), obstacles at (0.25, +-0.25), radius 1/8"),
     Entry("power_4d", 4, 0, 0.05, ((-3.5, 3.5),) * 4,
           "4-D two-generator bus power system (Section XI-C), no obstacle"),
+    Entry("pendulum_torque", 2, 0, 0.1, ((-1.5, 1.5), (-2.5, 2.5)),
+          "inverted pendulum, torque u in [-0.8, 0.8]: unstable without control (chapter 11)"),
+    Entry("double_integrator", 2, 1, 0.1, ((-2.0, 2.0), (-2.0, 2.0)),
+          "double integrator, force u in [-1, 1], obstacle at (3/4, -1/4), radius 1/4"),
 )}

@@ -152,7 +152,7 @@ class Certificate(TypedDict):
     leaves_sha256: NotRequired[str]
     model_sha256: NotRequired[str]
     evidence: NotRequired[Evidence]
-    control: NotRequired[Control]   # with inputs: the feedback (the book's chapter 18)
+    control: NotRequired[Control]   # with inputs: the feedback (the book's chapter 11)
     partial: NotRequired[bool]      # CERT.partial.json, kept by a `certify` that stopped: what it
     error: NotRequired[str]         # certified before it stopped, and why it stopped
     box: NotRequired[list[list[float]]]  # the box X, in a file of version 1 (no statement)

@@ -14,7 +14,7 @@ running any code the certificate names:
   "disturbances" is written only then, so that a nominal statement and its digest are as
   they were before disturbances existed;
 - where the system has inputs, the box U of u: the map is x+ = f(x, u), and a certificate of
-  it proves a region together with its controller (book, chapter 18); "inputs" is written
+  it proves a region together with its controller (book, chapter 11); "inputs" is written
   only then.
 
 Expressions are stored as a list of nodes, each a JSON list naming an operation and

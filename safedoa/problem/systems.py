@@ -54,7 +54,7 @@ class System:
             estimate of the robust safe DOA).
         inputs: optionally, {u: (lo, hi), ...}: symbols of f that a controller chooses, u in
             the box U with lo < 0 < hi, f(0, 0) = 0 and (A, B) = (D_x f, D_u f)(0, 0)
-            stabilisable (x+ = f(x, u); the book's chapter 18, the controlled case). Every stage
+            stabilisable (x+ = f(x, u); the book's chapter 11, the controlled case). Every stage
             that needs a map x+ = f(x) asks for `closed_loop(K)` (a linear feedback, its bound
             u in U added to the safe set) or `at_input(u)` (one value, for one step).
     """
@@ -233,10 +233,13 @@ class System:
         corners = [lo + (hi - lo) * np.array([(c >> d) & 1 for d in range(len(lo))], float)
                    for c in range(2 ** min(len(lo), 8))]
         for u in [np.zeros(len(lo)), *corners]:
+            where = ", ".join(f"{s} = {v:.6g}" for s, v in zip(self.u, u))
+            at = self.at_input(u)
+            if any(e.has(sp.I, sp.zoo, sp.nan, sp.oo, -sp.oo) for e in at.f):
+                self._fail(f"at {where}: f is not finite and real on X (sympy finds an imaginary or infinite constant)")
             try:
-                self.at_input(u)._check_finite_on_X()
+                at._check_finite_on_X()
             except InvalidSystem as exc:
-                where = ", ".join(f"{s} = {v:.6g}" for s, v in zip(self.u, u))
                 self._fail(f"at {where}: {str(exc).split(': ', 1)[1]}")
         zero = self.at_input(np.zeros(len(lo)))
         f0 = zero.evaluate_point(np.zeros(self.n))
@@ -355,6 +358,12 @@ class System:
         """Batched f(x, theta): x (batch, n) and theta (batch, p) -> (batch, n)."""
         self.check_batch(x)
         env = {s: x[:, i] for i, s in enumerate(self.states)} | {s: theta[:, i] for i, s in enumerate(self.theta)}
+        return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
+
+    def f_input_torch(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Batched f(x, u): x (batch, n) and u (batch, m) -> (batch, n)."""
+        self.check_batch(x)
+        env = {s: x[:, i] for i, s in enumerate(self.states)} | {s: u[:, i] for i, s in enumerate(self.u)}
         return torch.stack([evaluate(e, env, TORCH, like=x[:, 0]) for e in self.f], dim=1)
 
     def _nominal_only(self, what: str):
@@ -587,7 +596,32 @@ def power_4d(dt: float = CATALOG["power_4d"].dt) -> System:
     )
 
 
-REGISTRY = {"van_der_pol": van_der_pol, "two_machine": two_machine, "power_4d": power_4d}  # the makers of `CATALOG`
+def pendulum_torque(dt: float = CATALOG["pendulum_torque"].dt, torque: float = 0.8) -> System:
+    """An inverted pendulum, angle x1 from upright and rate x2, damped, driven by a torque u:
+    x1+ = x1 + dt x2, x2+ = x2 + dt (sin x1 - x2 / 2 + u), u in [-torque, torque]. Without
+    control the upright position is unstable (Df(0) has an eigenvalue above 1); the bound
+    binds: beyond sin x1 = torque no torque holds it, so its safe null-controllability region
+    is a band along the stable directions (the book's chapter 11)."""
+    x1, x2, u = sp.symbols("x1 x2 u")
+    h = sp.Float(dt)
+    return System("pendulum_torque", [x1, x2], [x1 + h * x2, x2 + h * (sp.sin(x1) - x2 / 2 + u)],
+                  list(CATALOG["pendulum_torque"].domain), dt=dt, inputs={u: (-torque, torque)},
+                  description=CATALOG["pendulum_torque"].description)
+
+
+def double_integrator(dt: float = CATALOG["double_integrator"].dt) -> System:
+    """A double integrator, position x1 and velocity x2, pushed by a force u in [-1, 1]:
+    x1+ = x1 + dt x2, x2+ = x2 + dt u, with an obstacle of radius 1/4 at (3/4, -1/4) across
+    the way home from the right (the book's chapter 11)."""
+    x1, x2, u = sp.symbols("x1 x2 u")
+    h, r2 = sp.Float(dt), sp.Rational(1, 16)
+    return System("double_integrator", [x1, x2], [x1 + h * x2, x2 + h * u], list(CATALOG["double_integrator"].domain),
+                  g=[1 + r2 - ((x1 - sp.Rational(3, 4)) ** 2 + (x2 + sp.Rational(1, 4)) ** 2)], dt=dt,
+                  inputs={u: (-1, 1)}, description=CATALOG["double_integrator"].description)
+
+
+REGISTRY = {"van_der_pol": van_der_pol, "two_machine": two_machine, "power_4d": power_4d,
+            "pendulum_torque": pendulum_torque, "double_integrator": double_integrator}  # the makers of `CATALOG`
 
 
 def _from_file(spec: str):

@@ -168,6 +168,55 @@ def draw_robust(ax, system: System, contains, P, c2, dims=(0, 1), res: int = 121
     return ax
 
 
+def draw_controlled(ax, region, kappa, res: int = 201, trajectories: int = 6, steps: int = 400, reference=None):
+    """Phase plane of a certificate of a 2-D system with inputs (the book's chapter 11):
+    obstacles, the safe DOA without control (u = 0; grey, often only the origin), the
+    reference estimate of the safe null-controllability region N (`reference`, a
+    `values.GridDOA`, by default `truth.control.reference_region` on `res` points per axis;
+    light blue: an estimate, not a proof), the quadratic core {V_P <= c2} of the feedback
+    K x (dashed red), the certified region R (green) and closed-loop trajectories of the
+    certificate's own feedback `kappa` (a `control.Controller`) from `trajectories` points of
+    R (black, their controls in U)."""
+    from ..truth.control import reference_region
+    from ..truth.values import ValueFunctions, safe_doa_grid
+
+    system, dims = region.system, (0, 1)
+    A, B, pts = _mesh(system, dims, res)
+    axes = [A[:, 0], B[0]]
+    draw_obstacles(ax, system, dims, res)
+    zero = system.at_input(np.zeros(len(system.inputs)))
+    if zero.spectral_radius < 1:
+        free = safe_doa_grid(ValueFunctions(zero), res)
+        draw_region(ax, free.axes, free.inside, label="safe DOA without control ($u = 0$)", fill="0.75", **TRUE_DOA)
+    else:  # unstable or marginal without control: no neighbourhood of 0 is attracted
+        ax.plot([0], [0], "k+", ms=7, label="safe DOA without control: the origin alone")
+    ref = reference if reference is not None else reference_region(system, res)
+    draw_region(ax, ref.axes, ref.inside, label="safe null-controllability region, reference estimate",
+                fill="#9ecae1", colors="tab:blue", linewidths=1.0)
+    V = np.einsum("bi,ij,bj->b", pts, region.P, pts).reshape(A.shape)
+    draw_region(ax, axes, V <= region.c2, label=f"core $V_P \\leq {region.c2:.4g}$, $u = Kx$", colors="r",
+                linestyles="--")
+    inside = region.contains(pts)[0]
+    draw_region(ax, axes, inside.reshape(A.shape), label="certified region R", colors="g", linewidths=1.8)
+    starts = pts[inside][np.linspace(0, inside.sum() - 1, trajectories).astype(int)] if inside.any() else pts[:0]
+    for x in starts:
+        path = [x]
+        for _ in range(steps):
+            u = kappa(path[-1][None])[0]
+            if np.isnan(u).any():
+                break
+            path.append(system.at_input(u).evaluate_point(path[-1]))
+        path = np.array(path)
+        ax.plot(path[:, 0], path[:, 1], "k-", lw=0.7)
+        ax.plot(*path[0], "ko", ms=2.5)
+    ax.plot([], [], "k-", lw=0.7, label="closed loop, the certificate's feedback")
+    label_axes(ax, system, dims)
+    U = ", ".join(f"${_tex(u).strip('$')} \\in [{lo:g}, {hi:g}]$" for u, lo, hi in system.inputs)
+    ax.set_title(f"{system.name}: {U}", fontsize=9)
+    ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
+    return ax
+
+
 def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 60, level=None):
     """W_N over the plane of `dims` (a 3-D Axes), with the level `level` drawn at its height."""
     A, B, pts = _mesh(system, dims, res)
@@ -194,9 +243,18 @@ def certificate_figure(cert, grid: int = 201, doa=None, folder=None, model=None,
     from ..certificates.region import load_region
 
     region = load_region(cert, model=model, given=given)
-    cert, system, P, mlp = region.cert, region.system, region.P, region.mlp
+    source, (cert, system, P, mlp) = cert, (region.cert, region.system, region.P, region.mlp)
     w2 = cert["w2"] if cert.get("verified") else None
     planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
+    if system.inputs:  # a controlled certificate: R, its feedback and the reference estimate of N
+        from ..certificates.control import Controller
+
+        if system.n != 2:
+            raise ValueError(f"the figure of a controlled certificate is drawn for 2 states; {system.name} has {system.n}")
+        fig, ax = plt.subplots(figsize=(5.8, 5.2))
+        draw_controlled(ax, region, Controller.load(source, model=model), min(grid, 201))
+        fig.tight_layout()
+        return fig
     if mlp is None or system.disturbances:  # no network, or a robust certificate: the phase plane(s) alone
         fig, axs = plt.subplots(1, len(planes), figsize=(5.6 * len(planes), 4.8), squeeze=False)
         contains = lambda x: region.contains(x)[0]  # noqa: E731

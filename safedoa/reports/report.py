@@ -235,7 +235,7 @@ def downloads(paths, folder="../downloads"):
     return HTML("Download: " + " &middot; ".join(links))
 
 
-# ---- the paper authors' networks (chapter 12) ---------------------------------------------
+# ---- the paper authors' networks (chapter 13) ---------------------------------------------
 
 def _authors(reference, name: str):
     """The system on the box of the authors' specification, its levels, their network, its P

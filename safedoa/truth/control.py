@@ -1,5 +1,5 @@
 """A reference estimate of the safe null-controllability region (ours, beyond the paper; the
-book's chapter 18, the controlled case).
+book's chapter 11, the controlled case).
 
 For x+ = f(x, u), u in the box U, the safe null-controllability region is
 

@@ -1,5 +1,5 @@
 """The ground truth of a robust safe DOA: an outer estimate by adversaries (ours, beyond the
-paper: its future work, Section XII; the book's chapter 17, "A robust safe DOA").
+paper: its future work, Section XII; the book's chapter 18, "A robust safe DOA").
 
 For x+ = f(x, theta), theta free to take any value of the box Theta at every step,
 
