@@ -22,9 +22,13 @@ def _edges(lo, hi, k):
 
 
 def _table(marks):
-    S = marks.astype(np.int64)
+    """The summed-area table of a mask: S[i] = the marked cells below index i on every axis
+    (one more entry per axis, the first 0), summed in place (int32: a grid has at most
+    2^27 cells, `reader.MAX_FINE_CELLS`)."""
+    S = np.zeros([k + 1 for k in marks.shape], np.int32)
+    S[(slice(1, None),) * marks.ndim] = marks
     for d in range(S.ndim):
-        S = np.concatenate([np.zeros_like(S.take([0], axis=d)), S.cumsum(d)], axis=d)
+        np.cumsum(S, axis=d, out=S)
     return S
 
 
