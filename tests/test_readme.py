@@ -21,7 +21,7 @@ def test_the_readme_is_a_door_and_what_it_names_exists():
     for path in re.findall(r"`([\w./-]+/)`", README) + ["constraints.txt", "LICENSE", "CITATION.cff"]:
         assert (ROOT / path).exists(), path
     links = README.split("## Where to read more")[1]
-    assert all(f"({n})" in links for n in (9, 10, 13, 14, 15, 16, 17))  # beyond the paper, the guide, methods
+    assert all(f"({n})" in links for n in (9, 10, 11, 14, 15, 16, 17, 18))  # beyond the paper, the guide, methods
 
 def test_the_readme_example_runs_as_written(tmp_path, monkeypatch):
     """The system file and the three commands, run in a folder of their own; certify is given
