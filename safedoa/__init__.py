@@ -1,22 +1,23 @@
 """safedoa: safe domains of attraction for discrete-time systems, learned and verified.
 
 The executable companion of "Safe Domains of Attraction for Discrete-Time Nonlinear Systems:
-Characterization and Verifiable Neural Network Estimation". The library is a folder per stage of the pipeline, and a module imports only from its own
-stage and those before it (tests/test_lint.py holds that):
+Characterization and Verifiable Neural Network Estimation". The library is a folder per
+stage of the pipeline, and a module imports only from its own stage and those before it
+(tests/test_lint.py holds that):
 
-| stage          | what it holds                                                            |
-|----------------|--------------------------------------------------------------------------|
-| `base`         | pinned CPU kernels, threads, rounding bounds, default counts, files      |
-| `problem`      | symbolic maps, the systems (Section III) and a certificate's statement   |
-| `truth`        | value functions and the true safe DOA (V to VII), the robust outer estimate |
-| `enclosures`   | interval, affine, second-order and reachable-set bounds; W_N and CROWN   |
-| `check`        | the independent checker, written again from the engine                   |
-| `search`       | branch and bound, level searches, their Dask form and the cluster        |
-| `certificates` | quadratic, neural, Lyapunov certificates, growth, the pipeline, files    |
-| `learning`     | the Zubov learner (Section IX), guided by the certified level            |
-| `exports`      | alpha-beta-CROWN, dReal and SMT2 files and the tools that read them      |
-| `reports`      | the book's tables, figures, Monte Carlo shares, sweeps and cache         |
-| `cli`          | the command line                                                         |
+| stage          | what it holds                                                               |
+|----------------|-----------------------------------------------------------------------------|
+| `base`         | pinned CPU kernels, threads, rounding bounds, default counts, files         |
+| `problem`      | symbolic maps, systems (Section III), statements, the file's schema         |
+| `truth`        | value functions, true safe DOA (V to VII), robust and controlled references |
+| `enclosures`   | interval, affine, second-order and reachable-set bounds; W_N and CROWN      |
+| `check`        | the independent checker, written again from the engine                      |
+| `search`       | branch and bound, level searches, their Dask form and the cluster           |
+| `certificates` | quadratic, neural, Lyapunov, controlled certificates; growth; pipeline      |
+| `learning`     | the Zubov learner (Section IX), guided by the certified level               |
+| `exports`      | alpha-beta-CROWN, dReal and SMT2 files and the tools that read them         |
+| `reports`      | the book's tables, figures, Monte Carlo shares, sweeps and cache            |
+| `cli`          | the command line                                                            |
 
 The names a user needs are here; each lives in the module of its stage, where there is more:
 
