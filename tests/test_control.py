@@ -100,6 +100,11 @@ def test_check_refuses_a_control_changed_by_hand_and_one_outside_u(known, tmp_pa
     (tmp_path / "c.json").write_text(json.dumps(data))
     report = check_certificate(tmp_path / "c.json")
     assert not report["valid"] and report["failed"] == "controlled cells re-proved", report
+    for K in ([[-0.5]], [[float("nan")]]):  # a feedback other than the one (q) was proved for
+        mutant = json.loads(json.dumps(data)) | {"control": {"K": K}}
+        (tmp_path / "k.json").write_text(json.dumps(mutant))
+        report = check_certificate(tmp_path / "k.json")
+        assert not report["valid"] and report["failed"] in ("feedback", "(q)", "closed form", "E in X"), (K, report)
     data["growth"]["controls"][away] = [2.0 * np.sign(x0)]  # outside U = [-1, 1]
     (tmp_path / "c.json").write_text(json.dumps(data))
     report = check_certificate(tmp_path / "c.json")

@@ -70,12 +70,13 @@ class Controller:
     controls: np.ndarray
 
     @classmethod
-    def load(cls, path, model=None) -> "Controller":
+    def load(cls, path, model=None, given=None) -> "Controller":
         """The feedback of the controlled certificate at `path`, its files checked as `check`
-        reads them (hashes, limits; not its obligations: `safedoa check` proves those)."""
+        reads them (hashes, limits; not its obligations: `safedoa check` proves those);
+        `model` and `given` as for `check.reader.read_certificate`."""
         from ..check import cell_arrays, read_certificate
 
-        cert = read_certificate(path, model=model)
+        cert = read_certificate(path, given, model)
         claim = cert.claim
         if claim.K is None:
             raise ValueError(f"{path} is not a certificate of a system with inputs: it has no feedback")

@@ -11,10 +11,18 @@ CHECK_ALONE = 200_000  # leaves and cells a certificate's check re-proves in thi
 
 
 def add_member(p):
-    o.add(p, o.CERTIFICATE)
-    p.add_argument("points", help="POINTS.npy: an array of shape (k, n)")
-    o.add(p, *o.READS_A_CERTIFICATE[1:], o.JSON)
+    o.add(p, o.CERTIFICATE, o.POINTS, *o.READS_A_CERTIFICATE[1:], o.JSON)
     p.set_defaults(run=member)
+
+
+def points(args):
+    """The states of POINTS.npy, or an error naming the file."""
+    import numpy as np
+
+    try:
+        return np.load(args.points)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"points file {args.points!r} could not be read ({exc})") from None
 
 
 def member(args) -> int:
@@ -23,10 +31,7 @@ def member(args) -> int:
     from ..certificates.region import load_region
 
     region = load_region(args.certificate, model=args.model, given=given(args))
-    try:
-        x = np.load(args.points)
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"points file {args.points!r} could not be read ({exc})") from None
+    x = points(args)
     inside, part = region.contains(x)
     out = {"certificate": args.certificate, "points": len(x), "x": np.asarray(x).tolist(), "inside": inside.tolist(),
            "part": part}
@@ -37,9 +42,7 @@ def member(args) -> int:
 
 
 def add_control(p):
-    o.add(p, o.CERTIFICATE)
-    p.add_argument("points", help="POINTS.npy: states, an array of shape (k, n)")
-    o.add(p, *o.READS_A_CERTIFICATE[1:], o.JSON)
+    o.add(p, o.CERTIFICATE, o.POINTS, *o.READS_A_CERTIFICATE[1:], o.JSON)
     p.set_defaults(run=control)
 
 
@@ -48,11 +51,8 @@ def control(args) -> int:
 
     from ..certificates.control import Controller
 
-    kappa = Controller.load(args.certificate, model=args.model)
-    try:
-        x = np.load(args.points)
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"points file {args.points!r} could not be read ({exc})") from None
+    kappa = Controller.load(args.certificate, model=args.model, given=given(args))
+    x = points(args)
     u = kappa(x)
     out = {"certificate": args.certificate, "points": len(u), "x": np.asarray(x).tolist(),
            "u": [None if np.isnan(r).any() else r.tolist() for r in u]}

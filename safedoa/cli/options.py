@@ -149,6 +149,7 @@ TIED_LYAPUNOV = option("--lyapunov", metavar="FILE:NAME",
 CERTIFICATE_MODEL = option("--model", metavar="PATH",
                            help="the model file, where it is not in the certificate's folder (default: as recorded)")
 READS_A_CERTIFICATE = (CERTIFICATE, TIED_SYSTEM, TIED_LYAPUNOV, CERTIFICATE_MODEL)
+POINTS = option("points", help="POINTS.npy: states, an array of shape (k, n)")
 
 # the growth (certify)
 CELLS_OPTION = option("--cells", type=count(),

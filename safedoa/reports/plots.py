@@ -252,7 +252,7 @@ def certificate_figure(cert, grid: int = 201, doa=None, folder=None, model=None,
         if system.n != 2:
             raise ValueError(f"the figure of a controlled certificate is drawn for 2 states; {system.name} has {system.n}")
         fig, ax = plt.subplots(figsize=(5.8, 5.2))
-        draw_controlled(ax, region, Controller.load(source, model=model), min(grid, 201))
+        draw_controlled(ax, region, Controller.load(source, model=model, given=given), min(grid, 201))
         fig.tight_layout()
         return fig
     if mlp is None or system.disturbances:  # no network, or a robust certificate: the phase plane(s) alone
