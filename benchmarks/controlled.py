@@ -5,10 +5,11 @@ For each system with inputs: the wall time of certify and of check, check's verd
 certified share of the reference estimate of the safe null-controllability region (and the
 core's), the grown cells, and the closed loop of the certificate's own feedback from
 --points points drawn uniformly in the certified region (`control.closed_loop`, 2000 steps:
-failures = a state outside R, a control outside U, an unsafe state, or |x| >= 1e-3 at the
+failures = a decision outside R, a control outside U, an unsafe state, or |x| >= 1e-3 at the
 end). One JSON line per system, then a table.
 
-    .venv/bin/python benchmarks/controlled.py [--systems pendulum_torque double_integrator] [--points K]
+    .venv/bin/python benchmarks/controlled.py [--systems pendulum_torque double_integrator pendulum_actuator] [--points K]
+        [--steps M]
 
 Run it alone: two torch processes on a 2-core machine slow each other down.
 """
@@ -34,9 +35,11 @@ def _run(args: list) -> tuple[float, subprocess.CompletedProcess]:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--systems", nargs="*", default=["pendulum_torque", "double_integrator"])
+    ap.add_argument("--systems", nargs="*", default=["pendulum_torque", "double_integrator", "pendulum_actuator"])
     ap.add_argument("--points", type=int, default=20_000, help="closed-loop points drawn in R")
     ap.add_argument("--out", default="benchmarks/out/controlled", help="folder for the certificates")
+    ap.add_argument("--steps", type=int, help="certify's --steps: the most steps a cell holds its control (default: "
+                                              "certify's, 1 in 2-D)")
     args = ap.parse_args(argv)
     from safedoa import Controller, load_system
     from safedoa.certificates.control import closed_loop
@@ -49,7 +52,8 @@ def main(argv=None):
         out = Path(args.out) / f"{name}.json"
         for old in Path(args.out).glob(f"{name}.*"):
             old.unlink()
-        wall, p = _run(["certify", name, "--out", str(out), "--json"])
+        wall, p = _run(["certify", name, "--out", str(out), "--json"] + ([] if args.steps is None else
+                                                                          ["--steps", str(args.steps)]))
         if not out.is_file():
             print(f"{name}: certify wrote nothing (exit {p.returncode}): {p.stderr[-2000:]}", file=sys.stderr)
             continue

@@ -91,7 +91,8 @@ def vdp_certificates(artifacts, vdp_model):
 # in this order, so that the two workers end together rather than one waiting on the other
 LONGEST_FIRST = ["test_user_systems.py::test_user_system_trains_and_certifies[3-D]", "test_distributed.py",
                  "test_user_systems.py::test_user_system_trains_and_certifies[slow Euler]",
-                 "test_sweep.py::test_a_two_worker_sweep", "test_user_systems.py::test_user_system_trains_and_certifies",
+                 "test_sweep.py::test_a_two_worker_sweep",
+                 "test_control.py::test_a_3d", "test_control.py::test_check_refuses_a_hold", "test_user_systems.py::test_user_system_trains_and_certifies",
                  "test_learner.py::test_refinement_rounds", "test_certificate.py::test_cli_"]
 
 

@@ -17,8 +17,9 @@ from safedoa import Controller, Growth, InvalidSystem, Statement, System, certif
 from safedoa.certificates.control import closed_loop
 from safedoa.certificates.region import load_region
 from safedoa.check import check_certificate
-from safedoa.problem.systems import double_integrator
-from safedoa.truth.control import reference_region
+from safedoa.problem.systems import double_integrator, pendulum_actuator, pendulum_torque
+from safedoa.truth.control import in_polygon, null_controllable_polygon, reference_region
+from safedoa.truth.values import grid_points
 
 x, y, u, v = sp.symbols("x y u v")
 
@@ -111,9 +112,11 @@ def test_check_refuses_a_control_changed_by_hand_and_one_outside_u(known, tmp_pa
     assert not report["valid"] and report["failed"] == "controls", report
 
 
-def test_a_2d_certificate_with_an_obstacle_is_sound_in_closed_loop(tmp_path):
+@pytest.mark.parametrize("steps", [None, 12])  # memoryless (the 2-D default), and controls held up to 12 steps
+def test_a_2d_certificate_with_an_obstacle_is_sound_in_closed_loop(tmp_path, steps):
     system = double_integrator()
-    cert, leaves = certify(system, None, grow=Growth(cells=4000, split=0), grid=101)
+    cert, leaves = certify(system, None, grow=Growth(cells=4000, split=0, steps=steps), grid=101)
+    assert cert["growth"]["steps"] == (steps or 1)
     path = write_certificate(cert, leaves, tmp_path / "c.json")
     assert check_certificate(path)["valid"]
     assert cert["areas"]["certified_coverage"] > 0.5, cert["areas"]
@@ -128,3 +131,86 @@ def test_a_2d_certificate_with_an_obstacle_is_sound_in_closed_loop(tmp_path):
     assert statement.inputs == ((u, -1.0, 1.0),)
     weaker = Statement.of(dataclasses.replace(system, inputs={u: (-0.5, 0.5)}))
     assert statement.mismatch(weaker).startswith("the inputs differ")
+
+
+@pytest.fixture(scope="module")
+def actuator(tmp_path_factory):
+    """pendulum_actuator (3-D) on a small budget: cells that hold their control for j steps."""
+    system = pendulum_actuator()
+    out = tmp_path_factory.mktemp("actuator") / "c.json"
+    return system, write_certificate(*certify(system, None, grow=Growth(cells=100_000, split=0), grid=41), out)
+
+
+@pytest.mark.xdist_group("actuator")  # one certificate, made once
+def test_a_3d_certificate_holds_its_controls_and_is_sound_in_closed_loop(actuator):
+    system, path = actuator
+    report = check_certificate(path)
+    assert report["valid"], report
+    assert "held for the cell's j <= 12 steps" in report["claim"], report["claim"]
+    cert = json.loads(path.read_text())
+    assert cert["growth"]["steps"] == 12 and cert["areas"]["certified_coverage"] > 0.6, cert["areas"]  # measured 0.73
+    kappa, region = Controller.load(path), load_region(path)
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(system.lo, system.hi, (20_000, 3))
+    pts = pts[region.contains(pts)[0]][:2000]
+    u, hold = kappa.plan(pts)
+    assert hold.max() > 1 and np.all(hold >= 1) and not np.isnan(u).any()
+    sim = closed_loop(system, kappa, pts, 1500)
+    assert sim["failures"] == 0, sim
+    out = kappa.plan(np.array([[1.5, 2.5, 1.0]]))  # a corner of X, outside R
+    assert np.isnan(out[0]).all() and out[1][0] == 0
+    np.save(path.with_name("x.npy"), np.vstack([pts[:3], [[1.5, 2.5, 1.0]]]))
+    r = run("control", path, path.with_name("x.npy"), "--json")
+    assert r.returncode == 0, r.stderr
+    said = json.loads(r.stdout)
+    assert said["hold"] == hold[:3].tolist() + [0] and said["u"][3] is None
+    r = run("plot", path, "--grid", 41, "--out", path.with_name("c.png"))  # two slices through the origin
+    assert r.returncode == 0 and path.with_name("c.png").stat().st_size > 10_000, r.stderr
+
+
+@pytest.mark.xdist_group("actuator")  # one certificate, made once
+def test_check_refuses_a_hold_changed_by_hand(actuator, tmp_path):
+    _, path = actuator
+    data = json.loads(path.read_text())
+    for f in (path, path.with_name(data["leaves_file"])):
+        shutil.copy(f, tmp_path / f.name)
+    leaves = dict(np.load(path.with_name(data["leaves_file"])))
+    long = np.nonzero(leaves["cells_steps"] >= 6)[0]
+    leaves["cells_steps"][long] = 1  # a cell that needs j >= 6 steps told to arrive after one
+    np.savez_compressed(tmp_path / data["leaves_file"], **leaves)
+    data["leaves_sha256"] = hashlib.sha256((tmp_path / data["leaves_file"]).read_bytes()).hexdigest()
+    (tmp_path / "c.json").write_text(json.dumps(data))
+    report = check_certificate(tmp_path / "c.json")
+    assert not report["valid"] and report["failed"] == "controlled cells re-proved", report
+
+
+def free_double_integrator():
+    """The double integrator without obstacle: linear, S = X, so N is a polygon."""
+    x1, x2 = sp.symbols("x1 x2")
+    h = sp.Float(0.1)
+    return System("double_integrator_free", [x1, x2], [x1 + h * x2, x2 + h * u], [(-2, 2), (-2, 2)], dt=0.1,
+                  inputs={u: (-1, 1)})
+
+
+def test_the_2d_linear_known_answer_by_polytope_iteration(tmp_path):
+    system = free_double_integrator()
+    V, k = null_controllable_polygon(system)
+    assert 10 < k < 20_000 and len(V) > 8
+    with pytest.raises(ValueError, match="no obstacle"):
+        null_controllable_polygon(double_integrator())
+    with pytest.raises(ValueError, match="linear in x and u"):
+        null_controllable_polygon(pendulum_torque())
+    ref = reference_region(system, 201)  # the grid estimate against the exact region
+    pts = grid_points(ref.axes)
+    exact, est = in_polygon(V, pts), ref.inside.reshape(-1)
+    assert (exact & est).sum() >= 0.99 * exact.sum() and (est & ~exact).sum() <= 0.01 * exact.sum()
+    cert, leaves = certify(system, None, grow=Growth(cells=40_000, split=1), grid=201)
+    path = write_certificate(cert, leaves, tmp_path / "c.json")
+    assert check_certificate(path)["valid"]
+    region = load_region(path)
+    lo, hi = region.cells.boxes(region.cells.round > 0)
+    corners = np.concatenate([np.stack([a[:, 0], b[:, 1]], 1) for a in (lo, hi) for b in (lo, hi)])
+    assert in_polygon(V, corners, tol=1e-9).all()  # every certified cell inside the exact N (it is convex)
+    certified = region.contains(pts)[0]
+    assert not (certified & ~in_polygon(V, pts, tol=1e-9)).any()  # the core too
+    assert certified[exact].mean() >= 0.9  # measured: see the book's chapter 11

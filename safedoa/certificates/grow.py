@@ -129,10 +129,17 @@ def default_steps(system: System, time: float = 1.2, least: int = 8) -> int:
     constant of the linearisation in steps (power_4d: rho(A) = 0.9912, m = 229; cells stop
     earlier when they land, leave S or their enclosure grows past the cap). In 2-D longer
     horizons add little (Van der Pol, 200000 cells: m = 22 adds 1.4% of cells to m = 12 in
-    1.5 times the time), and the rounds carry the cells there. With inputs, 1."""
-    if system.inputs:  # a cell holds its constant control for one step (`grow_region`'s controls)
-        return 1
+    1.5 times the time), and the rounds carry the cells there.
+
+    With inputs (`grow_region`'s controls, a cell holds its constant control for j <= m
+    steps): 1 in 2 dimensions, so that the feedback is memoryless, and max(8, ceil(1.2 / dt))
+    beyond, a hold recorded per cell. A one-step cell must leave its own neighbourhood in one
+    step, which a finely sampled system does only on a fine grid: measured on the book's
+    chapter 11 3-D examples (200000 cells, split 1), m = 1 certifies 1.1% (triple integrator)
+    and 3.9% (pendulum_actuator) of the reference estimate, m = 12 98.8% and 90.2%."""
     m = least if not system.dt else max(least, math.ceil(time / system.dt - 1e-9))
+    if system.inputs:
+        return 1 if system.n <= 2 else m
     if system.n >= 3:
         m = max(m, math.ceil(2 / (1 - system.nominal().spectral_radius)))
     return m
@@ -420,7 +427,7 @@ def _screen(system: System, sets, lo, hi, steps: int, hop: int) -> torch.Tensor:
 
 
 def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: torch.Tensor, bar=None,
-           marked: torch.Tensor | None = None):
+           marked: torch.Tensor | None = None, held: bool = False):
     """The bounding stage on the cells `todo` (flat indices of the grid `shape`): the cells
     inside the core; the cells whose enclosure [f^j](B) reaches the core directly, with their
     j; and the candidates left, as their usable steps (safe so far and inside X): for each,
@@ -429,9 +436,10 @@ def _bound(system: System, core: Core, settings: Growth, shape: tuple, todo: tor
     core, or lands in cells already `marked` (the region of the coarser grids, on a split: the
     first round joins it at that j, as the marks only grow), once it leaves S, or once its
     enclosure is wider than `width_cap` times the side of X; with `screen`, only the cells
-    whose centre `_screen` admits are stepped at all."""
+    whose centre `_screen` admits are stepped at all. `held` (a controlled growth: `system`
+    is the map of one control held): the enclosures on the way must lie in X too."""
     t0 = time.perf_counter()
-    grid, reach = _Grid(system, shape), Reach(system, affine=settings.affine, order=settings.order)
+    grid, reach = _Grid(system, shape), Reach(system, affine=settings.affine, order=settings.order, within=held)
     S = grid.table(marked) if marked is not None and bool(marked.any()) else None
     sets = _functions(system, core)
     P = torch.as_tensor(np.asarray(core.P, dtype=np.float64))
@@ -499,7 +507,7 @@ def _border(mask: torch.Tensor) -> torch.Tensor:
     return near & ~mask
 
 
-def _bound_all(maps, core, settings, shape, todo, progress, cluster, s, marked=None):
+def _bound_all(maps, core, settings, shape, todo, progress, cluster, s, marked=None, held=False):
     """`_bound` on the cells `todo` for each map of `maps` (the system; with inputs, the
     system at each candidate control), here or in `cluster.pieces` parts with `cluster.map`
     (on its workers); the parts and the maps joined, each candidate's steps keyed
@@ -510,9 +518,9 @@ def _bound_all(maps, core, settings, shape, todo, progress, cluster, s, marked=N
         if cluster is None:
             with tqdm(total=todo.numel(), desc=f"growth: cells bounded (split {s})" + (f", control {k + 1}/{K}" if K > 1 else ""),
                       unit="cell", disable=not progress) as bar:
-                parts = [_bound(system, core, settings, shape, todo, bar, marked)]
+                parts = [_bound(system, core, settings, shape, todo, bar, marked, held)]
         else:
-            items = [(system, core, settings, shape, p, None, marked)
+            items = [(system, core, settings, shape, p, None, marked, held)
                      for p in torch.tensor_split(todo, min(cluster.pieces, todo.numel()))]
             parts = cluster.map(_bound, items, f"growth: cell parts bounded (split {s})", progress)
         inner, fflat, fj = (torch.cat(t) for t in list(zip(*parts))[:3])
@@ -540,19 +548,22 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
     most of the work) runs in `cluster.pieces` parts through its `map`, on its Dask
     workers; the rounds, table lookups on the grid, run here. The result is the same.
 
-    `controls` (a system with inputs: candidate values u (K, m) in U): a cell joins with one
-    step under one constant control, the first candidate whose enclosure [f](B, u) lies in
-    the core or in the cells of earlier rounds (the book's chapter 11: one step, so that the
-    feedback u_C of the cell is memoryless); each cell records its control's index."""
+    `controls` (a system with inputs: candidate values u (K, m) in U): a cell joins with j
+    steps under one constant control held, the smallest j, then the first candidate, whose
+    enclosures [f_u^i](B), i < j, lie in S and [f_u^j](B) in X and in the core or in the
+    cells of earlier rounds (the book's chapter 11; `default_steps`: j = 1 in 2-D, where the
+    feedback u_C of the cell is memoryless; the enclosures on the way lie in X as well, so
+    that the closed loop stays in S and X); each cell records its control's index and j."""
     t0 = time.perf_counter()
-    if controls is not None:
+    settings = settings.resolved(system)  # with inputs: their horizon (`default_steps`)
+    held = controls is not None
+    if held:
         controls = np.asarray(controls, float).reshape(-1, len(system.inputs))
         maps = [system.at_input(u) for u in controls]
-        settings = dataclasses.replace(settings, steps=1, screen=0)  # one step under a constant u; no screen
+        settings = dataclasses.replace(settings, screen=0)  # the screen simulates one map: no filter across controls
         system = maps[0]
     else:
         maps = [system]
-    settings = settings.resolved(system)
     base, B = settings.grid(system), settings.batch
     levels, per_round, times = [], [], {"bound_s": 0.0, "rounds_s": 0.0, "parts_s": []}
     r, fixed, stop, screened, marked = 0, False, "", 0, None
@@ -570,7 +581,7 @@ def grow_region(system: System, core: Core, settings: Growth = Growth(), progres
             tb = time.perf_counter()
             try:
                 inner, fflat, fkey, steps, out, part_s = _bound_all(maps, core, settings, grid.shape, todo,
-                                                                    progress, cluster, s, marked)
+                                                                    progress, cluster, s, marked, held)
             finally:
                 times["bound_s"] += time.perf_counter() - tb
             tr = time.perf_counter()

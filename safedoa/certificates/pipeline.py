@@ -308,12 +308,13 @@ def at_point(system: System) -> System:
 def default_grid(system: System) -> int:
     """Points per axis of a certificate's areas: 401 in 2-D, 15 beyond; with disturbances,
     where every point is simulated under every adversary for 20000 steps, 101 and 11; with
-    inputs, where the reference estimate of N is one step per grid point and control, 401,
-    61 in 3-D and 21 beyond."""
+    inputs, where the reference estimate of N is one held control per grid point and control,
+    401, 101 in 3-D (pendulum_actuator's reference estimate on 41, 61, 81 and 101 points per
+    axis: 10.63, 10.23, 10.04, 9.88; 6.5 s at 101) and 21 beyond."""
     if system.disturbances:
         return 101 if system.n <= 2 else 11
     if system.inputs:
-        return 401 if system.n <= 2 else 61 if system.n == 3 else 21
+        return 401 if system.n <= 2 else 101 if system.n == 3 else 21
     return 401 if system.n <= 2 else 15
 
 

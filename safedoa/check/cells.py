@@ -79,8 +79,9 @@ CELLS_PER_TASK = 5 * CHUNK  # cells of a round re-proved by one task on a cluste
 class GrownCells:
     """What the re-proof of the grown cells reads: the growth's grid over the box X (`lo_X`,
     `hi_X`), its cells (flat `index` on the grid shape * 2^`splits`, `rounds`, `steps`), the
-    core {V_P <= c2} ∪ {x in X : W_N <= w2} (w2 None: none) ∪ {x in X : L <= level}, and the
-    enclosures' form (`affine`, `order`)."""
+    core {V_P <= c2} ∪ {x in X : W_N <= w2} (w2 None: none) ∪ {x in X : L <= level}, the
+    enclosures' form (`affine`, `order`), and whether the cells hold controls (`held`: their
+    enclosures on the way are in X as well as in S)."""
 
     shape: tuple
     lo_X: np.ndarray
@@ -95,6 +96,7 @@ class GrownCells:
     level: float | None
     affine: bool
     order: int
+    held: bool = False
 
     @property
     def D(self) -> int:
@@ -128,9 +130,9 @@ class GrownCells:
 
 def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, budget: int, tick=None, table=None):
     """Re-prove the cells `sel`, all of round r: round 0 inside the core; round r >= 1 with
-    steps j in S, so their enclosures [f^i] for i < j, and [f^j] in X and in the core or in
-    the cells of rounds < r. Returns the position (in `cells`) of the first cell not re-proved,
-    or None. Depends on the cells of earlier rounds only through their record, so rounds and
+    steps j in S, so their enclosures [f^i] for i < j (held controls: in X too), and [f^j] in
+    X and in the core or in the cells of rounds < r. Returns the position (in `cells`) of the
+    first cell not re-proved, or None. Depends on the cells of earlier rounds only through their record, so rounds and
     parts of a round can be re-proved in any order, or at once on a cluster. `table`: the
     summed-area table of the marks of rounds < r, where the caller made it already (the
     parts of one round share it)."""
@@ -148,7 +150,8 @@ def prove_cells(checker: Checker, cells: GrownCells, r: int, sel, depth: int, bu
         test = lambda blo, bhi, own: core(blo, bhi)  # noqa: E731
     else:
         fine = [_edges(cells.lo_X[d], cells.hi_X[d], cells.shape[d] << cells.D) for d in range(n)]
-        reach = Reach(checker, affine=cells.affine, order=cells.order)
+        reach = Reach(checker, affine=cells.affine, order=cells.order,
+                      within=(cells.lo_X, cells.hi_X) if cells.held else None)
         test = _reaches(reach, cells.steps[sel], _table(cells.marks(r)) if table is None else table, fine,
                         cells.lo_X, cells.hi_X, core, cells.P, cells.c2)
     k = prove(test, *cells.boxes(sel), depth, budget, tick=tick)
@@ -212,7 +215,7 @@ def check_cells(checker, growth, arrays: dict, P, c2: float, w2: float | None = 
     re-proved on its workers, the same proofs. Returns {"ok": bool, "cells": count, "reason":
     ..., "obligation": the one that fails}. `tick(k)`: told as k more cells are re-proved.
     With candidate controls (`growth.controls`), `checker` is a list, one `Checker` of
-    f(., u) per candidate: each cell is re-proved with its control's, one step."""
+    f(., u) per candidate: each cell is re-proved with its control's, held for its j steps."""
     g = growth
     cols, why = cell_arrays(g, arrays)
     out = {"ok": False, "cells": int(len(cols[0])) if cols else 0}
@@ -224,7 +227,7 @@ def check_cells(checker, growth, arrays: dict, P, c2: float, w2: float | None = 
     control = np.asarray(arrays["cells_control"], np.int64) if controlled else np.zeros(len(index), np.int64)
     checkers = checker if controlled else [checker]
     cells = GrownCells(g.shape, g.lo, g.hi, index, rounds, steps, splits, np.asarray(P, float), c2,
-                       w2, level, g.affine, g.order)
+                       w2, level, g.affine, g.order, controlled)
     order = np.argsort(cells.rounds, kind="stable")
     parts = []
     for r in np.unique(cells.rounds):

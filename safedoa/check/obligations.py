@@ -83,12 +83,13 @@ OBLIGATIONS = (
                "x+ = f(x, K x) with the bound K x in U among its obstacles, derived here from the statement and K",
                "on E the feedback K x is admissible, and E is a safe ROA of the closed loop",
                "relation, and the closed loop's statement built by the checker"),
-    Obligation("controls", "with inputs: every candidate control u_C lies in U; the growth's horizon is 1; "
-               "a grown cell records one candidate", "kappa(x) = u_C is admissible, and memoryless",
-               "relation, and the cell arrays (cells)"),
-    Obligation("controlled cells re-proved", "a cell of round r with control u_C: in S, [f](B, u_C) in X and "
-               "in E or the cells of rounds < r", "the region is safely null-controllable by kappa, by induction "
-               "on the rounds", "own enclosures of f(., u_C), each cell re-proved"),
+    Obligation("controls", "with inputs: every candidate control u_C lies in U; a grown cell records one "
+               "candidate, held for its steps j <= the horizon", "kappa(x) = (u_C, j): admissible, held j steps "
+               "(memoryless where the horizon is 1)", "relation, and the cell arrays (cells)"),
+    Obligation("controlled cells re-proved", "a cell of round r with control u_C held j steps: in S, "
+               "[f_u^i](B) in S and X for i < j, [f_u^j](B) in X and in E or the cells of rounds < r",
+               "the region is safely null-controllable by kappa, by induction on the rounds",
+               "own enclosures of f(., u_C)^j, each cell re-proved"),
 )
 KEYS = tuple(o.key for o in OBLIGATIONS)
 
@@ -138,9 +139,10 @@ def relations(claim: Claim, st) -> list[tuple[str, str | None, str]]:
     if st.inputs and g is not None:
         lo, hi = np.array([b[1] for b in st.inputs]), np.array([b[2] for b in st.inputs])
         C = g.controls
-        ok = C is not None and np.all((C >= lo) & (C <= hi)) and g.steps == 1
-        out.append(("controls", None if ok else "a candidate control lies outside U, or the growth's horizon "
-                    "is not 1 (a cell holds its control for one step)", f"{len(C)} candidates in U, horizon 1"))
+        ok = C is not None and np.all((C >= lo) & (C <= hi))
+        out.append(("controls", None if ok else "a candidate control lies outside U",
+                    f"{len(C)} candidates in U, each held for a cell's steps j <= {g.steps}"
+                    + (": the feedback is memoryless" if g.steps == 1 else "")))
     if g is not None:
         same = np.array_equal(g.lo, st.lo) and np.array_equal(g.hi, st.hi)
         out.append(("growth grid", None if same else

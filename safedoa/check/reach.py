@@ -105,15 +105,18 @@ class Reach:
     along the step enclosures, and with the hull of the affine enclosure (`Taylor`, of
     first or second `order`)."""
 
-    def __init__(self, checker: Checker, affine: bool = True, order: int = 1):
+    def __init__(self, checker: Checker, affine: bool = True, order: int = 1, within=None):
         if order not in (1, 2):
             raise ValueError(f"check: the Taylor order of the affine form is 1 or 2, got {order}")
         self.c = checker
         self.affine = affine
         self.order = order
+        self.within = within  # (lo, hi) of X: a box is safe only inside it as well (held controls)
 
     def safe(self, lo, hi):
-        ok = np.ones(len(lo), bool)
+        """Is every box inside S (all g_j < 1), and with `within` inside X?"""
+        ok = np.ones(len(lo), bool) if self.within is None else \
+            np.all((lo >= self.within[0]) & (hi <= self.within[1]), 1)
         for j in range(len(self.c.g)):
             ok &= self.c.bounds(f"g{j}", lo, hi).hi < 1
         return ok

@@ -165,7 +165,7 @@ def _check(c, out: dict, depth: int, budget: int, progress: bool = False, cluste
         done += [{"key": "cells", "by": f"{out['cells']['cells']} cells inside the grid, none twice, none overlapping"},
                  {"key": "controlled cells re-proved" if controlled.inputs else "cells re-proved",
                   "by": f"{out['cells']['cells']} cells, round by round"
-                  + (", each under its own control for one step" if controlled.inputs else "")}]
+                  + (", each under its own control held for its steps" if controlled.inputs else "")}]
     out["valid"] = True
     out["claim"] = claim_text(c, out.get("cells", {}).get("cells", 0), list(out["conditions"]))
     return out
@@ -204,8 +204,11 @@ def claim_text(c, cells: int, proved: list) -> str:
     if cells:
         parts.append(f"{cells} grown cells")
     if c.statement.inputs:
+        g = c.claim.growth
+        hold = ("u_C of its cell elsewhere" if g is None or g.steps == 1 else
+                f"u_C of its cell held for the cell's j <= {g.steps} steps elsewhere, then chosen again")
         return (f"R = {' u '.join(parts)} is safely null-controllable with the feedback kappa = K x on "
-                f"{parts[0]}, u_C of its cell elsewhere (controls in U): every closed-loop trajectory from R "
+                f"{parts[0]}, {hold} (controls in U): every closed-loop trajectory from R "
                 f"stays in S and converges to 0 (re-proved here: {', '.join(f'({k})' for k in proved)}"
                 f"{' and the cells' if cells else ''})")
     theta = bool(c.statement.disturbances)

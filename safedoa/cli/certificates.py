@@ -53,11 +53,12 @@ def control(args) -> int:
 
     kappa = Controller.load(args.certificate, model=args.model, given=given(args))
     x = points(args)
-    u = kappa(x)
+    u, hold = kappa.plan(x)
     out = {"certificate": args.certificate, "points": len(u), "x": np.asarray(x).tolist(),
-           "u": [None if np.isnan(r).any() else r.tolist() for r in u]}
-    emit(args, out, lambda r: [f"{p}: {'u = ' + str(c) if c is not None else 'outside R: no control'}"
-                               for p, c in zip(r["x"], r["u"])]
+           "u": [None if np.isnan(r).any() else r.tolist() for r in u], "hold": hold.tolist()}
+    emit(args, out, lambda r: [f"{p}: " + (f"u = {c}" + (f", held {j} steps" if j > 1 else "") if c is not None
+                                           else "outside R: no control")
+                               for p, c, j in zip(r["x"], r["u"], r["hold"])]
                               + [f"{sum(c is not None for c in r['u'])} of {r['points']} points in R"])
     return 0
 
@@ -75,21 +76,22 @@ def add_check(p):
     p.set_defaults(run=check)
 
 
-CONTROLLED_CELL = 0.1  # a grown cell of a certificate with inputs, one step, counts this much of another's work
+CONTROLLED_CELL = 0.1  # a grown cell of a certificate with inputs counts this much of another's work per step held
 
 
-def check_cluster(args, evidence: dict, controlled: bool = False):
+def check_cluster(args, evidence: dict, controlled: int = 0):
     """Where `check` re-proves: the Dask cluster at --scheduler, a local one of --workers
     (1: this process), and by default a local one of 2 workers (at most the cores) once the
     certificate records more than CHECK_ALONE leaves and cells (`evidence`, its counts, read
-    and bounded before any worker starts; a `controlled` certificate's cells, one step each,
-    count CONTROLLED_CELL: measured, its 310549 cells of the double integrator took 9.6 s in
-    this process and 22.8 s on 2 local workers), else this process."""
+    and bounded before any worker starts; the cells of a certificate with inputs, whose
+    growth's horizon is `controlled` (0: none), count CONTROLLED_CELL per step, at most 1:
+    measured, the 310549 one-step cells of the double integrator took 9.6 s in this process
+    and 22.8 s on 2 local workers), else this process."""
     workers = args.workers
     if workers is None and not args.scheduler:
         from ..base.threads import cores
 
-        cells = evidence.get("cells", 0) * (CONTROLLED_CELL if controlled else 1)
+        cells = evidence.get("cells", 0) * (min(1.0, CONTROLLED_CELL * controlled) if controlled else 1)
         work = sum(evidence.get("leaves", {}).values()) + cells
         workers = min(2, len(cores())) if work > CHECK_ALONE else 1
     if workers == 1 and not args.scheduler:
@@ -106,7 +108,8 @@ def check(args) -> int:
     startup, tied = startup_s(), given(args)
     try:  # read and bounded whole (files, statement, evidence) before a worker starts
         cert = read_certificate(args.certificate, tied, args.model)
-        cluster = check_cluster(args, cert.data.get("evidence") or {}, bool(cert.statement.inputs))
+        g = cert.claim.growth
+        cluster = check_cluster(args, cert.data.get("evidence") or {}, g.steps if cert.statement.inputs and g else 0)
     except CertificateError as exc:
         if isinstance(exc, NotACertificate):
             raise

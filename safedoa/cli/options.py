@@ -158,7 +158,8 @@ QUAD_MAX_BOXES = option("--quad-max-boxes", type=count(), default=None,
                         help=f"boxes of the quadratic certificate's search (default by dimension: {by_n(QUAD_BOXES, 2)}"
                              "; --max-boxes is the neural levels')")
 STEPS = option("--steps", type=count(),
-               help="most steps a grown cell may take to reach the region (default max(8, ceil(1.2 / dt)))")
+               help="most steps a grown cell may take to reach the region (default max(8, ceil(1.2 / dt)); "
+                    "with inputs, the most steps a cell holds its control, 1 in 2-D: a memoryless feedback)")
 SPLIT_OPTION = option("--split", type=count(0),
                       help="times the border cells that did not join are split in 2^n children and grown again "
                            f"(default by dimension: {by_n(SPLIT)})")

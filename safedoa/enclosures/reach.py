@@ -197,9 +197,11 @@ class Reach:
     """Outward-rounded enclosures of f^j over batches of boxes (see the module docstring),
     and safety of the enclosures. `affine=False` keeps the two box forms alone; `order=2`
     makes the affine form a second-order one (`safedoa.enclosures.taylor2`: the terms quadratic in u
-    are carried from step to step, only the cubic ones go to the remainder)."""
+    are carried from step to step, only the cubic ones go to the remainder). `within`: a
+    box is safe only inside X as well (the held controls of a controlled growth: its closed
+    loop stays in S and in X)."""
 
-    def __init__(self, system: System, affine: bool = True, order: int = 1):
+    def __init__(self, system: System, affine: bool = True, order: int = 1, within: bool = False):
         if order not in (1, 2):
             raise ValueError(f"the Taylor order of the affine form is 1 or 2, got {order}")
         self.system = system
@@ -211,6 +213,7 @@ class Reach:
         self.g = [SymbolicFunction(gj, system.states, f"g{j}") for j, gj in enumerate(system.g)]
         self.affine = affine
         self.order = order
+        self.within = within
         lo_T, hi_T = system.Theta if self.p else (np.zeros(0), np.zeros(0))
         self.theta_lo, self.theta_hi = torch.from_numpy(lo_T), torch.from_numpy(hi_T)
 
@@ -232,8 +235,10 @@ class Reach:
         return interval_extension(list(self.system.f), self.symbols, *self._boxes(lo, hi))
 
     def safe(self, lo, hi) -> torch.Tensor:
-        """Is every box inside S (all g_j < 1)? (NaN: no.)"""
+        """Is every box inside S (all g_j < 1), and with `within` inside X? (NaN: no.)"""
         ok = torch.ones(lo.shape[0], dtype=torch.bool)
+        if self.within:
+            ok &= ((lo >= torch.from_numpy(self.system.lo)) & (hi <= torch.from_numpy(self.system.hi))).all(1)
         for g in self.g:
             ok &= g.bounds(lo, hi)[1] < 1
         return ok

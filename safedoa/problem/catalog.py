@@ -37,4 +37,6 @@ CATALOG = {e.name: e for e in (
           "inverted pendulum, torque u in [-0.8, 0.8]: unstable without control (chapter 11)"),
     Entry("double_integrator", 2, 1, 0.1, ((-2.0, 2.0), (-2.0, 2.0)),
           "double integrator, force u in [-1, 1], obstacle at (3/4, -1/4), radius 1/4"),
+    Entry("pendulum_actuator", 3, 0, 0.1, ((-1.5, 1.5), (-2.5, 2.5), (-1.0, 1.0)),
+          "inverted pendulum driven through a lagging actuator (torque x3), command u in [-0.8, 0.8]"),
 )}

@@ -620,8 +620,23 @@ def double_integrator(dt: float = CATALOG["double_integrator"].dt) -> System:
                   inputs={u: (-1, 1)}, description=CATALOG["double_integrator"].description)
 
 
+def pendulum_actuator(dt: float = CATALOG["pendulum_actuator"].dt, torque: float = 0.8, lag: float = 0.5) -> System:
+    """`pendulum_torque` driven through a first-order actuator: the torque is a third state
+    x3 that follows the command u with the time constant `lag`, x3+ = x3 + dt (u - x3) / lag,
+    u in [-torque, torque]. Unstable without control, the bound binds, and the torque
+    lags, so that a cell must hold its command for several steps before the state moves on
+    (the book's chapter 11: its 3-D example)."""
+    x1, x2, x3, u = sp.symbols("x1 x2 x3 u")
+    h = sp.Float(dt)
+    return System("pendulum_actuator", [x1, x2, x3],
+                  [x1 + h * x2, x2 + h * (sp.sin(x1) - x2 / 2 + x3), x3 + h * (u - x3) / sp.Float(lag)],
+                  list(CATALOG["pendulum_actuator"].domain), dt=dt, inputs={u: (-torque, torque)},
+                  description=CATALOG["pendulum_actuator"].description)
+
+
 REGISTRY = {"van_der_pol": van_der_pol, "two_machine": two_machine, "power_4d": power_4d,
-            "pendulum_torque": pendulum_torque, "double_integrator": double_integrator}  # the makers of `CATALOG`
+            "pendulum_torque": pendulum_torque, "double_integrator": double_integrator,
+            "pendulum_actuator": pendulum_actuator}  # the makers of `CATALOG`
 
 
 def _from_file(spec: str):

@@ -168,51 +168,50 @@ def draw_robust(ax, system: System, contains, P, c2, dims=(0, 1), res: int = 121
     return ax
 
 
-def draw_controlled(ax, region, kappa, res: int = 201, trajectories: int = 6, steps: int = 400, reference=None):
-    """Phase plane of a certificate of a 2-D system with inputs (the book's chapter 11):
-    obstacles, the safe DOA without control (u = 0; grey, often only the origin), the
-    reference estimate of the safe null-controllability region N (`reference`, a
-    `values.GridDOA`, by default `truth.control.reference_region` on `res` points per axis;
-    light blue: an estimate, not a proof), the quadratic core {V_P <= c2} of the feedback
-    K x (dashed red), the certified region R (green) and closed-loop trajectories of the
-    certificate's own feedback `kappa` (a `control.Controller`) from `trajectories` points of
-    R (black, their controls in U)."""
+def draw_controlled(ax, region, kappa, res: int = 201, trajectories: int = 6, steps: int = 400, reference=None,
+                    dims=(0, 1)):
+    """Phase plane of a certificate of a system with inputs (the book's chapter 11), in the
+    plane of `dims` through the origin (a slice of a larger system): obstacles, the safe DOA
+    without control (u = 0; grey, often only the origin; in 2-D), the reference estimate of
+    the safe null-controllability region N (`reference`, a `values.GridDOA`, by default
+    `truth.control.reference_region` on `res` points per axis in 2-D and 101 beyond, its
+    slice; light blue: an estimate, not a proof), the quadratic core {V_P <= c2} of the
+    feedback K x (dashed red), the certified region R (green) and closed-loop trajectories of
+    the certificate's own feedback `kappa` (a `control.Controller`, each control held for
+    its steps) from `trajectories` points of R in the plane (black, projected)."""
+    from ..certificates.control import closed_loop
     from ..truth.control import reference_region
     from ..truth.values import ValueFunctions, safe_doa_grid
 
-    system, dims = region.system, (0, 1)
+    system = region.system
     A, B, pts = _mesh(system, dims, res)
     axes = [A[:, 0], B[0]]
     draw_obstacles(ax, system, dims, res)
     zero = system.at_input(np.zeros(len(system.inputs)))
-    if zero.spectral_radius < 1:
+    if zero.spectral_radius >= 1:  # unstable or marginal without control: no neighbourhood of 0 is attracted
+        ax.plot([0], [0], "k+", ms=7, label="safe DOA without control: the origin alone")
+    elif system.n == 2:
         free = safe_doa_grid(ValueFunctions(zero), res)
         draw_region(ax, free.axes, free.inside, label="safe DOA without control ($u = 0$)", fill="0.75", **TRUE_DOA)
-    else:  # unstable or marginal without control: no neighbourhood of 0 is attracted
-        ax.plot([0], [0], "k+", ms=7, label="safe DOA without control: the origin alone")
-    ref = reference if reference is not None else reference_region(system, res)
-    draw_region(ax, ref.axes, ref.inside, label="safe null-controllability region, reference estimate",
-                fill="#9ecae1", colors="tab:blue", linewidths=1.0)
+    ref = reference if reference is not None else reference_region(system, res if system.n == 2 else 101)
+    at = tuple(slice(None) if d in dims else int(np.argmin(np.abs(ref.axes[d]))) for d in range(system.n))
+    draw_region(ax, [ref.axes[d] for d in dims], ref.inside[at], fill="#9ecae1", colors="tab:blue", linewidths=1.0,
+                label="safe null-controllability region, reference estimate")
     V = np.einsum("bi,ij,bj->b", pts, region.P, pts).reshape(A.shape)
     draw_region(ax, axes, V <= region.c2, label=f"core $V_P \\leq {region.c2:.4g}$, $u = Kx$", colors="r",
                 linestyles="--")
     inside = region.contains(pts)[0]
     draw_region(ax, axes, inside.reshape(A.shape), label="certified region R", colors="g", linewidths=1.8)
-    starts = pts[inside][np.linspace(0, inside.sum() - 1, trajectories).astype(int)] if inside.any() else pts[:0]
-    for x in starts:
-        path = [x]
-        for _ in range(steps):
-            u = kappa(path[-1][None])[0]
-            if np.isnan(u).any():
-                break
-            path.append(system.at_input(u).evaluate_point(path[-1]))
-        path = np.array(path)
-        ax.plot(path[:, 0], path[:, 1], "k-", lw=0.7)
-        ax.plot(*path[0], "ko", ms=2.5)
+    if inside.any():
+        starts = pts[inside][np.linspace(0, inside.sum() - 1, trajectories).astype(int)]
+        paths = closed_loop(system, kappa, starts, steps, record=True)["states"]
+        ax.plot(paths[:, :, dims[0]], paths[:, :, dims[1]], "k-", lw=0.7)
+        ax.plot(starts[:, dims[0]], starts[:, dims[1]], "ko", ms=2.5)
     ax.plot([], [], "k-", lw=0.7, label="closed loop, the certificate's feedback")
     label_axes(ax, system, dims)
     U = ", ".join(f"${_tex(u).strip('$')} \\in [{lo:g}, {hi:g}]$" for u, lo, hi in system.inputs)
-    ax.set_title(f"{system.name}: {U}", fontsize=9)
+    rest = [f"{_tex(system.states[d]).strip('$')} = 0" for d in range(system.n) if d not in dims]
+    ax.set_title(f"{system.name}: {U}" + (f", slice ${', '.join(rest)}$" if rest else ""), fontsize=9)
     ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
     return ax
 
@@ -248,11 +247,14 @@ def certificate_figure(cert, grid: int = 201, doa=None, folder=None, model=None,
     planes = [(0, 1)] if system.n == 2 else [(0, 1), (2, 3)][: max(1, system.n // 2)]
     if system.inputs:  # a controlled certificate: R, its feedback and the reference estimate of N
         from ..certificates.control import Controller
+        from ..truth.control import reference_region
 
-        if system.n != 2:
-            raise ValueError(f"the figure of a controlled certificate is drawn for 2 states; {system.name} has {system.n}")
-        fig, ax = plt.subplots(figsize=(5.8, 5.2))
-        draw_controlled(ax, region, Controller.load(source, model=model, given=given), min(grid, 201))
+        kappa = Controller.load(source, model=model, given=given)
+        planes = [(0, 1), (1, 2)] if system.n == 3 else planes
+        ref = reference_region(system, min(grid, 201 if system.n == 2 else 101))  # one for all the slices
+        fig, axs = plt.subplots(1, len(planes), figsize=(5.8 * len(planes), 5.2), squeeze=False)
+        for ax, dims in zip(axs[0], planes):
+            draw_controlled(ax, region, kappa, min(grid, 201), reference=ref, dims=dims)
         fig.tight_layout()
         return fig
     if mlp is None or system.disturbances:  # no network, or a robust certificate: the phase plane(s) alone
