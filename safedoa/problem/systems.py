@@ -57,6 +57,9 @@ class System:
             stabilisable (x+ = f(x, u); the book's chapter 11, the controlled case). Every stage
             that needs a map x+ = f(x) asks for `closed_loop(K)` (a linear feedback, its bound
             u in U added to the safe set) or `at_input(u)` (one value, for one step).
+        subsystems: optionally, the blocks of a network, [[x1, y1], [x2, y2], ...]: a
+            partition of the states, each f_i read as a map of its block and the blocks it
+            names (the compositional certificate, `safedoa.certificates.compose`).
     """
 
     name: str
@@ -69,6 +72,7 @@ class System:
     lyapunov: sp.Expr | None = None
     disturbances: object = ()
     inputs: object = ()
+    subsystems: object = ()
 
     def __post_init__(self):
         object.__setattr__(self, "states", tuple(self.states))
@@ -101,6 +105,10 @@ class System:
         object.__setattr__(self, "description", str(self.description))
         object.__setattr__(self, "disturbances", self._intervals(self.disturbances, "disturbance"))
         object.__setattr__(self, "inputs", self._intervals(self.inputs, "input"))
+        try:
+            object.__setattr__(self, "subsystems", tuple(tuple(sp.sympify(s) for s in b) for b in self.subsystems))
+        except (TypeError, sp.SympifyError):
+            self._fail(f"subsystems must be lists of states, got {self.subsystems!r}")
         self._validate()
 
     def _intervals(self, spec, what: str) -> tuple:
