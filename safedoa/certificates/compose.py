@@ -1,5 +1,6 @@
 """Compositional certificates for networks of small systems: local quadratic levels and a
-comparison table in level space (the book's chapter 18, "Compositional certificates").
+comparison table in level space (the book's chapter 18, "Networks: a comparison in level
+space", Propositions 5 to 7).
 
 A network x = (x_1, ..., x_p), x_i in R^{n_i}, x_i+ = f_i(x_i, x_{N(i)}), where N(i) are the
 blocks f_i reads (the interconnection graph). Each block has a local quadratic level
