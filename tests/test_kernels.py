@@ -11,9 +11,10 @@ from safedoa.base import kernels
 from safedoa.enclosures.network import load_model
 
 # what another machine's CPU would pick, as far as this one can run it: torch's scalar kernels,
-# MKL's own branch, numpy's baseline loops, OpenBLAS's older kernels
-ELSEWHERE = {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "AUTO", "NPY_DISABLE_CPU_FEATURES": "X86_V3",
-             "OPENBLAS_CORETYPE": "Nehalem"}
+# MKL's own branch, numpy's baseline loops (every dispatch target off: on an AVX-512 CPU,
+# X86_V3 off leaves X86_V4 and AVX512_ICL on), OpenBLAS's older kernels
+ELSEWHERE = {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "AUTO",
+             "NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR", "OPENBLAS_CORETYPE": "Nehalem"}
 
 
 def train_in_a_new_process(tmp_path, environ: dict):
