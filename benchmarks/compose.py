@@ -2,8 +2,15 @@
 defaults: the time, the true safe DOA by Monte Carlo and the certified share of it, and the
 soundness count (certified points whose simulation leaves S or does not converge).
 
-    python benchmarks/compose.py [BLOCKS ...]     (default: 3 5 10, i.e. 6-D, 10-D, 20-D)
+    python benchmarks/compose.py [BLOCKS ...] [--workers N ...]
+
+BLOCKS default to 3 5 10 (6-D, 10-D, 20-D). With --workers, each ring is certified again
+with its blocks' tables on a local Dask cluster of N single-threaded workers (0: in this
+process), and the tables are compared with the one-process ones. Run it alone: two torch
+processes on a 2-core machine slow each other down.
 """
+import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -15,23 +22,38 @@ from test_compose import ring  # noqa: E402
 
 from safedoa.certificates import compose  # noqa: E402
 from safedoa.reports.montecarlo import in_safe_doa  # noqa: E402
+from safedoa.search.cluster import Cluster  # noqa: E402
 
 
-def main(blocks):
-    for p in blocks:
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("blocks", nargs="*", type=int, default=[3, 5, 10])
+    ap.add_argument("--workers", nargs="*", type=int, default=[0], help="local Dask workers per run (0: one process)")
+    args = ap.parse_args(argv)
+    for p in args.blocks:
         s = ring(p)
-        t = time.perf_counter()
-        C = compose.certify(s)
-        seconds = time.perf_counter() - t
+        first = None
+        for n in args.workers:
+            with (Cluster.start(workers=n) if n else contextlib.nullcontext()) as cluster:
+                t = time.perf_counter()
+                C = compose.certify(s, cluster=cluster)
+                seconds = time.perf_counter() - t
+            where = f"{n} workers" if n else "one process"
+            same = "" if first is None else \
+                f"; tables equal to the first run's: {all(np.array_equal(a, b) for a, b in zip(first.table, C.table))}"
+            print(f"{s.name}, {where}: certify {seconds:.1f} s "
+                  f"({', '.join(f'{k} {v:.1f} s' for k, v in C.seconds.items())}){same}", flush=True)
+            first = first or C
+        C = first
         x = np.random.default_rng(0).uniform(s.lo, s.hi, (20000, s.n))
         P, c = C.core_quadratic()
         truth = in_safe_doa(s, P, c, x, steps=4000)
         m = C.member(x)
         share = (m & truth).sum() / max(1, truth.sum())
-        print(f"{s.name}: certify {seconds:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in C.seconds.items())}); "
-              f"safe DOA {truth.mean():.2%} of X; certified {m.sum()} of 20000 points, {share:.2%} of the safe DOA; "
-              f"certified outside it {(m & ~truth).sum()}; core radii {np.round(C.core, 3).tolist()}, lambda {C.lam:.6f}")
+        print(f"{s.name}: {C.net.record()['reads']} (blocks read); safe DOA {truth.mean():.2%} of X; certified "
+              f"{m.sum()} of 20000 points, {share:.2%} of the safe DOA; certified outside it {(m & ~truth).sum()}; "
+              f"core radii {np.round(C.core, 3).tolist()}, lambda {C.lam:.6f}", flush=True)
 
 
 if __name__ == "__main__":
-    main([int(a) for a in sys.argv[1:]] or [3, 5, 10])
+    main()

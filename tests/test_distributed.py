@@ -145,6 +145,21 @@ def test_growth_on_two_workers_gives_the_cells_of_one_process(cluster, system):
     assert here.per_round == there.per_round and len(there.times["parts_s"]) == 2 * cluster.pieces
 
 
+def test_a_networks_tables_on_two_workers_are_those_of_one_process(cluster):
+    """The compositional certificate's tables, one task per block on the workers: the same
+    numbers as in this process, so the same certified points."""
+    from test_compose import ring
+
+    from safedoa.certificates import compose
+
+    s = ring(3)
+    here = compose.certify(s, own_bins=40, nb_bins=4, cells=64, progress=False)
+    there = compose.certify(s, own_bins=40, nb_bins=4, cells=64, progress=False, cluster=cluster)
+    assert all(np.array_equal(a, b) for a, b in zip(here.table, there.table, strict=True))
+    x = np.random.default_rng(4).uniform(s.lo, s.hi, (3000, s.n)) * 0.3
+    assert np.array_equal(here.member(x), there.member(x)) and here.member(x).any()
+
+
 def test_a_lost_worker_has_its_pieces_redone(cluster):
     """Kill one worker's process while the pieces run: Dask recomputes its pieces on the
     worker that is left (and on the one its nanny restarts), and the answer is the same."""

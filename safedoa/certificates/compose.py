@@ -406,10 +406,12 @@ def _by_state(net: Interconnection, per_block: list[np.ndarray]) -> np.ndarray:
 
 
 def certify(system: System, subsystems=None, own_bins: int = 400, nb_bins: int = 24, cells: int = 256,
-            steps: int = 2000, progress: bool = True) -> Comparison:
+            steps: int = 2000, progress: bool = True, cluster=None) -> Comparison:
     """A compositional certificate of `system` (module docstring), counts only: `own_bins`
     radii per block for its own level, `nb_bins` for a neighbour's, `cells` grid cells per
-    annulus' bounding box, `steps` the longest chain."""
+    annulus' bounding box, `steps` the longest chain. With a `cluster`
+    (`safedoa.search.cluster.Cluster`), the blocks' tables are computed on its workers, one
+    task per block: the same numbers as in one process."""
     t0 = time.perf_counter()
     net = interconnection(system, subsystems)
     local = best_levels(system, net)
@@ -423,9 +425,12 @@ def certify(system: System, subsystems=None, own_bins: int = 400, nb_bins: int =
     # factor below 1 only where the bins are finer than the contraction)
     own = [np.concatenate([[0.0], np.geomspace(c / 2, L.rmax, own_bins)]) for c, L in zip(core, local)]
     gain = gains(system, net, local, None)
-    tables = []
-    for i in tqdm(range(len(local)), desc="comparison tables", unit="block", disable=not progress, leave=False):
-        tables.append(comparison_table(system, net, local, i, own[i], nb, gain, cells))
+    items = [(system, net, local, i, own[i], nb, gain, cells) for i in range(len(local))]
+    if cluster is None:
+        tables = [comparison_table(*item) for item in tqdm(items, desc="comparison tables", unit="block",
+                                                           disable=not progress, leave=False)]
+    else:
+        tables = cluster.map(comparison_table, items, desc="comparison tables", progress=progress, unit="block")
     t3 = time.perf_counter()
     return Comparison(system, net, tuple(local), tuple(own), tuple(nb), tuple(tables), safe, core, M, lam, steps,
                       {"levels and safe radii": t1 - t0, "core": t2 - t1, "tables": t3 - t2})
