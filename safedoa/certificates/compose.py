@@ -48,6 +48,7 @@ from tqdm import tqdm
 
 from ..enclosures.bounds import SymbolicFunction, interval_extension
 from ..problem.systems import InvalidSystem, System
+from .quadratic import quadratic_form
 
 #: relative margin for the float linear algebra that the interval arithmetic does not cover
 #: (Cholesky factors, inverses, norms): every bound it touches is enlarged by it
@@ -231,7 +232,8 @@ def _box_grid(half: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
 def _annuli(L: Local, own: np.ndarray, cells: int):
     """Cells covering each annulus own[a-1] < r <= own[a] of one block (the first: the disc):
     (lo, hi, bin) with bin = a - 1. Each annulus is covered by a grid of its own bounding box."""
-    V = SymbolicFunction(_quadratic(L.P, sp.symbols(f"z0:{len(L.P)}")), sp.symbols(f"z0:{len(L.P)}"))
+    z = sp.symbols(f"z0:{len(L.P)}")
+    V = SymbolicFunction(quadratic_form(L.P, z), z)
     k = max(2, round(cells ** (1 / len(L.P))))
     los, his, bins = [], [], []
     for a in range(1, len(own)):
@@ -240,10 +242,6 @@ def _annuli(L: Local, own: np.ndarray, cells: int):
         keep = (vl.numpy() <= own[a] ** 2) & ((vu.numpy() >= own[a - 1] ** 2) if a > 1 else True)
         los.append(lo[keep]), his.append(hi[keep]), bins.append(np.full(int(keep.sum()), a - 1))
     return np.concatenate(los), np.concatenate(his), np.concatenate(bins)
-
-
-def _quadratic(P: np.ndarray, z) -> sp.Expr:
-    return sum(float(P[k, m]) * z[k] * z[m] for k in range(len(z)) for m in range(len(z)))
 
 
 def _binned_max(values: np.ndarray, bins: np.ndarray, nbins: int) -> np.ndarray:
