@@ -1,5 +1,5 @@
-"""Compositional certificates of coupled-oscillator rings (safedoa.certificates.compose),
-defaults: the time, the true safe DOA by Monte Carlo and the certified share of it, and the
+"""Compositional certificates of coupled-oscillator rings (safedoa.certificates.compose and
+safedoa.certificates.cascade), defaults: the time, the true safe DOA by Monte Carlo and the certified share of it, and the
 soundness count (certified points whose simulation leaves S or does not converge).
 
     python benchmarks/compose.py [BLOCKS ...] [--workers N ...]
@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_compose import ring  # noqa: E402
 
-from safedoa.certificates import compose  # noqa: E402
+from safedoa.certificates import cascade, compose  # noqa: E402
 from safedoa.reports.montecarlo import in_safe_doa  # noqa: E402
 from safedoa.search.cluster import Cluster  # noqa: E402
 
@@ -53,6 +53,13 @@ def main(argv=None):
         print(f"{s.name}: {C.net.record()['reads']} (blocks read); safe DOA {truth.mean():.2%} of X; certified "
               f"{m.sum()} of 20000 points, {share:.2%} of the safe DOA; certified outside it {(m & ~truth).sum()}; "
               f"core radii {np.round(C.core, 3).tolist()}, lambda {C.lam:.6f}", flush=True)
+        t = time.perf_counter()
+        K = cascade.certify(s, progress=False)
+        seconds = time.perf_counter() - t
+        m = K.member(x)
+        print(f"{s.name}, nested invariant sets (cascade): certify {seconds:.1f} s, L {K.L}; certified {m.sum()} of "
+              f"20000 points, {(m & truth).sum() / max(1, truth.sum()):.2%} of the safe DOA; certified outside it "
+              f"{(m & ~truth).sum()}", flush=True)
 
 
 if __name__ == "__main__":

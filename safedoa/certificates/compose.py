@@ -260,7 +260,7 @@ def remainder(system: System, net: Interconnection, i: int) -> list[sp.Expr]:
             for k in net.blocks[i]]
 
 
-def _quadratic_max(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def quadratic_max(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """max of v^T P v over each box [lo, hi] (rows): at a vertex (P is positive definite),
     evaluated in floats and enlarged by MARGIN."""
     d = lo.shape[1]
@@ -296,7 +296,7 @@ def comparison_table(system: System, net: Interconnection, local: list[Local], i
         ivs = [interval_extension(e, states, L, H) for e in N]
         nlo = np.stack([iv.lo.numpy() for iv in ivs], 1)
         nhi = np.stack([iv.hi.numpy() for iv in ivs], 1)
-        upper[s:s + m] = _quadratic_max(local[i].P, nlo, nhi).reshape(m, len(combos))
+        upper[s:s + m] = quadratic_max(local[i].P, nlo, nhi).reshape(m, len(combos))
     nu = np.sqrt(_binned_max(upper, bins, len(own) - 1)) * (1 + MARGIN)
     nu = nu.reshape((len(own) - 1,) + tuple(len(nb[j]) - 1 for j in nl))
     # broadcast over the neighbours N_i reads only linearly, then add the linear part
