@@ -161,6 +161,9 @@ def block_sets(block: Block, boxes: list, i: int, L: int, cells: int, band: int,
         clo, chi = grid.cells()
         nlo, nhi = boxes[i][min(a + 1, L)]
         inner = np.all((clo >= (1 - room) * nlo) & (chi <= (1 - room) * nhi), 1)  # room for the next grid
+        if a < L:
+            nxt = CellGrid(nlo, nhi, cells)
+            ranges = nxt.ranges(clo, chi)
         for b in range(nb) if nb == 1 else range(max(0, a - band), min(L, a + band) + 1):
             dlo = np.array([boxes[j][b][0][c] for j, c in block.where])
             dhi = np.array([boxes[j][b][1][c] for j, c in block.where])
@@ -169,11 +172,12 @@ def block_sets(block: Block, boxes: list, i: int, L: int, cells: int, band: int,
             if a == L:
                 A[a][b] = inv
                 continue
-            Y = invariant(grid, im, inv & inner)
+            # Y: invariant, inside B^(a+1), and inside A^(a+1)(b) where that set was computed
+            there = inner if A[a + 1][b] is None else inner & nxt.covered(A[a + 1][b], *ranges)
+            Y = invariant(grid, im, inv & there)
             A[a][b] = reach(grid, im, inv, Y) if Y.any() else np.zeros_like(inv)
             if Y.any():
-                nxt = CellGrid(*boxes[i][a + 1], cells)
-                i0, i1, inside = nxt.ranges(clo[Y], chi[Y])
+                i0, i1, inside = (r[Y] for r in ranges)
                 for c in range(b, nb):
                     cov[a, b, c] = A[a + 1][c] is not None and bool(nxt.covered(A[a + 1][c], i0, i1, inside).all())
     return [[None if m is None else np.packbits(m) for m in row] for row in A], cov
