@@ -160,6 +160,23 @@ def test_a_networks_tables_on_two_workers_are_those_of_one_process(cluster):
     assert np.array_equal(here.member(x), there.member(x)) and here.member(x).any()
 
 
+def test_a_networks_invariant_sets_on_two_workers_are_those_of_one_process(cluster):
+    """The nested invariant sets (safedoa.certificates.cascade), one task per block on the
+    workers: the same masks and hand-overs as in this process, so the same certified points."""
+    from test_compose import ring
+
+    from safedoa.certificates import cascade
+
+    s = ring(3)
+    here = cascade.certify(s, cells=120, band=1, progress=False)
+    there = cascade.certify(s, cells=120, band=1, progress=False, cluster=cluster)
+    for a, b in zip(here.sets, there.sets, strict=True):
+        assert all(np.array_equal(u, v) for ru, rv in zip(a, b) for u, v in zip(ru, rv) if u is not None)
+    assert all(np.array_equal(a, b) for a, b in zip(here.cov, there.cov, strict=True))
+    x = np.random.default_rng(5).uniform(s.lo, s.hi, (3000, s.n)) * 0.3
+    assert np.array_equal(here.member(x), there.member(x)) and here.member(x).any()
+
+
 def test_a_lost_worker_has_its_pieces_redone(cluster):
     """Kill one worker's process while the pieces run: Dask recomputes its pieces on the
     worker that is left (and on the one its nanny restarts), and the answer is the same."""
