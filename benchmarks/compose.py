@@ -53,14 +53,26 @@ def main(argv=None):
         print(f"{s.name}: {C.net.record()['reads']} (blocks read); safe DOA {truth.mean():.2%} of X; certified "
               f"{m.sum()} of 20000 points, {share:.2%} of the safe DOA; certified outside it {(m & ~truth).sum()}; "
               f"core radii {np.round(C.core, 3).tolist()}, lambda {C.lam:.6f}", flush=True)
-        t = time.perf_counter()
-        K = cascade.certify(s, progress=False)
-        seconds = time.perf_counter() - t
-        m = K.member(x)
-        print(f"{s.name}, nested invariant sets (cascade): certify {seconds:.1f} s, L {K.L}; certified {m.sum()} of "
-              f"20000 points, {(m & truth).sum() / max(1, truth.sum()):.2%} of the safe DOA; certified outside it "
-              f"{(m & ~truth).sum()}", flush=True)
+        first = None
+        for n in args.workers:
+            with (Cluster.start(workers=n) if n else contextlib.nullcontext()) as cluster:
+                t = time.perf_counter()
+                K = cascade.certify(s, cluster=cluster, progress=False)
+                seconds = time.perf_counter() - t
+            where = f"{n} workers" if n else "one process"
+            same = "" if first is None else f"; sets and hand-overs equal to the first run's: {_same(first, K)}"
+            print(f"{s.name}, nested invariant sets (cascade), {where}: certify {seconds:.1f} s "
+                  f"({', '.join(f'{k} {v:.1f} s' for k, v in K.seconds.items())}), L {K.L}{same}", flush=True)
+            first = first or K
+        m = first.member(x)
+        print(f"{s.name}, cascade: certified {m.sum()} of 20000 points, {(m & truth).sum() / max(1, truth.sum()):.2%} "
+              f"of the safe DOA; certified outside it {(m & ~truth).sum()}", flush=True)
 
+
+def _same(a, b) -> bool:
+    sets = all(np.array_equal(u, v) for sa, sb in zip(a.sets, b.sets) for ru, rv in zip(sa, sb)
+               for u, v in zip(ru, rv) if u is not None)
+    return sets and all(np.array_equal(u, v) for u, v in zip(a.cov, b.cov))
 
 if __name__ == "__main__":
     main()

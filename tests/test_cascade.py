@@ -65,3 +65,26 @@ def test_uncoupled_blocks_certify_the_product_of_what_each_block_certifies_alone
 def test_refusals():
     with pytest.raises(ValueError, match="sigma"):
         cascade.certify(ring(2), sigma=1.0, progress=False)
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_coverage_of_boxes_by_cells_is_that_of_enumerating_the_cells(d):
+    """The summed-area lookup (2^d corners) against every cell a box meets, boxes ending on
+    cell faces among them; a box leaving the grid is never covered."""
+    rng = np.random.default_rng(d)
+    grid = cascade.CellGrid(np.full(d, -1.0), np.full(d, 2.0), 7)
+    mask = rng.random(7**d) < 0.8
+    e = grid.edges
+    L = rng.uniform(-1.2, 2.2, (500, d))
+    L[:100] = np.stack([e[t][rng.integers(0, 8, 100)] for t in range(d)], 1)   # on faces
+    U = L + rng.uniform(0, 1.2, (500, d))
+    i0, i1, inside = grid.ranges(L, U)
+    got = grid.covered(mask, i0, i1, inside)
+    clo, chi = grid.cells()
+    for k in range(len(L)):
+        meets = np.all((clo < U[k]) & (chi > L[k]), 1)  # the cells the box's interior meets
+        want = bool(np.all((L[k] >= -1) & (U[k] <= 2))) and bool(mask[meets].all())
+        assert got[k] == want
+        if got[k]:  # covered: every point of the box lies in a marked (closed) cell
+            p = rng.uniform(L[k], U[k], (20, d))
+            assert np.all(mask[grid.find(p)])

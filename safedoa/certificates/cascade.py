@@ -9,16 +9,19 @@ arithmetic, outward rounded), such that
 
 1. A_i^a(b) is safe (g < 1 on every cell) and invariant: f_i(A_i^a(b), B^b_{N(i)}) ⊂ A_i^a(b);
 2. every trajectory of block i from A_i^a(b), its neighbours anywhere in their boxes B^b at
-   every step, enters Y_i^a(b) ⊂ B_i^(a+1) and stays there (Y is invariant itself);
-   `prog`[a, b] records that Y_i^a(b) is covered by A_i^(a+1)(b) (a < L);
-3. `mono`[a, b]: A_i^a(b) ⊂ A_i^a(b + 1).
+   every step, enters Y_i^a(b) and stays there: Y_i^a(b) is invariant too, inside
+   (1 - room) B_i^(a+1) and, where that set is computed, inside A_i^(a+1)(b);
+3. `cov`[a, b, c] records that Y_i^a(b) is covered by the cells of A_i^(a+1)(c).
 
 A state x is certified when some level vector (a_i, b_i), with x_i in A_i^(a_i)(b_i) and
-b_i <= a_j for every neighbour j, is carried to a_i = L for all i by the moves "b_i + 1
-where b_i < min_j a_j and mono holds" and "a_i + 1 where prog holds": each move is what
-the trajectory does (after a finite time), so all blocks end in B^L, which lies in the
-small-gain core of `safedoa.certificates.compose` (a safe ROA). Along the way every block is
-in a safe set. The region is a union of products of cell sets, decided point by point.
+b_i <= a_j for every neighbour j, is carried to level L for every block by the moves of the
+game: a block at (a, b), a < L, ends in Y_i^a(b) and counts as level a + 1 (Y lies in
+B^(a+1)); it moves on to (a + 1, c) when cov[a, b, c] holds and c is at most every
+neighbour's level. Each move is what the trajectory does after a finite time, so all blocks
+end in B^L, which lies in the small-gain core of `safedoa.certificates.compose` (a safe ROA);
+along the way every block is in a safe set. The region is a union of products of cell sets,
+decided point by point. Only neighbour levels b within `band` of a are computed (the others
+count as empty sets: fewer moves, never a wrong one).
 """
 from __future__ import annotations
 
