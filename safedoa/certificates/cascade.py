@@ -219,6 +219,8 @@ class Cascade:
         return out
 
     def member(self, x) -> np.ndarray:
+        """Is each point of x (batch, n) certified: the greatest consistent start (a_i, b_i),
+        then every move of the game (module docstring), all blocks at level L?"""
         x = np.asarray(x, dtype=float)
         M, p, L = self.levels(x), len(self.net.blocks), self.L
         N = len(x)
