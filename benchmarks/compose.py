@@ -11,18 +11,14 @@ processes on a 2-core machine slow each other down.
 """
 import argparse
 import contextlib
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_compose import ring  # noqa: E402
-
-from safedoa.certificates import cascade, compose  # noqa: E402
-from safedoa.reports.montecarlo import in_safe_doa  # noqa: E402
-from safedoa.search.cluster import Cluster  # noqa: E402
+from safedoa.certificates import cascade, compose
+from safedoa.problem.systems import oscillator_ring as ring
+from safedoa.reports.montecarlo import in_safe_doa
+from safedoa.search.cluster import Cluster
 
 
 def main(argv=None):

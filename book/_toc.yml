@@ -18,6 +18,7 @@ parts:
       - file: notebooks/09-grown-region
       - file: notebooks/10-robust-doa
       - file: notebooks/11-controlled-case
+      - file: notebooks/19-networks
   - caption: Verification
     chapters:
       - file: notebooks/12-verification-times

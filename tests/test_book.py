@@ -17,7 +17,7 @@ pytestmark = pytest.mark.skipif(not (HTML / "index.html").is_file(),
 
 def test_every_chapter_and_guide_page_in_the_toc():
     toc = (ROOT / "book" / "_toc.yml").read_text()
-    assert len(CHAPTERS) == 18 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
+    assert len(CHAPTERS) == 19 and all(f"notebooks/{c}" in toc for c in CHAPTERS)
     assert toc.index("User guide") < toc.index("notebooks/15-guide") < toc.index("notebooks/17-guide")
 
 

@@ -4,19 +4,16 @@ import dataclasses
 
 import numpy as np
 import pytest
-from test_compose import ring
 
-from safedoa.certificates import cascade, compose
+from safedoa.certificates import cascade
+from safedoa.problem.systems import oscillator_ring as ring
 from safedoa.reports.montecarlo import in_safe_doa
 
 CELLS = 160  # per axis of each level's grid: a small budget (the default is 300)
 
 
 def truth(C, x):
-    P = np.zeros((C.system.n, C.system.n))
-    for L, b, c in zip(compose.best_levels(C.system, C.net), C.net.blocks, C.core):
-        P[np.ix_(b, b)] = L.P / c**2
-    return in_safe_doa(C.system, P, 1.0, x, steps=4000)
+    return in_safe_doa(C.system, *C.core_quadratic(), x, steps=4000)
 
 
 @pytest.fixture(scope="module")

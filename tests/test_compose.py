@@ -10,22 +10,8 @@ import sympy as sp
 from safedoa import System
 from safedoa.certificates import compose
 from safedoa.problem.systems import InvalidSystem
+from safedoa.problem.systems import oscillator_ring as ring
 from safedoa.reports.montecarlo import in_safe_doa
-
-
-def ring(p, k=sp.Rational(1, 20), c=sp.Rational(3, 5), cubic=1, obstacle=True, box=1.5):
-    """p softening Duffing oscillators on a ring (Euler step 1/10), coupled by springs k; an
-    obstacle of radius 1/5 in the first one's plane."""
-    dt = sp.Rational(1, 10)
-    xs, ys = sp.symbols(f"x1:{p + 1}"), sp.symbols(f"y1:{p + 1}")
-    f = []
-    for i in range(p):
-        spring = k * (xs[i - 1] + xs[(i + 1) % p] - 2 * xs[i]) if p > 1 else 0
-        f += [xs[i] + dt * ys[i], ys[i] + dt * (-xs[i] + cubic * xs[i]**3 - c * ys[i] + spring)]
-    g = [1 + sp.Rational(1, 25) - ((xs[0] - sp.Rational(1, 2))**2 + (ys[0] - sp.Rational(1, 2))**2) / sp.Rational(1, 25)]
-    return System(name=f"ring_{2 * p}d", states=[s for xy in zip(xs, ys) for s in xy], f=f,
-                  domain=[(-box, box)] * (2 * p), g=g if obstacle else (), dt=0.1,
-                  subsystems=[[xs[i], ys[i]] for i in range(p)])
 
 
 @pytest.fixture(scope="module")

@@ -148,9 +148,8 @@ def test_growth_on_two_workers_gives_the_cells_of_one_process(cluster, system):
 def test_a_networks_tables_on_two_workers_are_those_of_one_process(cluster):
     """The compositional certificate's tables, one task per block on the workers: the same
     numbers as in this process, so the same certified points."""
-    from test_compose import ring
-
     from safedoa.certificates import compose
+    from safedoa.problem.systems import oscillator_ring as ring
 
     s = ring(3)
     here = compose.certify(s, own_bins=40, nb_bins=4, cells=64, progress=False)
@@ -163,9 +162,8 @@ def test_a_networks_tables_on_two_workers_are_those_of_one_process(cluster):
 def test_a_networks_invariant_sets_on_two_workers_are_those_of_one_process(cluster):
     """The nested invariant sets (safedoa.certificates.cascade), one task per block on the
     workers: the same masks and hand-overs as in this process, so the same certified points."""
-    from test_compose import ring
-
     from safedoa.certificates import cascade
+    from safedoa.problem.systems import oscillator_ring as ring
 
     s = ring(3)
     here = cascade.certify(s, cells=120, band=1, progress=False)

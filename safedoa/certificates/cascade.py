@@ -200,23 +200,32 @@ class Cascade:
     sets: tuple      # sets[i][a][b]: A_i^a(b), packed bits over the grid of B_i^a
     cov: tuple       # cov[i][a, b, c]: Y_i^a(b) inside A_i^(a+1)(c)
     core: np.ndarray  # the small-gain core's radii (compose.find_core), B_i^L inside {r_i <= core_i}
+    local: tuple      # the blocks' quadratic levels r_i (compose.Local) the core is stated in
     seconds: dict
 
-    def levels(self, x: np.ndarray) -> list[np.ndarray]:
-        """For each block i, (batch, L + 1, L + 1): is x_i in A_i^a(b)? (A block that reads no
-        neighbour has one set per level, for every b.)"""
-        out = []
-        for i, b in enumerate(self.net.blocks):
-            xi, nb = x[:, list(b)], len(self.sets[i][0])
-            M = np.zeros((len(x), self.L + 1, nb), bool)
-            for a in range(self.L + 1):
-                idx = CellGrid(*self.boxes[i][a], self.cells).find(xi)
-                hit = idx >= 0
-                for c in range(nb):
-                    if self.sets[i][a][c] is not None:
-                        M[hit, a, c] = (self.sets[i][a][c][idx[hit] >> 3] >> (7 - (idx[hit] & 7))) & 1
-            out.append(np.repeat(M, self.L + 1, 2) if nb == 1 else M)
+    def contains(self, i: int, a: int, b: int, xi: np.ndarray) -> np.ndarray:
+        """Is each point xi (batch, n_i) of block i in A_i^a(b)? (A block that reads no
+        neighbour has one set per level.)"""
+        bits = self.sets[i][a][b if len(self.sets[i][a]) > 1 else 0]
+        out = np.zeros(len(xi), bool)
+        if bits is not None:
+            idx = CellGrid(*self.boxes[i][a], self.cells).find(xi)
+            hit = idx >= 0
+            out[hit] = (bits[idx[hit] >> 3] >> (7 - (idx[hit] & 7))) & 1
         return out
+
+    def core_quadratic(self) -> tuple[np.ndarray, float]:
+        """(P, c) with {x^T P x <= c} inside the core: P = blockdiag(P_i / core_i^2), c = 1."""
+        P = np.zeros((self.system.n, self.system.n))
+        for L, b, c in zip(self.local, self.net.blocks, self.core):
+            P[np.ix_(b, b)] = L.P / c**2
+        return P, 1.0
+
+    def levels(self, x: np.ndarray) -> list[np.ndarray]:
+        """For each block i, (batch, L + 1, L + 1): is x_i in A_i^a(b)?"""
+        R = range(self.L + 1)
+        return [np.stack([np.stack([self.contains(i, a, c, x[:, list(b)]) for c in R], 1) for a in R], 1)
+                for i, b in enumerate(self.net.blocks)]
 
     def member(self, x) -> np.ndarray:
         """Is each point of x (batch, n) certified: the greatest consistent start (a_i, b_i),
@@ -308,6 +317,6 @@ def certify(system: System, subsystems=None, sigma: float = 0.85, cells: int = 3
     else:
         parts = cluster.map(block_sets, items, desc="cascade: blocks", progress=progress, unit="block")
     sets, cov = zip(*parts)
-    return Cascade(system, net, sigma, L, cells, boxes, tuple(sets), tuple(cov), core,
+    return Cascade(system, net, sigma, L, cells, boxes, tuple(sets), tuple(cov), core, tuple(local),
                    {"core": t1 - t0, "blocks": time.perf_counter() - t1})
 

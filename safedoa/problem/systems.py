@@ -647,6 +647,26 @@ REGISTRY = {"van_der_pol": van_der_pol, "two_machine": two_machine, "power_4d": 
             "pendulum_actuator": pendulum_actuator}  # the makers of `CATALOG`
 
 
+def oscillator_ring(p: int = 3, k=sp.Rational(1, 20), c=sp.Rational(3, 5), cubic=1, obstacle: bool = True,
+                    box: float = 1.5) -> System:
+    """p softening Duffing oscillators on a ring, Euler step dt = 1/10, each coupled to its two
+    neighbours by springs k: x_i+ = x_i + dt y_i, y_i+ = y_i + dt (-x_i + cubic x_i^3 - c y_i
+    + k (x_(i-1) + x_(i+1) - 2 x_i)); with `obstacle`, a disc of radius 1/25 about (1/2, 1/2)
+    in the first oscillator's plane; X = [-box, box]^(2p); the blocks (x_i, y_i) declared as
+    its subsystems (the networks of chapter 18)."""
+    dt = sp.Rational(1, 10)
+    xs, ys = sp.symbols(f"x1:{p + 1}"), sp.symbols(f"y1:{p + 1}")
+    f = []
+    for i in range(p):
+        spring = k * (xs[i - 1] + xs[(i + 1) % p] - 2 * xs[i]) if p > 1 else 0
+        f += [xs[i] + dt * ys[i], ys[i] + dt * (-xs[i] + cubic * xs[i]**3 - c * ys[i] + spring)]
+    half = sp.Rational(1, 2)
+    g = [1 + sp.Rational(1, 25) - ((xs[0] - half)**2 + (ys[0] - half)**2) / sp.Rational(1, 25)]
+    return System(name=f"ring_{2 * p}d", states=[s for xy in zip(xs, ys) for s in xy], f=f,
+                  domain=[(-box, box)] * (2 * p), g=g if obstacle else (), dt=0.1,
+                  subsystems=[[xs[i], ys[i]] for i in range(p)])
+
+
 def _from_file(spec: str):
     """The object NAME that the Python file of `path/to/file.py:NAME` defines."""
     path, name = spec.rsplit(":", 1)

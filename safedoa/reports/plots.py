@@ -216,6 +216,33 @@ def draw_controlled(ax, region, kappa, res: int = 201, trajectories: int = 6, st
     return ax
 
 
+def draw_network(ax, cascade, i: int, res: int = 151, steps: int = 4000):
+    """Block i's plane through the origin of the other blocks, for a network certificate
+    (`safedoa.certificates.cascade`): the obstacles, the network's true safe DOA on the plane
+    (simulation), the certified region on it, and the block's set for the widest neighbour
+    boxes that leave one, at its lowest level (the worst case the region starts from)."""
+    from .montecarlo import in_safe_doa
+
+    system, dims = cascade.system, tuple(cascade.net.blocks[i])
+    if len(dims) != 2:
+        raise ValueError(f"draw_network draws blocks of 2 states; block {i + 1} has {len(dims)}")
+    A, B, pts = _mesh(system, dims, res)
+    axes = [A[:, 0], B[0]]
+    truth = in_safe_doa(system, *cascade.core_quadratic(), pts, steps).reshape(A.shape)
+    draw_obstacles(ax, system, dims)
+    draw_region(ax, axes, truth, "true safe DOA", colors="k", linestyles="--")
+    draw_region(ax, axes, cascade.member(pts).reshape(A.shape), "certified region", fill="tab:green",
+                colors="tab:green")
+    for a, b in sorted(np.ndindex(cascade.L + 1, cascade.L + 1), key=lambda ab: (ab[1], ab[0])):
+        own = cascade.contains(i, a, b, pts[:, list(dims)]).reshape(A.shape)
+        if own.any():  # the widest neighbour boxes that leave the block a set, at its lowest level
+            draw_region(ax, axes, own, f"block set at level {a}, neighbours in $\\sigma^{b}$ X", colors="tab:red")
+            break
+    label_axes(ax, system, dims)
+    ax.legend(fontsize=7, loc="lower left")
+    return ax
+
+
 def draw_surface(ax, system: System, W, dims=(0, 1), res: int = 60, level=None):
     """W_N over the plane of `dims` (a 3-D Axes), with the level `level` drawn at its height."""
     A, B, pts = _mesh(system, dims, res)
