@@ -28,44 +28,39 @@ def main(argv=None):
     args = ap.parse_args(argv)
     for p in args.blocks:
         s = ring(p)
-        first = None
-        for n in args.workers:
-            with (Cluster.start(workers=n) if n else contextlib.nullcontext()) as cluster:
-                t = time.perf_counter()
-                C = compose.certify(s, cluster=cluster)
-                seconds = time.perf_counter() - t
-            where = f"{n} workers" if n else "one process"
-            same = "" if first is None else \
-                f"; tables equal to the first run's: {all(np.array_equal(a, b) for a, b in zip(first.table, C.table))}"
-            print(f"{s.name}, {where}: certify {seconds:.1f} s "
-                  f"({', '.join(f'{k} {v:.1f} s' for k, v in C.seconds.items())}){same}", flush=True)
-            first = first or C
-        C = first
+        C = _runs(s, "quadratic levels (compose)", compose.certify, args.workers,
+                  lambda a, b: all(np.array_equal(u, v) for u, v in zip(a.table, b.table)))
         x = np.random.default_rng(0).uniform(s.lo, s.hi, (20000, s.n))
-        P, c = C.core_quadratic()
-        truth = in_safe_doa(s, P, c, x, steps=4000)
-        m = C.member(x)
-        share = (m & truth).sum() / max(1, truth.sum())
-        print(f"{s.name}: {C.net.record()['reads']} (blocks read); safe DOA {truth.mean():.2%} of X; certified "
-              f"{m.sum()} of 20000 points, {share:.2%} of the safe DOA; certified outside it {(m & ~truth).sum()}; "
+        truth = in_safe_doa(s, *C.core_quadratic(), x, steps=4000)
+        print(f"{s.name}: {C.net.record()['reads']} (blocks read); safe DOA {truth.mean():.2%} of X; "
               f"core radii {np.round(C.core, 3).tolist()}, lambda {C.lam:.6f}", flush=True)
-        first = None
-        for n in args.workers:
-            with (Cluster.start(workers=n) if n else contextlib.nullcontext()) as cluster:
-                t = time.perf_counter()
-                K = cascade.certify(s, cluster=cluster, progress=False)
-                seconds = time.perf_counter() - t
-            where = f"{n} workers" if n else "one process"
-            same = "" if first is None else f"; sets and hand-overs equal to the first run's: {_same(first, K)}"
-            print(f"{s.name}, nested invariant sets (cascade), {where}: certify {seconds:.1f} s "
-                  f"({', '.join(f'{k} {v:.1f} s' for k, v in K.seconds.items())}), L {K.L}{same}", flush=True)
-            first = first or K
-        m = first.member(x)
-        print(f"{s.name}, cascade: certified {m.sum()} of 20000 points, {(m & truth).sum() / max(1, truth.sum()):.2%} "
-              f"of the safe DOA; certified outside it {(m & ~truth).sum()}", flush=True)
+        K = _runs(s, "nested invariant sets (cascade)", cascade.certify, args.workers, _same)
+        for name, cert in [("compose", C), ("cascade", K)]:
+            m = cert.member(x)
+            print(f"{s.name}, {name}: certified {m.sum()} of 20000 points, "
+                  f"{(m & truth).sum() / max(1, truth.sum()):.2%} of the safe DOA; certified outside it "
+                  f"{(m & ~truth).sum()}", flush=True)
+
+
+def _runs(s, label: str, certify, workers: list, same):
+    """certify(s) once per number of workers (0: in this process), timed; each run's numbers
+    compared with the first's by same(first, run). Returns the first."""
+    first = None
+    for n in workers:
+        with (Cluster.start(workers=n) if n else contextlib.nullcontext()) as cluster:
+            t = time.perf_counter()
+            cert = certify(s, cluster=cluster, progress=False)
+            seconds = time.perf_counter() - t
+        where = f"{n} workers" if n else "one process"
+        equal = "" if first is None else f"; the same numbers as the first run's: {same(first, cert)}"
+        print(f"{s.name}, {label}, {where}: certify {seconds:.1f} s "
+              f"({', '.join(f'{k} {v:.1f} s' for k, v in cert.seconds.items())}){equal}", flush=True)
+        first = first or cert
+    return first
 
 
 def _same(a, b) -> bool:
+    """The cascades' sets and hand-overs are equal."""
     sets = all(np.array_equal(u, v) for sa, sb in zip(a.sets, b.sets) for ru, rv in zip(sa, sb)
                for u, v in zip(ru, rv) if u is not None)
     return sets and all(np.array_equal(u, v) for u, v in zip(a.cov, b.cov))

@@ -30,7 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from ..enclosures.bounds import SymbolicFunction
 from ..problem.systems import InvalidSystem, System
@@ -203,29 +202,29 @@ class Cascade:
     local: tuple      # the blocks' quadratic levels r_i (compose.Local) the core is stated in
     seconds: dict
 
-    def contains(self, i: int, a: int, b: int, xi: np.ndarray) -> np.ndarray:
+    def contains(self, i: int, a: int, b: int, xi: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
         """Is each point xi (batch, n_i) of block i in A_i^a(b)? (A block that reads no
-        neighbour has one set per level.)"""
+        neighbour has one set per level.) `idx`: the points' cells on the grid of B_i^a, if
+        known (`CellGrid.find`)."""
         bits = self.sets[i][a][b if len(self.sets[i][a]) > 1 else 0]
         out = np.zeros(len(xi), bool)
         if bits is not None:
-            idx = CellGrid(*self.boxes[i][a], self.cells).find(xi)
+            idx = CellGrid(*self.boxes[i][a], self.cells).find(xi) if idx is None else idx
             hit = idx >= 0
             out[hit] = (bits[idx[hit] >> 3] >> (7 - (idx[hit] & 7))) & 1
         return out
 
     def core_quadratic(self) -> tuple[np.ndarray, float]:
-        """(P, c) with {x^T P x <= c} inside the core: P = blockdiag(P_i / core_i^2), c = 1."""
-        P = np.zeros((self.system.n, self.system.n))
-        for L, b, c in zip(self.local, self.net.blocks, self.core):
-            P[np.ix_(b, b)] = L.P / c**2
-        return P, 1.0
+        return compose.core_quadratic(self.system, self.net, self.local, self.core)
 
     def levels(self, x: np.ndarray) -> list[np.ndarray]:
         """For each block i, (batch, L + 1, L + 1): is x_i in A_i^a(b)?"""
-        R = range(self.L + 1)
-        return [np.stack([np.stack([self.contains(i, a, c, x[:, list(b)]) for c in R], 1) for a in R], 1)
-                for i, b in enumerate(self.net.blocks)]
+        R, out = range(self.L + 1), []
+        for i, b in enumerate(self.net.blocks):
+            xi = x[:, list(b)]
+            idx = [CellGrid(*self.boxes[i][a], self.cells).find(xi) for a in R]
+            out.append(np.stack([np.stack([self.contains(i, a, c, xi, idx[a]) for c in R], 1) for a in R], 1))
+        return out
 
     def member(self, x) -> np.ndarray:
         """Is each point of x (batch, n) certified: the greatest consistent start (a_i, b_i),
@@ -236,6 +235,7 @@ class Cascade:
         reads = [list(r) for r in self.net.reads]
         rows = np.arange(N)
         a = np.full((N, p), L)
+        some = [np.cumsum(m, 2) > 0 for m in M]  # some[i][:, a, b]: x_i in A_i^a(b') for some b' <= b
 
         def cap(a):
             return np.stack([a[:, r].min(1) if r else np.full(N, L) for r in reads], 1)
@@ -244,8 +244,7 @@ class Cascade:
             bmax = cap(a)
             new = a.copy()
             for i in range(p):
-                ok = np.cumsum(M[i], 2) > 0  # some b' <= b
-                good = ok[rows[:, None], np.arange(L + 1)[None], np.maximum(bmax[:, i], 0)[:, None]] & \
+                good = some[i][rows[:, None], np.arange(L + 1)[None], np.maximum(bmax[:, i], 0)[:, None]] & \
                     (np.arange(L + 1)[None] <= a[:, i:i + 1]) & (a[:, i:i + 1] >= 0)
                 new[:, i] = np.where(good.any(1), L - np.argmax(good[:, ::-1], 1), -1)
             new = np.where((new < 0).any(1, keepdims=True), -1, new)
@@ -293,9 +292,7 @@ def certify(system: System, subsystems=None, sigma: float = 0.85, cells: int = 3
     t0 = time.perf_counter()
     net = compose.interconnection(system, subsystems)
     local = compose.best_levels(system, net)
-    safe = np.array([compose.safe_radius(system, net, Lc, i, np.linspace(0.0, Lc.rmax, 401), 256)
-                     for i, Lc in enumerate(local)])
-    core = compose.find_core(system, net, local, safe)[0]
+    core = compose.find_core(system, net, local, compose.safe_radii(system, net, local))[0]
     X = [(system.lo[list(b)], system.hi[list(b)]) for b in net.blocks]
     if any(np.any(lo > 0) or np.any(hi < 0) for lo, hi in X):
         raise InvalidSystem(f"system {system.name!r}: X does not contain the origin")
@@ -312,11 +309,7 @@ def certify(system: System, subsystems=None, sigma: float = 0.85, cells: int = 3
     t1 = time.perf_counter()
     bl = blocks(system, net)
     items = [(bl[i], boxes, i, L, cells, band) for i in range(len(bl))]
-    if cluster is None:
-        parts = [block_sets(*item) for item in tqdm(items, desc="cascade: blocks", unit="block", disable=not progress)]
-    else:
-        parts = cluster.map(block_sets, items, desc="cascade: blocks", progress=progress, unit="block")
-    sets, cov = zip(*parts)
+    sets, cov = zip(*compose.per_block(block_sets, items, "cascade: blocks", progress, cluster))
     return Cascade(system, net, sigma, L, cells, boxes, tuple(sets), tuple(cov), core, tuple(local),
                    {"core": t1 - t0, "blocks": time.perf_counter() - t1})
 

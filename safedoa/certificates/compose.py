@@ -213,11 +213,15 @@ class Comparison:
         return inX & self.chain(self.radii(x))[0]
 
     def core_quadratic(self) -> tuple[np.ndarray, float]:
-        """(P, c) with {x^T P x <= c} inside the core Q(s*): P = blockdiag(P_i / core_i^2), c = 1."""
-        P = np.zeros((self.system.n, self.system.n))
-        for L, b, c in zip(self.local, self.net.blocks, self.core):
-            P[np.ix_(b, b)] = L.P / c**2
-        return P, 1.0
+        return core_quadratic(self.system, self.net, self.local, self.core)
+
+
+def core_quadratic(system: System, net: Interconnection, local, core: np.ndarray) -> tuple[np.ndarray, float]:
+    """(P, c) with {x^T P x <= c} inside the core Q(s*): P = blockdiag(P_i / core_i^2), c = 1."""
+    P = np.zeros((system.n, system.n))
+    for L, b, c in zip(local, net.blocks, core):
+        P[np.ix_(b, b)] = L.P / c**2
+    return P, 1.0
 
 
 def _box_grid(half: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -403,6 +407,21 @@ def _by_state(net: Interconnection, per_block: list[np.ndarray]) -> np.ndarray:
     return out
 
 
+def safe_radii(system: System, net: Interconnection, local: list[Local], own_bins: int = 400,
+               cells: int = 256) -> np.ndarray:
+    """`safe_radius` of every block, on `own_bins` radii from 0 to its rmax."""
+    return np.array([safe_radius(system, net, L, i, np.linspace(0.0, L.rmax, own_bins + 1), cells)
+                     for i, L in enumerate(local)])
+
+
+def per_block(task, items: list, desc: str, progress: bool, cluster=None) -> list:
+    """[task(*item) for item in items], here with a bar, or one task per item on the workers
+    of a `cluster` (`safedoa.search.cluster.Cluster`): the same results, in order."""
+    if cluster is None:
+        return [task(*item) for item in tqdm(items, desc=desc, unit="block", disable=not progress, leave=False)]
+    return cluster.map(task, items, desc=desc, progress=progress, unit="block")
+
+
 def certify(system: System, subsystems=None, own_bins: int = 400, nb_bins: int = 24, cells: int = 256,
             steps: int = 2000, progress: bool = True, cluster=None) -> Comparison:
     """A compositional certificate of `system` (module docstring), counts only: `own_bins`
@@ -414,8 +433,7 @@ def certify(system: System, subsystems=None, own_bins: int = 400, nb_bins: int =
     net = interconnection(system, subsystems)
     local = best_levels(system, net)
     nb = [np.linspace(0.0, L.rmax, nb_bins + 1) for L in local]
-    safe = np.array([safe_radius(system, net, L, i, np.linspace(0.0, L.rmax, own_bins + 1), cells)
-                     for i, L in enumerate(local)])
+    safe = safe_radii(system, net, local, own_bins, cells)
     t1 = time.perf_counter()
     core, M, lam = find_core(system, net, local, safe)
     t2 = time.perf_counter()
@@ -424,11 +442,7 @@ def certify(system: System, subsystems=None, own_bins: int = 400, nb_bins: int =
     own = [np.concatenate([[0.0], np.geomspace(c / 2, L.rmax, own_bins)]) for c, L in zip(core, local)]
     gain = gains(system, net, local, None)
     items = [(system, net, local, i, own[i], nb, gain, cells) for i in range(len(local))]
-    if cluster is None:
-        tables = [comparison_table(*item) for item in tqdm(items, desc="comparison tables", unit="block",
-                                                           disable=not progress, leave=False)]
-    else:
-        tables = cluster.map(comparison_table, items, desc="comparison tables", progress=progress, unit="block")
+    tables = per_block(comparison_table, items, "comparison tables", progress, cluster)
     t3 = time.perf_counter()
     return Comparison(system, net, tuple(local), tuple(own), tuple(nb), tuple(tables), safe, core, M, lam, steps,
                       {"levels and safe radii": t1 - t0, "core": t2 - t1, "tables": t3 - t2})
